@@ -1,0 +1,115 @@
+"""``sshc`` command line: ``sshc reproduce`` runs the paper's experiment and writes its outputs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from sshc.estimation.model import TRANSITIONS
+
+__all__ = ["build_parser", "main"]
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sshc", description="State-Space Hand Controller toolkit.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    rep = sub.add_parser(
+        "reproduce",
+        help="run the paper's experiment (Fig. 5) with both baselines",
+        description="Run every scenario of the paper's experiment for the SSHC, the integrator and "
+        "inverse feedback; write DIR/fig5.png, DIR/frontier.png and DIR/metrics.json.",
+    )
+    rep.add_argument(
+        "--out", type=Path, default=Path("sshc-out"), metavar="DIR", help="output folder (./sshc-out)"
+    )
+    rep.add_argument("--seed", type=_seed, default=0, metavar="S", help="random seed (0)")
+    rep.add_argument(
+        "--trials", type=_positive_int, default=5, metavar="N", help="seeded trials per scenario (5)"
+    )
+    rep.add_argument(
+        "--noise-sd",
+        type=_positive_float,
+        default=float(np.sqrt(0.3)),
+        metavar="X",
+        help="feedback noise standard deviation (sqrt(0.3) = 0.548: the paper's N(0, 0.3) as a variance)",
+    )
+    rep.add_argument("--transition", choices=TRANSITIONS, default="shift", help="velocity-slot model (shift)")
+    return parser
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    # Imported here so that `sshc --help` stays fast.
+    from sshc.cli.output import format_metrics_table, save_figure_atomic, write_json_atomic
+    from sshc.plotting.figures import fig5_figure, frontier_figure
+    from sshc.scenarios.reproduce import ReproduceConfig, fig5_trajectories, run_frontier, run_scenarios
+
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        print(f"sshc reproduce: --out {out} exists and is not a folder", file=sys.stderr)
+        return 2
+    config = ReproduceConfig(
+        seed=args.seed, trials=args.trials, noise_sd=args.noise_sd, transition=args.transition
+    )
+    start = time.perf_counter()
+    scenarios = run_scenarios(config)
+    frontier = run_frontier(config)
+    trajectories = fig5_trajectories(config)
+    elapsed = time.perf_counter() - start
+    metrics = {"config": config.as_dict(), "scenarios": {**scenarios, "frontier": frontier}}
+    save_figure_atomic(out / "fig5.png", fig5_figure(trajectories, config.noise_sd))
+    save_figure_atomic(out / "frontier.png", frontier_figure(frontier, config.noise_sd))
+    write_json_atomic(out / "metrics.json", metrics)
+    print(format_metrics_table(scenarios))
+    comparison = frontier["comparison"]
+    ratios = ", ".join(f"{r:.2f}" for r in comparison["drift_ratio_at_equal_retained"])  # type: ignore[union-attr]
+    print(f"[frontier] SSHC/inverse-feedback drift at equal retained fraction: {ratios or 'no overlap'}")
+    print(f"[frontier] SSHC dominates: {comparison['sshc_dominates']}")  # type: ignore[index]
+    print(f"wrote {out / 'fig5.png'}, {out / 'frontier.png'}, {out / 'metrics.json'} ({elapsed:.1f} s)")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``sshc`` command; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    if args.command == "reproduce":
+        return _reproduce(args)
+    raise AssertionError(f"unhandled command {args.command!r}")  # argparse rejects unknown commands
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

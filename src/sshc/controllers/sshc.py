@@ -1,0 +1,68 @@
+"""The State-Space Hand Controller as a stateful object for real-time loops.
+
+It holds an :class:`~sshc.estimation.ekf.SSHCState` and calls the pure
+:func:`~sshc.estimation.ekf.sshc_step`; all the maths live there.
+"""
+
+from __future__ import annotations
+
+from numpy.typing import ArrayLike
+
+from sshc._validate import FloatArray
+from sshc.controllers.base import checked_inputs, start_position
+from sshc.estimation.ekf import SSHCState, initial_state, output_position, sshc_step
+from sshc.estimation.model import SSHCParams
+
+__all__ = ["SSHController"]
+
+
+class SSHController:
+    """Real-time shell around the SSHC's pure step.
+
+    Parameters
+    ----------
+    params : SSHCParams
+        The filter's model; immutable.
+    initial_variance : float
+        Diagonal of the initial covariance, for position and velocity alike.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sshc import SSHController, default_params, paper_synergy
+    >>> ctl = SSHController(default_params(paper_synergy()))
+    >>> ctl.step(np.array([1.0, 1.0, -1.0]), np.array([0.5, 0.0])).shape
+    (3,)
+    """
+
+    name = "sshc"
+
+    def __init__(self, params: SSHCParams, *, initial_variance: float = 1e-4) -> None:
+        self.params = params
+        self.synergy = params.synergy
+        self.initial_variance = initial_variance
+        self._state = self._fresh(None)
+
+    def _fresh(self, position: ArrayLike | None) -> SSHCState:
+        p0 = start_position(self.synergy, position)
+        v = self.initial_variance
+        return initial_state(self.params, p0, position_variance=v, velocity_variance=v)
+
+    def reset(self, position: ArrayLike | None = None) -> None:
+        self._state = self._fresh(position)
+
+    @property
+    def state(self) -> SSHCState:
+        """The filter's state after the last step (immutable arrays are not copied)."""
+        return self._state
+
+    @property
+    def position(self) -> FloatArray:
+        """Eq. 19's ``p[k+d_c+1]``, the control-space position behind the last joint command."""
+        return output_position(self.params, self._state.belief.x)
+
+    def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
+        """Consume ``p'_f[k]`` (N,) and ``v_c[k]`` (M,); return ``p'_c[k]`` (N,)."""
+        q_f, v_c = checked_inputs(self.synergy, feedback, command)
+        self._state, out = sshc_step(self.params, self._state, q_f, v_c)
+        return out

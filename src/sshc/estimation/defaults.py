@@ -1,0 +1,78 @@
+"""Default SSHC tuning, and how it is derived (see the README's "Tuning" section)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sshc._validate import FloatArray, as_positive
+from sshc.estimation.model import SSHCParams, Transition
+from sshc.synergy.base import SynergyMap, forward_difference_jacobian
+
+__all__ = [
+    "DEFAULT_Q_P_SCALE",
+    "DEFAULT_Q_V",
+    "DEFAULT_R_C",
+    "default_params",
+    "joint_isotropic_position_noise",
+]
+
+#: Position process-noise scale: the compliance knob (larger = the hand yields sooner along the
+#: manifold, and drifts more under feedback noise).
+DEFAULT_Q_P_SCALE = 3e-4
+#: Velocity process-noise variance per control dimension, (units/s)^2.
+DEFAULT_Q_V = 1e-2
+#: Command-velocity noise variance, (units/s)^2: commands are trusted far more than feedback.
+DEFAULT_R_C = 1e-2
+
+
+def joint_isotropic_position_noise(synergy: SynergyMap, scale: float) -> FloatArray:
+    """``Q_p = scale * (J^T J)^-1`` with ``J = dG/dp`` at the centre of the control box, (M, M).
+
+    A disturbance that is isotropic in joint space, seen in control space, has this covariance.
+    With it every control direction yields to a push at about the same rate however many joints
+    it moves; with an isotropic ``Q_p`` a direction seen by many joints (dimension 1 of the
+    paper's map) yields much sooner than one seen by a single joint (dimension 2).
+    """
+    as_positive("scale", scale)
+    box = synergy.control_box
+    centre = 0.5 * (np.clip(box.lower, -1e6, 1e6) + np.clip(box.upper, -1e6, 1e6))
+    jac = synergy.jacobian(centre)
+    if jac is None:
+        jac = forward_difference_jacobian(synergy, centre, synergy(centre))
+    gram = jac.T @ jac
+    # Solve rather than invert: (J^T J) X = I.
+    q = scale * np.linalg.solve(gram, np.eye(synergy.n_controls))
+    return 0.5 * (q + q.T)
+
+
+def default_params(
+    synergy: SynergyMap,
+    *,
+    feedback_variance: float = 0.3,
+    q_p_scale: float = DEFAULT_Q_P_SCALE,
+    q_v: float = DEFAULT_Q_V,
+    r_c: float = DEFAULT_R_C,
+    transition: Transition = "shift",
+    dt: float = 0.02,
+    d_f: int = 1,
+    d_c: int = 3,
+) -> SSHCParams:
+    """The project's default SSHC for ``synergy``: ``R_f`` is the feedback noise variance times I.
+
+    ``q_p_scale`` is given relative to the paper's noise variance 0.3 and scaled with
+    ``feedback_variance``, so that the compliance time constant (set by ``Q_p / R_f``) is the
+    same at every noise level.
+    """
+    as_positive("feedback_variance", feedback_variance)
+    m, n = synergy.n_controls, synergy.n_joints
+    return SSHCParams(
+        synergy,
+        q_p=joint_isotropic_position_noise(synergy, q_p_scale * feedback_variance / 0.3),
+        q_v=np.eye(m) * q_v,
+        r_f=np.eye(n) * feedback_variance,
+        r_c=np.eye(m) * r_c,
+        dt=dt,
+        d_f=d_f,
+        d_c=d_c,
+        transition=transition,
+    )
