@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["as_matrix", "as_nonnegative_int", "as_positive", "as_spd_matrix", "as_vector"]
 
-FloatArray = NDArray[np.float64]
+#: Arrays of floating-point numbers; the package creates float64 throughout.
+FloatArray = NDArray[np.floating[Any]]
+BoolArray = NDArray[np.bool_]
 
 
 def as_vector(name: str, value: ArrayLike, size: int | None = None, *, finite: bool = True) -> FloatArray:

@@ -7,6 +7,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -95,10 +96,10 @@ def _reproduce(args: argparse.Namespace) -> int:
     save_figure_atomic(out / "frontier.png", frontier_figure(frontier, config.noise_sd))
     write_json_atomic(out / "metrics.json", metrics)
     print(format_metrics_table(scenarios))
-    comparison = frontier["comparison"]
-    ratios = ", ".join(f"{r:.2f}" for r in comparison["drift_ratio_at_equal_retained"])  # type: ignore[union-attr]
+    comparison: dict[str, Any] = dict(frontier["comparison"])
+    ratios = ", ".join(f"{r:.2f}" for r in comparison["drift_ratio_at_equal_retained"])
     print(f"[frontier] SSHC/inverse-feedback drift at equal retained fraction: {ratios or 'no overlap'}")
-    print(f"[frontier] SSHC dominates: {comparison['sshc_dominates']}")  # type: ignore[index]
+    print(f"[frontier] SSHC dominates: {comparison['sshc_dominates']}")
     print(f"wrote {out / 'fig5.png'}, {out / 'frontier.png'}, {out / 'metrics.json'} ({elapsed:.1f} s)")
     return 0
 

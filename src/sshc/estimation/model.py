@@ -17,7 +17,7 @@ so command ``v_c[k-d_f-d_c+j]`` measures velocity slot ``j`` (Eq. 8: ``v_c[k] = 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy.linalg import block_diag
@@ -105,7 +105,7 @@ class SSHCParams:
         probe = np.asarray(self.synergy(self.synergy.control_box.clip(np.zeros(m))), dtype=np.float64)
         if probe.shape != (n,):
             raise ValueError(f"synergy: G returned shape {probe.shape}, expected ({n},) for N={n}")
-        checked = {
+        checked: dict[str, Any] = {
             "q_p": as_spd_matrix("q_p", self.q_p, m),
             "q_v": as_spd_matrix("q_v", self.q_v, m),
             "r_f": as_spd_matrix("r_f", self.r_f, n),

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from sshc._validate import FloatArray
+from sshc._validate import BoolArray, FloatArray
 
 __all__ = ["first_time", "rms", "schedule", "window", "window_mean"]
 
 
-def window(time: FloatArray, start: float, stop: float) -> FloatArray:
+def window(time: FloatArray, start: float, stop: float) -> BoolArray:
     """Boolean mask ``(T,)`` of samples with ``start <= t < stop``."""
     eps = 1e-9
     return (time >= start - eps) & (time < stop - eps)
@@ -23,7 +23,7 @@ def window_mean(values: FloatArray, time: FloatArray, start: float, stop: float)
     return np.asarray(values[mask].mean(axis=0))
 
 
-def first_time(condition: FloatArray, time: FloatArray, after: float) -> float:
+def first_time(condition: BoolArray, time: FloatArray, after: float) -> float:
     """Seconds from ``after`` to the first sample at or after it where ``condition`` holds.
 
     NaN if it never holds: a missing event is reported as such, not as a large number.

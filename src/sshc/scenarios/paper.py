@@ -76,7 +76,7 @@ def fig5_metrics(traj: Trajectory) -> dict[str, float]:
     t = traj.time
     pinch = window_mean(traj.actual, t, *PINCH_HOLD)
     full = window_mean(traj.actual, t, *FULL_HOLD)
-    hold = window(t, *PINCH_HOLD) | window(t, *FULL_HOLD)
+    hold = np.logical_or(window(t, *PINCH_HOLD), window(t, *FULL_HOLD))
     mismatch = np.abs(traj.joint_command - traj.actual)
     ends = [int(np.flatnonzero(t < end - 1e-9)[-1]) for end in TRIAL_ENDS]
     reopen = max(float(np.linalg.norm(traj.actual[k] - OPEN_HAND)) for k in ends)

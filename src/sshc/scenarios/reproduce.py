@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from functools import partial
 
 import numpy as np
 
@@ -127,6 +128,10 @@ def _summarise(rows: list[dict[str, float]]) -> dict[str, float]:
     return out
 
 
+def _latency_metric(traj: Trajectory, hold_s: float) -> dict[str, float]:
+    return {f"latency_s_T{hold_s:g}": paper.release_latency(traj, hold_s)}
+
+
 def _scenario_metrics(config: ReproduceConfig, controller: Controller) -> dict[str, dict[str, float]]:
     g = controller.synergy
     plant = paper_hand(noise_sd=config.noise_sd)
@@ -142,7 +147,7 @@ def _scenario_metrics(config: ReproduceConfig, controller: Controller) -> dict[s
             plant,
             paper.release(hold),
             "release",
-            lambda tr, h=hold: {f"latency_s_T{h:g}": paper.release_latency(tr, h)},
+            partial(_latency_metric, hold_s=hold),
             variant=i,
         )
         release |= _summarise(rows)
