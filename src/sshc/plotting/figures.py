@@ -72,7 +72,7 @@ def fig5_figure(trajectories: Mapping[str, Trajectory], noise_sd: float) -> Figu
 
 def frontier_figure(frontier: Mapping[str, Mapping[str, object]], noise_sd: float) -> Figure:
     """``drift_rms`` (hold under noise) against ``retained_fraction`` (push along the manifold)."""
-    fig = _figure(5.0, 3.8)
+    fig = _figure(5.6, 4.0)
     ax = fig.subplots()
     styles = {
         "sshc": ("o-", "C0", "q_p_scale", "q_p x{:g}"),
@@ -85,7 +85,7 @@ def frontier_figure(frontier: Mapping[str, Mapping[str, object]], noise_sd: floa
         ax.plot(x, y, marker, color=colour, label=TITLES[name])
         for xi, yi, k in zip(x, y, data[knob], strict=True):  # type: ignore[call-overload]
             ax.annotate(fmt.format(k), (xi, yi), fontsize=6, xytext=(3, 3), textcoords="offset points")
-    ax.set_xlabel("retained fraction of a push along the manifold, 1 s after release")
+    ax.set_xlabel("retained fraction of a push along the manifold")
     ax.set_ylabel("drift RMS under feedback noise (normalised)")
     ax.set_title(f"Compliance against drift (feedback noise sd {noise_sd:.3g})", fontsize=10)
     ax.grid(alpha=0.3)
