@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from filterpy.kalman import ExtendedKalmanFilter
@@ -91,7 +93,9 @@ def test_sshc_matches_filterpy_over_1000_steps(transition: str, nonlinear: bool)
     else:
         g = paper_synergy()
         jac_fn = lambda p: np.array([[-1.0, -1.0], [-1.0, 0.0], [1.0, 0.0]])  # noqa: E731
-    params = SSHCParams.from_variances(g, q_p=1e-3, q_v=1e-2, r_f=0.3, r_c=1e-2, transition=transition)  # type: ignore[arg-type]
+    params = SSHCParams.from_variances(
+        g, q_p=1e-3, q_v=1e-2, r_f=0.3, r_c=1e-2, transition=transition, constrain_to_box=False
+    )  # type: ignore[arg-type]
     feedback, commands = _inputs(params, 1000, seed=1)
     p0 = np.array([0.2, -0.1])
     ref_out, ref_states = _filterpy_reference(params, jac_fn, feedback, commands, p0, 1e-2)
@@ -112,7 +116,7 @@ def test_sshc_matches_filterpy_over_1000_steps(transition: str, nonlinear: bool)
 def test_linear_map_equals_textbook_kalman_filter() -> None:
     """With a linear G the EKF is a linear KF: z = H x + c with constant H."""
     g = paper_synergy()
-    params = SSHCParams.from_variances(g, q_p=1e-3, q_v=1e-2, r_f=0.3, r_c=1e-2)
+    params = SSHCParams.from_variances(g, q_p=1e-3, q_v=1e-2, r_f=0.3, r_c=1e-2, constrain_to_box=False)
     feedback, commands = _inputs(params, 300, seed=2)
     n, m_ctl, n_j = params.n_state, params.n_controls, params.n_joints
     big_h = np.zeros((params.n_measurement, n))
@@ -156,6 +160,7 @@ def test_numerical_jacobian_costs_m_evaluations_and_matches_analytic(tanh_synerg
 
 
 def test_output_is_eq19_position_through_g(paper_params: SSHCParams) -> None:
+    paper_params = replace(paper_params, constrain_to_box=False)
     rng = np.random.default_rng(4)
     x = rng.normal(size=paper_params.n_state)
     m = paper_params.n_controls
@@ -240,3 +245,16 @@ def test_controller_rejects_malformed_inputs(paper_params: SSHCParams) -> None:
         ctl.step(np.zeros(3), np.array([0.0, np.nan]))
     with pytest.raises(ValueError, match="feedback: expected a 1-D vector"):
         ctl.step(np.zeros((3, 1)), np.zeros(2))
+
+
+def test_box_constraint_keeps_estimate_and_output_inside_the_control_space(paper_params: SSHCParams) -> None:
+    """Commanding past the box edge (opening an open hand) must not wind the estimate up."""
+    state = initial_state(paper_params, np.zeros(2))
+    open_hand = paper_params.synergy(np.zeros(2))
+    for _ in range(200):
+        state, _ = sshc_step(paper_params, state, open_hand, np.array([-1.0, 1.0]))
+        assert paper_params.synergy.control_box.contains(state.belief.x[:2])
+        assert paper_params.synergy.control_box.contains(output_position(paper_params, state.belief.x))
+    for _ in range(10):  # the first closing command moves the hand at once: nothing to unwind
+        state, _ = sshc_step(paper_params, state, open_hand, np.array([1.0, 0.0]))
+    assert output_position(paper_params, state.belief.x)[0] > 0.0

@@ -11,8 +11,10 @@ import pytest
 
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
+from sshc.scenarios.pushes import manifold_normal, retained_metrics
 from sshc.scenarios.reproduce import ReproduceConfig, make_controllers, run_frontier, run_scenarios
 from sshc.scenarios.simulate import simulate
+from sshc.scenarios.trials import run_paired_push_trials
 from sshc.synergy.linear import paper_synergy
 
 
@@ -24,7 +26,7 @@ def metrics() -> dict:
 def test_metrics_have_the_documented_shape(metrics: dict) -> None:
     assert set(metrics) == {"fig5", "release", "along", "off", "hold_noise", "free"}
     for per_controller in metrics.values():
-        assert set(per_controller) == {"sshc", "integrator", "inverse_feedback"}
+        assert set(per_controller) == {"sshc", "sshc_adaptive", "integrator", "inverse_feedback"}
     fig5 = metrics["fig5"]["sshc"]
     for key in (
         "pinch_middle",
@@ -73,10 +75,30 @@ def test_noise_free_along_push_is_retained_and_off_push_rejected_exactly() -> No
     g = paper_synergy()
     ctl = make_controllers(config)["sshc"]
     quiet = paper_hand(noise_sd=0.0)
-    normal = paper.manifold_normal(g, paper.HALF_CLOSED)
+    normal = manifold_normal(g, paper.HALF_CLOSED)
     np.testing.assert_allclose(normal, np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0), atol=1e-12)
-    off = paper.retained_metrics(simulate(ctl, quiet, paper.off(g), 0), normal)
+    off = retained_metrics(simulate(ctl, quiet, paper.off(g), 0), paper.off(g), normal)
     assert abs(off["fraction"]) < 1e-9
+    along = paper.along()
+    direction = paper.push_direction_along()
+    kept = retained_metrics(simulate(ctl, quiet, along, 0), along, direction)["fraction"]
+    paired = run_paired_push_trials(ctl, quiet, along, direction, [[0]])[0]["fraction"]
+    assert 0.6 <= kept <= 1.0
+    assert paired == pytest.approx(kept, abs=1e-12)  # without noise the reference run is still
+
+
+def test_paired_push_measurement_cancels_shared_noise() -> None:
+    """With a fixed-Q SSHC and no constraint met the loop is linear, so the pushed and the
+    reference run differ only by the push's own response, except that a held finger does not
+    follow the noise-driven wander of its servo during the hold. That residue is of the order of
+    the finger's 1 s wander in the reference run, about 0.01 at sd 0.05: allow 0.05."""
+    config = ReproduceConfig(trials=1, noise_sd=0.05)
+    ctl = make_controllers(config)["sshc"]
+    along, direction = paper.along(), paper.push_direction_along()
+    noisy = run_paired_push_trials(ctl, paper_hand(noise_sd=0.05), along, direction, [[1], [2]])
+    clean = run_paired_push_trials(ctl, paper_hand(noise_sd=0.0), along, direction, [[1]])
+    for row in noisy:
+        assert row["fraction"] == pytest.approx(clean[0]["fraction"], abs=0.05)
 
 
 def test_same_seed_same_run_bit_for_bit() -> None:

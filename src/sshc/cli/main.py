@@ -100,6 +100,9 @@ def _reproduce(args: argparse.Namespace) -> int:
     ratios = ", ".join(f"{r:.2f}" for r in comparison["drift_ratio_at_equal_retained"])
     print(f"[frontier] SSHC/inverse-feedback drift at equal retained fraction: {ratios or 'no overlap'}")
     print(f"[frontier] SSHC dominates: {comparison['sshc_dominates']}")
+    ratios = ", ".join(f"{r:.2f}" for r in comparison["adaptive_drift_ratio_at_equal_retained"])
+    print(f"[frontier] adaptive SSHC/inverse-feedback drift at equal retained: {ratios or 'no overlap'}")
+    print(f"[frontier] adaptive SSHC dominates: {comparison['sshc_adaptive_dominates']}")
     print(f"wrote {out / 'fig5.png'}, {out / 'frontier.png'}, {out / 'metrics.json'} ({elapsed:.1f} s)")
     return 0
 

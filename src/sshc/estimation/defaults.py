@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from sshc._validate import FloatArray, as_positive
+from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.estimation.model import SSHCParams, Transition
 from sshc.synergy.base import SynergyMap, forward_difference_jacobian
 
 __all__ = [
+    "DEFAULT_ADAPTIVE_Q_P_SCALE",
     "DEFAULT_Q_P_SCALE",
     "DEFAULT_Q_V",
     "DEFAULT_R_C",
@@ -19,6 +21,9 @@ __all__ = [
 #: Position process-noise scale: the compliance knob (larger = the hand yields sooner along the
 #: manifold, and drifts more under feedback noise).
 DEFAULT_Q_P_SCALE = 3e-4
+#: Nominal position process-noise scale of the adaptive SSHC: stiffer than the fixed one, since
+#: sustained deviations raise ``Q_p`` on their own (:mod:`sshc.estimation.adaptive`).
+DEFAULT_ADAPTIVE_Q_P_SCALE = 3e-5
 #: Velocity process-noise variance per control dimension, (units/s)^2.
 DEFAULT_Q_V = 1e-2
 #: Command-velocity noise variance, (units/s)^2: commands are trusted far more than feedback.
@@ -56,12 +61,14 @@ def default_params(
     dt: float = 0.02,
     d_f: int = 1,
     d_c: int = 3,
+    adaptive: AdaptiveProcessNoise | None = None,
 ) -> SSHCParams:
     """The project's default SSHC for ``synergy``: ``R_f`` is the feedback noise variance times I.
 
     ``q_p_scale`` is given relative to the paper's noise variance 0.3 and scaled with
     ``feedback_variance``, so that the compliance time constant (set by ``Q_p / R_f``) is the
-    same at every noise level.
+    same at every noise level. ``adaptive`` settings make ``Q_p`` time-varying; ``None`` is the
+    paper's fixed ``Q``.
     """
     as_positive("feedback_variance", feedback_variance)
     m, n = synergy.n_controls, synergy.n_joints
@@ -75,4 +82,5 @@ def default_params(
         d_f=d_f,
         d_c=d_c,
         transition=transition,
+        adaptive=adaptive,
     )

@@ -13,6 +13,7 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
 from sshc._validate import FloatArray
+from sshc.estimation.adaptive import next_monitor, noise_scale
 from sshc.estimation.model import SSHCParams
 from sshc.synergy.base import forward_difference_jacobian
 
@@ -20,6 +21,7 @@ __all__ = [
     "GaussianState",
     "SSHCState",
     "build_measurement",
+    "condition_on",
     "initial_state",
     "joint_command",
     "measurement_model",
@@ -46,10 +48,14 @@ class SSHCState(NamedTuple):
         Posterior ``x_{k-1|k-1}``, ``P_{k-1|k-1}``.
     commands : ndarray, shape (L, M)
         The last L command velocities, oldest first: row j is ``v_c[k-1-d_f-d_c+j]``.
+    monitor : ndarray of shape (M,), or None
+        Moving average of the manifold-projected feedback innovation; used only when
+        ``params.adaptive`` is set (``None`` reads as zeros).
     """
 
     belief: GaussianState
     commands: FloatArray
+    monitor: FloatArray | None = None
 
 
 def initial_state(
@@ -67,10 +73,17 @@ def initial_state(
     return SSHCState(GaussianState(x, np.diag(diag)), np.zeros((n_slots, m)))
 
 
-def predict(params: SSHCParams, belief: GaussianState) -> GaussianState:
-    """Prediction, Eq. 10-11: ``x = F x``, ``P = F P F^T + Q``."""
+def predict(params: SSHCParams, belief: GaussianState, q_p_scale: float = 1.0) -> GaussianState:
+    """Prediction, Eq. 10-11: ``x = F x``, ``P = F P F^T + Q_k``.
+
+    ``Q_k`` is ``Q`` with its position block ``Q_p`` multiplied by ``q_p_scale`` (1 for the
+    paper's fixed ``Q``).
+    """
     f = params.F
     p = f @ belief.P @ f.T + params.Q
+    if q_p_scale != 1.0:
+        m = params.n_controls
+        p[:m, :m] += (q_p_scale - 1.0) * params.q_p
     return GaussianState(f @ belief.x, 0.5 * (p + p.T))
 
 
@@ -84,9 +97,7 @@ def measurement_model(params: SSHCParams, x: FloatArray) -> tuple[FloatArray, Fl
     m, n_joints = params.n_controls, params.n_joints
     p = x[:m]
     g_p = np.asarray(g(p), dtype=np.float64)
-    jac = g.jacobian(p)
-    if jac is None:
-        jac = forward_difference_jacobian(g, p, g_p, params.jacobian_step)
+    jac = _jacobian(params, p, g_p)
     h = np.concatenate([g_p, x[m:]])
     big_h = np.zeros((params.n_measurement, params.n_state))
     big_h[:n_joints, :m] = jac
@@ -95,13 +106,19 @@ def measurement_model(params: SSHCParams, x: FloatArray) -> tuple[FloatArray, Fl
 
 
 def update(params: SSHCParams, prior: GaussianState, z: FloatArray) -> GaussianState:
-    """Measurement update, Eq. 12-16, with a Cholesky solve and the Joseph form.
+    """Measurement update, Eq. 12-16: :func:`condition_on` the innovation ``z - h(x)``."""
+    h, big_h = measurement_model(params, prior.x)
+    return condition_on(params, prior, z - h, big_h)  # Eq. 12
+
+
+def condition_on(
+    params: SSHCParams, prior: GaussianState, innovation: FloatArray, big_h: FloatArray
+) -> GaussianState:
+    """Eq. 13-16 with a Cholesky solve and the Joseph form, given the innovation and H.
 
     ``K = P H^T S^{-1}`` is obtained as ``cho_solve(S, H P)^T`` (S and P are symmetric); the
     covariance is ``(I - K H) P (I - K H)^T + K R K^T``, then symmetrised.
     """
-    h, big_h = measurement_model(params, prior.x)
-    innovation = z - h  # Eq. 12
     ph_t = prior.P @ big_h.T
     s = big_h @ ph_t + params.R  # Eq. 13
     gain = cho_solve(cho_factor(s, lower=True, check_finite=False), ph_t.T, check_finite=False).T  # Eq. 14
@@ -112,9 +129,13 @@ def update(params: SSHCParams, prior: GaussianState, z: FloatArray) -> GaussianS
 
 
 def output_position(params: SSHCParams, x: FloatArray) -> FloatArray:
-    """Eq. 19: ``p[k+d_c+1] = p[k-d_f] + dt * sum of all velocity slots``, shape ``(M,)``."""
+    """Eq. 19: ``p[k+d_c+1] = p[k-d_f] + dt * sum of all velocity slots``, shape ``(M,)``.
+
+    Clipped to the control box when ``params.constrain_to_box``.
+    """
     m = params.n_controls
-    return x[:m] + params.dt * x[m:].reshape(params.n_slots, m).sum(axis=0)
+    p = x[:m] + params.dt * x[m:].reshape(params.n_slots, m).sum(axis=0)
+    return params.synergy.control_box.clip(p) if params.constrain_to_box else p
 
 
 def joint_command(params: SSHCParams, x: FloatArray) -> FloatArray:
@@ -149,6 +170,43 @@ def sshc_step(
         The state after step k and the joint command ``p'_c[k]``.
     """
     commands = np.concatenate([state.commands[1:], command[None, :]])
-    prior = predict(params, state.belief)
-    posterior = update(params, prior, build_measurement(feedback, commands))
-    return SSHCState(posterior, commands), joint_command(params, posterior.x)
+    n_joints, m = params.n_joints, params.n_controls
+    settings = params.adaptive
+    if settings is None:
+        prior = predict(params, state.belief)
+        posterior = _constrain(params, update(params, prior, build_measurement(feedback, commands)))
+        return SSHCState(posterior, commands), joint_command(params, posterior.x)
+    monitor = np.zeros(m) if state.monitor is None else state.monitor
+    p_prev = state.belief.x[:m]
+    jac_prev = _jacobian(params, p_prev, None)
+    scale = noise_scale(settings, params.dt, monitor, jac_prev, params.r_f_cho)
+    prior = predict(params, state.belief, scale)
+    h, big_h = measurement_model(params, prior.x)
+    innovation = build_measurement(feedback, commands) - h
+    posterior = _constrain(params, condition_on(params, prior, innovation, big_h))
+    monitor = next_monitor(
+        settings, params.dt, monitor, big_h[:n_joints, :m], innovation[:n_joints], params.r_f_cho
+    )
+    return SSHCState(posterior, commands, monitor), joint_command(params, posterior.x)
+
+
+def _constrain(params: SSHCParams, belief: GaussianState) -> GaussianState:
+    """Project the position estimate onto the control box (covariance unchanged)."""
+    if not params.constrain_to_box:
+        return belief
+    m = params.n_controls
+    box = params.synergy.control_box
+    p = belief.x[:m]
+    if box.contains(p):
+        return belief
+    x = belief.x.copy()
+    x[:m] = box.clip(p)
+    return GaussianState(x, belief.P)
+
+
+def _jacobian(params: SSHCParams, p: FloatArray, g_p: FloatArray | None) -> FloatArray:
+    jac = params.synergy.jacobian(p)
+    if jac is None:
+        g_at_p = np.asarray(params.synergy(p), dtype=np.float64) if g_p is None else g_p
+        jac = forward_difference_jacobian(params.synergy, p, g_at_p, params.jacobian_step)
+    return jac

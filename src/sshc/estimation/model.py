@@ -20,9 +20,10 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from scipy.linalg import block_diag
+from scipy.linalg import block_diag, cho_factor
 
 from sshc._validate import FloatArray, as_nonnegative_int, as_positive, as_spd_matrix
+from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.synergy.base import SynergyMap
 
 __all__ = ["TRANSITIONS", "SSHCParams", "Transition", "transition_matrix"]
@@ -76,6 +77,15 @@ class SSHCParams:
         Relative step of the forward-difference Jacobian when G has no analytic one.
     clip_output : bool
         Clip the joint command to G's joint limits (the servo cannot go beyond them anyway).
+    constrain_to_box : bool
+        Keep the position estimate and the output position inside G's control-space box (the
+        estimate is projected onto the box after each update). Off, the filter is the paper's
+        unconstrained EKF; on, the controller cannot wind up past the edges of the control space
+        where the joint limits hide the state from the feedback.
+    adaptive : AdaptiveProcessNoise or None
+        ``None`` (the default) keeps ``Q`` fixed, exactly as the paper's filter. Settings make
+        ``Q_p`` time-varying, scaled up while the feedback innovation persists
+        (:mod:`sshc.estimation.adaptive`).
 
     Use :meth:`from_variances` for the common case of isotropic covariances.
     Derived matrices (``F``, ``Q``, ``R``) are computed once here and are read-only.
@@ -92,9 +102,12 @@ class SSHCParams:
     transition: Transition = "shift"
     jacobian_step: float = 1e-6
     clip_output: bool = True
+    constrain_to_box: bool = True
+    adaptive: AdaptiveProcessNoise | None = None
     F: FloatArray = field(init=False, repr=False, compare=False)
     Q: FloatArray = field(init=False, repr=False, compare=False)
     R: FloatArray = field(init=False, repr=False, compare=False)
+    r_f_cho: tuple[FloatArray, bool] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.synergy, SynergyMap):
@@ -115,6 +128,10 @@ class SSHCParams:
             "d_c": as_nonnegative_int("d_c", self.d_c),
             "jacobian_step": as_positive("jacobian_step", self.jacobian_step),
         }
+        if self.adaptive is not None and not isinstance(self.adaptive, AdaptiveProcessNoise):
+            raise ValueError(
+                f"adaptive: expected AdaptiveProcessNoise or None, got {type(self.adaptive).__name__}"
+            )
         if self.transition not in TRANSITIONS:
             raise ValueError(f"transition: must be one of {TRANSITIONS}, got {self.transition!r}")
         for name, value in checked.items():
@@ -128,6 +145,9 @@ class SSHCParams:
         for name, value in (("F", f), ("Q", q), ("R", r)):
             value.flags.writeable = False
             object.__setattr__(self, name, value)
+        r_f_cho = cho_factor(checked["r_f"], lower=True)
+        r_f_cho[0].flags.writeable = False
+        object.__setattr__(self, "r_f_cho", r_f_cho)
 
     @classmethod
     def from_variances(

@@ -19,7 +19,12 @@ from sshc.scenarios.simulate import Trajectory
 __all__ = ["fig5_figure", "frontier_figure"]
 
 FINGER_COLOURS = {"middle": "#1b9e77", "index": "#d95f02", "thumb": "#7570b3"}
-TITLES = {"sshc": "SSHC", "integrator": "Integrator (Eq. 2)", "inverse_feedback": "Inverse feedback (Eq. 3)"}
+TITLES = {
+    "sshc": "SSHC",
+    "sshc_adaptive": "SSHC, adaptive $Q_p$",
+    "integrator": "Integrator (Eq. 2)",
+    "inverse_feedback": "Inverse feedback (Eq. 3)",
+}
 
 
 def _figure(width: float, height: float) -> Figure:
@@ -87,7 +92,11 @@ def frontier_figure(frontier: Mapping[str, Mapping[str, object]], noise_sd: floa
             ax.annotate(fmt.format(k), (xi, yi), fontsize=6, xytext=(3, 3), textcoords="offset points")
     ax.set_xlabel("retained fraction of a push along the manifold")
     ax.set_ylabel("drift RMS under feedback noise (normalised)")
-    ax.set_title(f"Compliance against drift (feedback noise sd {noise_sd:.3g})", fontsize=10)
+    ax.set_title(
+        f"Compliance against drift (feedback noise sd {noise_sd:.3g});\n"
+        "labels: $Q_p$ scale or low-pass cutoff",
+        fontsize=9,
+    )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return fig

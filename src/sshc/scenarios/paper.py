@@ -11,7 +11,8 @@ import numpy as np
 
 from sshc._validate import FloatArray
 from sshc.scenarios.metrics import first_time, rms, schedule, window, window_mean
-from sshc.scenarios.simulate import Push, Scenario, Trajectory
+from sshc.scenarios.pushes import manifold_normal, push_scenario
+from sshc.scenarios.simulate import Scenario, Trajectory
 from sshc.synergy.base import SynergyMap
 from sshc.synergy.inverse import least_squares_inverse
 
@@ -26,18 +27,20 @@ __all__ = [
     "free_metrics",
     "hold_noise",
     "hold_noise_metrics",
-    "manifold_normal",
     "off",
     "release",
     "release_latency",
-    "retained_metrics",
 ]
 
 DT = 0.02
 OPEN_HAND = np.array([1.0, 1.0, -1.0])
 #: The slot object of Fig. 1: where middle, index and thumb stop when closing.
 OBJECT_LIMITS = np.array([0.6, 0.1, -0.1])
-HALF_CLOSED = np.array([0.5, 0.0])
+#: The posture of the push and hold scenarios, ``G = (0.6, 0.25, -0.25)``: index and thumb
+#: three quarters closed, the middle finger held back at 0.6. It lies inside the control box
+#: and the joint limits with room on every side (the pushes below stay at least 0.1 from every
+#: edge), so that noise and pushes can move the hand either way without meeting a constraint.
+HALF_CLOSED = np.array([0.75, -0.35])
 RELEASE_HOLD_TIMES = (0.5, 1.0, 2.0, 4.0)
 
 # Fig. 5 timeline, seconds: pinch trial 0-7 s, full-grasp trial 7-12 s.
@@ -109,53 +112,25 @@ def release_latency(traj: Trajectory, hold_s: float, speed: float = 0.5) -> floa
     return first_time(off_object, traj.time, _release_reversal(hold_s, speed))
 
 
-PUSH_START, PUSH_STOP, PUSH_SIZE = 1.0, 2.0, 0.3
-
-
-def manifold_normal(g: SynergyMap, p: FloatArray) -> FloatArray:
-    """A unit joint-space direction orthogonal to the synergy manifold at ``G(p)`` (N > M)."""
-    jac = g.jacobian(p)
-    if jac is None:
-        raise ValueError("manifold_normal needs a map with an analytic Jacobian")
-    u, _, _ = np.linalg.svd(jac)
-    normal = u[:, g.n_controls]
-    return normal / np.linalg.norm(normal) * np.sign(normal[np.argmax(np.abs(normal))])
-
-
-def _push_scenario(name: str, direction: FloatArray) -> Scenario:
-    commands = np.zeros((_steps(PUSH_STOP + 2.0), 2))
-    offsets = tuple(float(x) for x in PUSH_SIZE * direction)
-    joints = tuple(int(j) for j in np.flatnonzero(np.abs(direction) > 0))
-    push = Push(PUSH_START, PUSH_STOP, joints, tuple(offsets[j] for j in joints))
-    return Scenario(name, commands, HALF_CLOSED.copy(), pushes=(push,), dt=DT)
+PUSH_SIZE = 0.3
 
 
 def push_direction_along() -> FloatArray:
-    """The middle finger alone, toward closing: inside the manifold (control dimension 2)."""
-    return np.array([-1.0, 0.0, 0.0])
+    """The middle finger alone, pushed open: inside the manifold (control dimension 2)."""
+    return np.array([1.0, 0.0, 0.0])
 
 
 def along() -> Scenario:
-    """Zero command, hand half closed, the middle finger pushed by 0.3 for 1 s, then released."""
-    return _push_scenario("along", push_direction_along())
+    """Zero command at :data:`HALF_CLOSED`, the middle finger pushed open by 0.3 for 1 s (1-2 s),
+    then released; 2 s more."""
+    return push_scenario("along", push_direction_along(), PUSH_SIZE, HALF_CLOSED, dt=DT)
 
 
 def off(g: SynergyMap) -> Scenario:
     """As :func:`along`, but the push is along the manifold's normal at the half-closed hand:
     for the paper's map ``(0, 1, 1)/sqrt(2)``, index and thumb displaced together the same way
     (the pinch point moves while the aperture between them stays)."""
-    return _push_scenario("off", manifold_normal(g, HALF_CLOSED))
-
-
-def retained_metrics(traj: Trajectory, direction: FloatArray) -> dict[str, float]:
-    """Fraction of the push along ``direction`` (unit, (N,)) still there 1 s after release, and
-    the time after release until it is within 10 % of the push."""
-    t = traj.time
-    base = window_mean(traj.actual, t, PUSH_START - 0.2, PUSH_START)
-    along_dir = (traj.actual - base) @ direction / PUSH_SIZE
-    after = window_mean(along_dir, t, PUSH_STOP + 0.9, PUSH_STOP + 1.1)
-    settle = first_time(np.abs(along_dir) <= 0.1, t, PUSH_STOP)
-    return {"fraction": float(after), "return_time_s": settle}
+    return push_scenario("off", manifold_normal(g, HALF_CLOSED), PUSH_SIZE, HALF_CLOSED, dt=DT)
 
 
 def hold_noise() -> Scenario:

@@ -5,7 +5,6 @@ Computation only: figures live in :mod:`sshc.plotting`, files and printing in :m
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from functools import partial
 
@@ -16,11 +15,20 @@ from sshc.controllers.base import Controller
 from sshc.controllers.integrator import IntegratorController
 from sshc.controllers.inverse_feedback import InverseFeedbackController
 from sshc.controllers.sshc import SSHController
-from sshc.estimation.defaults import DEFAULT_Q_P_SCALE, DEFAULT_Q_V, DEFAULT_R_C, default_params
+from sshc.estimation.adaptive import AdaptiveProcessNoise
+from sshc.estimation.defaults import (
+    DEFAULT_ADAPTIVE_Q_P_SCALE,
+    DEFAULT_Q_P_SCALE,
+    DEFAULT_Q_V,
+    DEFAULT_R_C,
+    default_params,
+)
 from sshc.estimation.model import TRANSITIONS, Transition
-from sshc.plants.kinematic import KinematicHand, paper_hand
+from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
-from sshc.scenarios.simulate import Scenario, Trajectory, simulate
+from sshc.scenarios.pushes import manifold_normal
+from sshc.scenarios.simulate import Trajectory, simulate
+from sshc.scenarios.trials import run_paired_push_trials, run_trials, summarise, trial_seeds
 from sshc.synergy.linear import LinearSynergy, paper_synergy
 
 __all__ = [
@@ -32,7 +40,7 @@ __all__ = [
     "run_scenarios",
 ]
 
-CONTROLLERS = ("sshc", "integrator", "inverse_feedback")
+CONTROLLERS = ("sshc", "sshc_adaptive", "integrator", "inverse_feedback")
 SCENARIO_IDS = {"fig5": 1, "release": 2, "along": 3, "off": 4, "hold_noise": 5, "free": 6, "frontier": 7}
 
 
@@ -49,6 +57,7 @@ class ReproduceConfig:
     noise_sd: float = float(np.sqrt(0.3))
     transition: Transition = "shift"
     q_p_scale: float = DEFAULT_Q_P_SCALE
+    adaptive_q_p_scale: float = DEFAULT_ADAPTIVE_Q_P_SCALE
     q_v: float = DEFAULT_Q_V
     r_c: float = DEFAULT_R_C
     inverse_cutoff_hz: float = 1.0
@@ -61,7 +70,7 @@ class ReproduceConfig:
             raise ValueError(f"noise_sd: must be a finite number > 0, got {self.noise_sd!r}")
         if self.transition not in TRANSITIONS:
             raise ValueError(f"transition: must be one of {TRANSITIONS}, got {self.transition!r}")
-        for name in ("q_p_scale", "q_v", "r_c", "inverse_cutoff_hz"):
+        for name in ("q_p_scale", "adaptive_q_p_scale", "q_v", "r_c", "inverse_cutoff_hz"):
             as_positive(name, getattr(self, name))
 
     def as_dict(self) -> dict[str, object]:
@@ -73,20 +82,32 @@ def make_controllers(
     synergy: LinearSynergy | None = None,
     *,
     q_p_scale: float | None = None,
+    adaptive_q_p_scale: float | None = None,
     cutoff_hz: float | None = None,
 ) -> dict[str, Controller]:
-    """The SSHC and both baselines for ``synergy`` (the paper's map by default)."""
+    """The SSHC (fixed ``Q`` as in the paper, and with adaptive ``Q_p``) and both baselines for
+    ``synergy`` (the paper's map by default), in the order of :data:`CONTROLLERS`."""
     g = synergy if synergy is not None else paper_synergy()
-    params = default_params(
-        g,
-        feedback_variance=config.noise_sd**2,
-        q_p_scale=config.q_p_scale if q_p_scale is None else q_p_scale,
-        q_v=config.q_v,
-        r_c=config.r_c,
-        transition=config.transition,
-    )
+
+    def sshc(scale: float, adaptive: AdaptiveProcessNoise | None) -> SSHController:
+        return SSHController(
+            default_params(
+                g,
+                feedback_variance=config.noise_sd**2,
+                q_p_scale=scale,
+                q_v=config.q_v,
+                r_c=config.r_c,
+                transition=config.transition,
+                adaptive=adaptive,
+            )
+        )
+
     return {
-        "sshc": SSHController(params),
+        "sshc": sshc(config.q_p_scale if q_p_scale is None else q_p_scale, None),
+        "sshc_adaptive": sshc(
+            config.adaptive_q_p_scale if adaptive_q_p_scale is None else adaptive_q_p_scale,
+            AdaptiveProcessNoise(),
+        ),
         "integrator": IntegratorController(g),
         "inverse_feedback": InverseFeedbackController(
             g, cutoff_hz=config.inverse_cutoff_hz if cutoff_hz is None else cutoff_hz
@@ -94,42 +115,23 @@ def make_controllers(
     }
 
 
-def _rng(config: ReproduceConfig, scenario: str, trial: int, variant: int = 0) -> np.random.Generator:
+def _seeds(config: ReproduceConfig, scenario: str, variant: int = 0) -> list[list[int]]:
     # One independent stream per (seed, scenario, variant, trial), shared by all controllers.
-    return np.random.default_rng([config.seed, SCENARIO_IDS[scenario], variant, trial])
-
-
-def _trials(
-    config: ReproduceConfig,
-    controller: Controller,
-    plant: KinematicHand,
-    scenario: Scenario,
-    key: str,
-    metrics: Callable[[Trajectory], dict[str, float]],
-    variant: int = 0,
-) -> list[dict[str, float]]:
-    return [
-        metrics(simulate(controller, plant, scenario, _rng(config, key, t, variant)))
-        for t in range(config.trials)
-    ]
-
-
-def _summarise(rows: list[dict[str, float]]) -> dict[str, float]:
-    """Mean and sample standard deviation of each metric over trials (NaN-aware: a trial in
-    which an event never happened is counted in ``*_missing``)."""
-    out: dict[str, float] = {}
-    for key in rows[0]:
-        values = np.array([r[key] for r in rows], dtype=np.float64)
-        finite = values[np.isfinite(values)]
-        out[key] = float(finite.mean()) if finite.size else float("nan")
-        out[f"{key}_sd"] = float(finite.std(ddof=1)) if finite.size > 1 else 0.0
-        if finite.size < values.size:
-            out[f"{key}_missing"] = float(values.size - finite.size)
-    return out
+    return trial_seeds(config.seed, SCENARIO_IDS[scenario], config.trials, variant)
 
 
 def _latency_metric(traj: Trajectory, hold_s: float) -> dict[str, float]:
     return {f"latency_s_T{hold_s:g}": paper.release_latency(traj, hold_s)}
+
+
+def _renamed(summary: dict[str, float], names: dict[str, str]) -> dict[str, float]:
+    """Keep the metrics in ``names`` (and their ``_sd`` / ``_missing``) under their new names."""
+    out = {}
+    for old, new in names.items():
+        for suffix in ("", "_sd", "_missing"):
+            if old + suffix in summary:
+                out[new + suffix] = summary[old + suffix]
+    return out
 
 
 def _scenario_metrics(config: ReproduceConfig, controller: Controller) -> dict[str, dict[str, float]]:
@@ -137,68 +139,39 @@ def _scenario_metrics(config: ReproduceConfig, controller: Controller) -> dict[s
     plant = paper_hand(noise_sd=config.noise_sd)
     quiet = paper_hand(noise_sd=0.0)
     out: dict[str, dict[str, float]] = {}
-    out["fig5"] = _summarise(_trials(config, controller, plant, paper.fig5(), "fig5", paper.fig5_metrics))
+    out["fig5"] = summarise(
+        run_trials(controller, plant, paper.fig5(), paper.fig5_metrics, _seeds(config, "fig5"))
+    )
 
     release: dict[str, float] = {}
     for i, hold in enumerate(paper.RELEASE_HOLD_TIMES):
-        rows = _trials(
-            config,
-            controller,
-            plant,
-            paper.release(hold),
-            "release",
-            partial(_latency_metric, hold_s=hold),
-            variant=i,
+        metric = partial(_latency_metric, hold_s=hold)
+        release |= summarise(
+            run_trials(controller, plant, paper.release(hold), metric, _seeds(config, "release", i))
         )
-        release |= _summarise(rows)
     release["latency_s"] = max(release[f"latency_s_T{h:g}"] for h in paper.RELEASE_HOLD_TIMES)
     out["release"] = release
 
-    d_along = paper.push_direction_along()
-    along = _summarise(
-        _trials(
-            config, controller, plant, paper.along(), "along", lambda tr: paper.retained_metrics(tr, d_along)
-        )
+    along, d_along = paper.along(), paper.push_direction_along()
+    noisy = summarise(run_paired_push_trials(controller, plant, along, d_along, _seeds(config, "along")))
+    # Noise-free every trial is the same run: one is enough.
+    clean = summarise(
+        run_paired_push_trials(controller, quiet, along, d_along, _seeds(config, "along", 1)[:1])
     )
-    along_quiet = _summarise(
-        _trials(
-            config,
-            controller,
-            quiet,
-            paper.along(),
-            "along",
-            lambda tr: paper.retained_metrics(tr, d_along),
-            variant=1,
-        )
-    )
-    out["along"] = {
-        "retained_fraction": along["fraction"],
-        "retained_fraction_sd": along["fraction_sd"],
-        "retained_fraction_noise_free": along_quiet["fraction"],
+    out["along"] = _renamed(noisy, {"fraction": "retained_fraction"}) | {
+        "retained_fraction_noise_free": clean["fraction"]
     }
-    normal = paper.manifold_normal(g, paper.HALF_CLOSED)
-    off = _summarise(
-        _trials(config, controller, plant, paper.off(g), "off", lambda tr: paper.retained_metrics(tr, normal))
+    off, normal = paper.off(g), manifold_normal(g, paper.HALF_CLOSED)
+    out["off"] = _renamed(
+        summarise(run_paired_push_trials(controller, plant, off, normal, _seeds(config, "off"))),
+        {"fraction": "residual_fraction", "return_time_s": "return_time_s"},
     )
-    out["off"] = {
-        "residual_fraction": off["fraction"],
-        "residual_fraction_sd": off["fraction_sd"],
-        "return_time_s": off["return_time_s"],
-        "return_time_s_sd": off["return_time_s_sd"],
-    } | ({"return_time_s_missing": off["return_time_s_missing"]} if "return_time_s_missing" in off else {})
-    out["hold_noise"] = _summarise(
-        _trials(
-            config,
-            controller,
-            plant,
-            paper.hold_noise(),
-            "hold_noise",
-            lambda tr: paper.hold_noise_metrics(tr, g),
-        )
+    hold_metric = partial(paper.hold_noise_metrics, g=g)
+    out["hold_noise"] = summarise(
+        run_trials(controller, plant, paper.hold_noise(), hold_metric, _seeds(config, "hold_noise"))
     )
-    out["free"] = _summarise(
-        _trials(config, controller, plant, paper.free(), "free", lambda tr: paper.free_metrics(tr, g))
-    )
+    free_metric = partial(paper.free_metrics, g=g)
+    out["free"] = summarise(run_trials(controller, plant, paper.free(), free_metric, _seeds(config, "free")))
     return out
 
 
@@ -210,72 +183,73 @@ def run_scenarios(config: ReproduceConfig) -> dict[str, dict[str, dict[str, floa
 
 
 FRONTIER_Q_P_SCALES = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)
+FRONTIER_ADAPTIVE_Q_P_SCALES = (3e-6, 1e-5, 3e-5, 1e-4, 3e-4)
 FRONTIER_CUTOFFS_HZ = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
 
 
 def _frontier_point(config: ReproduceConfig, controller: Controller) -> tuple[float, float]:
-    g = controller.synergy
     plant = paper_hand(noise_sd=config.noise_sd)
-    d_along = paper.push_direction_along()
-    retained = _summarise(
-        _trials(
-            config,
-            controller,
-            plant,
-            paper.along(),
-            "frontier",
-            lambda tr: paper.retained_metrics(tr, d_along),
-        )
-    )["fraction"]
-    drift = _summarise(
-        _trials(
-            config,
-            controller,
-            plant,
-            paper.hold_noise(),
-            "frontier",
-            lambda tr: paper.hold_noise_metrics(tr, g),
-            variant=1,
-        )
-    )["drift_rms"]
-    return retained, drift
+    pushes = run_paired_push_trials(
+        controller, plant, paper.along(), paper.push_direction_along(), _seeds(config, "frontier")
+    )
+    holds = run_trials(
+        controller,
+        plant,
+        paper.hold_noise(),
+        partial(paper.hold_noise_metrics, g=controller.synergy),
+        _seeds(config, "frontier", 1),
+    )
+    return summarise(pushes)["fraction"], summarise(holds)["drift_rms"]
+
+
+def _drift_ratios(curve: list[tuple[float, float]], reference: list[tuple[float, float]]) -> list[float]:
+    """``drift(curve) / drift(reference)`` at each reference point whose retained fraction lies in
+    the curve's range (the curve's drift linearly interpolated there)."""
+    ret, drift = np.array(curve).T
+    order = np.argsort(ret)
+    return [
+        float(np.interp(r, ret[order], drift[order]) / d) for r, d in reference if ret.min() <= r <= ret.max()
+    ]
+
+
+def _curve(knob: str, values: tuple[float, ...], points: list[tuple[float, float]]) -> dict[str, object]:
+    return {
+        knob: list(values),
+        "retained_fraction": [p[0] for p in points],
+        "drift_rms": [p[1] for p in points],
+    }
 
 
 def run_frontier(config: ReproduceConfig) -> dict[str, dict[str, object]]:
     """Scenario 7: ``drift_rms`` against ``retained_fraction`` while sweeping the SSHC's position
-    process noise and the inverse-feedback cutoff.
+    process noise (fixed and adaptive ``Q_p``) and the inverse-feedback cutoff.
 
-    ``comparison`` interpolates the SSHC's drift at each inverse-feedback point's retained
-    fraction (within the SSHC's swept range) and reports the ratio ``drift_sshc / drift_if``;
-    ``sshc_dominates`` is true when every such ratio is below 1.
+    ``comparison`` interpolates each SSHC curve's drift at every inverse-feedback point's
+    retained fraction (within the SSHC's swept range) and reports ``drift_sshc / drift_if``; a
+    curve dominates when every such ratio is below 1.
     """
     sshc_pts = [
         _frontier_point(config, make_controllers(config, q_p_scale=s)["sshc"]) for s in FRONTIER_Q_P_SCALES
+    ]
+    adaptive_pts = [
+        _frontier_point(config, make_controllers(config, adaptive_q_p_scale=s)["sshc_adaptive"])
+        for s in FRONTIER_ADAPTIVE_Q_P_SCALES
     ]
     if_pts = [
         _frontier_point(config, make_controllers(config, cutoff_hz=c)["inverse_feedback"])
         for c in FRONTIER_CUTOFFS_HZ
     ]
-    s_ret, s_drift = np.array(sshc_pts).T
-    order = np.argsort(s_ret)
-    ratios = []
-    for ret, drift in if_pts:
-        if s_ret.min() <= ret <= s_ret.max():
-            ratios.append(float(np.interp(ret, s_ret[order], s_drift[order]) / drift))
+    fixed_ratios = _drift_ratios(sshc_pts, if_pts)
+    adaptive_ratios = _drift_ratios(adaptive_pts, if_pts)
     return {
-        "sshc": {
-            "q_p_scale": list(FRONTIER_Q_P_SCALES),
-            "retained_fraction": s_ret.tolist(),
-            "drift_rms": s_drift.tolist(),
-        },
-        "inverse_feedback": {
-            "cutoff_hz": list(FRONTIER_CUTOFFS_HZ),
-            "retained_fraction": [p[0] for p in if_pts],
-            "drift_rms": [p[1] for p in if_pts],
-        },
+        "sshc": _curve("q_p_scale", FRONTIER_Q_P_SCALES, sshc_pts),
+        "sshc_adaptive": _curve("q_p_scale", FRONTIER_ADAPTIVE_Q_P_SCALES, adaptive_pts),
+        "inverse_feedback": _curve("cutoff_hz", FRONTIER_CUTOFFS_HZ, if_pts),
         "comparison": {
-            "drift_ratio_at_equal_retained": ratios,
-            "sshc_dominates": bool(ratios) and all(r < 1.0 for r in ratios),
+            "drift_ratio_at_equal_retained": fixed_ratios,
+            "sshc_dominates": bool(fixed_ratios) and all(r < 1.0 for r in fixed_ratios),
+            "adaptive_drift_ratio_at_equal_retained": adaptive_ratios,
+            "sshc_adaptive_dominates": bool(adaptive_ratios) and all(r < 1.0 for r in adaptive_ratios),
         },
     }
 
@@ -283,7 +257,8 @@ def run_frontier(config: ReproduceConfig) -> dict[str, dict[str, object]]:
 def fig5_trajectories(config: ReproduceConfig) -> dict[str, Trajectory]:
     """The first trial of ``fig5`` for each controller, for the figure."""
     plant = paper_hand(noise_sd=config.noise_sd)
+    first = _seeds(config, "fig5")[0]
     return {
-        name: simulate(ctl, plant, paper.fig5(), _rng(config, "fig5", 0))
+        name: simulate(ctl, plant, paper.fig5(), np.random.default_rng(first))
         for name, ctl in make_controllers(config).items()
     }

@@ -122,14 +122,16 @@ def paper_synergy() -> LinearSynergy:
     - Dimension 2 flexes the middle finger alone (toward 0), so a negative ``v_c2`` keeps the
       middle finger away from the index to form a pinch.
 
-    ``G(p) = (1 - p1 - p2, 1 - p1, -1 + p1)``; control-space box ``p1 in [0, 1]``,
-    ``p2 in [-1, 1]``.
+    ``G(p) = (1 - p1 - p2, 1 - p1, -1 + p1)``; control-space box ``p1 in [0, 1]`` (open to
+    closed) and ``p2 in [-1, 0]`` (middle finger held back from the others by up to 1, down to
+    moving with them). Both boxes put the open hand at a corner (``p = 0``), so opening "until the
+    hand is open" brings every controller that respects the box to the same point.
     """
     weights = np.array([[-1.0, -1.0], [-1.0, 0.0], [1.0, 0.0]])
     return LinearSynergy(
         origin=np.array(PAPER_OPEN_HAND),
         weights=weights,
-        control_box=Box(np.array([0.0, -1.0]), np.array([1.0, 1.0])),
+        control_box=Box(np.array([0.0, -1.0]), np.array([1.0, 0.0])),
         joint_limits=Box.uniform(3, -1.0, 1.0),
         joint_names=PAPER_FINGERS,
     )

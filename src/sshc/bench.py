@@ -1,0 +1,365 @@
+"""Micro-benchmark of one SSHC step: the structure-aware step, the dense reference and filterpy.
+
+All timings are taken in one process with BLAS pinned to one thread, after warm-up, with the
+implementations interleaved step by step (the order rotates every step) so that machine load and
+frequency drift hit them alike. Before timing, the three implementations are run from the same
+state on the same inputs and must agree to 1e-9.
+
+Usage::
+
+    from sshc.bench import run_benchmark, format_table
+    print(format_table(run_benchmark()))
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from sshc._validate import FloatArray
+from sshc.estimation.batched import BatchedParams, batched_step, stack_states
+from sshc.estimation.ekf import SSHCState, initial_state, joint_command, sshc_step
+from sshc.estimation.fast import fast_sshc_step
+from sshc.estimation.model import SSHCParams
+from sshc.synergy.base import Box, forward_difference_jacobian
+from sshc.synergy.linear import LinearSynergy
+
+__all__ = ["BATCH_SIZES", "SIZES", "format_table", "make_params", "run_benchmark"]
+
+#: name -> (M, N, d_f, d_c)
+SIZES: dict[str, tuple[int, int, int, int]] = {
+    "paper": (2, 3, 1, 3),
+    "mpl": (3, 20, 1, 3),
+    "large": (10, 22, 1, 3),
+    "delay_dc3": (2, 3, 1, 3),
+    "delay_dc10": (2, 3, 1, 10),
+    "delay_dc25": (2, 3, 1, 25),
+    "delay_dc50": (2, 3, 1, 50),
+}
+BATCH_SIZES: tuple[int, ...] = (1, 100, 1000)
+AGREEMENT_TOL = 1e-9
+
+
+def make_params(
+    m: int, n: int, d_f: int, d_c: int, rng: np.random.Generator, *, transition: str = "shift"
+) -> SSHCParams:
+    """SSHC parameters with a random linear synergy ``(N, M)`` and the package's usual variances."""
+    synergy = LinearSynergy(
+        rng.normal(scale=0.3, size=n),
+        rng.normal(scale=0.5, size=(n, m)),
+        Box.uniform(m, -1.0, 1.0),
+        Box.uniform(n, -3.0, 3.0),
+    )
+    return SSHCParams.from_variances(
+        synergy,
+        q_p=1e-4,
+        q_v=1e-2,
+        r_f=1e-3,
+        r_c=1e-2,
+        d_f=d_f,
+        d_c=d_c,
+        transition=transition,  # type: ignore[arg-type]
+    )
+
+
+def _inputs(params: SSHCParams, steps: int, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+    """A plausible input stream: feedback near G of a wandering position, smooth-ish commands."""
+    m, n = params.n_controls, params.n_joints
+    command = 0.5 * np.sin(np.linspace(0.0, 20.0, steps))[:, None] + rng.normal(scale=0.2, size=(steps, m))
+    position = np.clip(np.cumsum(command * params.dt, axis=0), -1.0, 1.0)
+    feedback = params.synergy.evaluate_batch(position) + rng.normal(scale=0.03, size=(steps, n))
+    return feedback, command
+
+
+class _FilterpyRunner:
+    """filterpy's ExtendedKalmanFilter on the SSHC model (column vectors), plus the SSHC's I/O."""
+
+    def __init__(self, params: SSHCParams, state: SSHCState) -> None:
+        from filterpy.kalman import ExtendedKalmanFilter  # lazily: only the benchmark needs it
+
+        m, n = params.n_controls, params.n_joints
+        self.params = params
+        self.ekf = ExtendedKalmanFilter(dim_x=params.n_state, dim_z=params.n_measurement)
+        self.ekf.F = params.F.copy()
+        self.ekf.Q = params.Q.copy()
+        self.ekf.R = params.R.copy()
+        self.ekf.x = state.belief.x[:, None].copy()
+        self.ekf.P = state.belief.P.copy()
+        self.commands = state.commands.copy()
+        self._h = np.zeros((params.n_measurement, params.n_state))
+        self._h[n:, m:] = np.eye(params.n_state - m)
+
+    def _jacobian(self, x: FloatArray) -> FloatArray:
+        g, m = self.params.synergy, self.params.n_controls
+        p = x[:m, 0]
+        jac = g.jacobian(p)
+        if jac is None:
+            jac = forward_difference_jacobian(g, p, g(p), self.params.jacobian_step)
+        h = self._h.copy()
+        h[: self.params.n_joints, :m] = jac
+        return h
+
+    def _hx(self, x: FloatArray) -> FloatArray:
+        m = self.params.n_controls
+        return np.concatenate([self.params.synergy(x[:m, 0]), x[m:, 0]])[:, None]
+
+    def step(self, feedback: FloatArray, command: FloatArray) -> FloatArray:
+        self.commands = np.concatenate([self.commands[1:], command[None, :]])
+        z = np.concatenate([feedback, self.commands.ravel()])[:, None]
+        self.ekf.predict()
+        self.ekf.update(z, self._jacobian, self._hx)
+        return joint_command(self.params, self.ekf.x[:, 0])
+
+
+def _check_agreement(params: SSHCParams, feedback: FloatArray, command: FloatArray, steps: int) -> float:
+    """Run the three implementations side by side; raise if they differ by more than 1e-9."""
+    ours = dense = initial_state(params, np.zeros(params.n_controls))
+    runner = _FilterpyRunner(params, dense)
+    worst = 0.0
+    for i in range(steps):
+        ours, out_ours = fast_sshc_step(params, ours, feedback[i], command[i])
+        dense, out_dense = sshc_step(params, dense, feedback[i], command[i])
+        out_fp = runner.step(feedback[i], command[i])
+        diffs = (
+            ours.belief.x - dense.belief.x,
+            ours.belief.P - dense.belief.P,
+            out_ours - out_dense,
+            runner.ekf.x[:, 0] - dense.belief.x,
+            runner.ekf.P - dense.belief.P,
+            out_fp - out_dense,
+        )
+        worst = max(worst, *(float(np.max(np.abs(d))) for d in diffs))
+    if worst > AGREEMENT_TOL:
+        raise RuntimeError(f"implementations disagree by {worst:.3e} > {AGREEMENT_TOL}")
+    return worst
+
+
+def _interleaved(
+    stepper: dict[str, Callable[[int], object]], steps: int, warmup: int
+) -> dict[str, FloatArray]:
+    """Per-call wall times (microseconds), the implementations interleaved with rotating order."""
+    names = list(stepper)
+    for i in range(warmup):
+        for name in names:
+            stepper[name](i)
+    times = {name: np.empty(steps) for name in names}
+    clock = time.perf_counter_ns
+    gc.collect()
+    was_enabled = gc.isenabled()
+    gc.disable()  # a collection inside one timed call would be charged to whichever ran then
+    try:
+        for i in range(steps):
+            for j in range(len(names)):
+                name = names[(i + j) % len(names)]
+                call = stepper[name]
+                t0 = clock()
+                call(warmup + i)
+                times[name][i] = (clock() - t0) * 1e-3
+    finally:
+        if was_enabled:
+            gc.enable()
+    return times
+
+
+def _bench_size(m: int, n: int, d_f: int, d_c: int, steps: int, warmup: int, seed: int) -> dict[str, Any]:
+    rng = np.random.default_rng(seed)
+    params = make_params(m, n, d_f, d_c, rng)
+    total = steps + warmup
+    feedback, command = _inputs(params, total, rng)
+    worst = _check_agreement(params, feedback, command, min(50, total))
+
+    start = initial_state(params, np.zeros(m))
+    states = {"ours": start, "dense": start}
+    runner = _FilterpyRunner(params, start)
+
+    def ours(i: int) -> None:
+        states["ours"], _ = fast_sshc_step(params, states["ours"], feedback[i], command[i])
+
+    def dense(i: int) -> None:
+        states["dense"], _ = sshc_step(params, states["dense"], feedback[i], command[i])
+
+    def filterpy(i: int) -> None:
+        runner.step(feedback[i], command[i])
+
+    times = _interleaved({"ours": ours, "dense": dense, "filterpy": filterpy}, steps, warmup)
+    row: dict[str, Any] = {"n_state": params.n_state, "n_meas": params.n_measurement}
+    for name, t in times.items():
+        row[f"{name}_us_p50"] = float(np.median(t))
+        row[f"{name}_us_p99"] = float(np.percentile(t, 99))
+    row["speedup_vs_filterpy"] = row["filterpy_us_p50"] / row["ours_us_p50"]
+    row["speedup_vs_dense"] = row["dense_us_p50"] / row["ours_us_p50"]
+    row["max_abs_diff"] = worst
+    row["M"], row["N"], row["d_f"], row["d_c"] = m, n, d_f, d_c
+    return row
+
+
+def _bench_one_batch(size: int, reps: int, seed: int) -> dict[str, float]:
+    """Batched step of ``size`` paper-size controllers vs looping the single fast step over them."""
+    m, n, d_f, d_c = SIZES["paper"]
+    rng = np.random.default_rng(seed + size)
+    base = make_params(m, n, d_f, d_c, rng)
+    # Per-member variances, one shared map: what BatchedParams allows.
+    members = tuple(
+        SSHCParams.from_variances(
+            base.synergy,
+            q_p=1e-4 * s,
+            q_v=1e-2 * s,
+            r_f=1e-3,
+            r_c=1e-2,
+            d_f=d_f,
+            d_c=d_c,
+            transition=base.transition,
+        )
+        for s in rng.uniform(0.5, 2.0, size=size)
+    )
+    bparams = BatchedParams(members)
+    total = reps + 3
+    feedback = base.synergy.evaluate_batch(rng.uniform(-0.5, 0.5, size=(total * size, m)))
+    feedback = feedback.reshape(total, size, n) + rng.normal(scale=0.03, size=(total, size, n))
+    command = rng.normal(scale=0.3, size=(total, size, m))
+    singles = [initial_state(p, np.zeros(m)) for p in members]
+    holder: dict[str, Any] = {"batched": stack_states(singles), "loop": singles}
+
+    def batched(i: int) -> None:
+        holder["batched"], _ = batched_step(bparams, holder["batched"], feedback[i], command[i])
+
+    def loop(i: int) -> None:
+        fb, cmd = feedback[i], command[i]
+        holder["loop"] = [
+            fast_sshc_step(p, s, fb[b], cmd[b])[0]
+            for b, (p, s) in enumerate(zip(members, holder["loop"], strict=True))
+        ]
+
+    times = _interleaved({"batched": batched, "loop": loop}, reps, 3)
+    t_batched = float(np.median(times["batched"]))
+    t_loop = float(np.median(times["loop"]))
+    return {
+        "batched_call_us_p50": t_batched,
+        "loop_call_us_p50": t_loop,
+        "batched_us_per_controller": t_batched / size,
+        "loop_us_per_controller": t_loop / size,
+        "controller_steps_per_s": size / t_batched * 1e6,
+        "loop_controller_steps_per_s": size / t_loop * 1e6,
+        "speedup_vs_loop": t_loop / t_batched,
+    }
+
+
+def _bench_batched(batch_sizes: tuple[int, ...], reps: int, seed: int) -> dict[str, Any]:
+    """Batched throughput at the paper size for each B in ``batch_sizes``."""
+    return {"size": "paper", "by_batch": {str(b): _bench_one_batch(b, reps, seed) for b in batch_sizes}}
+
+
+def _machine(blas: list[dict[str, Any]]) -> dict[str, Any]:
+    import scipy
+
+    try:
+        import filterpy
+
+        filterpy_version = str(filterpy.__version__)
+    except ImportError:  # pragma: no cover - the benchmark needs filterpy anyway
+        filterpy_version = "missing"
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "filterpy": filterpy_version,
+        "cpu_count": os.cpu_count(),
+        "load_average": [float(v) for v in load],
+        "blas": [
+            {k: info.get(k) for k in ("internal_api", "version", "num_threads", "threading_layer")}
+            for info in blas
+        ],
+    }
+
+
+def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any]:
+    """Time one SSHC step of the fast, dense and filterpy implementations at several sizes.
+
+    Parameters
+    ----------
+    quick : bool
+        Few steps (finishes in a few seconds) instead of the full run.
+    seed : int
+        Seed of the random synergy maps and input streams.
+
+    Returns
+    -------
+    dict
+        JSON-able: ``{"machine": {...}, "config": {...}, "sizes": {name: row}, "batched": {...}}``.
+        Each row holds ``ours_us_p50``, ``ours_us_p99``, ``dense_us_p50``, ``dense_us_p99``,
+        ``filterpy_us_p50``, ``filterpy_us_p99`` (microseconds per step), ``speedup_vs_filterpy``
+        and ``speedup_vs_dense`` (ratios of medians), ``n_state``, ``n_meas`` and the largest
+        difference seen in the agreement check. ``batched["by_batch"][B]`` holds the batched call
+        time, controller-steps per second and the speedup over looping the single fast step.
+
+    Raises
+    ------
+    RuntimeError
+        If the implementations disagree by more than 1e-9 before timing.
+    """
+    from threadpoolctl import threadpool_info, threadpool_limits  # lazily: benchmark-only dependency
+
+    steps, warmup, reps = (150, 30, 5) if quick else (3000, 200, 40)
+    with threadpool_limits(limits=1):
+        blas = threadpool_info()
+        sizes = {
+            name: _bench_size(*shape, steps=steps, warmup=warmup, seed=seed + k)
+            for k, (name, shape) in enumerate(SIZES.items())
+        }
+        batched = _bench_batched(BATCH_SIZES, reps, seed)
+    return {
+        "machine": _machine(blas),
+        "config": {
+            "quick": quick,
+            "steps": steps,
+            "warmup": warmup,
+            "batch_reps": reps,
+            "transition": "shift",
+        },
+        "sizes": sizes,
+        "batched": batched,
+    }
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """A plain-text table of :func:`run_benchmark`'s result."""
+    head = (
+        f"{'size':<11}{'n':>4}{'m':>4} | {'ours p50':>9}{'p99':>8} | {'dense p50':>9}{'p99':>8} | "
+        f"{'filterpy p50':>12}{'p99':>8} | {'vs filterpy':>11}{'vs dense':>9}"
+    )
+    lines = ["one SSHC step, microseconds (BLAS 1 thread)", head, "-" * len(head)]
+    for name, r in result["sizes"].items():
+        cells = (
+            f"{name:<11}{r['n_state']:>4}{r['n_meas']:>4}",
+            f"{r['ours_us_p50']:>9.1f}{r['ours_us_p99']:>8.1f}",
+            f"{r['dense_us_p50']:>9.1f}{r['dense_us_p99']:>8.1f}",
+            f"{r['filterpy_us_p50']:>12.1f}{r['filterpy_us_p99']:>8.1f}",
+            f"{r['speedup_vs_filterpy']:>10.2f}x{r['speedup_vs_dense']:>8.2f}x",
+        )
+        lines.append(" | ".join(cells))
+    batched = result["batched"]
+    lines += ["", f"batched step at size {batched['size']!r} vs looping fast_sshc_step over B controllers"]
+    bhead = (
+        f"{'B':>6} | {'call us':>10}{'us/ctrl':>9}{'ctrl-steps/s':>14} | {'loop us/ctrl':>12}"
+        f"{'ctrl-steps/s':>14} | {'speedup':>8}"
+    )
+    lines += [bhead, "-" * len(bhead)]
+    for size, r in batched["by_batch"].items():
+        lines.append(
+            f"{size:>6} | {r['batched_call_us_p50']:>10.1f}{r['batched_us_per_controller']:>9.2f}"
+            f"{r['controller_steps_per_s']:>14,.0f} | {r['loop_us_per_controller']:>12.2f}"
+            f"{r['loop_controller_steps_per_s']:>14,.0f} | {r['speedup_vs_loop']:>7.2f}x"
+        )
+    m = result["machine"]
+    lines += ["", f"{m['processor']}, {m['cpu_count']} CPUs, load {m['load_average']}, numpy {m['numpy']}"]
+    return "\n".join(lines)

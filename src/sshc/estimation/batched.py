@@ -1,0 +1,374 @@
+"""B independent SSHCs of the same shape, stepped together along a leading batch axis.
+
+Each batch member ``b`` is exactly the filter of one :class:`~sshc.estimation.model.SSHCParams`
+(its own ``Q_p``, ``Q_v``, ``R_f``, ``R_c``, its own state and inputs). What the members must share
+is everything that fixes the array shapes and the model structure: ``M``, ``N``, ``d_f``, ``d_c``,
+``transition``, ``dt``, ``jacobian_step``, ``clip_output`` and **one synergy map object** ``G``.
+
+Design choice: one shared map, not per-member maps. ``G`` is evaluated once per step on the whole
+batch through :meth:`~sshc.synergy.base.SynergyMap.evaluate_batch` ``(B, M) -> (B, N)``. Its Jacobian
+is the constant ``W`` for a :class:`~sshc.synergy.linear.LinearSynergy` (used once for the whole
+batch), the map's analytic :meth:`~sshc.synergy.base.SynergyMap.jacobian` called per member
+otherwise, and if the map has none, forward differences with M more batched evaluations. Members
+with different maps belong in different :class:`BatchedParams`.
+
+The algebra is that of :mod:`sshc.estimation.fast` (block-gather prediction, ``H = blockdiag(J, I)``,
+factored covariance update ``P+ = P - W^T W`` with ``W = L^{-1} H P``, ``S = L L^T``), written for
+stacked arrays: numpy batched ``matmul``, :func:`numpy.linalg.cholesky` and a triangular solve on the
+stacked Cholesky factors (scipy's ``solve_triangular`` does not broadcast over a batch axis). The
+solve is either :func:`numpy.linalg.solve` on the factors (LAPACK LU per member; cheapest for a few
+small members) or forward substitution written with batched numpy operations, one row per Python
+iteration (m iterations whatever B; cheapest for large B or m). ``"auto"`` picks by size; both give
+the same results to rounding.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from sshc._validate import FloatArray
+from sshc.estimation.ekf import GaussianState, SSHCState
+from sshc.estimation.fast import (
+    IndexArray,
+    block_diagonal_flat_indices,
+    block_diagonal_values,
+    transition_source,
+)
+from sshc.estimation.model import SSHCParams, Transition
+from sshc.synergy.base import SynergyMap
+from sshc.synergy.linear import LinearSynergy
+
+__all__ = [
+    "BatchedParams",
+    "BatchedState",
+    "TriangularSolve",
+    "batched_initial_state",
+    "batched_step",
+    "stack_states",
+    "unstack_state",
+]
+
+TriangularSolve = Literal["auto", "lapack", "substitution"]
+
+
+@dataclass(frozen=True)
+class BatchedParams:
+    """A stack of B :class:`SSHCParams` that share shapes, structure and the synergy map.
+
+    Parameters
+    ----------
+    members : sequence of SSHCParams
+        The B filters, B >= 1. They must agree on ``synergy`` (the same object), ``dt``, ``d_f``,
+        ``d_c``, ``transition``, ``jacobian_step`` and ``clip_output``; ``q_p``, ``q_v``, ``r_f``
+        and ``r_c`` may differ.
+
+    Attributes
+    ----------
+    members : tuple of SSHCParams
+        As given.
+    q_value : ndarray, shape (B, M^2 (1 + L))
+        Each member's ``Q`` diagonal blocks, in the order of ``q_index``.
+    r_value : ndarray, shape (B, N^2 + L M^2)
+        Each member's ``R`` diagonal blocks, in the order of ``r_index``.
+    q_index, r_index, source, source_2d : ndarray of intp
+        Shared flat indices (see :class:`sshc.estimation.fast.FastPlan`).
+
+    Raises
+    ------
+    ValueError
+        If the sequence is empty, holds something other than SSHCParams, or the members disagree
+        on a shared field.
+    """
+
+    members: tuple[SSHCParams, ...]
+    q_value: FloatArray = field(init=False, repr=False, compare=False)
+    r_value: FloatArray = field(init=False, repr=False, compare=False)
+    q_index: IndexArray = field(init=False, repr=False, compare=False)
+    r_index: IndexArray = field(init=False, repr=False, compare=False)
+    source: IndexArray = field(init=False, repr=False, compare=False)
+    source_2d: IndexArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        members = tuple(self.members)
+        if not members:
+            raise ValueError("members: needs at least one SSHCParams")
+        for i, member in enumerate(members):
+            if not isinstance(member, SSHCParams):
+                raise ValueError(f"members[{i}]: expected SSHCParams, got {type(member).__name__}")
+        for i, member in enumerate(members):
+            if getattr(member, "adaptive", None) is not None:
+                raise ValueError(f"members[{i}]: adaptive process noise is not supported in batches")
+        first = members[0]
+        for i, member in enumerate(members[1:], start=1):
+            if member.synergy is not first.synergy:
+                raise ValueError(f"members[{i}]: synergy must be the same object as members[0].synergy")
+            for name in (
+                "dt",
+                "d_f",
+                "d_c",
+                "transition",
+                "jacobian_step",
+                "clip_output",
+                "constrain_to_box",
+            ):
+                if getattr(member, name) != getattr(first, name):
+                    raise ValueError(
+                        f"members[{i}]: {name}={getattr(member, name)!r} differs from "
+                        f"members[0].{name}={getattr(first, name)!r}"
+                    )
+        m, n_joints, n_slots, n = first.n_controls, first.n_joints, first.n_slots, first.n_state
+        source = transition_source(m, n_slots, first.transition == "shift")
+        derived = {
+            "members": members,
+            "q_value": np.stack([block_diagonal_values(p.q_p, p.q_v, n_slots) for p in members]),
+            "r_value": np.stack([block_diagonal_values(p.r_f, p.r_c, n_slots) for p in members]),
+            "q_index": block_diagonal_flat_indices(m, m, n_slots),
+            "r_index": block_diagonal_flat_indices(n_joints, m, n_slots),
+            "source": source,
+            "source_2d": (source[:, None] * n + source[None, :]).ravel(),
+        }
+        for name, value in derived.items():
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+            object.__setattr__(self, name, value)
+
+    @property
+    def size(self) -> int:
+        """B, the number of filters."""
+        return len(self.members)
+
+    @property
+    def synergy(self) -> SynergyMap:
+        """The shared map G."""
+        return self.members[0].synergy
+
+    @property
+    def transition(self) -> Transition:
+        """The shared transition model."""
+        return self.members[0].transition
+
+    @property
+    def dt(self) -> float:
+        """The shared sample interval."""
+        return float(self.members[0].dt)
+
+    @property
+    def n_controls(self) -> int:
+        """M."""
+        return self.members[0].n_controls
+
+    @property
+    def n_joints(self) -> int:
+        """N."""
+        return self.members[0].n_joints
+
+    @property
+    def n_slots(self) -> int:
+        """L."""
+        return self.members[0].n_slots
+
+    @property
+    def n_state(self) -> int:
+        """n = M (1 + L)."""
+        return self.members[0].n_state
+
+    @property
+    def n_measurement(self) -> int:
+        """m = N + M L."""
+        return self.members[0].n_measurement
+
+
+class BatchedState(NamedTuple):
+    """The stacked :class:`SSHCState` of B filters.
+
+    Attributes
+    ----------
+    x : ndarray, shape (B, n)
+        Posterior means.
+    P : ndarray, shape (B, n, n)
+        Posterior covariances.
+    commands : ndarray, shape (B, L, M)
+        Command windows, oldest first.
+    """
+
+    x: FloatArray
+    P: FloatArray
+    commands: FloatArray
+
+
+def stack_states(states: Sequence[SSHCState]) -> BatchedState:
+    """Stack B single-filter states (copied) into a :class:`BatchedState`."""
+    if not states:
+        raise ValueError("states: needs at least one SSHCState")
+    return BatchedState(
+        np.stack([s.belief.x for s in states]).astype(np.float64, copy=False),
+        np.stack([s.belief.P for s in states]).astype(np.float64, copy=False),
+        np.stack([s.commands for s in states]).astype(np.float64, copy=False),
+    )
+
+
+def unstack_state(bstate: BatchedState, index: int) -> SSHCState:
+    """The state of batch member ``index`` as an :class:`SSHCState` of new arrays."""
+    return SSHCState(
+        GaussianState(bstate.x[index].copy(), bstate.P[index].copy()), bstate.commands[index].copy()
+    )
+
+
+def batched_initial_state(
+    bparams: BatchedParams,
+    positions: ArrayLike,
+    *,
+    position_variance: float = 1e-4,
+    velocity_variance: float = 1e-4,
+) -> BatchedState:
+    """B states at rest: :func:`~sshc.estimation.ekf.initial_state` for each row of ``positions`` (B, M)."""
+    b, m, n = bparams.size, bparams.n_controls, bparams.n_state
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.shape != (b, m):
+        raise ValueError(f"positions: expected shape {(b, m)}, got {pos.shape}")
+    x = np.zeros((b, n))
+    x[:, :m] = pos
+    diag = np.concatenate([np.full(m, position_variance), np.full(n - m, velocity_variance)])
+    p = np.zeros((b, n, n))
+    p[:, np.arange(n), np.arange(n)] = diag
+    return BatchedState(x, p, np.zeros((b, bparams.n_slots, m)))
+
+
+def _batched_jacobian(bparams: BatchedParams, p: FloatArray, g_p: FloatArray) -> FloatArray:
+    """``dG/dp`` at each row of ``p`` ``(B, M)``: ``(N, M)`` if shared by all members, else ``(B, N, M)``."""
+    g = bparams.synergy
+    if isinstance(g, LinearSynergy) and type(g).jacobian is LinearSynergy.jacobian:
+        return g.weights  # constant, so one (N, M) matrix serves the whole batch
+    first = g.jacobian(p[0])
+    if first is not None:
+        rest = [np.asarray(g.jacobian(row), dtype=np.float64) for row in p[1:]]
+        return np.stack([np.asarray(first, dtype=np.float64), *rest])
+    # Forward differences with the same steps as sshc.synergy.base.forward_difference_jacobian, but
+    # one batched evaluation per control dimension.
+    step = bparams.members[0].jacobian_step
+    h = step * np.maximum(1.0, np.abs(p))
+    jac = np.empty((p.shape[0], g_p.shape[1], p.shape[1]))
+    for i in range(p.shape[1]):
+        shifted = p.copy()
+        shifted[:, i] += h[:, i]
+        h_taken = shifted[:, i] - p[:, i]  # the step actually taken after rounding
+        jac[:, :, i] = (np.asarray(g.evaluate_batch(shifted), dtype=np.float64) - g_p) / h_taken[:, None]
+    return jac
+
+
+def _solve_lower(chol: FloatArray, rhs: FloatArray, method: TriangularSolve) -> FloatArray:
+    """``chol^{-1} rhs`` for stacked lower-triangular ``chol`` ``(B, m, m)`` and ``rhs`` ``(B, m, k)``."""
+    b, m = chol.shape[0], chol.shape[1]
+    if method == "auto":
+        # Measured crossover (one BLAS thread): numpy's per-member LAPACK call costs a few microseconds
+        # of copying and dispatch, the substitution m numpy calls whatever B.
+        method = "substitution" if b >= 16 or m >= 32 else "lapack"
+    if method == "lapack":
+        return np.linalg.solve(chol, rhs)
+    if method != "substitution":
+        raise ValueError(f"triangular_solve: must be 'auto', 'lapack' or 'substitution', got {method!r}")
+    out = np.empty_like(rhs)
+    np.divide(rhs[:, 0], chol[:, 0, 0, None], out=out[:, 0])
+    for i in range(1, m):
+        # Row i: (rhs_i - L[i, :i] out[:i]) / L[i, i], the order of LAPACK's forward substitution.
+        acc = rhs[:, i] - (chol[:, i : i + 1, :i] @ out[:, :i])[:, 0]
+        np.divide(acc, chol[:, i, i, None], out=out[:, i])
+    return out
+
+
+def batched_step(
+    bparams: BatchedParams,
+    bstate: BatchedState,
+    feedback: FloatArray,
+    command: FloatArray,
+    *,
+    triangular_solve: TriangularSolve = "auto",
+) -> tuple[BatchedState, FloatArray]:
+    """One SSHC step of every batch member, as :func:`sshc.estimation.ekf.sshc_step` on each.
+
+    Parameters
+    ----------
+    bparams : BatchedParams
+        The B filters' parameters.
+    bstate : BatchedState
+        The states after step k-1: ``x`` ``(B, n)``, ``P`` ``(B, n, n)``, ``commands`` ``(B, L, M)``.
+    feedback : ndarray, shape (B, N)
+        Each member's joint feedback ``p'_f[k]``.
+    command : ndarray, shape (B, M)
+        Each member's command velocity ``v_c[k]``.
+    triangular_solve : {"auto", "lapack", "substitution"}
+        How ``L^{-1} [H P | z - h]`` is computed; see the module docstring.
+
+    Returns
+    -------
+    (BatchedState, ndarray of shape (B, N))
+        The states after step k (new arrays; the inputs are not modified) and the joint commands.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If an innovation covariance is not numerically positive definite.
+    """
+    b, m, n_joints = bparams.size, bparams.n_controls, bparams.n_joints
+    n, n_meas, n_slots, dt = bparams.n_state, bparams.n_measurement, bparams.n_slots, bparams.dt
+    src = bparams.source
+    g = bparams.synergy
+
+    commands = np.empty_like(bstate.commands)
+    commands[:, :-1] = bstate.commands[:, 1:]
+    commands[:, -1] = command
+
+    # Prediction, as in fast._predict: P = S P S^T + C + C^T + Q, C nonzero only in the p rows.
+    x_prev, p_prev = bstate.x, bstate.P
+    x = x_prev.take(src, axis=1)
+    x[:, :m] += dt * x_prev[:, m : 2 * m]
+    p = p_prev.reshape(b, n * n).take(bparams.source_2d, axis=1).reshape(b, n, n)
+    c = p_prev[:, m : 2 * m].take(src, axis=2)
+    c *= dt
+    c[:, :, :m] += (0.5 * dt * dt) * p_prev[:, m : 2 * m, m : 2 * m]
+    p[:, :m] += c
+    p[:, :, :m] += c.transpose(0, 2, 1)
+    p.reshape(b, n * n)[:, bparams.q_index] += bparams.q_value
+
+    # Measurement model: G on the whole batch, H = blockdiag(J, I).
+    g_p = np.asarray(g.evaluate_batch(x[:, :m]), dtype=np.float64)
+    jac = _batched_jacobian(bparams, x[:, :m], g_p)
+    jac_t = np.swapaxes(jac, -1, -2)
+
+    # rhs[:, :n] = P H^T, rhs[:, n] = z - h (see fast._update).
+    rhs = np.empty((b, n + 1, n_meas))
+    rhs[:, :n, :n_joints] = p[:, :, :m] @ jac_t
+    rhs[:, :n, n_joints:] = p[:, :, m:]
+    np.subtract(feedback, g_p, out=rhs[:, n, :n_joints])
+    np.subtract(commands.reshape(b, n_slots * m), x[:, m:], out=rhs[:, n, n_joints:])
+
+    s = np.empty((b, n_meas, n_meas))
+    s[:, :n_joints] = jac @ rhs[:, :m]
+    s[:, n_joints:] = rhs[:, m:n]
+    s.reshape(b, n_meas * n_meas)[:, bparams.r_index] += bparams.r_value
+
+    chol = np.linalg.cholesky(s)  # reads the lower triangle, like the dense cho_factor(lower=True)
+    sol = _solve_lower(chol, np.swapaxes(rhs, 1, 2), triangular_solve)  # L^{-1} [H P | z - h]
+    w = sol[:, :, :n]
+    x_post = x + (np.swapaxes(w, 1, 2) @ sol[:, :, n:])[:, :, 0]
+    post = np.swapaxes(w, 1, 2) @ w  # W^T W = K S K^T
+    np.subtract(p, post, out=post)
+    out = post + np.swapaxes(post, 1, 2)
+    out *= 0.5
+
+    box = g.control_box
+    if bparams.members[0].constrain_to_box:
+        np.clip(x_post[:, :m], box.lower, box.upper, out=x_post[:, :m])
+    # Eq. 18-19 on the batch, in the order of ekf.output_position / ekf.joint_command.
+    position = x_post[:, :m] + dt * x_post[:, m:].reshape(b, n_slots, m).sum(axis=1)
+    if bparams.members[0].constrain_to_box:
+        position = box.clip(position)
+    q = np.asarray(g.evaluate_batch(position), dtype=np.float64)
+    if bparams.members[0].clip_output:
+        q = g.joint_limits.clip(q)
+    return BatchedState(x_post, out, commands), q

@@ -1,0 +1,438 @@
+"""MiniVIE Reduced-Order Control (ROC) tables and the synergy maps built from them.
+
+A ROC table is a grasp: a list of MPL joints and a few waypoints ``x`` in [0, 1] (0 = hand open,
+1 = grasp closed), each with one angle in radians per listed joint. MiniVIE commands the grasp at
+position ``x`` by per-joint linear interpolation between the waypoints around ``x``; a table that
+repeats a waypoint's angles is flat on that interval.
+"""
+
+from __future__ import annotations
+
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.interpolate import PchipInterpolator
+
+from sshc._validate import FloatArray, as_vector
+from sshc.synergy.base import Box, SynergyMap
+from sshc.synergy.mpl import (
+    MPL_HAND_JOINT_IDS,
+    MPL_HAND_JOINT_NAMES,
+    joints_outside_limits,
+    mpl_hand_limits_box,
+)
+
+__all__ = [
+    "CombinedRocSynergy",
+    "Interpolation",
+    "RocFormatError",
+    "RocSynergy",
+    "RocTable",
+    "joints_outside_limits",
+    "read_roc_tables",
+]
+
+Interpolation = Literal["linear", "pchip"]
+_FIRST_ID, _LAST_ID = MPL_HAND_JOINT_IDS[0], MPL_HAND_JOINT_IDS[-1]
+
+
+class RocFormatError(ValueError):
+    """A ROC table file or table is malformed; the message names the table and the waypoint."""
+
+
+def _short(raw: str | None, limit: int = 40) -> str:
+    text = "" if raw is None else raw.strip()
+    return repr(text if len(text) <= limit else text[:limit] + "...")
+
+
+def _check_joint_ids(ids: Sequence[int], where: str) -> None:
+    bad = [j for j in ids if not _FIRST_ID <= j <= _LAST_ID]
+    if bad:
+        raise RocFormatError(f"{where}: unknown joint ids {bad} (hand joints are {_FIRST_ID}..{_LAST_ID})")
+    if len(set(ids)) != len(ids):
+        raise RocFormatError(f"{where}: joint ids repeat in {list(ids)}")
+
+
+@dataclass(frozen=True, eq=False)
+class RocTable:
+    """One ROC grasp.
+
+    Attributes
+    ----------
+    id : int
+        The table's ``<id>``.
+    name : str
+        The table's ``<name>``, e.g. ``"Power Grasp"``.
+    joint_ids : tuple of int, length J
+        1-based MPL joint ids of the angle columns (hand joints are 8..27).
+    waypoints : ndarray, shape (K,)
+        Strictly increasing positions in [0, 1].
+    angles : ndarray, shape (K, J)
+        Joint angles in radians at each waypoint.
+    """
+
+    id: int
+    name: str
+    joint_ids: tuple[int, ...]
+    waypoints: FloatArray
+    angles: FloatArray
+
+    def __post_init__(self) -> None:
+        where = f"table {self.name!r}"
+        ids = tuple(int(j) for j in self.joint_ids)
+        _check_joint_ids(ids, where)
+        w = np.array(self.waypoints, dtype=np.float64)
+        a = np.array(self.angles, dtype=np.float64)
+        if w.ndim != 1 or w.shape[0] < 1:
+            raise RocFormatError(f"{where}: waypoints must be a non-empty (K,) vector, got shape {w.shape}")
+        if a.shape != (w.shape[0], len(ids)):
+            raise RocFormatError(f"{where}: angles have shape {a.shape}, expected {(w.shape[0], len(ids))}")
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(a))):
+            raise RocFormatError(f"{where}: waypoints and angles must be finite")
+        if np.any(w < 0.0) or np.any(w > 1.0):
+            raise RocFormatError(f"{where}: waypoints must lie in [0, 1], got {w.tolist()}")
+        if np.any(np.diff(w) <= 0.0):
+            raise RocFormatError(f"{where}: waypoints must be strictly increasing, got {w.tolist()}")
+        w.flags.writeable = False
+        a.flags.writeable = False
+        object.__setattr__(self, "joint_ids", ids)
+        object.__setattr__(self, "waypoints", w)
+        object.__setattr__(self, "angles", a)
+
+    def posture(self, x: float) -> FloatArray:
+        """Per-joint linear interpolation at ``x`` (clamped to the waypoint range), shape ``(J,)``."""
+        return np.array(
+            [np.interp(x, self.waypoints, self.angles[:, j]) for j in range(self.angles.shape[1])]
+        )
+
+    def __repr__(self) -> str:
+        k, j = self.angles.shape
+        return f"RocTable(id={self.id}, name={self.name!r}, J={j}, K={k})"
+
+
+def _child_text(elem: ET.Element, tag: str, where: str) -> str:
+    found = elem.findall(tag)
+    if not found:
+        raise RocFormatError(f"{where}: missing <{tag}>")
+    if len(found) > 1:
+        raise RocFormatError(f"{where}: more than one <{tag}>")
+    text = (found[0].text or "").strip()
+    if not text:
+        raise RocFormatError(f"{where}: empty <{tag}>")
+    return text
+
+
+def _parse_float(raw: str, what: str, where: str) -> float:
+    try:
+        value = float(raw)
+    except ValueError:
+        raise RocFormatError(f"{where}: {what} {_short(raw)} is not a number") from None
+    if not np.isfinite(value):
+        raise RocFormatError(f"{where}: {what} {_short(raw)} is not finite")
+    return value
+
+
+def _parse_table(elem: ET.Element, position: int) -> RocTable:
+    where = f"table #{position}"
+    name = _child_text(elem, "name", where)
+    where = f"table {name!r}"
+    id_text = _child_text(elem, "id", where)
+    try:
+        table_id = int(id_text)
+    except ValueError:
+        raise RocFormatError(f"{where}: <id> {_short(id_text)} is not an integer") from None
+    joint_ids = []
+    for token in _child_text(elem, "joints", where).split(","):
+        try:
+            joint_ids.append(int(token))
+        except ValueError:
+            raise RocFormatError(f"{where}: joint id {_short(token)} in <joints> is not an integer") from None
+    _check_joint_ids(joint_ids, where)
+    points = elem.findall("waypoint")
+    if not points:
+        raise RocFormatError(f"{where}: no <waypoint>")
+    waypoints: list[float] = []
+    rows: list[list[float]] = []
+    for k, point in enumerate(points):
+        raw = point.get("index")
+        wp = f"{where}, waypoint #{k}"
+        if raw is None:
+            raise RocFormatError(f"{wp}: missing index attribute")
+        wp = f"{where}, waypoint #{k} (index={_short(raw)})"
+        x = _parse_float(raw, "index", wp)
+        if not 0.0 <= x <= 1.0:
+            raise RocFormatError(f"{wp}: index outside [0, 1]")
+        if waypoints and x == waypoints[-1]:
+            raise RocFormatError(f"{wp}: duplicate index, same as waypoint #{k - 1}")
+        if waypoints and x < waypoints[-1]:
+            raise RocFormatError(
+                f"{wp}: waypoints not sorted, index below waypoint #{k - 1} ({waypoints[-1]})"
+            )
+        tokens = _child_text(point, "angles", wp).split(",")
+        if len(tokens) != len(joint_ids):
+            raise RocFormatError(f"{wp}: <angles> has {len(tokens)} values, <joints> lists {len(joint_ids)}")
+        rows.append([_parse_float(t, f"angle {j}", wp) for j, t in enumerate(tokens)])
+        waypoints.append(x)
+    return RocTable(table_id, name, tuple(joint_ids), np.array(waypoints), np.array(rows))
+
+
+def read_roc_tables(source: str | bytes | os.PathLike[str]) -> dict[str, RocTable]:
+    """Read a MiniVIE ``<roc_tables>`` document.
+
+    Parameters
+    ----------
+    source : str, bytes or path-like
+        A file path, or the XML text itself (a string starting with ``<`` after whitespace, or bytes).
+        Only ``<id>``, ``<name>``, ``<joints>`` and each waypoint's ``index`` and ``<angles>`` are read;
+        ``<impedance>`` is unused by MiniVIE and ignored.
+
+    Returns
+    -------
+    dict of str to RocTable
+        Keyed by table name, in file order.
+
+    Raises
+    ------
+    RocFormatError
+        One line naming the table and the waypoint: XML that is not well-formed, a wrong root tag,
+        missing or repeated elements, non-numeric or non-finite values, unsorted or duplicate waypoints,
+        waypoints outside [0, 1], angle counts that differ from the joint list, joint ids outside
+        8..27, or duplicate table names or ids. Tables without a usable name and waypoints are named by
+        their position, counted from 0 (``table #2``, ``waypoint #1``). Nothing is returned for a
+        malformed file.
+    """
+    if isinstance(source, bytes):
+        text = source.decode("utf-8")
+    elif isinstance(source, str) and source.lstrip().startswith("<"):
+        text = source
+    else:
+        with open(source, encoding="utf-8") as fh:
+            text = fh.read()
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise RocFormatError(f"roc tables: not well-formed XML ({exc})") from None
+    if root.tag != "roc_tables":
+        raise RocFormatError(f"roc tables: root element is <{root.tag}>, expected <roc_tables>")
+    elems = root.findall("table")
+    if not elems:
+        raise RocFormatError("roc tables: no <table>")
+    tables: dict[str, RocTable] = {}
+    ids: set[int] = set()
+    for position, elem in enumerate(elems):
+        table = _parse_table(elem, position)
+        if table.name in tables:
+            raise RocFormatError(f"table {table.name!r}: name used by an earlier table")
+        if table.id in ids:
+            raise RocFormatError(f"table {table.name!r}: id {table.id} used by an earlier table")
+        tables[table.name] = table
+        ids.add(table.id)
+    return tables
+
+
+class RocSynergy(SynergyMap):
+    """A one-dimensional synergy map ``G: [0, 1] -> R^20`` from one ROC table.
+
+    The output is the 20 MPL hand joints in MiniVIE order (:data:`MPL_HAND_JOINT_NAMES`), in radians;
+    joints the table does not list stay at ``rest_posture``. Positions outside [0, 1] (and outside
+    the waypoint range) are clamped, so G is constant there and its Jacobian is 0.
+
+    Parameters
+    ----------
+    table : RocTable
+        The grasp.
+    interpolation : {"linear", "pchip"}
+        ``"linear"`` reproduces MiniVIE exactly (``numpy.interp`` per joint). Its Jacobian is
+        one-sided: the right-hand slope for ``p`` in ``[w_i, w_{i+1})`` and the last segment's slope
+        at ``p = 1``; it is exactly 0 on flat stretches. ``"pchip"`` uses a shape-preserving cubic
+        (``scipy.interpolate.PchipInterpolator``) through the same waypoints, whose Jacobian is
+        continuous; flat stretches stay flat and no joint overshoots its waypoint values.
+    rest_posture : array_like, shape (20,), optional
+        Angles of the joints the table does not list; zeros by default.
+    """
+
+    def __init__(
+        self, table: RocTable, interpolation: Interpolation = "linear", rest_posture: ArrayLike | None = None
+    ) -> None:
+        if interpolation not in ("linear", "pchip"):
+            raise ValueError(f"interpolation: expected 'linear' or 'pchip', got {interpolation!r}")
+        n = len(MPL_HAND_JOINT_NAMES)
+        rest = np.zeros(n) if rest_posture is None else as_vector("rest_posture", rest_posture, n)
+        full = np.tile(rest, (table.waypoints.shape[0], 1))
+        full[:, [j - _FIRST_ID for j in table.joint_ids]] = table.angles
+        self._table = table
+        self._interpolation: Interpolation = interpolation
+        self._w = table.waypoints
+        self._angles = full
+        self._slopes = np.diff(full, axis=0) / np.diff(self._w)[:, None]
+        self._pchip = PchipInterpolator(self._w, full, axis=0) if self._w.shape[0] > 1 else None
+        self._dpchip = self._pchip.derivative() if self._pchip is not None else None
+        self._limits = mpl_hand_limits_box()
+        self.joint_names = MPL_HAND_JOINT_NAMES
+
+    @property
+    def n_controls(self) -> int:
+        return 1
+
+    @property
+    def n_joints(self) -> int:
+        return len(MPL_HAND_JOINT_NAMES)
+
+    @property
+    def control_box(self) -> Box:
+        return Box(np.zeros(1), np.ones(1))
+
+    @property
+    def joint_limits(self) -> Box:
+        return self._limits
+
+    @property
+    def table(self) -> RocTable:
+        """The ROC table this map interpolates."""
+        return self._table
+
+    @property
+    def interpolation(self) -> Interpolation:
+        """``"linear"`` or ``"pchip"``."""
+        return self._interpolation
+
+    def _values(self, x: FloatArray) -> FloatArray:
+        """Postures at positions ``x`` of shape ``(B,)``, shape ``(B, 20)``."""
+        x = np.clip(x, max(0.0, self._w[0]), min(1.0, self._w[-1]))
+        if self._interpolation == "linear" or self._pchip is None:
+            return np.stack([np.interp(x, self._w, self._angles[:, j]) for j in range(self.n_joints)], axis=1)
+        return np.asarray(self._pchip(x), dtype=np.float64)
+
+    def _derivatives(self, x: FloatArray) -> FloatArray:
+        """One-sided derivatives dG/dp at positions ``x`` of shape ``(B,)``, shape ``(B, 20)``."""
+        out = np.zeros((x.shape[0], self.n_joints))
+        inside = (x >= self._w[0]) & (x <= self._w[-1]) & (x >= 0.0) & (x <= 1.0)
+        if self._w.shape[0] < 2 or not np.any(inside):
+            return out
+        if self._interpolation == "pchip" and self._dpchip is not None:
+            out[inside] = self._dpchip(x[inside])
+            return out
+        # Right-hand segment for p in [w_i, w_{i+1}); at p = 1 the segment ending at 1 (left-hand).
+        seg = np.searchsorted(self._w, x, side="right") - 1
+        at_top = x == 1.0
+        seg[at_top] = np.searchsorted(self._w, x[at_top], side="left") - 1
+        ok = inside & (seg >= 0) & (seg < self._w.shape[0] - 1)
+        out[ok] = self._slopes[seg[ok]]
+        return out
+
+    def __call__(self, p: FloatArray) -> FloatArray:
+        x = self.check_position(p)
+        return self._values(x)[0]
+
+    def jacobian(self, p: FloatArray) -> FloatArray:
+        x = self.check_position(p)
+        return self._derivatives(x)[0][:, None]
+
+    def evaluate_batch(self, p: FloatArray) -> FloatArray:
+        return self._values(np.asarray(p, dtype=np.float64).reshape(-1))
+
+    def __repr__(self) -> str:
+        return f"RocSynergy({self._table.name!r}, interpolation={self._interpolation!r})"
+
+
+class CombinedRocSynergy(SynergyMap):
+    """An M-dimensional map that superposes M ROC grasps around a shared open posture.
+
+    ``G(p) = q_open + sum_m (R_m(p_m) - q_open)`` with ``q_open = R_1(0)``, the posture of the first
+    table at 0, and ``R_m`` the :class:`RocSynergy` of table m. Since every table's deviation is
+    taken from ``q_open``, ``G(0) = q_open`` exactly when all tables open to the same posture (as
+    the MiniVIE tables do); otherwise their differences from ``q_open`` add to ``G(0)``.
+    The control box is ``[0, 1]^M``; the Jacobian's column m is ``R_m'(p_m)`` (one-sided for linear
+    tables, see :class:`RocSynergy`).
+
+    G is not clipped to the joint limits: superposed grasps can leave them, and the controller clips
+    its output. :meth:`joints_outside_limits` reports which joints do.
+
+    Parameters
+    ----------
+    tables : sequence of RocTable
+        The M grasps, in control-dimension order.
+    interpolation : {"linear", "pchip"}
+        Applied to every table.
+    rest_posture : array_like, shape (20,), optional
+        Angles of joints that a table does not list; zeros by default.
+    """
+
+    def __init__(
+        self,
+        tables: Sequence[RocTable],
+        interpolation: Interpolation = "linear",
+        rest_posture: ArrayLike | None = None,
+    ) -> None:
+        if len(tables) < 1:
+            raise ValueError("tables: needs at least one ROC table")
+        self._maps = tuple(RocSynergy(t, interpolation, rest_posture) for t in tables)
+        self._open = self._maps[0](np.zeros(1))
+        self._open.flags.writeable = False
+        self._limits = mpl_hand_limits_box()
+        self.joint_names = MPL_HAND_JOINT_NAMES
+
+    @classmethod
+    def from_names(
+        cls,
+        tables: Mapping[str, RocTable],
+        names: Sequence[str],
+        interpolation: Interpolation = "linear",
+    ) -> CombinedRocSynergy:
+        """Build from a table dictionary (as returned by :func:`read_roc_tables`) and M table names."""
+        missing = [n for n in names if n not in tables]
+        if missing:
+            raise KeyError(f"ROC tables {missing} not found; available: {sorted(tables)}")
+        return cls([tables[n] for n in names], interpolation)
+
+    @property
+    def n_controls(self) -> int:
+        return len(self._maps)
+
+    @property
+    def n_joints(self) -> int:
+        return len(MPL_HAND_JOINT_NAMES)
+
+    @property
+    def control_box(self) -> Box:
+        return Box.uniform(self.n_controls, 0.0, 1.0)
+
+    @property
+    def joint_limits(self) -> Box:
+        return self._limits
+
+    @property
+    def open_posture(self) -> FloatArray:
+        """``q_open``, shape ``(20,)`` (read-only)."""
+        return self._open
+
+    @property
+    def table_names(self) -> tuple[str, ...]:
+        """Names of the M tables, in control-dimension order."""
+        return tuple(m.table.name for m in self._maps)
+
+    def evaluate_batch(self, p: FloatArray) -> FloatArray:
+        p = np.asarray(p, dtype=np.float64)
+        out = np.tile(self._open, (p.shape[0], 1))
+        for i, g in enumerate(self._maps):
+            out += g.evaluate_batch(p[:, i]) - self._open
+        return out
+
+    def __call__(self, p: FloatArray) -> FloatArray:
+        return self.evaluate_batch(self.check_position(p)[None, :])[0]
+
+    def jacobian(self, p: FloatArray) -> FloatArray:
+        x = self.check_position(p)
+        return np.column_stack([g.jacobian(x[i : i + 1])[:, 0] for i, g in enumerate(self._maps)])
+
+    def joints_outside_limits(self, p: ArrayLike, tol: float = 0.0) -> dict[str, float]:
+        """Joints of ``G(p)`` outside the MPL limits, see :func:`joints_outside_limits`."""
+        return joints_outside_limits(self, self(self.check_position(p)), tol)
+
+    def __repr__(self) -> str:
+        return f"CombinedRocSynergy({list(self.table_names)})"

@@ -1,0 +1,167 @@
+"""The structure-aware step agrees with the dense reference ``sshc_step`` to 1e-9."""
+
+from __future__ import annotations
+
+import gc
+
+import numpy as np
+import pytest
+
+from sshc.estimation.ekf import GaussianState, SSHCState, initial_state, sshc_step
+from sshc.estimation.fast import fast_plan, fast_sshc_step
+from sshc.estimation.model import SSHCParams
+from sshc.synergy import Box, LinearSynergy, SynergyMap, paper_synergy
+
+TOL = 1e-9
+STEPS = 1000
+
+
+class TanhSynergy(SynergyMap):
+    """``q = q0 + W tanh(p / 2)``: smooth, nonlinear, and without an analytic Jacobian."""
+
+    def __init__(self, origin: np.ndarray, weights: np.ndarray) -> None:
+        self._origin, self._weights = origin, weights
+        self.joint_names = tuple(f"q{i}" for i in range(origin.shape[0]))
+
+    @property
+    def n_controls(self) -> int:
+        return int(self._weights.shape[1])
+
+    @property
+    def n_joints(self) -> int:
+        return int(self._weights.shape[0])
+
+    @property
+    def control_box(self) -> Box:
+        return Box.uniform(self.n_controls, -2.0, 2.0)
+
+    @property
+    def joint_limits(self) -> Box:
+        return Box.uniform(self.n_joints, -1.5, 1.5)
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        return self._origin + self._weights @ np.tanh(0.5 * p)
+
+
+def random_spd(rng: np.random.Generator, size: int, scale: float) -> np.ndarray:
+    """A random well-conditioned SPD matrix with entries of order ``scale``."""
+    a = rng.normal(size=(size, size))
+    return scale * (a @ a.T / size + np.eye(size))
+
+
+def random_linear(rng: np.random.Generator, m: int, n: int) -> LinearSynergy:
+    return LinearSynergy(
+        rng.normal(scale=0.3, size=n),
+        rng.normal(scale=0.5, size=(n, m)),
+        Box.uniform(m, -1.0, 1.0),
+        Box.uniform(n, -1.0, 1.0),
+    )
+
+
+def make_params(case: str, transition: str, rng: np.random.Generator) -> SSHCParams:
+    """Parameters with random full SPD Q and R blocks, so the block structure is really exercised."""
+    d_f, d_c = 1, 3
+    if case == "paper":
+        synergy: SynergyMap = paper_synergy()
+    elif case == "mpl":
+        synergy = random_linear(rng, 3, 20)
+    elif case == "nonlinear":
+        synergy = TanhSynergy(rng.normal(scale=0.2, size=5), rng.normal(scale=0.6, size=(5, 3)))
+    elif case == "dc0":
+        synergy, d_c = paper_synergy(), 0
+    elif case == "dc10":
+        synergy, d_c = paper_synergy(), 10
+    elif case == "no_delay":
+        synergy, d_f, d_c = paper_synergy(), 0, 0
+    else:
+        raise AssertionError(case)
+    m, n = synergy.n_controls, synergy.n_joints
+    return SSHCParams(
+        synergy,
+        q_p=random_spd(rng, m, 1e-4),
+        q_v=random_spd(rng, m, 1e-2),
+        r_f=random_spd(rng, n, 1e-3),
+        r_c=random_spd(rng, m, 1e-2),
+        d_f=d_f,
+        d_c=d_c,
+        transition=transition,  # type: ignore[arg-type]
+    )
+
+
+CASES = ("paper", "mpl", "nonlinear", "dc0", "dc10", "no_delay")
+
+
+@pytest.mark.parametrize("form", ["factored", "joseph"])
+@pytest.mark.parametrize("transition", ["paper", "shift"])
+@pytest.mark.parametrize("case", CASES)
+def test_fast_matches_dense(case: str, transition: str, form: str) -> None:
+    rng = np.random.default_rng([CASES.index(case), transition == "shift", form == "joseph"])
+    params = make_params(case, transition, rng)
+    m, n = params.n_controls, params.n_joints
+    dense = fast = initial_state(params, rng.uniform(-0.2, 0.2, size=m))
+    for _ in range(STEPS):
+        feedback = params.synergy(rng.uniform(-0.5, 0.5, size=m)) + rng.normal(scale=0.05, size=n)
+        command = rng.normal(scale=0.5, size=m)
+        dense, out_dense = sshc_step(params, dense, feedback, command)
+        fast, out_fast = fast_sshc_step(params, fast, feedback, command, covariance_form=form)
+        np.testing.assert_allclose(fast.belief.x, dense.belief.x, rtol=0, atol=TOL)
+        np.testing.assert_allclose(fast.belief.P, dense.belief.P, rtol=0, atol=TOL)
+        np.testing.assert_allclose(out_fast, out_dense, rtol=0, atol=TOL)
+        np.testing.assert_array_equal(fast.commands, dense.commands)
+    assert np.array_equal(fast.belief.P, fast.belief.P.T)
+
+
+def test_types_shapes_and_inputs_untouched() -> None:
+    rng = np.random.default_rng(3)
+    params = make_params("mpl", "shift", rng)
+    state = initial_state(params, np.zeros(params.n_controls))
+    snapshot = (state.belief.x.copy(), state.belief.P.copy(), state.commands.copy())
+    feedback, command = rng.normal(size=params.n_joints), rng.normal(size=params.n_controls)
+    fb0, cmd0 = feedback.copy(), command.copy()
+    new, out = fast_sshc_step(params, state, feedback, command)
+    assert isinstance(new, SSHCState) and isinstance(new.belief, GaussianState)
+    assert new.belief.x.shape == (params.n_state,)
+    assert new.belief.P.shape == (params.n_state, params.n_state)
+    assert new.commands.shape == (params.n_slots, params.n_controls)
+    assert out.shape == (params.n_joints,)
+    for before, after in zip(snapshot, (state.belief.x, state.belief.P, state.commands), strict=True):
+        np.testing.assert_array_equal(before, after)
+    np.testing.assert_array_equal(feedback, fb0)
+    np.testing.assert_array_equal(command, cmd0)
+    for arr in (new.belief.x, new.belief.P, new.commands):
+        assert not np.shares_memory(arr, state.belief.P) and not np.shares_memory(arr, state.belief.x)
+
+
+def test_plan_is_memoised_per_params_object() -> None:
+    rng = np.random.default_rng(4)
+    params = make_params("paper", "paper", rng)
+    assert fast_plan(params) is fast_plan(params)
+    other = make_params("paper", "paper", rng)
+    assert fast_plan(other) is not fast_plan(params)
+    np.testing.assert_array_equal(fast_plan(other).q_index, fast_plan(params).q_index)
+    from sshc.estimation import fast as fast_module
+
+    key = id(other)
+    del other
+    gc.collect()
+    assert key not in fast_module._PLANS or fast_module._PLANS[key][0]() is not None
+
+
+def test_rejects_unknown_covariance_form() -> None:
+    params = make_params("paper", "shift", np.random.default_rng(5))
+    state = initial_state(params, np.zeros(2))
+    with pytest.raises(ValueError, match="covariance_form"):
+        fast_sshc_step(params, state, np.zeros(3), np.zeros(2), covariance_form="inverse")  # type: ignore[arg-type]
+
+
+def test_refuses_adaptive_params() -> None:
+    from dataclasses import replace
+
+    adaptive = pytest.importorskip("sshc.estimation.adaptive")
+    params = make_params("paper", "shift", np.random.default_rng(6))
+    try:
+        adaptive_params = replace(params, adaptive=adaptive.AdaptiveProcessNoise())
+    except TypeError:
+        pytest.skip("this SSHCParams has no default-constructible adaptive settings")
+    with pytest.raises(NotImplementedError, match="adaptive"):
+        fast_sshc_step(adaptive_params, initial_state(params, np.zeros(2)), np.zeros(3), np.zeros(2))
