@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import time
 from collections.abc import Sequence
@@ -70,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="feedback noise standard deviation (sqrt(0.3) = 0.548: the paper's N(0, 0.3) as a variance)",
     )
     rep.add_argument("--transition", choices=TRANSITIONS, default="shift", help="velocity-slot model (shift)")
+    rep.set_defaults(func=_reproduce)
+    for module in _SUBCOMMAND_MODULES:
+        importlib.import_module(module).add_parser(sub)
     return parser
 
 
@@ -110,9 +114,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sshc`` command; returns the exit status."""
     args = build_parser().parse_args(argv)
-    if args.command == "reproduce":
-        return _reproduce(args)
-    raise AssertionError(f"unhandled command {args.command!r}")  # argparse rejects unknown commands
+    return int(args.func(args))
 
 
 if __name__ == "__main__":
