@@ -1,4 +1,5 @@
-"""``sshc`` command line: ``sshc reproduce`` runs the paper's experiment and writes its outputs."""
+"""``sshc`` command line: ``sshc reproduce`` runs the paper's experiment; other subcommands come
+from the modules in ``_SUBCOMMAND_MODULES``."""
 
 from __future__ import annotations
 
@@ -15,6 +16,10 @@ import numpy as np
 from sshc.estimation.model import TRANSITIONS
 
 __all__ = ["build_parser", "main"]
+
+#: Modules that each add one subcommand: ``add_parser(subparsers)`` registers it and sets
+#: ``func`` (a callable taking the parsed arguments and returning the exit status).
+_SUBCOMMAND_MODULES: tuple[str, ...] = ()
 
 
 def _positive_int(text: str) -> int:
