@@ -50,3 +50,10 @@ def test_out_that_is_a_file_is_refused(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(["reproduce", "--out", str(target), "--trials", "1"]) == 2
     assert target.read_text() == "keep me"
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_bench_is_registered(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "--help"])
+    assert exc.value.code == 0
+    assert "--quick" in capsys.readouterr().out

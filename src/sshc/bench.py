@@ -65,7 +65,7 @@ def make_params(
         r_c=1e-2,
         d_f=d_f,
         d_c=d_c,
-        transition=transition,  # type: ignore[arg-type]
+        transition=transition,
     )
 
 
@@ -149,7 +149,7 @@ def _interleaved(
     for i in range(warmup):
         for name in names:
             stepper[name](i)
-    times = {name: np.empty(steps) for name in names}
+    times: dict[str, FloatArray] = {name: np.empty(steps) for name in names}
     clock = time.perf_counter_ns
     gc.collect()
     was_enabled = gc.isenabled()

@@ -365,10 +365,10 @@ def batched_step(
     if bparams.members[0].constrain_to_box:
         np.clip(x_post[:, :m], box.lower, box.upper, out=x_post[:, :m])
     # Eq. 18-19 on the batch, in the order of ekf.output_position / ekf.joint_command.
-    position = x_post[:, :m] + dt * x_post[:, m:].reshape(b, n_slots, m).sum(axis=1)
+    position: FloatArray = x_post[:, :m] + dt * x_post[:, m:].reshape(b, n_slots, m).sum(axis=1)
     if bparams.members[0].constrain_to_box:
         position = box.clip(position)
-    q = np.asarray(g.evaluate_batch(position), dtype=np.float64)
+    q: FloatArray = np.asarray(g.evaluate_batch(position), dtype=np.float64)
     if bparams.members[0].clip_output:
         q = g.joint_limits.clip(q)
     return BatchedState(x_post, out, commands), q

@@ -20,10 +20,10 @@ __all__ = [
 
 #: Position process-noise scale: the compliance knob (larger = the hand yields sooner along the
 #: manifold, and drifts more under feedback noise).
-DEFAULT_Q_P_SCALE = 3e-4
+DEFAULT_Q_P_SCALE = 1e-4
 #: Nominal position process-noise scale of the adaptive SSHC: stiffer than the fixed one, since
 #: sustained deviations raise ``Q_p`` on their own (:mod:`sshc.estimation.adaptive`).
-DEFAULT_ADAPTIVE_Q_P_SCALE = 3e-5
+DEFAULT_ADAPTIVE_Q_P_SCALE = 1e-5
 #: Velocity process-noise variance per control dimension, (units/s)^2.
 DEFAULT_Q_V = 1e-2
 #: Command-velocity noise variance, (units/s)^2: commands are trusted far more than feedback.
@@ -54,7 +54,7 @@ def default_params(
     synergy: SynergyMap,
     *,
     feedback_variance: float = 0.3,
-    q_p_scale: float = DEFAULT_Q_P_SCALE,
+    q_p_scale: float | None = None,
     q_v: float = DEFAULT_Q_V,
     r_c: float = DEFAULT_R_C,
     transition: Transition = "shift",
@@ -67,9 +67,12 @@ def default_params(
 
     ``q_p_scale`` is given relative to the paper's noise variance 0.3 and scaled with
     ``feedback_variance``, so that the compliance time constant (set by ``Q_p / R_f``) is the
-    same at every noise level. ``adaptive`` settings make ``Q_p`` time-varying; ``None`` is the
-    paper's fixed ``Q``.
+    same at every noise level; ``None`` takes :data:`DEFAULT_Q_P_SCALE`, or
+    :data:`DEFAULT_ADAPTIVE_Q_P_SCALE` when ``adaptive`` is given. ``adaptive`` settings make
+    ``Q_p`` time-varying (:mod:`sshc.estimation.adaptive`); ``None`` is the paper's fixed ``Q``.
     """
+    if q_p_scale is None:
+        q_p_scale = DEFAULT_Q_P_SCALE if adaptive is None else DEFAULT_ADAPTIVE_Q_P_SCALE
     as_positive("feedback_variance", feedback_variance)
     m, n = synergy.n_controls, synergy.n_joints
     return SSHCParams(

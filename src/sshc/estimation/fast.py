@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -133,7 +133,7 @@ class FastPlan:
 def _build_plan(params: SSHCParams) -> FastPlan:
     m, n_joints, n_slots, n = params.n_controls, params.n_joints, params.n_slots, params.n_state
     source = transition_source(m, n_slots, params.transition == "shift")
-    arrays = {
+    arrays: dict[str, Any] = {
         "source": source,
         "source_2d": source[:, None] * n + source[None, :],
         "q_index": block_diagonal_flat_indices(m, m, n_slots),
@@ -169,7 +169,11 @@ def fast_plan(params: SSHCParams) -> FastPlan:
     if entry is not None and entry[0]() is params:
         return entry[1]
     plan = _build_plan(params)
-    _PLANS[key] = (weakref.ref(params, lambda _ref, key=key: _PLANS.pop(key, None)), plan)
+
+    def forget(_ref: weakref.ref[SSHCParams], key: int = key) -> None:
+        _PLANS.pop(key, None)
+
+    _PLANS[key] = (weakref.ref(params, forget), plan)
     return plan
 
 
