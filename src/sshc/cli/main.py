@@ -19,7 +19,11 @@ __all__ = ["build_parser", "main"]
 
 #: Modules that each add one subcommand: ``add_parser(subparsers)`` registers it and sets
 #: ``func`` (a callable taking the parsed arguments and returning the exit status).
-_SUBCOMMAND_MODULES: tuple[str, ...] = ("sshc.cli.bench",)
+_SUBCOMMAND_MODULES: tuple[str, ...] = (
+    "sshc.cli.bench",
+    "sshc.cli.synergy",
+    "sshc.cli.evaluate",
+)
 
 
 def _positive_int(text: str) -> int:

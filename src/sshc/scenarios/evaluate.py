@@ -1,0 +1,209 @@
+"""Every 20-joint scenario for every controller, several seeded trials: ``sshc evaluate``'s computation.
+
+Computation only: figures live in :mod:`sshc.plotting.hands`, files and printing in :mod:`sshc.cli`.
+
+Tuning for radians
+------------------
+``R_f`` is the feedback noise variance times I (``noise_sd**2``, 0.0025 rad^2 by default).
+``Q_p`` is joint-isotropic (:func:`~sshc.estimation.defaults.joint_isotropic_position_noise`):
+``Q_p = s (J^T J)^-1`` with ``s = q_p_scale * noise_sd**2 / 0.3``, so a push felt by many joints
+and one felt by few yield alike, and the compliance time constant, set by ``s / R_f``, is the
+paper's at every noise level and joint count. With the default ``q_p_scale = 3e-4`` and 0.05 rad
+noise, ``s = 2.5e-6 rad^2`` per sample: the estimate may wander 1.6 mrad per sample (1.1 cm/s of
+fingertip on a 10 cm finger) before the feedback pulls it back. ``Q_v`` and ``R_c`` are in
+control-space units per second, as in the paper.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+from functools import partial
+
+import numpy as np
+
+from sshc._validate import as_nonnegative_int, as_positive
+from sshc.controllers.base import Controller
+from sshc.controllers.boxed_inverse import BoxedInverseFeedbackController
+from sshc.controllers.integrator import IntegratorController
+from sshc.controllers.sshc import SSHController
+from sshc.estimation.defaults import DEFAULT_Q_V, DEFAULT_R_C, default_params
+from sshc.estimation.model import SSHCParams
+from sshc.plants.hands import DEFAULT_NOISE_SD
+from sshc.scenarios import hands
+from sshc.scenarios.hands import HandTask
+from sshc.scenarios.limits import limit_metrics, limit_push
+from sshc.scenarios.simulate import Trajectory, simulate
+from sshc.scenarios.trials import run_paired_push_trials, run_trials, summarise, trial_seeds
+from sshc.synergy.base import SynergyMap
+from sshc.synergy.limited import JointLimitedSynergy
+
+__all__ = [
+    "CONTROLLERS",
+    "HAND_Q_P_SCALE",
+    "SCENARIOS",
+    "EvaluateConfig",
+    "grasp_trajectories",
+    "limit_variants",
+    "make_controllers",
+    "run_evaluation",
+]
+
+CONTROLLERS = ("sshc", "integrator", "inverse_feedback")
+SCENARIOS = ("grasp", "release", "along", "off", "hold_noise", "limits")
+_SCENARIO_IDS = {name: 11 + i for i, name in enumerate(SCENARIOS)}
+#: ``q_p_scale`` of the 20-joint evaluation (relative to noise variance 0.3; see the module notes).
+HAND_Q_P_SCALE = 3e-4
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Settings of one evaluation; all of them go into ``metrics.json``.
+
+    ``noise_sd`` is the plant's feedback noise sd in radians; the SSHC's ``R_f`` is its square.
+    ``release_hold_times`` are the closing-command durations after contact of the release
+    scenario (``latency_s`` is the worst of them); ``hold_duration`` is the noise-only hold, s.
+    """
+
+    seed: int = 0
+    trials: int = 5
+    noise_sd: float = DEFAULT_NOISE_SD
+    q_p_scale: float = HAND_Q_P_SCALE
+    q_v: float = DEFAULT_Q_V
+    r_c: float = DEFAULT_R_C
+    inverse_cutoff_hz: float = 1.0
+    release_hold_times: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
+    hold_duration: float = 10.0
+
+    def __post_init__(self) -> None:
+        as_nonnegative_int("seed", self.seed)
+        if as_nonnegative_int("trials", self.trials) < 1:
+            raise ValueError("trials: must be >= 1")
+        for name in ("noise_sd", "q_p_scale", "q_v", "r_c", "inverse_cutoff_hz", "hold_duration"):
+            as_positive(name, getattr(self, name))
+        if not self.release_hold_times or any(t <= 0 for t in self.release_hold_times):
+            raise ValueError("release_hold_times: needs at least one positive duration")
+
+    def as_dict(self) -> dict[str, object]:
+        out = asdict(self)
+        out["release_hold_times"] = list(self.release_hold_times)
+        return out
+
+
+def _sshc_params(g: SynergyMap, config: EvaluateConfig) -> SSHCParams:
+    return default_params(
+        g, feedback_variance=config.noise_sd**2, q_p_scale=config.q_p_scale, q_v=config.q_v, r_c=config.r_c
+    )
+
+
+def make_controllers(task: HandTask, config: EvaluateConfig) -> dict[str, Controller]:
+    """The SSHC (:func:`~sshc.estimation.defaults.default_params`) and both baselines, in the order
+    of :data:`CONTROLLERS`, all on the joint-limited map
+    (:class:`~sshc.synergy.limited.JointLimitedSynergy`) of the task: what the hand can show.
+    Inverse feedback is the box-clipped variant
+    (:class:`~sshc.controllers.boxed_inverse.BoxedInverseFeedbackController`)."""
+    g = JointLimitedSynergy(task.synergy)
+    params = _sshc_params(g, config)
+    return {
+        "sshc": SSHController(params),
+        "integrator": IntegratorController(g),
+        "inverse_feedback": BoxedInverseFeedbackController(g, cutoff_hz=config.inverse_cutoff_hz),
+    }
+
+
+def _seeds(config: EvaluateConfig, scenario: str, variant: int = 0) -> list[list[int]]:
+    return trial_seeds(config.seed, _SCENARIO_IDS[scenario], config.trials, variant)
+
+
+def _renamed(summary: dict[str, float], old: str, new: str) -> dict[str, float]:
+    keep = {"return_time_s", "return_time_s_sd", "return_time_s_missing"}
+    out = {k: v for k, v in summary.items() if k in keep}
+    for suffix in ("", "_sd", "_missing"):
+        if old + suffix in summary:
+            out[new + suffix] = summary[old + suffix]
+    return out
+
+
+def _latency(traj: Trajectory, task: HandTask, hold_s: float) -> dict[str, float]:
+    return {f"latency_s_T{hold_s:g}": hands.release_latency(traj, task, hold_s)}
+
+
+def _controller_metrics(
+    task: HandTask, config: EvaluateConfig, controller: Controller
+) -> dict[str, dict[str, float]]:
+    plant = task.plant(noise_sd=config.noise_sd)
+    out: dict[str, dict[str, float]] = {}
+    grasp_metric = partial(hands.grasp_metrics, task=task)
+    out["grasp"] = summarise(
+        run_trials(controller, plant, hands.grasp(task), grasp_metric, _seeds(config, "grasp"))
+    )
+    release: dict[str, float] = {}
+    for i, hold in enumerate(config.release_hold_times):
+        metric = partial(_latency, task=task, hold_s=hold)
+        scenario = hands.release(task, hold)
+        release |= summarise(run_trials(controller, plant, scenario, metric, _seeds(config, "release", i)))
+    latencies = [release[f"latency_s_T{h:g}"] for h in config.release_hold_times]
+    release["latency_s"] = float(np.nanmax(latencies)) if np.any(np.isfinite(latencies)) else float("nan")
+    out["release"] = release
+    along = hands.along(task)
+    d_along = hands.along_direction(task)
+    out["along"] = _renamed(
+        summarise(run_paired_push_trials(controller, plant, along, d_along, _seeds(config, "along"))),
+        "fraction",
+        "retained_fraction",
+    )
+    off = hands.off(task)
+    normal = hands.interior_normal(task.synergy, task.hold_position)
+    out["off"] = _renamed(
+        summarise(run_paired_push_trials(controller, plant, off, normal, _seeds(config, "off"))),
+        "fraction",
+        "residual_fraction",
+    )
+    hold_metric = partial(hands.hold_noise_metrics, task=task)
+    still = hands.hold_noise(task, config.hold_duration)
+    out["hold_noise"] = summarise(
+        run_trials(controller, plant, still, hold_metric, _seeds(config, "hold_noise"))
+    )
+    limit = limit_push(task)
+    limit_metric = partial(limit_metrics, task=task)
+    out["limits"] = summarise(run_trials(controller, plant, limit, limit_metric, _seeds(config, "limits")))
+    return out
+
+
+def run_evaluation(task: HandTask, config: EvaluateConfig) -> dict[str, dict[str, dict[str, float]]]:
+    """``{SCENARIO: {CONTROLLER: {METRIC: value}}}``, mean and ``_sd`` over ``config.trials`` trials.
+
+    Scenarios: ``grasp`` (object stops the stopped joints early), ``release``, ``along`` and
+    ``off`` (paired push trials), ``hold_noise`` and ``limits`` (:mod:`sshc.scenarios.limits`).
+    """
+    per = {name: _controller_metrics(task, config, c) for name, c in make_controllers(task, config).items()}
+    out = {s: {name: per[name][s] for name in per} for s in SCENARIOS}
+    out["limits"] |= limit_variants(task, config)
+    return out
+
+
+def limit_variants(task: HandTask, config: EvaluateConfig) -> dict[str, dict[str, float]]:
+    """The ``limits`` scenario for two SSHC variants that document the joint-limit handling.
+
+    ``sshc_raw_model``: the SSHC whose measurement model is the raw G (a joint at its limit reads
+    as an object); ``sshc_unconstrained``: ``constrain_to_box=False`` (the estimate may leave the
+    control box).
+    """
+    raw = _sshc_params(task.synergy, config)
+    free = replace(_sshc_params(JointLimitedSynergy(task.synergy), config), constrain_to_box=False)
+    plant = task.plant(noise_sd=config.noise_sd)
+    metric = partial(limit_metrics, task=task)
+    scenario = limit_push(task)
+    return {
+        name: summarise(run_trials(SSHController(params), plant, scenario, metric, _seeds(config, "limits")))
+        for name, params in (("sshc_raw_model", raw), ("sshc_unconstrained", free))
+    }
+
+
+def grasp_trajectories(task: HandTask, config: EvaluateConfig) -> dict[str, Trajectory]:
+    """The first grasp trial of each controller, for the figure."""
+    plant = task.plant(noise_sd=config.noise_sd)
+    first = _seeds(config, "grasp")[0]
+    return {
+        name: simulate(ctl, plant, hands.grasp(task), np.random.default_rng(first))
+        for name, ctl in make_controllers(task, config).items()
+    }
