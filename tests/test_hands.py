@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sshc.controllers.boxed_inverse import BoxedInverseFeedbackController
+from sshc.controllers.inverse_feedback import InverseFeedbackController
 from sshc.plants.contract import check_plant
 from sshc.plants.hands import DEFAULT_NOISE_SD, closing_directions, human20_hand, mpl_hand
 from sshc.synergy.eigengrasp import read_eigengrasps
@@ -107,7 +107,7 @@ def test_joint_limited_map_clips_and_zeroes_rows_beyond_limits(power_tip: Combin
 
 
 def test_boxed_inverse_feedback_stays_in_the_box_and_follows_commands(power_tip: CombinedRocSynergy) -> None:
-    ctl = BoxedInverseFeedbackController(power_tip, cutoff_hz=1.0)
+    ctl = InverseFeedbackController(power_tip, cutoff_hz=1.0, clip_to_box=True)
     plant = mpl_hand(power_tip, noise_sd=0.05)
     feedback = plant.reset(seed=4)
     ctl.reset()

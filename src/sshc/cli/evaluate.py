@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from sshc.cli.arguments import positive_float, whole_number
 
 __all__ = ["DEFAULT_FILES", "add_parser"]
 
@@ -23,26 +23,6 @@ _PROG = "sshc evaluate"
 #: Default synergy file per hand, inside the data folder.
 DEFAULT_FILES = {"mpl": "mpl_gen3_roc.xml", "human20": "graspit_human_eigen_cgdb.xml"}
 _KIND_FOR_HAND = {"mpl": "roc", "human20": "eigen"}
-
-
-def _count(text: str, minimum: int) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < minimum:
-        raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-    return value
-
-
-def _noise(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not np.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return value
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -114,7 +94,9 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument(
         "--out", type=Path, default=Path("sshc-evaluate"), metavar="DIR", help="(./sshc-evaluate)"
     )
-    parser.add_argument("--trials", type=lambda t: _count(t, 1), default=5, metavar="N", help="(5)")
-    parser.add_argument("--seed", type=lambda t: _count(t, 0), default=0, metavar="S", help="(0)")
-    parser.add_argument("--noise-sd", type=_noise, default=0.05, metavar="RAD", help="feedback noise (0.05)")
+    parser.add_argument("--trials", type=whole_number(1), default=5, metavar="N", help="(5)")
+    parser.add_argument("--seed", type=whole_number(0), default=0, metavar="S", help="(0)")
+    parser.add_argument(
+        "--noise-sd", type=positive_float, default=0.05, metavar="RAD", help="feedback noise (0.05)"
+    )
     parser.set_defaults(func=_run)

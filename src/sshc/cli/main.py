@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from sshc.cli.arguments import positive_float, whole_number
 from sshc.estimation.model import TRANSITIONS
 
 __all__ = ["build_parser", "main"]
@@ -24,36 +25,6 @@ _SUBCOMMAND_MODULES: tuple[str, ...] = (
     "sshc.cli.synergy",
     "sshc.cli.evaluate",
 )
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not np.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,13 +39,13 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument(
         "--out", type=Path, default=Path("sshc-out"), metavar="DIR", help="output folder (./sshc-out)"
     )
-    rep.add_argument("--seed", type=_seed, default=0, metavar="S", help="random seed (0)")
+    rep.add_argument("--seed", type=whole_number(0), default=0, metavar="S", help="random seed (0)")
     rep.add_argument(
-        "--trials", type=_positive_int, default=5, metavar="N", help="seeded trials per scenario (5)"
+        "--trials", type=whole_number(1), default=5, metavar="N", help="seeded trials per scenario (5)"
     )
     rep.add_argument(
         "--noise-sd",
-        type=_positive_float,
+        type=positive_float,
         default=float(np.sqrt(0.3)),
         metavar="X",
         help="feedback noise standard deviation (sqrt(0.3) = 0.548: the paper's N(0, 0.3) as a variance)",

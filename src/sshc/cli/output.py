@@ -19,6 +19,18 @@ def _atomic_target(path: Path) -> tuple[int, str]:
     return tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` via a temporary file and a rename: never half-written."""
+    fd, tmp = _atomic_target(path)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def write_json_atomic(path: Path, data: object) -> None:
     """Write ``data`` as JSON to ``path`` via a temporary file and a rename: never half-written.
 
@@ -34,15 +46,7 @@ def write_json_atomic(path: Path, data: object) -> None:
             return [clean(v) for v in obj]
         return obj
 
-    fd, tmp = _atomic_target(path)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(clean(data), fh, indent=2, allow_nan=False)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, json.dumps(clean(data), indent=2, allow_nan=False) + "\n")
 
 
 def save_figure_atomic(path: Path, fig: Figure, dpi: int = 200) -> None:

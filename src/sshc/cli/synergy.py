@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 
 from sshc._validate import FloatArray
+from sshc.cli.arguments import whole_number
+from sshc.cli.output import write_text_atomic
 
 __all__ = ["add_parser", "parse_position", "read_postures_csv"]
 
@@ -95,18 +97,6 @@ def _load(args: argparse.Namespace) -> Any:
         ) from None
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _show(args: argparse.Namespace) -> int:
     g = _load(args)
     p = parse_position(args.position)
@@ -153,7 +143,7 @@ def _fit(args: argparse.Namespace) -> int:
         raise ValueError(f"--dims: {args.dims} exceeds min(postures, joints) = {min(postures.shape)}")
     if args.method == "pca":
         fit = fit_pca(postures, args.dims)
-        _write_text_atomic(args.out, write_eigengrasps(fit.to_eigengrasps()))
+        write_text_atomic(args.out, write_eigengrasps(fit.to_eigengrasps()))
         ratios = ", ".join(f"{r:.3f}" for r in np.cumsum(fit.explained_variance_ratio))
         print(f"wrote {args.out}: {args.dims} eigengrasps, cumulative explained variance {ratios}")
         return 0
@@ -181,16 +171,6 @@ def _fit(args: argparse.Namespace) -> int:
     return 0
 
 
-def _dims(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
 def _run(args: argparse.Namespace) -> int:
     handler = {"show": _show, "plot": _plot, "fit": _fit}[args.action]
     try:
@@ -210,7 +190,7 @@ def add_parser(subparsers: Any) -> None:
     show.add_argument("file", type=Path, metavar="FILE", help="ROC tables or GraspIt! eigengrasps")
     which = show.add_mutually_exclusive_group()
     which.add_argument("--table", metavar="NAME", help="ROC table (a comma list superposes several)")
-    which.add_argument("--dims", type=_dims, metavar="M", help="eigengrasps to use (all)")
+    which.add_argument("--dims", type=whole_number(1), metavar="M", help="eigengrasps to use (all)")
     show.add_argument("--position", required=True, metavar="X[,Y...]", help="control-space point")
     show.add_argument("--json", action="store_true", help="print JSON")
     plot = actions.add_parser("plot", help="joint angles along a ROC table, or eigengrasp end postures")
@@ -219,7 +199,7 @@ def add_parser(subparsers: Any) -> None:
     plot.add_argument("--out", type=Path, default=Path("synergy.png"), metavar="PNG", help="(synergy.png)")
     fit = actions.add_parser("fit", help="fit eigengrasps (PCA) or a nonlinear map to postures")
     fit.add_argument("postures", type=Path, metavar="POSTURES.csv", help="rows of joint angles, rad")
-    fit.add_argument("--dims", type=_dims, required=True, metavar="M")
+    fit.add_argument("--dims", type=whole_number(1), required=True, metavar="M")
     fit.add_argument("--method", choices=("pca", "nonlinear"), default="pca", help="(pca)")
     fit.add_argument("--seed", type=int, default=0, metavar="S", help="nonlinear fit seed (0)")
     fit.add_argument("--out", type=Path, required=True, metavar="FILE", help="GraspIt! XML (pca) or .npz")

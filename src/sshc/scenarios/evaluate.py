@@ -23,8 +23,8 @@ import numpy as np
 
 from sshc._validate import as_nonnegative_int, as_positive
 from sshc.controllers.base import Controller
-from sshc.controllers.boxed_inverse import BoxedInverseFeedbackController
 from sshc.controllers.integrator import IntegratorController
+from sshc.controllers.inverse_feedback import InverseFeedbackController
 from sshc.controllers.sshc import SSHController
 from sshc.estimation.defaults import DEFAULT_Q_V, DEFAULT_R_C, default_params
 from sshc.estimation.model import SSHCParams
@@ -100,13 +100,15 @@ def make_controllers(task: HandTask, config: EvaluateConfig) -> dict[str, Contro
     of :data:`CONTROLLERS`, all on the joint-limited map
     (:class:`~sshc.synergy.limited.JointLimitedSynergy`) of the task: what the hand can show.
     Inverse feedback is the box-clipped variant
-    (:class:`~sshc.controllers.boxed_inverse.BoxedInverseFeedbackController`)."""
+    (:class:`~sshc.controllers.inverse_feedback.InverseFeedbackController` with ``clip_to_box``)."""
     g = JointLimitedSynergy(task.synergy)
     params = _sshc_params(g, config)
     return {
         "sshc": SSHController(params),
         "integrator": IntegratorController(g),
-        "inverse_feedback": BoxedInverseFeedbackController(g, cutoff_hz=config.inverse_cutoff_hz),
+        "inverse_feedback": InverseFeedbackController(
+            g, cutoff_hz=config.inverse_cutoff_hz, clip_to_box=True
+        ),
     }
 
 
