@@ -20,6 +20,7 @@ import numpy as np
 from sshc._validate import FloatArray, as_vector
 from sshc.synergy.base import Box
 from sshc.synergy.linear import LinearSynergy
+from sshc.synergy.xmlsource import parse_root
 
 __all__ = [
     "HUMAN_HAND_JOINT_NAMES",
@@ -213,19 +214,7 @@ def read_eigengrasps(source: str | bytes | os.PathLike[str]) -> EigenGraspSet:
         a missing or non-integer ``dimensions``, no ``<EG>``, a missing, extra or non-numeric ``dK``,
         a ``<Limits>`` without both ``min`` and ``max`` or with ``min > max``, repeated elements.
     """
-    if isinstance(source, bytes):
-        text = source.decode("utf-8")
-    elif isinstance(source, str) and source.lstrip().startswith("<"):
-        text = source
-    else:
-        with open(source, encoding="utf-8") as fh:
-            text = fh.read()
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise EigenGraspFormatError(f"eigengrasps: not well-formed XML ({exc})") from None
-    if root.tag != "EigenGrasps":
-        raise EigenGraspFormatError(f"eigengrasps: root element is <{root.tag}>, expected <EigenGrasps>")
+    root = parse_root(source, "EigenGrasps", EigenGraspFormatError, "eigengrasps")
     raw = root.get("dimensions")
     try:
         n = int((raw or "").strip())

@@ -26,6 +26,7 @@ from sshc.synergy.mpl import (
     joints_outside_limits,
     mpl_hand_limits_box,
 )
+from sshc.synergy.xmlsource import parse_root
 
 __all__ = [
     "CombinedRocSynergy",
@@ -206,19 +207,7 @@ def read_roc_tables(source: str | bytes | os.PathLike[str]) -> dict[str, RocTabl
         their position, counted from 0 (``table #2``, ``waypoint #1``). Nothing is returned for a
         malformed file.
     """
-    if isinstance(source, bytes):
-        text = source.decode("utf-8")
-    elif isinstance(source, str) and source.lstrip().startswith("<"):
-        text = source
-    else:
-        with open(source, encoding="utf-8") as fh:
-            text = fh.read()
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise RocFormatError(f"roc tables: not well-formed XML ({exc})") from None
-    if root.tag != "roc_tables":
-        raise RocFormatError(f"roc tables: root element is <{root.tag}>, expected <roc_tables>")
+    root = parse_root(source, "roc_tables", RocFormatError, "roc tables")
     elems = root.findall("table")
     if not elems:
         raise RocFormatError("roc tables: no <table>")
