@@ -24,6 +24,7 @@ _SUBCOMMAND_MODULES: tuple[str, ...] = (
     "sshc.cli.bench",
     "sshc.cli.synergy",
     "sshc.cli.evaluate",
+    "sshc.cli.faults",
 )
 
 

@@ -43,9 +43,10 @@ from numpy.typing import NDArray
 from scipy.linalg.lapack import dpotrf, dtrtrs
 
 from sshc._validate import FloatArray
-from sshc.estimation.ekf import GaussianState, SSHCState, joint_command
+from sshc.estimation.ekf import GaussianState, SSHCState
 from sshc.estimation.model import SSHCParams
 from sshc.synergy.base import forward_difference_jacobian
+from sshc.synergy.linear import LinearSynergy
 
 __all__ = ["CovarianceForm", "FastPlan", "fast_plan", "fast_sshc_step"]
 
@@ -89,7 +90,7 @@ def transition_source(n_controls: int, n_slots: int, shift: bool) -> IndexArray:
 
 @dataclass(frozen=True)
 class FastPlan:
-    """Index arrays and constants of one :class:`SSHCParams`, derived once.
+    """Index arrays, constants and dense blocks of one :class:`SSHCParams`, derived once.
 
     Attributes
     ----------
@@ -111,6 +112,22 @@ class FastPlan:
         Joint feedback covariance (used by the Joseph form).
     r_c : ndarray, shape (M, M)
         Command covariance (used by the Joseph form).
+    integrator : ndarray, shape (M, n)
+        The p rows of ``F``: ``[I, dt I, 0, ..., 0]`` (the only rows of ``F`` that are not a copy).
+    integrator_t : ndarray, shape (n, M)
+        Its transpose, C-contiguous.
+    q, r : ndarray, shapes (n, n) and (m, m)
+        ``Q`` and ``R`` (block diagonal; the off-block zeros add exactly).
+    output : ndarray, shape (M, n)
+        Eq. 19 as a matrix: ``p[k+d_c+1] = output @ x = p + dt * (sum of the velocity slots)``.
+    box_lower, box_upper : ndarray, shape (M,) or None
+        The control box if ``constrain_to_box``, else None.
+    joint_lower, joint_upper : ndarray, shape (N,) or None
+        The joint limits if ``clip_output``, else None.
+    linear_origin, linear_weights : ndarray or None
+        ``q0`` ``(N,)`` and ``W`` ``(N, M)`` when the map is exactly a
+        :class:`~sshc.synergy.linear.LinearSynergy` (then ``G`` and ``dG/dp`` are evaluated inline,
+        with the same operations as the map's own methods), else None.
     """
 
     n_controls: int
@@ -128,11 +145,31 @@ class FastPlan:
     r_value: FloatArray
     r_f: FloatArray
     r_c: FloatArray
+    integrator: FloatArray
+    integrator_t: FloatArray
+    q: FloatArray
+    r: FloatArray
+    output: FloatArray
+    box_lower: FloatArray | None
+    box_upper: FloatArray | None
+    joint_lower: FloatArray | None
+    joint_upper: FloatArray | None
+    linear_origin: FloatArray | None
+    linear_weights: FloatArray | None
 
 
 def _build_plan(params: SSHCParams) -> FastPlan:
     m, n_joints, n_slots, n = params.n_controls, params.n_joints, params.n_slots, params.n_state
+    dt = float(params.dt)
     source = transition_source(m, n_slots, params.transition == "shift")
+    integrator = np.zeros((m, n))
+    integrator[:, :m] = np.eye(m)
+    integrator[:, m : 2 * m] = dt * np.eye(m)
+    output = np.tile(dt * np.eye(m), (1, 1 + n_slots))
+    output[:, :m] = np.eye(m)
+    g = params.synergy
+    linear = type(g) is LinearSynergy
+    box, limits = g.control_box, g.joint_limits
     arrays: dict[str, Any] = {
         "source": source,
         "source_2d": source[:, None] * n + source[None, :],
@@ -140,16 +177,28 @@ def _build_plan(params: SSHCParams) -> FastPlan:
         "q_value": block_diagonal_values(params.q_p, params.q_v, n_slots),
         "r_index": block_diagonal_flat_indices(n_joints, m, n_slots),
         "r_value": block_diagonal_values(params.r_f, params.r_c, n_slots),
+        "integrator": integrator,
+        "integrator_t": np.ascontiguousarray(integrator.T),
+        "q": np.array(params.Q, dtype=np.float64),
+        "r": np.array(params.R, dtype=np.float64),
+        "output": output,
+        "box_lower": np.array(box.lower) if params.constrain_to_box else None,
+        "box_upper": np.array(box.upper) if params.constrain_to_box else None,
+        "joint_lower": np.array(limits.lower) if params.clip_output else None,
+        "joint_upper": np.array(limits.upper) if params.clip_output else None,
+        "linear_origin": np.array(g.origin) if linear else None,  # type: ignore[attr-defined]
+        "linear_weights": np.array(g.weights) if linear else None,  # type: ignore[attr-defined]
     }
     for value in arrays.values():
-        value.flags.writeable = False
+        if value is not None:
+            value.flags.writeable = False
     return FastPlan(
         n_controls=m,
         n_joints=n_joints,
         n_slots=n_slots,
-        n_state=params.n_state,
+        n_state=n,
         n_meas=params.n_measurement,
-        dt=float(params.dt),
+        dt=dt,
         shift=params.transition == "shift",
         r_f=params.r_f,
         r_c=params.r_c,
@@ -177,30 +226,24 @@ def fast_plan(params: SSHCParams) -> FastPlan:
     return plan
 
 
-def _predict(plan: FastPlan, x_prev: FloatArray, p_prev: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``x = F x`` and ``P = F P F^T + Q`` by block gathers; returns new arrays.
+def _predict(plan: FastPlan, x_prev: FloatArray, p_prev: FloatArray) -> FloatArray:
+    """``[F P F^T + Q ; (F x)^T]`` as one new ``(n + 1, n)`` array, by block gathers.
 
-    With ``F = S + E`` (selection plus the integrator, see :func:`transition_source`)
-    ``F P F^T = S P S^T + C + C^T`` where ``C`` is nonzero only in the p rows:
-    ``C[:M] = dt P[v0, src]`` with half of ``dt^2 P[v0, v0]`` in its p-p corner, so that ``C + C^T``
-    carries the whole ``E P E^T`` term. ``S P S^T`` is a single gather with precomputed flat indices.
+    ``F`` copies every coordinate from ``source`` except the p rows, which are the integrator rows
+    ``A = [I, dt I, 0, ...]``. So ``F [P ; x^T]`` on the rows is a gather of P's rows with the first
+    M rows replaced by ``A P``, and the same on the columns of the stacked ``(n + 1, n)`` array
+    gives ``F P F^T`` above ``(F x)^T``: four array operations, two of them rank-M products, whatever
+    n. The Q blocks are then added (Q's off-block zeros add exactly).
     """
-    m, dt, src = plan.n_controls, plan.dt, plan.source
-    x = x_prev.take(src)
-    x[:m] += dt * x_prev[m : 2 * m]
-    p = p_prev.take(plan.source_2d)  # S P S^T, a new C-ordered (n, n) array
-    c = p_prev[m : 2 * m].take(src, axis=1)
-    c *= dt
-    c[:, :m] += (0.5 * dt * dt) * p_prev[m : 2 * m, m : 2 * m]
-    p[:m] += c
-    p[:, :m] += c.T
-    # Off the p-p corner the two additions above round identically, so P stays exactly symmetric
-    # there; the corner may differ from its transpose in the last bit, which the update's final
-    # symmetrisation removes (the prior itself is never returned).
-    # take/put: cheaper than fancy-index += for these few hundred entries, and equivalent (no repeats).
-    flat = p.reshape(-1)
-    flat.put(plan.q_index, flat.take(plan.q_index) + plan.q_value)
-    return x, p
+    m, n, src = plan.n_controls, plan.n_state, plan.source
+    rows = np.empty((n + 1, n))
+    p_prev.take(src, axis=0, out=rows[:n], mode="wrap")  # indices are in range; "wrap" avoids a buffer
+    np.matmul(plan.integrator, p_prev, out=rows[:m])
+    rows[n] = x_prev
+    both = rows.take(src, axis=1, mode="wrap")
+    np.matmul(rows, plan.integrator_t, out=both[:, :m])
+    np.add(both[:n], plan.q, out=both[:n])
+    return both
 
 
 def _jacobian(params: SSHCParams, p: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -216,15 +259,24 @@ def _jacobian(params: SSHCParams, p: FloatArray) -> tuple[FloatArray, FloatArray
 def _update(
     params: SSHCParams,
     plan: FastPlan,
-    x: FloatArray,
-    p: FloatArray,
+    prior: FloatArray,
     feedback: FloatArray,
-    commands: FloatArray,
+    old_commands: FloatArray,
+    command: FloatArray,
     form: CovarianceForm,
 ) -> tuple[FloatArray, FloatArray]:
-    """Measurement update on the prior ``(x, p)``; ``p`` belongs to the caller and is not modified."""
+    """Measurement update on ``prior = [P ; x^T]`` (from :func:`_predict`; not modified).
+
+    The command window is the old window shifted by one with ``command`` appended; it is read in
+    place and never assembled here.
+    """
     m, n_joints, n, n_meas = plan.n_controls, plan.n_joints, plan.n_state, plan.n_meas
-    g_p, jac = _jacobian(params, x[:m])
+    p, x = prior[:n], prior[n]
+    if plan.linear_weights is not None:
+        jac = plan.linear_weights
+        g_p = plan.linear_origin + jac @ x[:m]  # as LinearSynergy.__call__
+    else:
+        g_p, jac = _jacobian(params, x[:m])
 
     # Rows 0..n-1 hold P H^T, row n the innovation z - h; transposed this is the F-ordered right-hand
     # side [H P | z - h] that LAPACK wants, so one triangular solve serves both the gain and the mean.
@@ -232,14 +284,15 @@ def _update(
     np.matmul(p[:, :m], jac.T, out=rhs[:n, :n_joints])
     rhs[:n, n_joints:] = p[:, m:]
     np.subtract(feedback, g_p, out=rhs[n, :n_joints])
-    np.subtract(commands.reshape(-1), x[m:], out=rhs[n, n_joints:])
+    # z's command part is the new window [old[1:], command]; subtract the predicted slots from it.
+    np.subtract(old_commands.reshape(-1)[m:], x[m:-m], out=rhs[n, n_joints:-m])
+    np.subtract(command, x[-m:], out=rhs[n, -m:])
 
     # S = H (P H^T) + R; H's velocity rows are the identity, so those rows of S are rows of P H^T.
     s = np.empty((n_meas, n_meas))
     np.matmul(jac, rhs[:m], out=s[:n_joints])
     s[n_joints:] = rhs[m:n]
-    flat = s.reshape(-1)
-    flat.put(plan.r_index, flat.take(plan.r_index) + plan.r_value)
+    np.add(s, plan.r, out=s)
 
     # s.T is F-contiguous, so LAPACK factors it in place; its upper triangle is s's lower one, the
     # triangle the dense reference factors. S = U^T U.
@@ -251,9 +304,10 @@ def _update(
         raise np.linalg.LinAlgError(f"triangular solve failed (dtrtrs info={info})")
     w_t = sol.T  # C-contiguous (n + 1, m): rows 0..n-1 are W^T, row n is U^{-T} (z - h)
 
-    x_post = x + w_t[:n] @ w_t[n]  # x + K (z - h), with K = W^T U^{-T}
+    x_post = w_t[:n] @ w_t[n]  # K (z - h), with K = W^T U^{-T}; a new array
+    x_post += x
     if form == "factored":
-        post = w_t[:n] @ w_t[:n].T  # W^T W = K S K^T
+        post = w_t[:n] @ w_t[:n].T  # W^T W = K S K^T (one symmetric rank-m product)
         np.subtract(p, post, out=post)
     elif form == "joseph":
         post = _joseph(plan, p, jac, u, sol[:, :n])
@@ -327,13 +381,33 @@ def fast_sshc_step(
     if getattr(params, "adaptive", None) is not None:
         raise NotImplementedError("fast_sshc_step: params.adaptive is not supported; use ekf.sshc_step")
     plan = fast_plan(params)
-    commands = np.empty_like(state.commands)
-    commands[:-1] = state.commands[1:]
+    old = state.commands
+    commands = np.empty_like(old)
+    commands[:-1] = old[1:]
     commands[-1] = command
-    x_prior, p_prior = _predict(plan, state.belief.x, state.belief.P)
-    x, p = _update(params, plan, x_prior, p_prior, feedback, commands, covariance_form)
-    if params.constrain_to_box:
-        # The same projection as the dense step: position onto the control box, P unchanged.
-        m = params.n_controls
-        np.clip(x[:m], params.synergy.control_box.lower, params.synergy.control_box.upper, out=x[:m])
-    return SSHCState(GaussianState(x, p), commands), joint_command(params, x)
+    prior = _predict(plan, state.belief.x, state.belief.P)
+    x, p = _update(params, plan, prior, feedback, old, command, covariance_form)
+    m = plan.n_controls
+    lower, upper = plan.box_lower, plan.box_upper
+    if lower is not None and upper is not None:
+        # The dense step's projection of the position onto the control box (P unchanged);
+        # maximum-then-minimum is what np.clip computes, without its dispatch cost.
+        head = x[:m]
+        np.minimum(np.maximum(head, lower, out=head), upper, out=head)
+    return SSHCState(GaussianState(x, p), commands), _joint_command(params, plan, x)
+
+
+def _joint_command(params: SSHCParams, plan: FastPlan, x: FloatArray) -> FloatArray:
+    """:func:`sshc.estimation.ekf.joint_command` (Eq. 18-19) with the plan's precomputed pieces."""
+    position = plan.output @ x  # p + dt * (sum of the velocity slots), Eq. 19
+    lower, upper = plan.box_lower, plan.box_upper
+    if lower is not None and upper is not None:
+        np.minimum(np.maximum(position, lower, out=position), upper, out=position)
+    if plan.linear_weights is not None:
+        q = plan.linear_origin + plan.linear_weights @ position
+    else:
+        q = np.asarray(params.synergy(position), dtype=np.float64)
+    j_lower, j_upper = plan.joint_lower, plan.joint_upper
+    if j_lower is not None and j_upper is not None:
+        q = np.minimum(np.maximum(q, j_lower), j_upper)
+    return q
