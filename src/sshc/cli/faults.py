@@ -1,0 +1,131 @@
+"""``sshc faults``: the fault-injection study of the fault-tolerant SSHC on the paper's hand."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["add_parser", "format_fault_table"]
+
+#: Metrics shown in the printed table (every metric is in faults.json).
+TABLE_METRICS = (
+    "pinch_index",
+    "pinch_thumb",
+    "full_middle",
+    "full_index",
+    "hold_mismatch",
+    "full_middle_mismatch",
+    "reopen_error",
+    "drift_rms",
+    "jitter_rms",
+)
+TABLE_COUNTS = (
+    "nonfinite_outputs",
+    "limit_violations",
+    "motion_after_command_loss",
+    "injected",
+    "joints_gated",
+    "blocks_gated",
+    "feedback_missing",
+    "stuck_samples",
+    "commands_rejected",
+    "commands_missing",
+    "watchdog_trips",
+    "hold_steps",
+    "output_faults",
+    "model_faults",
+    "updates_skipped",
+    "crashed",
+)
+
+
+def _cell(value: Any) -> str:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "-"
+    return f"{value:.3f}" if abs(value) < 1e4 else f"{value:.3g}"
+
+
+def format_fault_table(faults: Mapping[str, Mapping[str, Mapping[str, float]]]) -> str:
+    """Per fault and controller: clean, faulty and change of each core metric, then the counts."""
+    lines: list[str] = []
+    for fault, per_controller in faults.items():
+        lines.append(f"[{fault}]")
+        for name, m in per_controller.items():
+            lines.append(f"  {name}: {'metric':22s}{'clean':>10s}{'faulty':>10s}{'change':>10s}")
+            for key in TABLE_METRICS:
+                if key in m:
+                    cells = (m.get(f"{key}_clean"), m.get(key), m.get(f"{key}_change"))
+                    lines.append(
+                        f"  {'':{len(name) + 2}s}{key:22s}" + "".join(f"{_cell(c):>10s}" for c in cells)
+                    )
+            counts = ", ".join(f"{k}={_cell(m[k])}" for k in TABLE_COUNTS if k in m)
+            lines.append(f"  {'':{len(name) + 2}s}{counts}")
+    return "\n".join(lines)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from sshc.cli.output import save_figure_atomic, write_json_atomic
+    from sshc.plotting.faults import fault_figures
+    from sshc.scenarios.fault_trials import FaultConfig, run_faults
+
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        print(f"sshc faults: --out {out} exists and is not a folder", file=sys.stderr)
+        return 2
+    config = FaultConfig(seed=args.seed, trials=args.trials, noise_sd=args.noise_sd)
+    start = time.perf_counter()
+    table, runs = run_faults(config)
+    elapsed = time.perf_counter() - start
+    written = []
+    for family, fig in fault_figures(runs).items():
+        path = out / f"faults_{family}.png"
+        save_figure_atomic(path, fig)
+        written.append(path.name)
+    settings = config.safe
+    meta = {
+        "seed": config.seed,
+        "trials": config.trials,
+        "noise_sd": config.noise_sd,
+        "watchdog_s": settings.watchdog_s,
+        "max_command": settings.max_command,
+        "stuck_samples": settings.stuck_samples,
+        "joint_threshold": settings.robust.joint_threshold,
+        "nis_false_alarm": settings.robust.nis_false_alarm,
+        "readmit_after": settings.robust.readmit_after,
+    }
+    write_json_atomic(out / "faults.json", {"config": meta, "faults": table})
+    print(format_fault_table(table))
+    print(f"wrote {out / 'faults.json'}, {', '.join(written)} in {out} ({elapsed:.1f} s)")
+    return 0
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``sshc faults [--out DIR] [--trials N] [--seed S] [--noise-sd X]``."""
+    from sshc.cli.arguments import positive_float, whole_number
+
+    parser = subparsers.add_parser(
+        "faults",
+        help="fault-injection study of the fault-tolerant SSHC",
+        description="Run every fault scenario (dropouts, spikes, stuck sensor, bad and missing commands, "
+        "a partly undefined G) against the clean run of the same seed; write DIR/faults.json and "
+        "one figure per fault family.",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=Path("sshc-out"), metavar="DIR", help="output folder (./sshc-out)"
+    )
+    parser.add_argument("--trials", type=whole_number(1), default=3, metavar="N", help="seeded trials (3)")
+    parser.add_argument("--seed", type=whole_number(0), default=0, metavar="S", help="random seed (0)")
+    parser.add_argument(
+        "--noise-sd",
+        type=positive_float,
+        default=float(np.sqrt(0.3)),
+        metavar="X",
+        help="feedback noise standard deviation (sqrt(0.3), the paper's)",
+    )
+    parser.set_defaults(func=_run)

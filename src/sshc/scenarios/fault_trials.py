@@ -1,0 +1,234 @@
+"""The fault scenarios on the paper's hand: each fault against the clean run of the same seed.
+
+Every fault of :data:`~sshc.scenarios.faults.FAULTS` is run on two base scenarios of the paper,
+``fig5`` (grasp metrics) and ``hold_noise`` (``drift_rms``, ``jitter_rms``), with the same plant
+noise seed as the clean run, for the fault-tolerant SSHC (``sshc_safe``) and the plain one
+(``sshc``, which stops with ``ValueError`` on non-finite inputs: such runs count as ``crashed``).
+
+Metrics per fault and controller (mean and ``_sd`` over trials): each core metric under the
+fault, ``METRIC_clean`` and ``METRIC_change`` (faulty minus clean, per trial), then
+``nonfinite_outputs`` and ``limit_violations`` (joint-command entries over both runs),
+``motion_after_command_loss`` (command-stop fault only: the largest distance, in control-space
+units, of the hand's actual position from where it was at the watchdog time, while the stream is
+dead), ``injected`` (corrupted values) and the controller's fault counts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sshc.controllers.base import Controller
+from sshc.controllers.safe import SafeSettings, SafeSSHController
+from sshc.controllers.sshc import SSHController
+from sshc.estimation.defaults import default_params
+from sshc.plants.kinematic import paper_hand
+from sshc.scenarios import paper
+from sshc.scenarios.faults import (
+    FAULTS,
+    CommandGlitches,
+    CommandStop,
+    FaultSpec,
+    FaultyPlant,
+    NaNRegion,
+    NaNRegionSynergy,
+    inject_commands,
+)
+from sshc.scenarios.simulate import Scenario, ScenarioPlant, Trajectory, simulate
+from sshc.scenarios.trials import summarise, trial_seeds
+from sshc.synergy.base import SynergyMap
+from sshc.synergy.inverse import least_squares_inverse
+from sshc.synergy.linear import paper_synergy
+
+__all__ = ["FAULT_CONTROLLERS", "STUDY_SETTINGS", "FaultConfig", "FaultRun", "run_fault_rows", "run_faults"]
+
+FAULT_CONTROLLERS = ("sshc_safe", "sshc")
+#: Plant-noise scenario ids shared with :mod:`sshc.scenarios.reproduce` (fig5 1, hold_noise 5).
+_BASE_IDS = {"fig5": 1, "hold_noise": 5}
+SUMMARY_COUNTS = (
+    "joints_gated",
+    "blocks_gated",
+    "feedback_missing",
+    "feedback_rejected",
+    "stuck_samples",
+    "commands_missing",
+    "commands_rejected",
+    "watchdog_trips",
+    "hold_steps",
+    "output_faults",
+    "model_faults",
+    "estimator_faults",
+    "updates_skipped",
+    "jitter_events",
+)
+
+
+#: Safety settings of the study: the defaults, plus stuck-sensor detection (the paper's plant
+#: has analogue noise, so a reading repeated bit for bit for 0.5 s means a stuck sensor).
+STUDY_SETTINGS = SafeSettings(stuck_samples=25)
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """Settings of a fault study; the SSHC uses the project's defaults for ``noise_sd``."""
+
+    seed: int = 0
+    trials: int = 3
+    noise_sd: float = float(np.sqrt(0.3))
+    safe: SafeSettings = STUDY_SETTINGS
+    controllers: tuple[str, ...] = FAULT_CONTROLLERS
+    faults: tuple[str, ...] = tuple(f.name for f in FAULTS)
+
+    def __post_init__(self) -> None:
+        if self.trials < 1:
+            raise ValueError(f"trials: must be >= 1, got {self.trials}")
+        if not np.isfinite(self.noise_sd) or self.noise_sd <= 0:
+            raise ValueError(f"noise_sd: must be a finite number > 0, got {self.noise_sd!r}")
+        unknown = set(self.controllers) - set(FAULT_CONTROLLERS)
+        if unknown:
+            raise ValueError(f"controllers: unknown {sorted(unknown)}; choose from {FAULT_CONTROLLERS}")
+        names = {f.name for f in FAULTS}
+        if set(self.faults) - names:
+            raise ValueError(
+                f"faults: unknown {sorted(set(self.faults) - names)}; choose from {sorted(names)}"
+            )
+
+
+@dataclass(frozen=True)
+class FaultRun:
+    """The first trial's fig5 runs of the safe SSHC (clean and faulty), for the figures."""
+
+    spec: FaultSpec
+    clean: Trajectory
+    faulty: Trajectory
+
+
+def _controller(name: str, g: SynergyMap, config: FaultConfig) -> Controller:
+    params = default_params(g, feedback_variance=config.noise_sd**2)
+    return SafeSSHController(params, config.safe) if name == "sshc_safe" else SSHController(params)
+
+
+def _core(base: str, traj: Trajectory, g: SynergyMap) -> dict[str, float]:
+    return paper.fig5_metrics(traj) if base == "fig5" else paper.hold_noise_metrics(traj, g)
+
+
+def _output_checks(traj: Trajectory, g: SynergyMap) -> dict[str, float]:
+    q = traj.joint_command
+    finite = np.isfinite(q)
+    limits = g.joint_limits
+    outside = finite & ((q < limits.lower) | (q > limits.upper))
+    return {"nonfinite_outputs": float(np.count_nonzero(~finite)), "limit_violations": float(outside.sum())}
+
+
+def motion_after_loss(traj: Trajectory, g: SynergyMap, stop: CommandStop, watchdog_s: float) -> float:
+    """Largest control-space distance of the actual hand from its position at the watchdog time,
+    from then until the command stream resumes."""
+    t = traj.time
+    k0 = int(np.flatnonzero(t >= stop.start + watchdog_s - 1e-9)[0])
+    k1 = int(np.flatnonzero(t < stop.start + stop.duration - 1e-9)[-1])
+    p = np.array([least_squares_inverse(g, q, np.zeros(g.n_controls)) for q in traj.actual[k0 : k1 + 1]])
+    return float(np.max(np.linalg.norm(p - p[0], axis=1)))
+
+
+def _faulty_inputs(
+    spec: FaultSpec, scenario: Scenario, plant: ScenarioPlant, seed: list[int]
+) -> tuple[Scenario, ScenarioPlant, int]:
+    fault = spec.fault
+    if isinstance(fault, CommandGlitches | CommandStop):
+        faulty, count = inject_commands(scenario, fault, np.random.default_rng(seed))
+        return faulty, plant, count
+    if isinstance(fault, NaNRegion):
+        return scenario, plant, 0
+    return scenario, FaultyPlant(plant, fault, seed), 0
+
+
+def _run(
+    controller: Controller, plant: ScenarioPlant, scenario: Scenario, seed: list[int]
+) -> Trajectory | None:
+    try:
+        return simulate(controller, plant, scenario, np.random.default_rng(seed))
+    except ValueError:
+        return None
+
+
+def _fault_row(
+    spec: FaultSpec, name: str, config: FaultConfig, trial: int, clean: dict[str, Trajectory]
+) -> tuple[dict[str, float], Trajectory | None]:
+    g = paper_synergy()
+    g_ctl: SynergyMap = NaNRegionSynergy(g, spec.fault) if isinstance(spec.fault, NaNRegion) else g
+    controller = _controller(name, g_ctl, config)
+    row: dict[str, float] = {"crashed": 0.0, "injected": 0.0}
+    checks = {"nonfinite_outputs": 0.0, "limit_violations": 0.0}
+    counts = dict.fromkeys(SUMMARY_COUNTS, 0.0)
+    fig5_traj = None
+    for base, scenario in (("fig5", paper.fig5()), ("hold_noise", paper.hold_noise())):
+        plant_seed = trial_seeds(config.seed, _BASE_IDS[base], config.trials)[trial]
+        fault_seed = [config.seed, 100 + spec.fault_id, _BASE_IDS[base], trial]
+        scen, plant, injected = _faulty_inputs(
+            spec, scenario, paper_hand(noise_sd=config.noise_sd), fault_seed
+        )
+        traj = _run(controller, plant, scen, plant_seed)
+        injected += getattr(plant, "injected", 0)
+        row["injected"] += injected
+        core_clean = _core(base, clean[base], g)
+        if traj is None:
+            row["crashed"] = 1.0
+            row |= dict.fromkeys(core_clean, float("nan")) | {f"{k}_clean": v for k, v in core_clean.items()}
+            row |= {f"{k}_change": float("nan") for k in core_clean}
+            continue
+        core = _core(base, traj, g)
+        row |= core | {f"{k}_clean": core_clean[k] for k in core}
+        row |= {f"{k}_change": core[k] - core_clean[k] for k in core}
+        for key, value in _output_checks(traj, g).items():
+            checks[key] += value
+        if isinstance(controller, SafeSSHController):
+            summary = controller.summary()
+            for key in SUMMARY_COUNTS:
+                counts[key] += summary[key]
+        if base == "fig5":
+            fig5_traj = traj
+            if isinstance(spec.fault, CommandStop):
+                row["motion_after_command_loss"] = motion_after_loss(
+                    traj, g, spec.fault, config.safe.watchdog_s
+                )
+    if isinstance(spec.fault, CommandStop):
+        row.setdefault("motion_after_command_loss", float("nan"))
+    row |= checks if not row["crashed"] else dict.fromkeys(checks, float("nan"))
+    if name == "sshc_safe":
+        row |= counts
+    return row, fig5_traj
+
+
+Rows = dict[str, dict[str, list[dict[str, float]]]]
+
+
+def run_fault_rows(config: FaultConfig) -> tuple[Rows, list[FaultRun]]:
+    """``{FAULT: {CONTROLLER: [per-trial metrics]}}`` and the first trial's fig5 runs of the
+    safe SSHC for each fault."""
+    g = paper_synergy()
+    specs = [f for f in FAULTS if f.name in config.faults]
+    rows: Rows = {s.name: {c: [] for c in config.controllers} for s in specs}
+    runs: list[FaultRun] = []
+    for name in config.controllers:
+        for trial in range(config.trials):
+            clean: dict[str, Trajectory] = {}
+            for base, scenario in (("fig5", paper.fig5()), ("hold_noise", paper.hold_noise())):
+                seed = trial_seeds(config.seed, _BASE_IDS[base], config.trials)[trial]
+                plant = paper_hand(noise_sd=config.noise_sd)
+                clean[base] = simulate(
+                    _controller(name, g, config), plant, scenario, np.random.default_rng(seed)
+                )
+            for spec in specs:
+                row, fig5_traj = _fault_row(spec, name, config, trial, clean)
+                rows[spec.name][name].append(row)
+                if name == "sshc_safe" and trial == 0 and fig5_traj is not None:
+                    runs.append(FaultRun(spec, clean["fig5"], fig5_traj))
+    return rows, runs
+
+
+def run_faults(config: FaultConfig) -> tuple[dict[str, dict[str, dict[str, float]]], list[FaultRun]]:
+    """``{FAULT: {CONTROLLER: {METRIC: value}}}`` (mean and ``_sd`` over trials), and the runs of
+    :func:`run_fault_rows`."""
+    rows, runs = run_fault_rows(config)
+    return {fault: {c: summarise(r) for c, r in per.items()} for fault, per in rows.items()}, runs
