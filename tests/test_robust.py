@@ -130,6 +130,21 @@ def test_gate_readmits_a_persistent_change_and_huber_weights() -> None:
     assert huber.r_scale[1] == pytest.approx(4.0 / np.sqrt(0.3) / 4.0)
 
 
+def test_a_readmitted_joint_is_not_gated_again_by_one_noisy_pass() -> None:
+    settings = RobustSettings(readmit_after=3)
+    s_f, run = np.eye(3) * 0.3, np.zeros(3, np.int64)
+    change, calm = np.array([0.0, 4.0, 0.0]), np.zeros(3)
+    accepted = []
+    for e in [change] * 5 + [calm] + [change] * 2 + [calm] * 4 + [change]:
+        gate = gate_feedback(settings, e, s_f, np.ones(3, bool), run, 0)
+        run = gate.joint_run
+        accepted.append(bool(gate.accepted[1]))
+    # Gated three times, then read; one pass does not make it gateable again; the count is capped
+    # at 6, so four passes in a row bring it below 3 (reset to 0) and the next failure is gated.
+    assert accepted == [False, False, False] + [True] * 9 + [False]
+    assert run.tolist() == [0, 1, 0]
+
+
 def test_false_rejection_rate_matches_the_documented_threshold() -> None:
     rng = np.random.default_rng(5)
     settings, s_f = RobustSettings(), np.array([[0.3, 0.05, 0.0], [0.05, 0.3, 0.02], [0.0, 0.02, 0.3]])

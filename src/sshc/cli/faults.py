@@ -1,4 +1,10 @@
-"""``sshc faults``: the fault-injection study of the fault-tolerant SSHC on the paper's hand."""
+"""``sshc faults``: the fault-injection study of the fault-tolerant SSHC.
+
+``--hand paper`` (the default) runs it on the paper's three-finger hand; ``--hand mpl`` (``--synergy
+'roc:NAME[,NAME...]'``, default ``'roc:Power Grasp,Tip Grasp'``) and ``--hand human20``
+(``--synergy eigen:M``, default ``eigen:2``) on a 20-joint hand, reading the synergy file from
+``--file`` or ``--data`` as ``sshc evaluate`` does.
+"""
 
 from __future__ import annotations
 
@@ -20,6 +26,10 @@ TABLE_METRICS = (
     "full_middle",
     "full_index",
     "hold_mismatch",
+    "stopped_mismatch",
+    "free_mismatch",
+    "contact_error",
+    "free_closure",
     "full_middle_mismatch",
     "reopen_error",
     "drift_rms",
@@ -70,6 +80,13 @@ def format_fault_table(faults: Mapping[str, Mapping[str, Mapping[str, float]]]) 
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.hand != "paper":
+        from sshc.cli.hand_faults import run_hand
+
+        return run_hand(args)
+    if args.synergy is not None or args.file is not None:
+        print("sshc faults: --synergy and --file need --hand mpl or --hand human20", file=sys.stderr)
+        return 2
     from sshc.cli.output import save_figure_atomic, write_json_atomic
     from sshc.plotting.faults import fault_figures
     from sshc.scenarios.fault_trials import FaultConfig, run_faults
@@ -78,7 +95,8 @@ def _run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         print(f"sshc faults: --out {out} exists and is not a folder", file=sys.stderr)
         return 2
-    config = FaultConfig(seed=args.seed, trials=args.trials, noise_sd=args.noise_sd)
+    noise_sd = float(np.sqrt(0.3)) if args.noise_sd is None else args.noise_sd
+    config = FaultConfig(seed=args.seed, trials=args.trials, noise_sd=noise_sd)
     start = time.perf_counter()
     table, runs = run_faults(config)
     elapsed = time.perf_counter() - start
@@ -87,8 +105,16 @@ def _run(args: argparse.Namespace) -> int:
         path = out / f"faults_{family}.png"
         save_figure_atomic(path, fig)
         written.append(path.name)
+    write_json_atomic(out / "faults.json", {"config": config_meta(config), "faults": table})
+    print(format_fault_table(table))
+    print(f"wrote {out / 'faults.json'}, {', '.join(written)} in {out} ({elapsed:.1f} s)")
+    return 0
+
+
+def config_meta(config: Any) -> dict[str, Any]:
+    """The study's seed, trials, noise and safety settings, for ``faults.json``."""
     settings = config.safe
-    meta = {
+    return {
         "seed": config.seed,
         "trials": config.trials,
         "noise_sd": config.noise_sd,
@@ -99,22 +125,19 @@ def _run(args: argparse.Namespace) -> int:
         "nis_false_alarm": settings.robust.nis_false_alarm,
         "readmit_after": settings.robust.readmit_after,
     }
-    write_json_atomic(out / "faults.json", {"config": meta, "faults": table})
-    print(format_fault_table(table))
-    print(f"wrote {out / 'faults.json'}, {', '.join(written)} in {out} ({elapsed:.1f} s)")
-    return 0
 
 
 def add_parser(subparsers: Any) -> None:
-    """Register ``sshc faults [--out DIR] [--trials N] [--seed S] [--noise-sd X]``."""
+    """Register ``sshc faults [--hand H] [--synergy SPEC] [--file PATH] [--data DIR] [--out DIR]
+    [--trials N] [--seed S] [--noise-sd X]``."""
     from sshc.cli.arguments import positive_float, whole_number
 
     parser = subparsers.add_parser(
         "faults",
         help="fault-injection study of the fault-tolerant SSHC",
         description="Run every fault scenario (dropouts, spikes, stuck sensor, bad and missing commands, "
-        "a partly undefined G) against the clean run of the same seed; write DIR/faults.json and "
-        "one figure per fault family.",
+        "a partly undefined G) against the clean run of the same seed, on the paper's hand or a "
+        "20-joint hand; write DIR/faults.json and one figure per fault family.",
     )
     parser.add_argument(
         "--out", type=Path, default=Path("sshc-out"), metavar="DIR", help="output folder (./sshc-out)"
@@ -124,8 +147,25 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument(
         "--noise-sd",
         type=positive_float,
-        default=float(np.sqrt(0.3)),
+        default=None,
         metavar="X",
-        help="feedback noise standard deviation (sqrt(0.3), the paper's)",
+        help="feedback noise standard deviation (paper: sqrt(0.3), the paper's; 20-joint hands: 0.05 rad)",
+    )
+    parser.add_argument(
+        "--hand", choices=("paper", "mpl", "human20"), default="paper", help="the plant (paper)"
+    )
+    parser.add_argument(
+        "--synergy",
+        metavar="SPEC",
+        help="20-joint hands: 'roc:NAME[,NAME...]' (mpl; 'roc:Power Grasp,Tip Grasp') or 'eigen:M' "
+        "(human20; 'eigen:2')",
+    )
+    parser.add_argument("--file", type=Path, metavar="PATH", help="synergy file (default: from --data)")
+    parser.add_argument(
+        "--data",
+        type=Path,
+        default=Path("../shared/data"),
+        metavar="DIR",
+        help="data folder (../shared/data)",
     )
     parser.set_defaults(func=_run)

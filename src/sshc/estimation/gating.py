@@ -96,8 +96,16 @@ def gate_feedback(
         worst = idx[np.flatnonzero(removable)[np.argmax(np.abs(stats[0][removable]))]]
         keep[worst] = False
         gated.append(int(worst))
-    run[failed] += 1
-    run[valid & ~failed] = 0
+    # A joint read again after a persistent failure stays read while it settles: each pass takes
+    # one off its count (capped at twice ``readmit_after``), and it is gated again only once the
+    # count has dropped below ``readmit_after``. Without this hysteresis one noisy pass would make a
+    # real change (a contact) gateable again at once, and it would be locked out in bursts.
+    cap = 2 * settings.readmit_after
+    passed = valid & ~failed
+    settling = passed & readmit
+    run[failed] = np.minimum(run[failed] + 1, cap)
+    run[settling] -= 1
+    run[passed & ~(readmit & (run >= settings.readmit_after))] = 0
     dof = int(keep.sum())
     if stats is None or dof == 0:
         nan = float("nan")

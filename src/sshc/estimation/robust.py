@@ -27,8 +27,12 @@ Gating (feedback block only; commands are screened by the controller)
     ``nis_false_alarm = 1e-4`` matches that per-sample false-alarm scale for the block.
 
     A gate must not lock out a change in the world (a push, a contact, a model error): a joint
-    (or the block) rejected ``readmit_after`` samples in a row is read again, and stays read until
-    it passes the test on its own.
+    (or the block) rejected ``readmit_after`` samples in a row is read again. A readmitted joint
+    stays read while it settles: its failure count (capped at ``2 readmit_after``) drops by one per
+    passed sample, and the joint can be gated again only once the count is below ``readmit_after``
+    (the block: once it passes the test on its own). Without that hysteresis, one noisy pass would
+    make a settled contact gateable again, and a 20-joint hand's stopped fingers were locked out
+    in bursts of ``readmit_after`` samples while the command kept closing the hand.
 
 Failed factorisation
     If ``S`` cannot be factorised (or the result is not finite), ``jitter * mean(diag S) * I`` is
