@@ -195,3 +195,24 @@ def test_auto_solver_on_a_large_batch_matches_dense() -> None:
             singles[i], out_i = sshc_step(params, singles[i], feedback[i], command[i])
             np.testing.assert_allclose(bstate.P[i], singles[i].belief.P, rtol=0, atol=TOL)
             np.testing.assert_allclose(out[i], out_i, rtol=0, atol=TOL)
+
+
+def test_backend_argument() -> None:
+    rng = np.random.default_rng(14)
+    members = make_members("paper", "shift", 3, rng)
+    bparams = BatchedParams(tuple(members))
+    bstate = stack_states([initial_state(p, np.zeros(2)) for p in members])
+    feedback, command = rng.normal(scale=0.3, size=(3, 3)), rng.normal(scale=0.5, size=(3, 2))
+    with pytest.raises(ValueError, match="backend"):
+        batched_step(bparams, bstate, feedback, command, backend="cuda")  # type: ignore[arg-type]
+    from sshc.estimation.compiled import NUMBA_AVAILABLE
+
+    if not NUMBA_AVAILABLE:
+        with pytest.raises(ImportError, match="fast"):
+            batched_step(bparams, bstate, feedback, command, backend="numba")
+        return
+    ref, out_ref = batched_step(bparams, bstate, feedback, command)
+    new, out = batched_step(bparams, bstate, feedback, command, backend="numba")
+    np.testing.assert_allclose(new.x, ref.x, rtol=0, atol=TOL)
+    np.testing.assert_allclose(new.P, ref.P, rtol=0, atol=TOL)
+    np.testing.assert_allclose(out, out_ref, rtol=0, atol=TOL)

@@ -103,7 +103,7 @@ def test_fast_matches_dense(case: str, transition: str, form: str) -> None:
         feedback = params.synergy(rng.uniform(-0.5, 0.5, size=m)) + rng.normal(scale=0.05, size=n)
         command = rng.normal(scale=0.5, size=m)
         dense, out_dense = sshc_step(params, dense, feedback, command)
-        fast, out_fast = fast_sshc_step(params, fast, feedback, command, covariance_form=form)
+        fast, out_fast = fast_sshc_step(params, fast, feedback, command, covariance_form=form)  # type: ignore[arg-type]
         np.testing.assert_allclose(fast.belief.x, dense.belief.x, rtol=0, atol=TOL)
         np.testing.assert_allclose(fast.belief.P, dense.belief.P, rtol=0, atol=TOL)
         np.testing.assert_allclose(out_fast, out_dense, rtol=0, atol=TOL)
@@ -165,3 +165,22 @@ def test_refuses_adaptive_params() -> None:
         pytest.skip("this SSHCParams has no default-constructible adaptive settings")
     with pytest.raises(NotImplementedError, match="adaptive"):
         fast_sshc_step(adaptive_params, initial_state(params, np.zeros(2)), np.zeros(3), np.zeros(2))
+
+
+def test_outputs_are_fresh_and_steps_repeatable() -> None:
+    """No hidden scratch: the same call twice gives the same result, outputs share no memory."""
+    rng = np.random.default_rng(7)
+    for case in ("paper", "nonlinear"):
+        params = make_params(case, "shift", rng)
+        state = initial_state(params, np.zeros(params.n_controls))
+        feedback, command = rng.normal(size=params.n_joints), rng.normal(size=params.n_controls)
+        first, out_first = fast_sshc_step(params, state, feedback, command)
+        second, out_second = fast_sshc_step(params, state, feedback, command)
+        np.testing.assert_array_equal(first.belief.x, second.belief.x)
+        np.testing.assert_array_equal(first.belief.P, second.belief.P)
+        np.testing.assert_array_equal(out_first, out_second)
+        arrays = (first.belief.x, first.belief.P, first.commands, out_first)
+        for i, a in enumerate(arrays):
+            for b in (*arrays[i + 1 :], *second, second.belief.x, second.belief.P, out_second):
+                if isinstance(b, np.ndarray):
+                    assert not np.shares_memory(a, b)

@@ -2,8 +2,9 @@
 
 All timings are taken in one process with BLAS pinned to one thread, after warm-up, with the
 implementations interleaved step by step (the order rotates every step) so that machine load and
-frequency drift hit them alike. Before timing, the three implementations are run from the same
-state on the same inputs and must agree to 1e-9.
+frequency drift hit them alike. Before timing, the implementations are run from the same state on
+the same inputs and must agree to 1e-9. When numba is importable (the ``fast`` extra), the optional
+compiled step (:mod:`sshc.estimation.compiled`) is timed as one more column, single and batched.
 
 Usage::
 
@@ -24,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from sshc._validate import FloatArray
+from sshc.estimation import compiled
 from sshc.estimation.batched import BatchedParams, batched_step, stack_states
 from sshc.estimation.ekf import SSHCState, initial_state, joint_command, sshc_step
 from sshc.estimation.fast import fast_sshc_step
@@ -119,15 +121,15 @@ class _FilterpyRunner:
 
 
 def _check_agreement(params: SSHCParams, feedback: FloatArray, command: FloatArray, steps: int) -> float:
-    """Run the three implementations side by side; raise if they differ by more than 1e-9."""
-    ours = dense = initial_state(params, np.zeros(params.n_controls))
+    """Run the implementations side by side; raise if they differ by more than 1e-9."""
+    ours = dense = comp = initial_state(params, np.zeros(params.n_controls))
     runner = _FilterpyRunner(params, dense)
     worst = 0.0
     for i in range(steps):
         ours, out_ours = fast_sshc_step(params, ours, feedback[i], command[i])
         dense, out_dense = sshc_step(params, dense, feedback[i], command[i])
         out_fp = runner.step(feedback[i], command[i])
-        diffs = (
+        diffs: tuple[FloatArray, ...] = (
             ours.belief.x - dense.belief.x,
             ours.belief.P - dense.belief.P,
             out_ours - out_dense,
@@ -135,6 +137,9 @@ def _check_agreement(params: SSHCParams, feedback: FloatArray, command: FloatArr
             runner.ekf.P - dense.belief.P,
             out_fp - out_dense,
         )
+        if compiled.NUMBA_AVAILABLE:
+            comp, out_comp = compiled.compiled_sshc_step(params, comp, feedback[i], command[i])
+            diffs += (comp.belief.x - dense.belief.x, comp.belief.P - dense.belief.P, out_comp - out_dense)
         worst = max(worst, *(float(np.max(np.abs(d))) for d in diffs))
     if worst > AGREEMENT_TOL:
         raise RuntimeError(f"implementations disagree by {worst:.3e} > {AGREEMENT_TOL}")
@@ -188,13 +193,25 @@ def _bench_size(m: int, n: int, d_f: int, d_c: int, steps: int, warmup: int, see
     def filterpy(i: int) -> None:
         runner.step(feedback[i], command[i])
 
-    times = _interleaved({"ours": ours, "dense": dense, "filterpy": filterpy}, steps, warmup)
+    steppers: dict[str, Callable[[int], object]] = {"ours": ours, "dense": dense, "filterpy": filterpy}
+    if compiled.NUMBA_AVAILABLE:
+        states["compiled"] = start
+
+        def comp(i: int) -> None:
+            states["compiled"], _ = compiled.compiled_sshc_step(
+                params, states["compiled"], feedback[i], command[i]
+            )
+
+        steppers["compiled"] = comp
+    times = _interleaved(steppers, steps, warmup)
     row: dict[str, Any] = {"n_state": params.n_state, "n_meas": params.n_measurement}
     for name, t in times.items():
         row[f"{name}_us_p50"] = float(np.median(t))
         row[f"{name}_us_p99"] = float(np.percentile(t, 99))
     row["speedup_vs_filterpy"] = row["filterpy_us_p50"] / row["ours_us_p50"]
     row["speedup_vs_dense"] = row["dense_us_p50"] / row["ours_us_p50"]
+    if "compiled" in times:
+        row["compiled_speedup_vs_filterpy"] = row["filterpy_us_p50"] / row["compiled_us_p50"]
     row["max_abs_diff"] = worst
     row["M"], row["N"], row["d_f"], row["d_c"] = m, n, d_f, d_c
     return row
@@ -237,10 +254,31 @@ def _bench_one_batch(size: int, reps: int, seed: int) -> dict[str, float]:
             for b, (p, s) in enumerate(zip(members, holder["loop"], strict=True))
         ]
 
-    times = _interleaved({"batched": batched, "loop": loop}, reps, 3)
+    steppers: dict[str, Callable[[int], object]] = {"batched": batched, "loop": loop}
+    if compiled.NUMBA_AVAILABLE:
+        holder["compiled"] = stack_states(singles)
+        compiled.compiled_batched_step(bparams, holder["compiled"], feedback[0], command[0])  # compile
+
+        def comp(i: int) -> None:
+            holder["compiled"], _ = compiled.compiled_batched_step(
+                bparams, holder["compiled"], feedback[i], command[i]
+            )
+
+        steppers["compiled"] = comp
+    times = _interleaved(steppers, reps, 3)
     t_batched = float(np.median(times["batched"]))
     t_loop = float(np.median(times["loop"]))
+    extra: dict[str, float] = {}
+    if "compiled" in times:
+        t_comp = float(np.median(times["compiled"]))
+        extra = {
+            "compiled_call_us_p50": t_comp,
+            "compiled_us_per_controller": t_comp / size,
+            "compiled_controller_steps_per_s": size / t_comp * 1e6,
+            "compiled_speedup_vs_loop": t_loop / t_comp,
+        }
     return {
+        **extra,
         "batched_call_us_p50": t_batched,
         "loop_call_us_p50": t_loop,
         "batched_us_per_controller": t_batched / size,
@@ -300,7 +338,10 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
         ``filterpy_us_p50``, ``filterpy_us_p99`` (microseconds per step), ``speedup_vs_filterpy``
         and ``speedup_vs_dense`` (ratios of medians), ``n_state``, ``n_meas`` and the largest
         difference seen in the agreement check. ``batched["by_batch"][B]`` holds the batched call
-        time, controller-steps per second and the speedup over looping the single fast step.
+        time, controller-steps per second and the speedup over looping the single fast step. With
+        numba, rows also hold ``compiled_us_p50``, ``compiled_us_p99`` and
+        ``compiled_speedup_vs_filterpy``, and batch entries ``compiled_us_per_controller``,
+        ``compiled_controller_steps_per_s`` and ``compiled_speedup_vs_loop``.
 
     Raises
     ------
@@ -337,15 +378,20 @@ def format_table(result: dict[str, Any]) -> str:
         f"{'size':<11}{'n':>4}{'m':>4} | {'ours p50':>9}{'p99':>8} | {'dense p50':>9}{'p99':>8} | "
         f"{'filterpy p50':>12}{'p99':>8} | {'vs filterpy':>11}{'vs dense':>9}"
     )
+    with_compiled = all("compiled_us_p50" in r for r in result["sizes"].values())
+    if with_compiled:
+        head += f" | {'compiled p50':>12}{'vs filterpy':>12}"
     lines = ["one SSHC step, microseconds (BLAS 1 thread)", head, "-" * len(head)]
     for name, r in result["sizes"].items():
-        cells = (
+        cells: tuple[str, ...] = (
             f"{name:<11}{r['n_state']:>4}{r['n_meas']:>4}",
             f"{r['ours_us_p50']:>9.1f}{r['ours_us_p99']:>8.1f}",
             f"{r['dense_us_p50']:>9.1f}{r['dense_us_p99']:>8.1f}",
             f"{r['filterpy_us_p50']:>12.1f}{r['filterpy_us_p99']:>8.1f}",
             f"{r['speedup_vs_filterpy']:>10.2f}x{r['speedup_vs_dense']:>8.2f}x",
         )
+        if with_compiled:
+            cells += (f"{r['compiled_us_p50']:>12.1f}{r['compiled_speedup_vs_filterpy']:>11.2f}x",)
         lines.append(" | ".join(cells))
     batched = result["batched"]
     lines += ["", f"batched step at size {batched['size']!r} vs looping fast_sshc_step over B controllers"]
@@ -353,13 +399,19 @@ def format_table(result: dict[str, Any]) -> str:
         f"{'B':>6} | {'call us':>10}{'us/ctrl':>9}{'ctrl-steps/s':>14} | {'loop us/ctrl':>12}"
         f"{'ctrl-steps/s':>14} | {'speedup':>8}"
     )
+    b_compiled = all("compiled_us_per_controller" in r for r in batched["by_batch"].values())
+    if b_compiled:
+        bhead += f" | {'compiled us/ctrl':>16}{'speedup':>9}"
     lines += [bhead, "-" * len(bhead)]
     for size, r in batched["by_batch"].items():
-        lines.append(
+        line = (
             f"{size:>6} | {r['batched_call_us_p50']:>10.1f}{r['batched_us_per_controller']:>9.2f}"
             f"{r['controller_steps_per_s']:>14,.0f} | {r['loop_us_per_controller']:>12.2f}"
             f"{r['loop_controller_steps_per_s']:>14,.0f} | {r['speedup_vs_loop']:>7.2f}x"
         )
+        if b_compiled:
+            line += f" | {r['compiled_us_per_controller']:>16.2f}{r['compiled_speedup_vs_loop']:>8.2f}x"
+        lines.append(line)
     m = result["machine"]
     lines += ["", f"{m['processor']}, {m['cpu_count']} CPUs, load {m['load_average']}, numpy {m['numpy']}"]
     return "\n".join(lines)

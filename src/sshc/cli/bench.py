@@ -16,7 +16,8 @@ def add_parser(subparsers: Any) -> None:
         help="time the SSHC step against the dense reference and filterpy (needs the 'bench' extra)",
         description="Time one step of this project's structure-aware SSHC, its dense reference and "
         "filterpy's ExtendedKalmanFilter on the identical model, interleaved, with BLAS on one "
-        "thread, after warm-up; and batched controllers against looping the single step.",
+        "thread, after warm-up; and batched controllers against looping the single step. With the "
+        "'fast' extra (numba) installed, the optional compiled step is timed as another column.",
     )
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the results as JSON")
     parser.add_argument("--quick", action="store_true", help="fewer repetitions (about 20 s)")

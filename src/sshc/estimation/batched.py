@@ -44,6 +44,7 @@ from sshc.synergy.base import SynergyMap
 from sshc.synergy.linear import LinearSynergy
 
 __all__ = [
+    "Backend",
     "BatchedParams",
     "BatchedState",
     "TriangularSolve",
@@ -54,6 +55,7 @@ __all__ = [
 ]
 
 TriangularSolve = Literal["auto", "lapack", "substitution"]
+Backend = Literal["numpy", "numba"]
 
 
 @dataclass(frozen=True)
@@ -288,6 +290,7 @@ def batched_step(
     command: FloatArray,
     *,
     triangular_solve: TriangularSolve = "auto",
+    backend: Backend = "numpy",
 ) -> tuple[BatchedState, FloatArray]:
     """One SSHC step of every batch member, as :func:`sshc.estimation.ekf.sshc_step` on each.
 
@@ -302,7 +305,10 @@ def batched_step(
     command : ndarray, shape (B, M)
         Each member's command velocity ``v_c[k]``.
     triangular_solve : {"auto", "lapack", "substitution"}
-        How ``L^{-1} [H P | z - h]`` is computed; see the module docstring.
+        How ``L^{-1} [H P | z - h]`` is computed; see the module docstring (numpy backend only).
+    backend : {"numpy", "numba"}
+        ``"numba"`` runs :func:`sshc.estimation.compiled.compiled_batched_step` (needs the optional
+        ``fast`` extra; raises ImportError without it). Both agree with the dense step to rounding.
 
     Returns
     -------
@@ -314,6 +320,12 @@ def batched_step(
     numpy.linalg.LinAlgError
         If an innovation covariance is not numerically positive definite.
     """
+    if backend == "numba":
+        from sshc.estimation.compiled import compiled_batched_step  # optional: imported when asked
+
+        return compiled_batched_step(bparams, bstate, feedback, command)
+    if backend != "numpy":
+        raise ValueError(f"backend: must be 'numpy' or 'numba', got {backend!r}")
     b, m, n_joints = bparams.size, bparams.n_controls, bparams.n_joints
     n, n_meas, n_slots, dt = bparams.n_state, bparams.n_measurement, bparams.n_slots, bparams.dt
     src = bparams.source

@@ -4,32 +4,44 @@ The dense reference forms ``F P F^T``, ``H P H^T`` and the Joseph product with f
 model is much sparser than that (see :mod:`sshc.estimation.model`):
 
 * ``F`` is a block permutation (identity for ``"paper"``, a one-slot shift of the velocity window
-  for ``"shift"``) plus the integrator block ``dt I`` in the p row. ``F P F^T`` is therefore a
-  gather of blocks of ``P`` and a rank-``M`` correction of its first block row and column.
-* ``Q`` and ``R`` are block diagonal; only their diagonal blocks are added.
+  for ``"shift"``) except its p rows, the integrator rows ``A = [I, dt I, 0, ...]``. ``F P F^T`` is
+  therefore a row gather of ``P`` with its first M rows replaced by ``A P``, then the same on the
+  columns. The mean rides along as an extra row (``[P ; x^T]`` is transformed as one array), so
+  the whole prediction is four array operations, two of them rank-M products (see :func:`_predict`).
+* ``Q`` and ``R`` are block diagonal; they are added as stored (their off-block zeros add exactly,
+  and one whole-array addition is cheaper than scattering the blocks at these sizes).
 * ``H = blockdiag(J, I)`` with ``J = dG/dp`` of shape ``(N, M)``: ``P H^T`` is ``P[:, :M] J^T`` next
   to ``P[:, M:]``, and ``H P H^T`` needs one more ``(N, M)`` product; no identity is multiplied.
 
 Covariance update
 -----------------
 With ``S = H P H^T + R = U^T U`` (Cholesky, LAPACK ``dpotrf``) and ``W = U^{-T} H P`` (one
-triangular solve, ``dtrtrs``), the optimal-gain posterior is ``P+ = P - W^T W`` and the mean is
-``x+ = x + W^T U^{-T} (z - h)``; the innovation rides along as an extra right-hand side of the same
-solve. This ``"factored"`` form is the default. It is algebraically identical to the Joseph form
-``(I - K H) P (I - K H)^T + K R K^T`` whenever ``K = P H^T S^{-1}`` (both reduce to
-``P - P H^T S^{-1} H P``). It is numerically safe because ``P - W^T W`` is exactly the trailing block
-that a Cholesky factorisation of the joint covariance ``[[S, H P], [P H^T, P]]`` computes after
-eliminating ``S``. That elimination is backward stable: the computed ``P+`` is the exact Schur
-complement of a joint covariance perturbed by ``O(eps)`` relative to its Cholesky factors. So it
-stays symmetric positive semi-definite as long as that joint matrix is not within rounding of being
-singular. The usual objection to ``P - K H P``, that an inaccurate separately computed ``K``
-pushes its error into ``P`` at first order, does not apply: no ``K`` is formed, and no explicit
-inverse either. ``covariance_form="joseph"`` instead computes the Joseph form itself, with the
-structure (``I - K H`` assembled from ``K``'s blocks, ``K R K^T`` from ``R``'s blocks), for callers
-who want the textbook form. In the tests both agree with the dense Joseph form to 1e-9.
+triangular solve, ``dtrtrs``), the optimal-gain posterior is ``P+ = P - W^T W`` and the mean is ``x+
+= x + W^T U^{-T} (z - h)``; the innovation rides along as an extra right-hand side of the same
+solve, and ``[P ; x^T] - [W^T ; (U^{-T}(h - z))^T] W`` yields ``P+`` (before symmetrisation) and
+``x+`` from one product and one subtraction. This ``"factored"`` form is the default. It is
+algebraically identical to the Joseph form ``(I - K H) P (I - K H)^T + K R K^T`` whenever ``K = P
+H^T S^{-1}`` (both reduce to ``P - P H^T S^{-1} H P``). It is numerically safe because ``P - W^T W``
+is exactly the trailing block that a Cholesky factorisation of the joint covariance ``[[S, H P], [P
+H^T, P]]`` computes after eliminating ``S``. That elimination is backward stable: the computed
+``P+`` is the exact Schur complement of a joint covariance perturbed by ``O(eps)`` relative to its
+Cholesky factors. So it stays symmetric positive semi-definite as long as that joint matrix is not
+within rounding of being singular. The usual objection to ``P - K H P``, that an inaccurate
+separately computed ``K`` pushes its error into ``P`` at first order, does not apply: no ``K`` is
+formed, and no explicit inverse either. ``covariance_form="joseph"`` instead computes the Joseph
+form itself, with the structure (``I - K H`` assembled from ``K``'s blocks, ``K R K^T`` from ``R``'s
+blocks), for callers who want the textbook form. In the tests both agree with the dense Joseph form
+to 1e-9.
 
-Derived index arrays for a given :class:`~sshc.estimation.model.SSHCParams` are computed once and
-memoised per params object (weakly referenced, so the cache never keeps parameters alive).
+Derived index arrays and constants for a given :class:`~sshc.estimation.model.SSHCParams` are
+computed once and memoised per params object (weakly referenced, so the cache never keeps
+parameters alive). The plan holds read-only constants only: every array a step writes is allocated
+by that step, so the function is pure and re-entrant, and the returned arrays share memory with
+nothing else (the posterior mean is a row of the step's own product buffer, disjoint from ``P+``).
+
+Cost: at the paper's size the step is bound by the fixed cost of ~30 numpy calls (about half a
+microsecond each) and two LAPACK wrappers; at n = 60 by ``dpotrf`` and ``dtrtrs`` on the
+``m x m`` innovation covariance. :mod:`sshc.estimation.compiled` removes the call overhead.
 """
 
 from __future__ import annotations
@@ -272,21 +284,25 @@ def _update(
     """
     m, n_joints, n, n_meas = plan.n_controls, plan.n_joints, plan.n_state, plan.n_meas
     p, x = prior[:n], prior[n]
-    if plan.linear_weights is not None:
-        jac = plan.linear_weights
-        g_p = plan.linear_origin + jac @ x[:m]  # as LinearSynergy.__call__
+    # Rows 0..n-1 hold P H^T and row n the negated innovation h - z; transposed this is the F-ordered
+    # right-hand side [H P | h - z] that LAPACK wants, so one triangular solve serves gain and mean.
+    rhs = np.empty((n + 1, n_meas))
+    rhs[:, n_joints:] = prior[:, m:]  # P's velocity columns, and x's velocity slots in row n
+    origin, weights = plan.linear_origin, plan.linear_weights
+    if origin is not None and weights is not None:
+        jac = weights
+        # Row n of [P ; x^T] J^T is (W p)^T, so h - z = W p + (q0 - p'_f) needs one more addition,
+        # with the operations of LinearSynergy.__call__ up to the order of the two additions.
+        np.matmul(prior[:, :m], jac.T, out=rhs[:, :n_joints])
+        rhs[n, :n_joints] += origin - feedback
     else:
         g_p, jac = _jacobian(params, x[:m])
-
-    # Rows 0..n-1 hold P H^T, row n the innovation z - h; transposed this is the F-ordered right-hand
-    # side [H P | z - h] that LAPACK wants, so one triangular solve serves both the gain and the mean.
-    rhs = np.empty((n + 1, n_meas))
-    np.matmul(p[:, :m], jac.T, out=rhs[:n, :n_joints])
-    rhs[:n, n_joints:] = p[:, m:]
-    np.subtract(feedback, g_p, out=rhs[n, :n_joints])
-    # z's command part is the new window [old[1:], command]; subtract the predicted slots from it.
-    np.subtract(old_commands.reshape(-1)[m:], x[m:-m], out=rhs[n, n_joints:-m])
-    np.subtract(command, x[-m:], out=rhs[n, -m:])
+        np.matmul(p[:, :m], jac.T, out=rhs[:n, :n_joints])
+        np.subtract(g_p, feedback, out=rhs[n, :n_joints])
+    # z's command part is the new window [old[1:], command].
+    tail = rhs[n, n_joints:]
+    np.subtract(tail[:-m], old_commands.reshape(-1)[m:], out=tail[:-m])
+    np.subtract(tail[-m:], command, out=tail[-m:])
 
     # S = H (P H^T) + R; H's velocity rows are the identity, so those rows of S are rows of P H^T.
     s = np.empty((n_meas, n_meas))
@@ -299,21 +315,24 @@ def _update(
     u, info = dpotrf(s.T, lower=0, clean=0, overwrite_a=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"innovation covariance S is not positive definite (dpotrf info={info})")
-    sol, info = dtrtrs(u, rhs.T, lower=0, trans=1, overwrite_b=1)  # U^{-T} [H P | z - h]
+    sol, info = dtrtrs(u, rhs.T, lower=0, trans=1, overwrite_b=1)  # U^{-T} [H P | h - z]
     if info != 0:
         raise np.linalg.LinAlgError(f"triangular solve failed (dtrtrs info={info})")
-    w_t = sol.T  # C-contiguous (n + 1, m): rows 0..n-1 are W^T, row n is U^{-T} (z - h)
+    w_t = sol.T  # C-contiguous (n + 1, m): rows 0..n-1 are W^T, row n is U^{-T} (h - z)
 
-    x_post = w_t[:n] @ w_t[n]  # K (z - h), with K = W^T U^{-T}; a new array
-    x_post += x
     if form == "factored":
-        post = w_t[:n] @ w_t[:n].T  # W^T W = K S K^T (one symmetric rank-m product)
-        np.subtract(p, post, out=post)
+        # [W^T ; (U^{-T}(h - z))^T] W = [W^T W ; -(K (z - h))^T] with K = W^T U^{-T}, and
+        # [P ; x^T] minus that is [P - K S K^T ; x_post^T]: both results from two array operations.
+        post = w_t @ w_t[:n].T  # a new (n + 1, n) array
+        np.subtract(prior, post, out=post)
+        x_post = post[n]  # a row of this step's own new array: aliased with nothing else returned
+        cov = post[:n]
     elif form == "joseph":
-        post = _joseph(plan, p, jac, u, sol[:, :n])
+        x_post = x - w_t[:n] @ w_t[n]
+        cov = _joseph(plan, p, jac, u, sol[:, :n])
     else:
         raise ValueError(f"covariance_form: must be 'factored' or 'joseph', got {form!r}")
-    out = post + post.T
+    out = cov + cov.T
     out *= 0.5
     return x_post, out
 
@@ -403,8 +422,9 @@ def _joint_command(params: SSHCParams, plan: FastPlan, x: FloatArray) -> FloatAr
     lower, upper = plan.box_lower, plan.box_upper
     if lower is not None and upper is not None:
         np.minimum(np.maximum(position, lower, out=position), upper, out=position)
-    if plan.linear_weights is not None:
-        q = plan.linear_origin + plan.linear_weights @ position
+    origin, weights = plan.linear_origin, plan.linear_weights
+    if origin is not None and weights is not None:
+        q = origin + weights @ position
     else:
         q = np.asarray(params.synergy(position), dtype=np.float64)
     j_lower, j_upper = plan.joint_lower, plan.joint_upper
