@@ -80,10 +80,13 @@ def frontier_figure(frontier: Mapping[str, Mapping[str, object]], noise_sd: floa
     fig = _figure(5.6, 4.0)
     ax = fig.subplots()
     styles = {
-        "sshc": ("o-", "C0", "q_p_scale", "q_p x{:g}"),
+        "sshc": ("o-", "C0", "q_p_scale", "{:g}"),
+        "sshc_adaptive": ("^-", "C2", "q_p_scale", "{:g}"),
         "inverse_feedback": ("s--", "C3", "cutoff_hz", "{:g} Hz"),
     }
     for name, (marker, colour, knob, fmt) in styles.items():
+        if name not in frontier:
+            continue
         data = frontier[name]
         x = np.asarray(data["retained_fraction"], dtype=float)
         y = np.asarray(data["drift_rms"], dtype=float)
