@@ -15,7 +15,9 @@ Conventions, once for the whole package
 
 from sshc.controllers.integrator import IntegratorController
 from sshc.controllers.inverse_feedback import InverseFeedbackController
+from sshc.controllers.safe import SafeSettings, SafeSSHController
 from sshc.controllers.sshc import SSHController
+from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.estimation.defaults import default_params
 from sshc.estimation.model import SSHCParams
 from sshc.plants.kinematic import KinematicHand, paper_hand
@@ -23,6 +25,7 @@ from sshc.synergy.base import Box, SynergyMap
 from sshc.synergy.linear import LinearSynergy, paper_synergy
 
 __all__ = [
+    "AdaptiveProcessNoise",
     "Box",
     "IntegratorController",
     "InverseFeedbackController",
@@ -30,6 +33,8 @@ __all__ = [
     "LinearSynergy",
     "SSHCParams",
     "SSHController",
+    "SafeSSHController",
+    "SafeSettings",
     "SynergyMap",
     "default_params",
     "paper_hand",

@@ -1,9 +1,11 @@
 """The SSHC estimator: model (F, Q, R), pure EKF functions, and defaults."""
 
+from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.estimation.ekf import (
     GaussianState,
     SSHCState,
     build_measurement,
+    condition_on,
     initial_state,
     joint_command,
     measurement_model,
@@ -16,11 +18,13 @@ from sshc.estimation.model import TRANSITIONS, SSHCParams, Transition, transitio
 
 __all__ = [
     "TRANSITIONS",
+    "AdaptiveProcessNoise",
     "GaussianState",
     "SSHCParams",
     "SSHCState",
     "Transition",
     "build_measurement",
+    "condition_on",
     "initial_state",
     "joint_command",
     "measurement_model",
