@@ -15,7 +15,9 @@ dead), ``injected`` (corrupted values) and the controller's fault counts.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -41,7 +43,16 @@ from sshc.synergy.base import SynergyMap
 from sshc.synergy.inverse import least_squares_inverse
 from sshc.synergy.linear import paper_synergy
 
-__all__ = ["FAULT_CONTROLLERS", "STUDY_SETTINGS", "FaultConfig", "FaultRun", "run_fault_rows", "run_faults"]
+__all__ = [
+    "FAULT_CONTROLLERS",
+    "STUDY_SETTINGS",
+    "FaultConfig",
+    "FaultRun",
+    "finish_row",
+    "record_run",
+    "run_fault_rows",
+    "run_faults",
+]
 
 FAULT_CONTROLLERS = ("sshc_safe", "sshc")
 #: Plant-noise scenario ids shared with :mod:`sshc.scenarios.reproduce` (fig5 1, hold_noise 5).
@@ -152,6 +163,49 @@ def _run(
         return None
 
 
+def record_run(
+    row: dict[str, float],
+    checks: dict[str, float],
+    counts: dict[str, float],
+    controller: Controller,
+    traj: Trajectory | None,
+    core_clean: dict[str, float],
+    core_of: Callable[[Trajectory], dict[str, float]],
+    g: SynergyMap,
+) -> bool:
+    """Add one faulty run's metrics, their clean values and changes to ``row``, its output checks to
+    ``checks`` and the safe controller's fault counts to ``counts``; False if the run crashed
+    (``traj`` is None), in which case its metrics are NaN."""
+    if traj is None:
+        row["crashed"] = 1.0
+        row |= dict.fromkeys(core_clean, float("nan")) | {f"{k}_clean": v for k, v in core_clean.items()}
+        row |= {f"{k}_change": float("nan") for k in core_clean}
+        return False
+    core = core_of(traj)
+    row |= core | {f"{k}_clean": core_clean[k] for k in core}
+    row |= {f"{k}_change": core[k] - core_clean[k] for k in core}
+    for key, value in _output_checks(traj, g).items():
+        checks[key] += value
+    if isinstance(controller, SafeSSHController):
+        summary = controller.summary()
+        for key in SUMMARY_COUNTS:
+            counts[key] += summary[key]
+    return True
+
+
+def finish_row(
+    row: dict[str, float], checks: dict[str, float], counts: dict[str, float], name: str, fault: object
+) -> dict[str, float]:
+    """Close a controller's row: the command-loss motion (NaN where not measured), the output
+    checks (NaN after a crash), and the fault counts of the safe controller."""
+    if isinstance(fault, CommandStop):
+        row.setdefault("motion_after_command_loss", float("nan"))
+    row |= checks if not row["crashed"] else dict.fromkeys(checks, float("nan"))
+    if name == "sshc_safe":
+        row |= counts
+    return row
+
+
 def _fault_row(
     spec: FaultSpec, name: str, config: FaultConfig, trial: int, clean: dict[str, Trajectory]
 ) -> tuple[dict[str, float], Trajectory | None]:
@@ -171,33 +225,19 @@ def _fault_row(
         traj = _run(controller, plant, scen, plant_seed)
         injected += getattr(plant, "injected", 0)
         row["injected"] += injected
-        core_clean = _core(base, clean[base], g)
-        if traj is None:
-            row["crashed"] = 1.0
-            row |= dict.fromkeys(core_clean, float("nan")) | {f"{k}_clean": v for k, v in core_clean.items()}
-            row |= {f"{k}_change": float("nan") for k in core_clean}
+        core_of = partial(_core, base, g=g)
+        if (
+            not record_run(row, checks, counts, controller, traj, core_of(clean[base]), core_of, g)
+            or traj is None
+        ):
             continue
-        core = _core(base, traj, g)
-        row |= core | {f"{k}_clean": core_clean[k] for k in core}
-        row |= {f"{k}_change": core[k] - core_clean[k] for k in core}
-        for key, value in _output_checks(traj, g).items():
-            checks[key] += value
-        if isinstance(controller, SafeSSHController):
-            summary = controller.summary()
-            for key in SUMMARY_COUNTS:
-                counts[key] += summary[key]
         if base == "fig5":
             fig5_traj = traj
             if isinstance(spec.fault, CommandStop):
                 row["motion_after_command_loss"] = motion_after_loss(
                     traj, g, spec.fault, config.safe.watchdog_s
                 )
-    if isinstance(spec.fault, CommandStop):
-        row.setdefault("motion_after_command_loss", float("nan"))
-    row |= checks if not row["crashed"] else dict.fromkeys(checks, float("nan"))
-    if name == "sshc_safe":
-        row |= counts
-    return row, fig5_traj
+    return finish_row(row, checks, counts, name, spec.fault), fig5_traj
 
 
 Rows = dict[str, dict[str, list[dict[str, float]]]]

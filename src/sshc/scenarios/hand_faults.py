@@ -44,7 +44,9 @@ from sshc.scenarios.fault_trials import (
     SUMMARY_COUNTS,
     FaultRun,
     Rows,
+    finish_row,
     motion_after_loss,
+    record_run,
 )
 from sshc.scenarios.faults import (
     FAULTS,
@@ -215,33 +217,18 @@ def _fault_row(
         )
         traj = _run(controller, plant, scen, _plant_seed(config, base, trial))
         row["injected"] += injected + getattr(plant, "injected", 0)
-        core_clean = metric(clean[base])
-        if traj is None:
-            row["crashed"] = 1.0
-            row |= dict.fromkeys(core_clean, float("nan")) | {f"{k}_clean": v for k, v in core_clean.items()}
-            row |= {f"{k}_change": float("nan") for k in core_clean}
+        if (
+            not record_run(row, checks, counts, controller, traj, metric(clean[base]), metric, g)
+            or traj is None
+        ):
             continue
-        core = metric(traj)
-        row |= core | {f"{k}_clean": core_clean[k] for k in core}
-        row |= {f"{k}_change": core[k] - core_clean[k] for k in core}
-        for key, value in _output_checks(traj, g).items():
-            checks[key] += value
-        if isinstance(controller, SafeSSHController):
-            summary = controller.summary()
-            for key in SUMMARY_COUNTS:
-                counts[key] += summary[key]
         if base == "grasp":
             grasp_traj = traj
             if isinstance(spec.fault, CommandStop):
                 row["motion_after_command_loss"] = motion_after_loss(
                     traj, g, spec.fault, config.safe.watchdog_s
                 )
-    if isinstance(spec.fault, CommandStop):
-        row.setdefault("motion_after_command_loss", float("nan"))
-    row |= checks if not row["crashed"] else dict.fromkeys(checks, float("nan"))
-    if name == "sshc_safe":
-        row |= counts
-    return row, grasp_traj
+    return finish_row(row, checks, counts, name, spec.fault), grasp_traj
 
 
 def run_hand_fault_rows(task: HandTask, config: HandFaultConfig) -> tuple[Rows, list[FaultRun]]:
