@@ -81,9 +81,20 @@ def _information(jac: FloatArray, r_f_cho: tuple[FloatArray, bool]) -> tuple[Flo
 def manifold_step(
     jac: FloatArray, feedback_innovation: FloatArray, r_f_cho: tuple[FloatArray, bool]
 ) -> FloatArray:
-    """``delta = (J^T R_f^-1 J)^-1 J^T R_f^-1 e``: the innovation seen in control space, (M,)."""
+    """``delta = (J^T R_f^-1 J)^-1 J^T R_f^-1 e``: the innovation seen in control space, (M,).
+
+    Where ``J`` has lost rank (a joint-limited map whose joints sit at their limits has zero
+    Jacobian rows, and a control direction can then move no joint at all) ``J^T R_f^-1 J`` is
+    singular and ``delta`` is the minimum-norm least-squares step: no part of the innovation is
+    attributed to a direction the feedback cannot see.
+    """
     r_inv_j, info = _information(jac, r_f_cho)
-    return np.linalg.solve(info, r_inv_j.T @ feedback_innovation)
+    rhs = r_inv_j.T @ feedback_innovation
+    try:
+        return np.linalg.solve(info, rhs)
+    except np.linalg.LinAlgError:
+        step, *_ = np.linalg.lstsq(info, rhs, rcond=None)
+        return step
 
 
 def next_monitor(
