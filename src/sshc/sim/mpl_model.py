@@ -38,6 +38,9 @@ __all__ = [
     "DEFAULT_FORCE_LIMIT",
     "DEFAULT_KP",
     "FINGERS",
+    "PRESENT_DAMPING",
+    "PRESENT_ROT_DAMPING",
+    "PRESENT_STIFFNESS",
     "FingerGeometry",
     "HandParams",
     "ObjectSpec",
@@ -56,6 +59,11 @@ FINGERS: tuple[str, ...] = ("index", "middle", "ring", "little", "thumb")
 DEFAULT_KP: tuple[float, ...] = (1.0, 2.0, 1.5, 1.0) * 4 + (3.0, 3.0, 1.5, 1.0)
 #: Servo torque limit per joint, N m (a 0.6 N m MCP gives about 6 N at a 10 cm fingertip).
 DEFAULT_FORCE_LIMIT: tuple[float, ...] = (0.3, 0.6, 0.4, 0.25) * 4 + (1.0, 0.8, 0.5, 0.25)
+
+#: A presented object hangs on springs (N/m) with damping (N s/m, N m s/rad) until let go.
+PRESENT_STIFFNESS = 200.0
+PRESENT_DAMPING = 2.0
+PRESENT_ROT_DAMPING = 0.002
 
 ObjectKind = Literal["slot", "cylinder", "block", "sphere"]
 
@@ -146,6 +154,9 @@ class ObjectSpec:
     part with local ``x < step_x`` is raised by ``step_height`` on its ``+z`` face, so a finger
     over the raised part stops earlier than one over the lower part. ``fixed`` objects are
     welded to the world (a mounted object); others are free bodies of mass ``mass`` (kg).
+    A ``presented`` free object is held out to the hand: weightless (gravity compensated) and
+    on stiff springs (:data:`PRESENT_STIFFNESS`) to its pose, free to turn, until the plant lets
+    it go (:meth:`sshc.sim.plant.MujocoHand.let_go`).
     """
 
     kind: ObjectKind
@@ -156,6 +167,7 @@ class ObjectSpec:
     fixed: bool = False
     euler_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = "object"
+    presented: bool = False
 
     def __post_init__(self) -> None:
         expected = {"sphere": 1, "cylinder": 2, "block": 3, "slot": 5}
@@ -296,10 +308,31 @@ def _object(params: HandParams, obj: ObjectSpec) -> str:
             f'size="{_fmt((half_w, hy, 0.5 * step_h))}" {common}/>'
         )
     joint = "" if obj.fixed else f'<freejoint name="{obj.name}_free"/>'
+    gravcomp = ""
+    if obj.presented and not obj.fixed:
+        # Three slides (fixed world directions: they come before the ball) with springs to the
+        # presented pose, then a free rotation; the plant drops springs and weight at let-go.
+        joint = (
+            "".join(
+                f'<joint name="{obj.name}_slide{i}" type="slide" axis="{axis}" '
+                f'stiffness="{PRESENT_STIFFNESS:g}" damping="{PRESENT_DAMPING:g}"/>'
+                for i, axis in enumerate(_world_axes_in(quat))
+            )
+            + f'<joint name="{obj.name}_ball" type="ball" damping="{PRESENT_ROT_DAMPING:g}"/>'
+        )
+        gravcomp = ' gravcomp="1"'
     inertial = (
         "" if obj.fixed else f'<inertial pos="0 0 0" mass="{obj.mass:.6g}" diaginertia="{_inertia(obj)}"/>'
     )
-    return f'<body name="{obj.name}" pos="{_fmt(pos)}" quat="{_fmt(quat)}">{joint}{inertial}{geoms}</body>'
+    head = f'<body name="{obj.name}" pos="{_fmt(pos)}" quat="{_fmt(quat)}"{gravcomp}>'
+    return f"{head}{joint}{inertial}{geoms}</body>"
+
+
+def _world_axes_in(quat: FloatArray) -> list[str]:
+    """The world x, y, z axes expressed in a body frame of orientation ``quat`` (w, x, y, z)."""
+    w, x, y, z = quat
+    rot = Rotation.from_quat([x, y, z, w])
+    return [_fmt(rot.inv().apply(e)) for e in np.eye(3)]
 
 
 def _inertia(obj: ObjectSpec) -> str:

@@ -29,10 +29,17 @@ from sshc.synergy.mpl import MPL_HAND_JOINT_NAMES
 if TYPE_CHECKING:
     import mujoco
 
-__all__ = ["HOLD_TIMECONST", "MujocoHand"]
+__all__ = ["HOLD_TIMECONST", "PARTS", "MujocoHand"]
+
+#: Hand parts whose contacts are reported, in this order.
+PARTS: tuple[str, ...] = (*FINGERS, "palm")
 
 #: Time constant (s) of the soft equality constraint that holds a joint (:meth:`MujocoHand.hold`).
 HOLD_TIMECONST = 0.01
+
+
+def _joints_of(m: mujoco.MjModel, body: int) -> range:
+    return range(int(m.body_jntadr[body]), int(m.body_jntadr[body] + m.body_jntnum[body]))
 
 
 def _finger_of(body_name: str) -> str | None:
@@ -71,14 +78,37 @@ class MujocoHand:
     ) -> None:
         import mujoco
 
-        self._mj = mujoco
         self.params = HandParams() if params is None else params
         self.objects = tuple(objects)
-        self.model: mujoco.MjModel = self._compile()
+        spec = mujoco.MjSpec.from_string(mpl_hand_xml(self.params, self.objects))
+        self._setup(
+            spec,
+            MPL_HAND_JOINT_NAMES,
+            noise_sd=noise_sd,
+            feedback_delay=feedback_delay,
+            dt=dt,
+            open_posture=open_posture,
+        )
+
+    def _setup(
+        self,
+        spec: mujoco.MjSpec,
+        joint_names: Sequence[str],
+        *,
+        noise_sd: float,
+        feedback_delay: int,
+        dt: float,
+        open_posture: ArrayLike | None,
+    ) -> None:
+        """Compile ``spec`` with hold constraints on ``joint_names`` (one actuator each) and set up."""
+        import mujoco
+
+        self._mj = mujoco
+        self.joint_names = tuple(joint_names)
+        self.n_joints = len(self.joint_names)
+        self.model: mujoco.MjModel = self._compile(spec)
         self.data: mujoco.MjData = mujoco.MjData(self.model)
-        self._eq_ids = np.array([self.model.equality(f"hold_{n}").id for n in MPL_HAND_JOINT_NAMES])
-        self.n_joints = len(MPL_HAND_JOINT_NAMES)
-        self.joint_names = MPL_HAND_JOINT_NAMES
+        self._eq_ids = np.array([self.model.equality(f"hold_{n}").id for n in self.joint_names])
         self.dt = as_positive("dt", dt)
         ratio = self.dt / self.model.opt.timestep
         self.substeps = round(ratio)
@@ -91,29 +121,53 @@ class MujocoHand:
         if self.feedback_delay < 1:
             raise ValueError("feedback_delay: must be >= 1 (the loop itself takes one sample)")
         m = self.model
-        self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in MPL_HAND_JOINT_NAMES])
-        self._dadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in MPL_HAND_JOINT_NAMES])
-        self._lower, self._upper = m.actuator_ctrlrange[:, 0].copy(), m.actuator_ctrlrange[:, 1].copy()
+        self._jids = np.array([m.joint(j).id for j in self.joint_names])
+        self._qadr = m.jnt_qposadr[self._jids].copy()
+        self._dadr = m.jnt_dofadr[self._jids].copy()
+        self._act = np.array([int(np.flatnonzero(m.actuator_trnid[:, 0] == j)[0]) for j in self._jids])
+        self._lower = m.actuator_ctrlrange[self._act, 0].copy()
+        self._upper = m.actuator_ctrlrange[self._act, 1].copy()
         default_open = np.clip(np.zeros(self.n_joints), self._lower, self._upper)
         self.open_posture = (
             default_open if open_posture is None else as_vector("open_posture", open_posture, self.n_joints)
         )
-        self._geom_finger = [_finger_of(m.body(m.geom_bodyid[g]).name) for g in range(m.ngeom)]
+        self._geom_finger = [self._part_of(m.body(m.geom_bodyid[g]).name) for g in range(m.ngeom)]
         object_bodies = {m.body(o.name).id for o in self.objects}
         self._geom_object = np.array([m.geom_bodyid[g] in object_bodies for g in range(m.ngeom)])
+        self._presented = [m.body(o.name).id for o in self.objects if o.presented and not o.fixed]
+        self._presented_joints = np.array(
+            [j for b in self._presented for j in _joints_of(m, b)],
+            dtype=np.int64,
+        )
+        self._presented_dofs = np.array(
+            [m.body_dofadr[b] + i for b in self._presented for i in range(6)], dtype=np.int64
+        )
+        self._presented_stiffness = m.jnt_stiffness[self._presented_joints].copy()
+        self._presented_damping = m.dof_damping[self._presented_dofs].copy()
         self._torque: FloatArray = np.zeros(self.n_joints)
         self._torque_steps = 0
+        self._force_body = -1
+        self._force: FloatArray = np.zeros(3)
+        self._force_steps = 0
         self._rng = np.random.default_rng(0)
         self.reset(seed=0)
 
-    def _compile(self) -> mujoco.MjModel:
-        """The generated model plus one inactive joint-equality constraint per joint (for holds).
+    @staticmethod
+    def _part_of(body_name: str) -> str | None:
+        """The hand part (:data:`~sshc.sim.mpl_model.FINGERS` or ``"palm"``) a body belongs to."""
+        return _finger_of(body_name)
+
+    def _to_world(self, point: FloatArray, euler_deg: Sequence[float]) -> tuple[FloatArray, FloatArray]:
+        """World pose of a pose in the palm frame."""
+        return palm_to_world(self.params, point, euler_deg)
+
+    def _compile(self, spec: mujoco.MjSpec) -> mujoco.MjModel:
+        """``spec`` plus one inactive joint-equality constraint per joint (for holds).
 
         A joint equality with one joint pins it at ``eq_data[0]`` (hinge reference angle 0).
         """
         mj = self._mj
-        spec = mj.MjSpec.from_string(mpl_hand_xml(self.params, self.objects))
-        for name in MPL_HAND_JOINT_NAMES:
+        for name in self.joint_names:
             eq = spec.add_equality()
             eq.type = mj.mjtEq.mjEQ_JOINT
             eq.name1 = name
@@ -134,10 +188,15 @@ class MujocoHand:
         mj, m, d = self._mj, self.model, self.data
         mj.mj_resetData(m, d)
         d.qpos[self._qadr] = start
-        d.ctrl[:] = start
+        d.ctrl[self._act] = start
         self.release()
         self._torque[:] = 0.0
         self._torque_steps = 0
+        self._force_steps = 0
+        for body in self._presented:
+            m.body_gravcomp[body] = 1.0
+        m.jnt_stiffness[self._presented_joints] = self._presented_stiffness
+        m.dof_damping[self._presented_dofs] = self._presented_damping
         mj.mj_forward(m, d)
         self._readings: deque[FloatArray] = deque(maxlen=self.feedback_delay)
         for _ in range(self.feedback_delay):
@@ -145,7 +204,7 @@ class MujocoHand:
         return self._readings[0].copy()
 
     def _sense(self) -> FloatArray:
-        angles = np.array(self.data.sensordata[: self.n_joints], dtype=np.float64)
+        angles = np.array(self.data.qpos[self._qadr], dtype=np.float64)
         if self.noise_sd == 0.0:
             return angles
         return angles + self._rng.normal(0.0, self.noise_sd, self.n_joints)
@@ -159,14 +218,18 @@ class MujocoHand:
         """Servo to ``command`` ``(20,)`` for one control period; return the next feedback ``(20,)``."""
         cmd = as_vector("command", command, self.n_joints)
         d = self.data
-        d.ctrl[:] = np.clip(cmd, self._lower, self._upper)
+        d.ctrl[self._act] = np.clip(cmd, self._lower, self._upper)
         d.qfrc_applied[self._dadr] = self._torque if self._torque_steps > 0 else 0.0
+        if self._force_body >= 0:
+            d.xfrc_applied[self._force_body, :3] = self._force if self._force_steps > 0 else 0.0
         self._mj.mj_step(self.model, d, nstep=self.substeps)
         # mj_step evaluates sensors, contacts and actuator forces before its last integration;
         # one forward pass makes all of them describe the state now.
         self._mj.mj_forward(self.model, d)
         if self._torque_steps > 0:
             self._torque_steps -= 1
+        if self._force_steps > 0:
+            self._force_steps -= 1
         self._readings.append(self._sense())
         return self._readings[0].copy()
 
@@ -183,10 +246,10 @@ class MujocoHand:
         if not self.objects:
             raise ValueError("set_object: the scene has no object to place")
         pos = as_vector("placement", placement, 3)
-        world, quat = palm_to_world(self.params, pos, self.objects[0].euler_deg)
+        world, quat = self._to_world(pos, self.objects[0].euler_deg)
         m, d = self.model, self.data
         body = m.body(self.objects[0].name)
-        if self.objects[0].fixed:
+        if self.objects[0].fixed or self.objects[0].presented:
             m.body_pos[body.id] = world
         else:
             adr = m.jnt_qposadr[body.jntadr[0]]
@@ -215,6 +278,30 @@ class MujocoHand:
         self._torque = as_vector("torques", torques, self.n_joints)
         self._torque_steps = as_nonnegative_int("n_steps", n_steps)
 
+    def apply_force(self, body: str, force: ArrayLike, n_steps: int) -> None:
+        """Push ``body`` (a body name, e.g. an object or a phalanx) with ``force`` ``(3,)`` (N, world
+        frame) at its centre of mass during the next ``n_steps`` control periods.
+
+        One pushed body at a time; a new call replaces the previous push.
+        """
+        if self._force_body >= 0:
+            self.data.xfrc_applied[self._force_body, :] = 0.0
+        self._force_body = int(self.model.body(body).id)
+        self._force = as_vector("force", force, 3)
+        self._force_steps = as_nonnegative_int("n_steps", n_steps)
+
+    def let_go(self) -> None:
+        """Give every presented object its weight (see :class:`~sshc.sim.mpl_model.ObjectSpec`)."""
+        for body in self._presented:
+            self.model.body_gravcomp[body] = 0.0
+        self.model.jnt_stiffness[self._presented_joints] = 0.0
+        self.model.dof_damping[self._presented_dofs] = 0.0
+
+    def finger_bodies(self, finger: str) -> tuple[str, ...]:
+        """Names of the bodies of hand part ``finger``, from the palm outward."""
+        m = self.model
+        return tuple(m.body(b).name for b in range(m.nbody) if self._part_of(m.body(b).name) == finger)
+
     # -- measurements --------------------------------------------------------------------
     @property
     def time(self) -> float:
@@ -223,8 +310,8 @@ class MujocoHand:
 
     @property
     def actuator_forces(self) -> FloatArray:
-        """Servo torques now, shape ``(20,)``, N m (within the force limits)."""
-        return np.array(self.data.actuator_force, dtype=np.float64)
+        """Servo torques now, shape ``(N,)``, N m (within the force limits), in joint order."""
+        return np.array(self.data.actuator_force[self._act], dtype=np.float64)
 
     def contact_forces(self) -> dict[str, float]:
         """Total normal contact force (N) between each hand part and any object.
@@ -232,7 +319,7 @@ class MujocoHand:
         Keys are ``"index"``, ``"middle"``, ``"ring"``, ``"little"``, ``"thumb"``, ``"palm"``;
         a part touching nothing has 0.
         """
-        out = dict.fromkeys((*FINGERS, "palm"), 0.0)
+        out = dict.fromkeys(PARTS, 0.0)
         m, d = self.model, self.data
         wrench = np.zeros(6)
         for i in range(d.ncon):
