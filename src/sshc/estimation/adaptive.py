@@ -31,7 +31,13 @@ from scipy.stats import chi2
 
 from sshc._validate import FloatArray, as_positive
 
-__all__ = ["AdaptiveProcessNoise", "manifold_step", "next_monitor", "noise_scale"]
+__all__ = [
+    "AdaptiveProcessNoise",
+    "manifold_step",
+    "manifold_step_from_information",
+    "next_monitor",
+    "noise_scale",
+]
 
 
 @dataclass(frozen=True)
@@ -89,12 +95,17 @@ def manifold_step(
     attributed to a direction the feedback cannot see.
     """
     r_inv_j, info = _information(jac, r_f_cho)
-    rhs = r_inv_j.T @ feedback_innovation
+    return manifold_step_from_information(info, r_inv_j.T @ feedback_innovation)
+
+
+def manifold_step_from_information(info: FloatArray, rhs: FloatArray) -> FloatArray:
+    """``info^-1 rhs`` for ``info = J^T R_f^-1 J`` (M, M) and ``rhs = J^T R_f^-1 e`` (M,); the
+    minimum-norm least-squares solution where ``info`` is singular."""
     try:
         return np.linalg.solve(info, rhs)
     except np.linalg.LinAlgError:
         step, *_ = np.linalg.lstsq(info, rhs, rcond=None)
-        return step
+        return np.asarray(step, dtype=np.float64)
 
 
 def next_monitor(
