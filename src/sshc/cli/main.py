@@ -25,6 +25,7 @@ _SUBCOMMAND_MODULES: tuple[str, ...] = (
     "sshc.cli.synergy",
     "sshc.cli.evaluate",
     "sshc.cli.faults",
+    "sshc.cli.sim",
 )
 
 

@@ -65,6 +65,14 @@ PRESENT_STIFFNESS = 200.0
 PRESENT_DAMPING = 2.0
 PRESENT_ROT_DAMPING = 0.002
 
+#: Display colours (no effect on the physics): index, middle and thumb stand out in snapshots.
+SKIN_RGBA = "0.86 0.72 0.62 1"
+FINGER_RGBA: dict[str, str] = {
+    "index": "0.35 0.7 0.35 1",
+    "middle": "0.95 0.55 0.15 1",
+    "thumb": "0.6 0.4 0.8 1",
+}
+
 ObjectKind = Literal["slot", "cylinder", "block", "sphere"]
 
 
@@ -234,7 +242,8 @@ def _segment(name: str, joint: str, pos: Sequence[float], length: float, radius:
     return (
         f'<body name="{name}" pos="{_fmt(pos)}">'
         f'<joint name="{joint}" axis="1 0 0" range="{lo:.12g} {hi:.12g}"/>'
-        f'<geom name="{name}" class="hand" fromto="0 0 0 0 {length:.6g} 0" size="{radius:.6g}"/>'
+        f'<geom name="{name}" class="hand" fromto="0 0 0 0 {length:.6g} 0" size="{radius:.6g}" '
+        f'rgba="{FINGER_RGBA.get(name.split("_")[0], SKIN_RGBA)}"/>'
         f"{inner}</body>"
     )
 
@@ -275,7 +284,8 @@ def _thumb(thumb: ThumbGeometry) -> str:
     meta = (
         f'<body name="thumb_metacarpal" xyaxes="{_thumb_axes(thumb)}">'
         f'<joint name="THUMB_CMC_FE" axis="1 0 0" range="{lo_fe:.12g} {hi_fe:.12g}"/>'
-        f'<geom name="thumb_metacarpal" class="hand" fromto="0 0 0 0 {l1:.6g} 0" size="{r:.6g}"/>'
+        f'<geom name="thumb_metacarpal" class="hand" fromto="0 0 0 0 {l1:.6g} 0" size="{r:.6g}" '
+        f'rgba="{FINGER_RGBA["thumb"]}"/>'
         f"{prox}</body>"
     )
     lo, hi = MPL_HAND_LIMITS_RAD[MPL_HAND_JOINT_NAMES.index("THUMB_CMC_AB_AD")]
@@ -376,14 +386,17 @@ def mpl_hand_xml(params: HandParams | None = None, objects: Sequence[ObjectSpec]
         '<mujoco model="mpl_like_hand">'
         '<compiler angle="radian" autolimits="true"/>'
         f'<option timestep="{p.timestep:.6g}" integrator="implicitfast"/>'
+        '<visual><headlight ambient="0.35 0.35 0.35" diffuse="0.7 0.7 0.7"/></visual>'
         "<default>"
         f'<joint damping="{p.joint_damping:.6g}" armature="{p.armature:.6g}"/>'
         f'<default class="hand"><geom type="capsule" contype="1" conaffinity="2" density="{p.density:.6g}" '
-        f'friction="{p.friction:.6g} 0.005 0.0001"/></default>'
-        '<default class="object"><geom contype="2" conaffinity="1" density="0"/></default>'
+        f'friction="{p.friction:.6g} 0.005 0.0001" rgba="{SKIN_RGBA}"/></default>'
+        '<default class="object"><geom contype="2" conaffinity="1" density="0" rgba="0.25 0.5 0.85 1"/>'
+        "</default>"
         '<position forcelimited="true" ctrllimited="true"/>'
         "</default>"
-        '<worldbody><geom name="floor" type="plane" size="1 1 0.05" contype="1" conaffinity="2"/>'
+        '<worldbody><geom name="floor" type="plane" size="1 1 0.05" contype="1" conaffinity="2" '
+        'rgba="0.8 0.8 0.8 1"/><light pos="0.3 -0.3 1.2" dir="-0.25 0.25 -1" diffuse="0.5 0.5 0.5"/>'
         f'<body name="palm" pos="{_fmt(p.palm_pos)}" quat="{_fmt(palm_quat)}">'
         f'<geom name="palm" class="hand" type="box" pos="0 {hy:.6g} {-hz:.6g}" size="{_fmt((hx, hy, hz))}"/>'
         f"{fingers}{_thumb(p.thumb)}</body>"

@@ -1,0 +1,196 @@
+"""``sshc sim``: grasp scenarios on a physics-simulated hand (MuJoCo), with figures and snapshots.
+
+``sshc sim --hand mpl|shadow --scenario NAME|all [--controller sshc|integrator|inverse_feedback]
+[--out DIR] [--video]`` runs the scenarios (every controller unless one is named) and writes
+``DIR/metrics.json`` (``{"config": ..., "scenarios": {SCENARIO: {CONTROLLER: {METRIC: value}}}}``),
+``DIR/SCENARIO_CONTROLLER_joints.png`` (joint trajectories, contact periods shaded) and PNG
+snapshots at key moments ``DIR/SCENARIO_CONTROLLER_MOMENT.png``; ``--video`` adds
+``DIR/SCENARIO_CONTROLLER.gif``. Snapshots need an OpenGL backend (``MUJOCO_GL=egl`` or
+``osmesa`` headless; chosen automatically and reported); without one they are skipped with a
+message. The MPL-like hand reads its ROC tables from ``--roc`` (default
+``DATA/mpl_gen3_roc.xml``, ``--data`` ``../shared/data``); the Shadow hand needs
+``pip install 'sshc[shadow]'``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from sshc.cli.arguments import positive_float, whole_number
+
+__all__ = ["MOMENTS", "add_parser", "key_moments"]
+
+_PROG = "sshc sim"
+_SCENARIOS = ("pinch_full", "pull", "push_along", "push_off", "release")
+_CONTROLLERS = ("sshc", "integrator", "inverse_feedback")
+
+#: Key moments per scenario: (label, phase, which end of it).
+MOMENTS: dict[str, tuple[tuple[str, str, str], ...]] = {
+    "pinch_full": (("pinch", "pinch_hold", "end"), ("full", "full_hold", "end")),
+    "pull": (("hold", "hold", "end"), ("pulled", "pull", "end")),
+    "push_along": (("pushed", "push", "end"), ("after", "after", "end")),
+    "push_off": (("pushed", "push", "end"), ("after", "after", "end")),
+    "release": (("hold", "hold", "end"), ("open", "open", "end")),
+}
+
+
+def key_moments(scenario: str, phases: dict[str, tuple[int, int]]) -> list[tuple[str, int]]:
+    """(label, sample index) of the snapshots of ``scenario``; always starts with ``start``."""
+    out = [("start", 0)]
+    for label, phase, end in MOMENTS.get(scenario, ()):
+        a, b = phases[phase]
+        out.append((label, (b - 1) if end == "end" else a))
+    return out
+
+
+def _progress(done: int, total: int, label: str) -> None:
+    width = 30
+    filled = round(width * done / max(total, 1))
+    sys.stderr.write(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
+    if done >= total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def _camera(hand: str, plant: Any) -> dict[str, Any]:
+    if hand == "mpl":
+        return {"lookat": (0.02, 0.09, 0.33), "distance": 0.3, "azimuth": 300.0, "elevation": -25.0}
+    centre = plant.palm_world[:3, 3] + plant.palm_direction((0.0, -0.03, 0.09))
+    return {"lookat": tuple(centre), "distance": 0.42, "azimuth": 60.0, "elevation": -35.0}
+
+
+def _run(args: argparse.Namespace) -> int:
+    from sshc.cli.output import format_metrics_table, save_figure_atomic, write_json_atomic
+    from sshc.sim.experiments import SimConfig, mpl_setup, run_all
+
+    out: Path = args.out
+    scenarios = _SCENARIOS if args.scenario == "all" else (args.scenario,)
+    controllers = _CONTROLLERS if args.controller is None else (args.controller,)
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        print(f"{_PROG}: needs MuJoCo: pip install 'sshc[mujoco]'", file=sys.stderr)
+        return 2
+    try:
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out {out} exists and is not a folder")
+        if args.hand == "mpl":
+            roc = args.roc if args.roc is not None else args.data / "mpl_gen3_roc.xml"
+            if not Path(roc).is_file():
+                raise ValueError(f"ROC table file {roc} not found (--roc FILE or --data DIR)")
+            hand = mpl_setup(roc)
+        else:
+            from sshc.sim.shadow import shadow_available, shadow_setup
+
+            if not shadow_available():
+                raise ValueError("the Shadow hand's model files are missing: pip install 'sshc[shadow]'")
+            hand = shadow_setup(args.dims)
+    except (ValueError, KeyError) as exc:
+        print(f"{_PROG}: {exc}", file=sys.stderr)
+        return 2
+    config = SimConfig(seed=args.seed, noise_sd=args.noise_sd, time_scale=args.time_scale)
+    start = time.perf_counter()
+    metrics, runs = run_all(hand, config, scenarios, controllers, keep_runs=True)
+    elapsed = time.perf_counter() - start
+    simulated = sum(float(r.time[-1]) for r in runs.values())
+    rtf = simulated / elapsed if elapsed > 0 else float("inf")
+    metrics["config"]["real_time_factor"] = rtf
+    from sshc.plotting.sim import joint_trajectory_figure
+
+    written = [out / "metrics.json"]
+    joint_names = hand.synergy.joint_names
+    for (scenario, ctrl), run in runs.items():
+        path = out / f"{scenario}_{ctrl}_joints.png"
+        save_figure_atomic(path, joint_trajectory_figure(run, hand.finger_joints, joint_names), dpi=120)
+        written.append(path)
+    metrics["config"]["gl_backend"] = _pictures(args, hand, runs, out, written)
+    write_json_atomic(out / "metrics.json", metrics)
+    print(format_metrics_table(metrics["scenarios"]))
+    print(
+        f"simulated {simulated:.1f} s in {elapsed:.1f} s: {rtf:.1f} x real time (closed loop, figures aside)"
+    )
+    print(f"wrote {len(written)} files to {out}")
+    return 0
+
+
+def _pictures(
+    args: argparse.Namespace, hand: Any, runs: dict[tuple[str, str], Any], out: Path, written: list[Path]
+) -> str | None:
+    """Snapshots (and with ``--video`` a GIF) of every run; returns the GL backend used."""
+    if args.no_render:
+        return None
+    from sshc.sim.render import Renderer, save_gif, save_png, select_gl_backend
+
+    backend = select_gl_backend()
+    if backend is None:
+        print(
+            f"{_PROG}: no OpenGL backend (MUJOCO_GL=egl or osmesa) works here: no snapshots", file=sys.stderr
+        )
+        return None
+    print(f"rendering with MUJOCO_GL={backend}")
+    config_objects = {"pinch_full": "slot", "release": "slot", "pull": "cylinder"}
+    for (scenario, ctrl), run in runs.items():
+        objects = (hand.objects[config_objects[scenario]],) if scenario in config_objects else ()
+        plant = hand.make_plant(objects, noise_sd=0.0, feedback_delay=1, dt=0.02)
+        moments = key_moments(scenario, run.phases)
+        step = max(1, round(0.04 / float(run.time[1] - run.time[0])))
+        frames_at = list(range(0, run.qpos.shape[0], step)) if args.video else []
+        total = len(moments) + len(frames_at)
+        label = f"{scenario}/{ctrl}"
+        with Renderer(plant.model, backend, camera=_camera(hand.name, plant)) as r:
+            done = 0
+            for name, k in moments:
+                path = out / f"{scenario}_{ctrl}_{name}.png"
+                save_png(path, r.frame(run.qpos[k]))
+                written.append(path)
+                done += 1
+                _progress(done, total, label)
+            frames = []
+            for k in frames_at:
+                frames.append(r.frame(run.qpos[k]))
+                done += 1
+                _progress(done, total, label)
+            if frames:
+                path = out / f"{scenario}_{ctrl}.gif"
+                save_gif(path, frames, fps=25.0)
+                written.append(path)
+    return backend
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``sshc sim``."""
+    parser = subparsers.add_parser(
+        "sim",
+        help="grasp scenarios on a MuJoCo hand (MPL-like or Shadow): metrics, figures, snapshots",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--hand", choices=("mpl", "shadow"), required=True)
+    parser.add_argument("--scenario", choices=(*_SCENARIOS, "all"), required=True)
+    parser.add_argument("--controller", choices=_CONTROLLERS, help="one controller (default: all three)")
+    parser.add_argument("--out", type=Path, default=Path("sshc-sim"), metavar="DIR", help="(./sshc-sim)")
+    parser.add_argument("--video", action="store_true", help="also write an animated GIF per run")
+    parser.add_argument("--no-render", action="store_true", help="no snapshots (metrics and figures only)")
+    parser.add_argument(
+        "--roc", type=Path, metavar="FILE", help="MPL ROC tables (default: DATA/mpl_gen3_roc.xml)"
+    )
+    parser.add_argument(
+        "--data",
+        type=Path,
+        default=Path("../shared/data"),
+        metavar="DIR",
+        help="data folder (../shared/data)",
+    )
+    parser.add_argument("--dims", type=int, choices=(2, 3), default=3, help="Shadow control dimensions (3)")
+    parser.add_argument("--seed", type=whole_number(0), default=0, metavar="S", help="(0)")
+    parser.add_argument(
+        "--noise-sd", type=positive_float, default=0.05, metavar="RAD", help="feedback noise (0.05)"
+    )
+    parser.add_argument(
+        "--time-scale", type=positive_float, default=1.0, metavar="X", help="stretch every phase by X (1)"
+    )
+    parser.set_defaults(func=_run)

@@ -1,0 +1,76 @@
+"""Figures of the physics-simulated grasps: joint trajectories with contact periods shaded.
+
+Pure functions from recorded runs (:class:`sshc.sim.experiments.GraspRun`) to figures; nothing
+here simulates or writes files.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from sshc.sim.experiments import GraspRun
+from sshc.sim.plant import PARTS
+
+__all__ = ["contact_intervals", "joint_trajectory_figure"]
+
+TITLES = {"sshc": "SSHC", "integrator": "Integrator", "inverse_feedback": "Inverse feedback"}
+
+
+def contact_intervals(touching: np.ndarray, time: np.ndarray) -> list[tuple[float, float]]:
+    """Start and end times of the runs of True in ``touching`` ``(T,)``."""
+    edges = np.diff(np.concatenate([[0], touching.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    dt = float(time[1] - time[0]) if time.shape[0] > 1 else 0.0
+    return [(float(time[a] - dt), float(time[b - 1])) for a, b in zip(starts, stops, strict=True)]
+
+
+def joint_trajectory_figure(
+    run: GraspRun,
+    finger_joints: Mapping[str, Sequence[int]],
+    joint_names: Sequence[str],
+    fingers: Sequence[str] = ("index", "middle", "thumb"),
+) -> Figure:
+    """Control-space position, then per finger commanded (dashed) and actual (solid) joint angles
+    with the periods the finger touches the object shaded, then contact forces per finger."""
+    rows = 2 + len(fingers)
+    fig = Figure(figsize=(8.0, 1.7 * rows + 0.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, 1, sharex=True)
+    t = run.time
+    ax = axes[0]
+    for i in range(run.position.shape[1]):
+        ax.plot(t, run.position[:, i], label=f"p{i + 1}")
+    ax.set_ylabel("control p")
+    ax.legend(loc="upper left", fontsize=7, ncol=3)
+    touching = run.touching()
+    for ax, finger in zip(axes[1:-1], fingers, strict=True):
+        col = PARTS.index(finger)
+        for a, b in contact_intervals(touching[:, col], t):
+            ax.axvspan(a, b, color="tab:orange", alpha=0.2, lw=0)
+        for k, j in enumerate(finger_joints[finger]):
+            color = f"C{k}"
+            ax.plot(
+                t, run.actual[:, j], color=color, lw=1.2, label=str(joint_names[j]).removeprefix("robot0:")
+            )
+            ax.plot(t, run.joint_command[:, j], color=color, lw=0.9, ls="--")
+        ax.set_ylabel(f"{finger} (rad)")
+        ax.legend(loc="upper left", fontsize=6, ncol=4)
+    ax = axes[-1]
+    for i, part in enumerate(PARTS):
+        if run.contact_force[:, i].max() > 0:
+            ax.plot(t, run.contact_force[:, i], label=part)
+    ax.set_ylabel("contact force (N)")
+    ax.set_xlabel("time (s)")
+    ax.legend(loc="upper left", fontsize=7, ncol=6)
+    for name, (a, b) in run.phases.items():
+        for axis in axes:
+            axis.axvline(t[min(a, t.shape[0] - 1)], color="grey", lw=0.5, ls=":")
+        axes[0].text(t[min(a, t.shape[0] - 1)], axes[0].get_ylim()[1], name, fontsize=7, va="top")
+        del b
+    title = TITLES.get(run.controller, run.controller)
+    fig.suptitle(f"{run.hand} hand, {run.scenario}: {title} (shaded: finger touches the object)", fontsize=10)
+    return fig
