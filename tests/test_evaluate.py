@@ -3,7 +3,9 @@
 Margins: the targets are the issue's (retained >= 0.6, residual <= 0.1, stopped-finger mismatch at
 most half the integrator's); single-trial values measured at these settings sit far from them
 (retained 0.86-1.16, residual below 0.01, mismatch ratio below 0.3), so one trial per scenario
-decides them. The release target (<= 0.25 s) is not met (0.38-0.6 s) and is not asserted.
+decides them. The release target (<= 0.25 s) is not met and is not asserted; what is asserted is
+the ordering against the contact oracle (an integrator told where the object is), whose latency
+is the plant's own share.
 """
 
 from __future__ import annotations
@@ -39,8 +41,8 @@ def test_metrics_have_the_documented_shape(evaluated: tuple[HandTask, dict]) -> 
     _, metrics = evaluated
     assert tuple(metrics) == SCENARIOS
     for scenario, per in metrics.items():
-        extra = {"sshc_raw_model", "sshc_unconstrained"} if scenario == "limits" else set()
-        assert set(per) == set(CONTROLLERS) | extra
+        extra = {"limits": {"sshc_raw_model", "sshc_unconstrained"}, "release": {"contact_oracle"}}
+        assert set(per) == set(CONTROLLERS) | extra.get(scenario, set())
     sshc = {s: metrics[s]["sshc"] for s in SCENARIOS}
     for key in ("hold_mismatch", "stopped_mismatch", "free_mismatch", "contact_error", "free_closure"):
         assert key in sshc["grasp"] and f"{key}_sd" in sshc["grasp"]
@@ -93,6 +95,18 @@ def test_mpl_release_beats_the_integrator_and_the_raw_model_loses_the_open_hand(
     # With the raw ROC map as its model, joints held at their limits read as an object and the
     # estimate escapes into the Tip Grasp coordinate: the hand does not reopen.
     assert metrics["limits"]["sshc_raw_model"]["reopen_error"] > 0.3
+
+
+def test_release_latency_is_bounded_below_by_the_contact_oracle(evaluated: tuple[HandTask, dict]) -> None:
+    _, metrics = evaluated
+    release = metrics["release"]
+    oracle = release["contact_oracle"]["latency_s"]
+    # The servo's box-car alone delays the reopening by 3 samples; the oracle is not instantaneous.
+    assert 0.06 <= oracle <= 0.3
+    for name in ("sshc", "sshc_adaptive", "integrator"):
+        assert release[name]["latency_s"] >= oracle - 0.02  # one sample of slack for the noise
+    # Adaptive Q_p anchors the estimate at the contact: it reopens sooner than the fixed-Q SSHC.
+    assert release["sshc_adaptive"]["latency_s"] < release["sshc"]["latency_s"]
 
 
 def test_task_geometry() -> None:

@@ -17,7 +17,12 @@ from sshc.synergy.base import SynergyMap
 
 __all__ = ["grasp_figure", "roc_curves_figure", "synergy_ends_figure"]
 
-TITLES = {"sshc": "SSHC", "integrator": "Integrator (Eq. 2)", "inverse_feedback": "Inverse feedback (Eq. 3)"}
+TITLES = {
+    "sshc": "SSHC",
+    "sshc_adaptive": "SSHC, adaptive Q",
+    "integrator": "Integrator (Eq. 2)",
+    "inverse_feedback": "Inverse feedback (Eq. 3)",
+}
 
 
 def _figure(width: float, height: float) -> Figure:

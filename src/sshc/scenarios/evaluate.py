@@ -26,12 +26,14 @@ from sshc.controllers.base import Controller
 from sshc.controllers.integrator import IntegratorController
 from sshc.controllers.inverse_feedback import InverseFeedbackController
 from sshc.controllers.sshc import SSHController
+from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.estimation.defaults import DEFAULT_Q_V, DEFAULT_R_C, default_params
 from sshc.estimation.model import SSHCParams
 from sshc.plants.hands import DEFAULT_NOISE_SD
 from sshc.scenarios import hands
 from sshc.scenarios.hands import HandTask
 from sshc.scenarios.limits import limit_metrics, limit_push
+from sshc.scenarios.oracle import ContactOracle
 from sshc.scenarios.simulate import Trajectory, simulate
 from sshc.scenarios.trials import run_paired_push_trials, run_trials, summarise, trial_seeds
 from sshc.synergy.base import SynergyMap
@@ -39,20 +41,24 @@ from sshc.synergy.limited import JointLimitedSynergy
 
 __all__ = [
     "CONTROLLERS",
+    "HAND_ADAPTIVE_Q_P_SCALE",
     "HAND_Q_P_SCALE",
     "SCENARIOS",
     "EvaluateConfig",
     "grasp_trajectories",
     "limit_variants",
     "make_controllers",
+    "oracle_release",
     "run_evaluation",
 ]
 
-CONTROLLERS = ("sshc", "integrator", "inverse_feedback")
+CONTROLLERS = ("sshc", "sshc_adaptive", "integrator", "inverse_feedback")
 SCENARIOS = ("grasp", "release", "along", "off", "hold_noise", "limits")
 _SCENARIO_IDS = {name: 11 + i for i, name in enumerate(SCENARIOS)}
 #: ``q_p_scale`` of the 20-joint evaluation (relative to noise variance 0.3; see the module notes).
 HAND_Q_P_SCALE = 3e-4
+#: Nominal ``q_p_scale`` of the adaptive SSHC (:mod:`sshc.estimation.adaptive`) on the 20-joint hands.
+HAND_ADAPTIVE_Q_P_SCALE = 1e-4
 
 
 @dataclass(frozen=True)
@@ -68,6 +74,7 @@ class EvaluateConfig:
     trials: int = 5
     noise_sd: float = DEFAULT_NOISE_SD
     q_p_scale: float = HAND_Q_P_SCALE
+    adaptive_q_p_scale: float = HAND_ADAPTIVE_Q_P_SCALE
     q_v: float = DEFAULT_Q_V
     r_c: float = DEFAULT_R_C
     inverse_cutoff_hz: float = 1.0
@@ -78,7 +85,15 @@ class EvaluateConfig:
         as_nonnegative_int("seed", self.seed)
         if as_nonnegative_int("trials", self.trials) < 1:
             raise ValueError("trials: must be >= 1")
-        for name in ("noise_sd", "q_p_scale", "q_v", "r_c", "inverse_cutoff_hz", "hold_duration"):
+        for name in (
+            "noise_sd",
+            "q_p_scale",
+            "adaptive_q_p_scale",
+            "q_v",
+            "r_c",
+            "inverse_cutoff_hz",
+            "hold_duration",
+        ):
             as_positive(name, getattr(self, name))
         if not self.release_hold_times or any(t <= 0 for t in self.release_hold_times):
             raise ValueError("release_hold_times: needs at least one positive duration")
@@ -89,15 +104,21 @@ class EvaluateConfig:
         return out
 
 
-def _sshc_params(g: SynergyMap, config: EvaluateConfig) -> SSHCParams:
+def _sshc_params(g: SynergyMap, config: EvaluateConfig, *, adaptive: bool = False) -> SSHCParams:
     return default_params(
-        g, feedback_variance=config.noise_sd**2, q_p_scale=config.q_p_scale, q_v=config.q_v, r_c=config.r_c
+        g,
+        feedback_variance=config.noise_sd**2,
+        q_p_scale=config.adaptive_q_p_scale if adaptive else config.q_p_scale,
+        q_v=config.q_v,
+        r_c=config.r_c,
+        adaptive=AdaptiveProcessNoise() if adaptive else None,
     )
 
 
 def make_controllers(task: HandTask, config: EvaluateConfig) -> dict[str, Controller]:
-    """The SSHC (:func:`~sshc.estimation.defaults.default_params`) and both baselines, in the order
-    of :data:`CONTROLLERS`, all on the joint-limited map
+    """The SSHC (:func:`~sshc.estimation.defaults.default_params`; fixed ``Q`` as in the paper, and
+    with adaptive ``Q_p``) and both baselines, in the order of :data:`CONTROLLERS`, all on the
+    joint-limited map
     (:class:`~sshc.synergy.limited.JointLimitedSynergy`) of the task: what the hand can show.
     Inverse feedback is the box-clipped variant
     (:class:`~sshc.controllers.inverse_feedback.InverseFeedbackController` with ``clip_to_box``)."""
@@ -105,6 +126,7 @@ def make_controllers(task: HandTask, config: EvaluateConfig) -> dict[str, Contro
     params = _sshc_params(g, config)
     return {
         "sshc": SSHController(params),
+        "sshc_adaptive": SSHController(_sshc_params(g, config, adaptive=True)),
         "integrator": IntegratorController(g),
         "inverse_feedback": InverseFeedbackController(
             g, cutoff_hz=config.inverse_cutoff_hz, clip_to_box=True
@@ -143,9 +165,7 @@ def _controller_metrics(
         metric = partial(_latency, task=task, hold_s=hold)
         scenario = hands.release(task, hold)
         release |= summarise(run_trials(controller, plant, scenario, metric, _seeds(config, "release", i)))
-    latencies = [release[f"latency_s_T{h:g}"] for h in config.release_hold_times]
-    release["latency_s"] = float(np.nanmax(latencies)) if np.any(np.isfinite(latencies)) else float("nan")
-    out["release"] = release
+    out["release"] = _with_worst_latency(release, config)
     along = hands.along(task)
     d_along = hands.along_direction(task)
     out["along"] = _renamed(
@@ -171,15 +191,38 @@ def _controller_metrics(
     return out
 
 
+def _with_worst_latency(release: dict[str, float], config: EvaluateConfig) -> dict[str, float]:
+    latencies = [release[f"latency_s_T{h:g}"] for h in config.release_hold_times]
+    release["latency_s"] = float(np.nanmax(latencies)) if np.any(np.isfinite(latencies)) else float("nan")
+    return release
+
+
+def oracle_release(task: HandTask, config: EvaluateConfig) -> dict[str, float]:
+    """The release scenario for :class:`~sshc.scenarios.oracle.ContactOracle`: the latency a
+    controller that knew the object's position exactly would have (the plant's own share)."""
+    oracle = ContactOracle(
+        JointLimitedSynergy(task.synergy), task.open_position, task.path_velocity, task.release_fraction
+    )
+    plant = task.plant(noise_sd=config.noise_sd)
+    release: dict[str, float] = {}
+    for i, hold in enumerate(config.release_hold_times):
+        metric = partial(_latency, task=task, hold_s=hold)
+        scenario = hands.release(task, hold)
+        release |= summarise(run_trials(oracle, plant, scenario, metric, _seeds(config, "release", i)))
+    return _with_worst_latency(release, config)
+
+
 def run_evaluation(task: HandTask, config: EvaluateConfig) -> dict[str, dict[str, dict[str, float]]]:
     """``{SCENARIO: {CONTROLLER: {METRIC: value}}}``, mean and ``_sd`` over ``config.trials`` trials.
 
     Scenarios: ``grasp`` (object stops the stopped joints early), ``release``, ``along`` and
     ``off`` (paired push trials), ``hold_noise`` and ``limits`` (:mod:`sshc.scenarios.limits`).
+    ``release`` also lists ``contact_oracle`` (:func:`oracle_release`), the reference latency.
     """
     per = {name: _controller_metrics(task, config, c) for name, c in make_controllers(task, config).items()}
     out = {s: {name: per[name][s] for name in per} for s in SCENARIOS}
     out["limits"] |= limit_variants(task, config)
+    out["release"]["contact_oracle"] = oracle_release(task, config)
     return out
 
 
