@@ -159,10 +159,11 @@ def test_inputs_untouched_and_round_trip() -> None:
     bstate = batched_initial_state(bparams, rng.uniform(size=(3, 2)))
     single = initial_state(members[1], bstate.x[1, :2])
     np.testing.assert_array_equal(unstack_state(bstate, 1).belief.P, single.belief.P)
-    snapshot = [a.copy() for a in bstate]
+    assert bstate.groups is not None and bstate.groups.size == 3  # three different Q, R
+    snapshot = [a.copy() for a in bstate[:3]]
     feedback, command = rng.normal(size=(3, 3)), rng.normal(size=(3, 2))
     new, _ = batched_step(bparams, bstate, feedback, command)
-    for before, after in zip(snapshot, bstate, strict=True):
+    for before, after in zip(snapshot, bstate[:3], strict=True):
         np.testing.assert_array_equal(before, after)
     assert new.x.shape == (3, bparams.n_state)
     assert new.P.shape == (3, bparams.n_state, bparams.n_state)

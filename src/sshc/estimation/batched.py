@@ -20,6 +20,13 @@ solve is either :func:`numpy.linalg.solve` on the factors (LAPACK LU per member;
 small members) or forward substitution written with batched numpy operations, one row per Python
 iteration (m iterations whatever B; cheapest for large B or m). ``"auto"`` picks by size; both give
 the same results to rounding.
+
+Shared covariances: with a linear map and fixed ``Q`` the covariance recursion does not depend on
+the data, so members with identical ``Q``, ``R`` and covariance can carry one covariance between
+them (:mod:`sshc.estimation.batched_groups`; :func:`batched_initial_state` groups them by default).
+A step then updates one covariance per group and its gain ``K^T = L^{-T} W``, and per member only
+the mean: ``x += K (z - h)``, one matrix product for all of a group's members. Adaptive process
+noise (:mod:`sshc.estimation.batched_adaptive`) is supported with one covariance per member.
 """
 
 from __future__ import annotations
@@ -32,6 +39,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from sshc._validate import FloatArray
+from sshc.estimation.adaptive import AdaptiveProcessNoise
+from sshc.estimation.batched_adaptive import (
+    AdaptivePlan,
+    adaptive_plan,
+    batched_next_monitor,
+    batched_noise_scale,
+)
+from sshc.estimation.batched_groups import CovarianceGroups, covariance_sharable, share_covariances
 from sshc.estimation.ekf import GaussianState, SSHCState
 from sshc.estimation.fast import (
     IndexArray,
@@ -49,6 +64,7 @@ __all__ = [
     "BatchedState",
     "TriangularSolve",
     "batched_initial_state",
+    "batched_output_position",
     "batched_step",
     "stack_states",
     "unstack_state",
@@ -66,8 +82,8 @@ class BatchedParams:
     ----------
     members : sequence of SSHCParams
         The B filters, B >= 1. They must agree on ``synergy`` (the same object), ``dt``, ``d_f``,
-        ``d_c``, ``transition``, ``jacobian_step`` and ``clip_output``; ``q_p``, ``q_v``, ``r_f``
-        and ``r_c`` may differ.
+        ``d_c``, ``transition``, ``jacobian_step``, ``clip_output``, ``constrain_to_box`` and
+        ``adaptive``; ``q_p``, ``q_v``, ``r_f`` and ``r_c`` may differ.
 
     Attributes
     ----------
@@ -79,6 +95,8 @@ class BatchedParams:
         Each member's ``R`` diagonal blocks, in the order of ``r_index``.
     q_index, r_index, source, source_2d : ndarray of intp
         Shared flat indices (see :class:`sshc.estimation.fast.FastPlan`).
+    adaptive_plan : AdaptivePlan or None
+        Per-member constants of the adaptive process noise, if the members have it.
 
     Raises
     ------
@@ -94,6 +112,7 @@ class BatchedParams:
     r_index: IndexArray = field(init=False, repr=False, compare=False)
     source: IndexArray = field(init=False, repr=False, compare=False)
     source_2d: IndexArray = field(init=False, repr=False, compare=False)
+    adaptive_plan: AdaptivePlan | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         members = tuple(self.members)
@@ -102,9 +121,6 @@ class BatchedParams:
         for i, member in enumerate(members):
             if not isinstance(member, SSHCParams):
                 raise ValueError(f"members[{i}]: expected SSHCParams, got {type(member).__name__}")
-        for i, member in enumerate(members):
-            if getattr(member, "adaptive", None) is not None:
-                raise ValueError(f"members[{i}]: adaptive process noise is not supported in batches")
         first = members[0]
         for i, member in enumerate(members[1:], start=1):
             if member.synergy is not first.synergy:
@@ -133,6 +149,7 @@ class BatchedParams:
             "r_index": block_diagonal_flat_indices(n_joints, m, n_slots),
             "source": source,
             "source_2d": (source[:, None] * n + source[None, :]).ravel(),
+            "adaptive_plan": adaptive_plan(members),
         }
         for name, value in derived.items():
             if isinstance(value, np.ndarray):
@@ -148,6 +165,11 @@ class BatchedParams:
     def synergy(self) -> SynergyMap:
         """The shared map G."""
         return self.members[0].synergy
+
+    @property
+    def adaptive(self) -> AdaptiveProcessNoise | None:
+        """The shared adaptive process-noise settings, or None for a fixed ``Q``."""
+        return self.members[0].adaptive
 
     @property
     def transition(self) -> Transition:
@@ -192,33 +214,48 @@ class BatchedState(NamedTuple):
     ----------
     x : ndarray, shape (B, n)
         Posterior means.
-    P : ndarray, shape (B, n, n)
-        Posterior covariances.
+    P : ndarray, shape (B, n, n), or (G, n, n) with ``groups``
+        Posterior covariances: one per member, or one per group of members that share it.
     commands : ndarray, shape (B, L, M)
         Command windows, oldest first.
+    groups : CovarianceGroups or None
+        Which members share which covariance (:mod:`sshc.estimation.batched_groups`); None: each
+        member has its own, ``P[b]``.
+    monitor : ndarray of shape (B, M), or None
+        The adaptive noise's moving averages (see :class:`~sshc.estimation.ekf.SSHCState`); None
+        reads as zeros.
     """
 
     x: FloatArray
     P: FloatArray
     commands: FloatArray
+    groups: CovarianceGroups | None = None
+    monitor: FloatArray | None = None
 
 
 def stack_states(states: Sequence[SSHCState]) -> BatchedState:
-    """Stack B single-filter states (copied) into a :class:`BatchedState`."""
+    """Stack B single-filter states (copied) into a :class:`BatchedState`, one covariance per member."""
     if not states:
         raise ValueError("states: needs at least one SSHCState")
+    monitor = None
+    if any(s.monitor is not None for s in states):
+        m = states[0].commands.shape[1]
+        monitor = np.stack([np.zeros(m) if s.monitor is None else s.monitor for s in states])
     return BatchedState(
         np.stack([s.belief.x for s in states]).astype(np.float64, copy=False),
         np.stack([s.belief.P for s in states]).astype(np.float64, copy=False),
         np.stack([s.commands for s in states]).astype(np.float64, copy=False),
+        None,
+        None if monitor is None else monitor.astype(np.float64, copy=False),
     )
 
 
 def unstack_state(bstate: BatchedState, index: int) -> SSHCState:
     """The state of batch member ``index`` as an :class:`SSHCState` of new arrays."""
-    return SSHCState(
-        GaussianState(bstate.x[index].copy(), bstate.P[index].copy()), bstate.commands[index].copy()
-    )
+    groups = bstate.groups
+    p = bstate.P[index if groups is None else int(groups.index[index])]
+    monitor = None if bstate.monitor is None else bstate.monitor[index].copy()
+    return SSHCState(GaussianState(bstate.x[index].copy(), p.copy()), bstate.commands[index].copy(), monitor)
 
 
 def batched_initial_state(
@@ -227,8 +264,14 @@ def batched_initial_state(
     *,
     position_variance: float = 1e-4,
     velocity_variance: float = 1e-4,
+    share: bool | None = None,
 ) -> BatchedState:
-    """B states at rest: :func:`~sshc.estimation.ekf.initial_state` for each row of ``positions`` (B, M)."""
+    """B states at rest: :func:`~sshc.estimation.ekf.initial_state` for each row of ``positions`` (B, M).
+
+    ``share``: group members with identical ``Q`` and ``R`` under one covariance
+    (:func:`~sshc.estimation.batched_groups.share_covariances`); None (default) does so whenever
+    the model allows it, False never. The monitor of adaptive members starts at zeros.
+    """
     b, m, n = bparams.size, bparams.n_controls, bparams.n_state
     pos = np.asarray(positions, dtype=np.float64)
     if pos.shape != (b, m):
@@ -238,7 +281,11 @@ def batched_initial_state(
     diag = np.concatenate([np.full(m, position_variance), np.full(n - m, velocity_variance)])
     p = np.zeros((b, n, n))
     p[:, np.arange(n), np.arange(n)] = diag
-    return BatchedState(x, p, np.zeros((b, bparams.n_slots, m)))
+    monitor = None if bparams.adaptive is None else np.zeros((b, m))
+    state = BatchedState(x, p, np.zeros((b, bparams.n_slots, m)), None, monitor)
+    if share is None:
+        share = covariance_sharable(bparams)
+    return share_covariances(bparams, state) if share else state
 
 
 def _batched_jacobian(bparams: BatchedParams, p: FloatArray, g_p: FloatArray) -> FloatArray:
@@ -283,6 +330,39 @@ def _solve_lower(chol: FloatArray, rhs: FloatArray, method: TriangularSolve) -> 
     return out
 
 
+def _predict_covariance(
+    bparams: BatchedParams, p_prev: FloatArray, q_value: FloatArray, scale: FloatArray | None
+) -> FloatArray:
+    """``F P F^T + Q_k`` for stacked covariances ``(K, n, n)``, as in fast._predict.
+
+    ``P = S P S^T + C + C^T + Q`` with ``C`` nonzero only in the p rows; ``scale`` ``(K,)`` (adaptive
+    noise) adds ``(s - 1) Q_p`` to the position block, as :func:`sshc.estimation.ekf.predict` does.
+    """
+    k, m, n, dt, src = p_prev.shape[0], bparams.n_controls, bparams.n_state, bparams.dt, bparams.source
+    p = p_prev.reshape(k, n * n).take(bparams.source_2d, axis=1).reshape(k, n, n)
+    c = p_prev[:, m : 2 * m].take(src, axis=2)
+    c *= dt
+    c[:, :, :m] += (0.5 * dt * dt) * p_prev[:, m : 2 * m, m : 2 * m]
+    p[:, :m] += c
+    p[:, :, :m] += c.transpose(0, 2, 1)
+    p.reshape(k, n * n)[:, bparams.q_index] += q_value
+    plan = bparams.adaptive_plan
+    if scale is not None and plan is not None:
+        p[:, :m, :m] += (scale - 1.0)[:, None, None] * plan.q_p
+    return p
+
+
+def _adaptive_scale(
+    bparams: BatchedParams, plan: AdaptivePlan, x_prev: FloatArray, monitor: FloatArray
+) -> FloatArray:
+    """Each member's ``s_k`` from its monitor and ``dG/dp`` at its last posterior position."""
+    p_last = x_prev[:, : bparams.n_controls]
+    g = bparams.synergy
+    constant = isinstance(g, LinearSynergy) and type(g).jacobian is LinearSynergy.jacobian
+    g_last = p_last if constant else np.asarray(g.evaluate_batch(p_last), dtype=np.float64)
+    return batched_noise_scale(plan, monitor, _batched_jacobian(bparams, p_last, g_last))
+
+
 def batched_step(
     bparams: BatchedParams,
     bstate: BatchedState,
@@ -299,7 +379,8 @@ def batched_step(
     bparams : BatchedParams
         The B filters' parameters.
     bstate : BatchedState
-        The states after step k-1: ``x`` ``(B, n)``, ``P`` ``(B, n, n)``, ``commands`` ``(B, L, M)``.
+        The states after step k-1: ``x`` ``(B, n)``, ``P`` ``(B, n, n)`` (or one per group),
+        ``commands`` ``(B, L, M)``, the groups and the monitor.
     feedback : ndarray, shape (B, N)
         Each member's joint feedback ``p'_f[k]``.
     command : ndarray, shape (B, M)
@@ -307,25 +388,45 @@ def batched_step(
     triangular_solve : {"auto", "lapack", "substitution"}
         How ``L^{-1} [H P | z - h]`` is computed; see the module docstring (numpy backend only).
     backend : {"numpy", "numba"}
-        ``"numba"`` runs :func:`sshc.estimation.compiled.compiled_batched_step` (needs the optional
-        ``fast`` extra; raises ImportError without it). Both agree with the dense step to rounding.
+        ``"numba"`` runs :func:`sshc.estimation.compiled.compiled_batched_step` on states with one
+        covariance per member (needs the optional ``fast`` extra; raises ImportError without it);
+        states with shared covariances take the numpy path, whose per-member work is two BLAS calls
+        per group. Both agree with the dense step to rounding.
 
     Returns
     -------
     (BatchedState, ndarray of shape (B, N))
-        The states after step k (new arrays; the inputs are not modified) and the joint commands.
+        The states after step k (new arrays, the same groups; the inputs are not modified) and the
+        joint commands.
 
     Raises
     ------
+    ValueError
+        If the state has groups but the model does not allow sharing, or the groups do not match
+        ``bparams``.
+    NotImplementedError
+        For ``backend="numba"`` with adaptive process noise.
     numpy.linalg.LinAlgError
         If an innovation covariance is not numerically positive definite.
     """
+    groups, plan = bstate.groups, bparams.adaptive_plan
     if backend == "numba":
-        from sshc.estimation.compiled import compiled_batched_step  # optional: imported when asked
+        if plan is not None:
+            raise NotImplementedError("batched_step: backend='numba' does not support adaptive process noise")
+        if groups is None:
+            from sshc.estimation.compiled import compiled_batched_step  # optional: imported when asked
 
-        return compiled_batched_step(bparams, bstate, feedback, command)
-    if backend != "numpy":
+            return compiled_batched_step(bparams, bstate, feedback, command)
+    elif backend != "numpy":
         raise ValueError(f"backend: must be 'numpy' or 'numba', got {backend!r}")
+    if groups is not None:
+        if not covariance_sharable(bparams):
+            raise ValueError(
+                "bstate.groups: covariances can be shared only with a constant Jacobian and fixed Q"
+            )
+        groups.check(bparams)
+        if bstate.P.shape[0] != groups.size:
+            raise ValueError(f"bstate.P: expected {groups.size} group covariances, got {bstate.P.shape[0]}")
     b, m, n_joints = bparams.size, bparams.n_controls, bparams.n_joints
     n, n_meas, n_slots, dt = bparams.n_state, bparams.n_measurement, bparams.n_slots, bparams.dt
     src = bparams.source
@@ -335,39 +436,55 @@ def batched_step(
     commands[:, :-1] = bstate.commands[:, 1:]
     commands[:, -1] = command
 
-    # Prediction, as in fast._predict: P = S P S^T + C + C^T + Q, C nonzero only in the p rows.
-    x_prev, p_prev = bstate.x, bstate.P
+    x_prev = bstate.x
+    monitor, scale = None, None
+    if plan is not None:
+        monitor = np.zeros((b, m)) if bstate.monitor is None else bstate.monitor
+        scale = _adaptive_scale(bparams, plan, x_prev, monitor)
     x = x_prev.take(src, axis=1)
     x[:, :m] += dt * x_prev[:, m : 2 * m]
-    p = p_prev.reshape(b, n * n).take(bparams.source_2d, axis=1).reshape(b, n, n)
-    c = p_prev[:, m : 2 * m].take(src, axis=2)
-    c *= dt
-    c[:, :, :m] += (0.5 * dt * dt) * p_prev[:, m : 2 * m, m : 2 * m]
-    p[:, :m] += c
-    p[:, :, :m] += c.transpose(0, 2, 1)
-    p.reshape(b, n * n)[:, bparams.q_index] += bparams.q_value
+    per_member = groups is None
+    q_value = bparams.q_value if groups is None else groups.q_value
+    r_value = bparams.r_value if groups is None else groups.r_value
+    p = _predict_covariance(bparams, bstate.P, q_value, scale)
+    k = p.shape[0]  # B, or G with shared covariances
 
     # Measurement model: G on the whole batch, H = blockdiag(J, I).
     g_p = np.asarray(g.evaluate_batch(x[:, :m]), dtype=np.float64)
     jac = _batched_jacobian(bparams, x[:, :m], g_p)
     jac_t = np.swapaxes(jac, -1, -2)
 
-    # rhs[:, :n] = P H^T, rhs[:, n] = z - h (see fast._update).
-    rhs = np.empty((b, n + 1, n_meas))
+    # rhs[:, :n] = P H^T and, per member, rhs[:, n] = z - h (see fast._update).
+    rhs = np.empty((k, n + 1 if per_member else n, n_meas))
     rhs[:, :n, :n_joints] = p[:, :, :m] @ jac_t
     rhs[:, :n, n_joints:] = p[:, :, m:]
-    np.subtract(feedback, g_p, out=rhs[:, n, :n_joints])
-    np.subtract(commands.reshape(b, n_slots * m), x[:, m:], out=rhs[:, n, n_joints:])
+    nu = rhs[:, n] if per_member else np.empty((b, n_meas))
+    np.subtract(feedback, g_p, out=nu[:, :n_joints])
+    np.subtract(commands.reshape(b, n_slots * m), x[:, m:], out=nu[:, n_joints:])
+    if plan is not None and monitor is not None:
+        monitor = batched_next_monitor(plan, monitor, jac, nu[:, :n_joints])
 
-    s = np.empty((b, n_meas, n_meas))
+    s = np.empty((k, n_meas, n_meas))
     s[:, :n_joints] = jac @ rhs[:, :m]
     s[:, n_joints:] = rhs[:, m:n]
-    s.reshape(b, n_meas * n_meas)[:, bparams.r_index] += bparams.r_value
+    s.reshape(k, n_meas * n_meas)[:, bparams.r_index] += r_value
 
     chol = np.linalg.cholesky(s)  # reads the lower triangle, like the dense cho_factor(lower=True)
     sol = _solve_lower(chol, np.swapaxes(rhs, 1, 2), triangular_solve)  # L^{-1} [H P | z - h]
     w = sol[:, :, :n]
-    x_post = x + (np.swapaxes(w, 1, 2) @ sol[:, :, n:])[:, :, 0]
+    x_post: FloatArray
+    if groups is None:
+        x_post = x + (np.swapaxes(w, 1, 2) @ sol[:, :, n:])[:, :, 0]
+    else:
+        # Per group the gain K^T = L^{-T} W = S^{-1} H P, then for all its members at once
+        # x += (z - h) K^T: one matrix product per group.
+        gain_t = np.linalg.solve(np.swapaxes(chol, 1, 2), w)
+        if groups.size == 1:
+            x_post = x + nu @ gain_t[0]
+        else:
+            x_post = x.copy()
+            for i, rows in enumerate(groups.members):
+                x_post[rows] += nu[rows] @ gain_t[i]
     post = np.swapaxes(w, 1, 2) @ w  # W^T W = K S K^T
     np.subtract(p, post, out=post)
     out = post + np.swapaxes(post, 1, 2)
@@ -383,4 +500,12 @@ def batched_step(
     q: FloatArray = np.asarray(g.evaluate_batch(position), dtype=np.float64)
     if bparams.members[0].clip_output:
         q = g.joint_limits.clip(q)
-    return BatchedState(x_post, out, commands), q
+    return BatchedState(x_post, out, commands, groups, monitor), q
+
+
+def batched_output_position(bparams: BatchedParams, bstate: BatchedState) -> FloatArray:
+    """Eq. 19 for every member, ``(B, M)``: :func:`~sshc.estimation.ekf.output_position` on each."""
+    m, b = bparams.n_controls, bparams.size
+    x = bstate.x
+    position: FloatArray = x[:, :m] + bparams.dt * x[:, m:].reshape(b, bparams.n_slots, m).sum(axis=1)
+    return bparams.synergy.control_box.clip(position) if bparams.members[0].constrain_to_box else position

@@ -1,4 +1,11 @@
-"""Seeded Monte Carlo trials of a scenario, and their summary (mean, sd) per metric."""
+"""Seeded Monte Carlo trials of a scenario, and their summary (mean, sd) per metric.
+
+The trials of one controller on one scenario run together as one batch
+(:func:`~sshc.scenarios.batched.batched_trajectories`) whenever the controller and plant have
+batched versions (the paper's kinematic hand with the SSHC and both baselines); otherwise, and with
+``batched=False`` (the reference), one :func:`~sshc.scenarios.simulate.simulate` per seed. Both give
+the same trajectories to rounding, so the same metrics.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +14,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from sshc.controllers.base import Controller
+from sshc.scenarios.batched import batched_trajectories
 from sshc.scenarios.pushes import retained_metrics, without_push
 from sshc.scenarios.simulate import Scenario, ScenarioPlant, Trajectory, simulate
 
@@ -27,9 +35,14 @@ def run_trials(
     scenario: Scenario,
     metrics: Callable[[Trajectory], dict[str, float]],
     seeds: Sequence[Sequence[int]],
+    *,
+    batched: bool = True,
 ) -> list[dict[str, float]]:
-    """``metrics`` of one closed-loop run per seed."""
-    return [metrics(simulate(controller, plant, scenario, np.random.default_rng(s))) for s in seeds]
+    """``metrics`` of one closed-loop run per seed (all runs in one batch when possible)."""
+    trajectories = batched_trajectories(controller, plant, scenario, seeds) if batched else None
+    if trajectories is None:
+        trajectories = [simulate(controller, plant, scenario, np.random.default_rng(s)) for s in seeds]
+    return [metrics(t) for t in trajectories]
 
 
 def run_paired_push_trials(
@@ -38,15 +51,23 @@ def run_paired_push_trials(
     scenario: Scenario,
     direction: np.ndarray,
     seeds: Sequence[Sequence[int]],
+    *,
+    batched: bool = True,
 ) -> list[dict[str, float]]:
-    """Push trials, each measured against the same seed's run without the push."""
-    reference = without_push(scenario)
-    rows = []
-    for s in seeds:
-        pushed = simulate(controller, plant, scenario, np.random.default_rng(s))
-        still = simulate(controller, plant, reference, np.random.default_rng(s))
-        rows.append(retained_metrics(pushed, scenario, direction, still))
-    return rows
+    """Push trials, each measured against the same seed's run without the push.
+
+    Batched, the pushed runs and their references are one batch of ``2 len(seeds)`` members.
+    """
+    b = len(seeds)
+    both = None
+    if batched:
+        pushed_mask = np.arange(2 * b) < b
+        both = batched_trajectories(controller, plant, scenario, [*seeds, *seeds], pushed=pushed_mask)
+    if both is None:
+        reference = without_push(scenario)
+        both = [simulate(controller, plant, scenario, np.random.default_rng(s)) for s in seeds]
+        both += [simulate(controller, plant, reference, np.random.default_rng(s)) for s in seeds]
+    return [retained_metrics(both[i], scenario, direction, both[b + i]) for i in range(b)]
 
 
 def summarise(rows: list[dict[str, float]]) -> dict[str, float]:
