@@ -65,7 +65,8 @@ def joint_trajectory_figure(
             ax.plot(t, run.contact_force[:, i], label=part)
     ax.set_ylabel("contact force (N)")
     ax.set_xlabel("time (s)")
-    ax.legend(loc="upper left", fontsize=7, ncol=6)
+    if ax.get_lines():
+        ax.legend(loc="upper left", fontsize=7, ncol=6)
     for name, (a, b) in run.phases.items():
         for axis in axes:
             axis.axvline(t[min(a, t.shape[0] - 1)], color="grey", lw=0.5, ls=":")

@@ -15,7 +15,8 @@ Shadow hand. Scenarios (all from the open hand at ``p = 0``, velocity commands o
 ``push_along`` / ``push_off``
     At a fixed half-closed posture (zero command), apply joint torques for ``push_s`` seconds
     along the synergy manifold (the tangent of dimension 1) or off it (its normal), then let go:
-    retained fraction (along) and residual fraction (off) of the push's displacement 1 s later,
+    retained fraction (along) and residual fraction (off) of the push's displacement 1 s later
+    (mean over 0.9-1.1 s after it ends),
     measured against the same run without the torque.
 ``release``
     Full grasp of the slot object, hold while still squeezing (``v_c1 > 0``) for ``squeeze_s``,
@@ -55,11 +56,13 @@ __all__ = [
     "HandSetup",
     "SimConfig",
     "SimScenario",
+    "benchmark_real_time_factor",
     "build_scenario",
     "make_controller",
     "mpl_cylinder",
     "mpl_setup",
     "run_all",
+    "run_one",
     "run_scenario",
     "scenario_metrics",
 ]
@@ -116,7 +119,8 @@ class HandSetup:
     ``"slot"``, ``"cylinder"`` to :class:`ObjectSpec` placements in its palm frame;
     ``pull_direction`` is a world-frame unit vector (toward the fingertips); ``finger_joints``
     maps each finger to its joint indices (for per-finger mismatch); ``stopped_early`` names
-    the fingers that the slot object stops before the others (its step).
+    the fingers that the slot object stops before the others (its step); ``pull_close_s``
+    overrides :attr:`SimConfig.pull_close_s` (how long the user closes on the cylinder).
     """
 
     name: str
@@ -127,6 +131,7 @@ class HandSetup:
     finger_joints: Mapping[str, tuple[int, ...]]
     stopped_early: tuple[str, ...] = ("middle",)
     separating_finger: str = "middle"
+    pull_close_s: float | None = None
     info: Mapping[str, Any] = field(default_factory=dict)
 
 
@@ -188,8 +193,16 @@ def make_controller(name: str, synergy: SynergyMap, config: SimConfig) -> Contro
     raise ValueError(f"controller: expected one of {CONTROLLERS}, got {name!r}")
 
 
+def _velocity(v: Sequence[float], m: int) -> FloatArray:
+    """``(v1, v2)`` as an M-vector: dimensions beyond 2 (the Shadow hand's thumb opposition) move
+    with dimension 1."""
+    out = np.full(m, float(v[0]))
+    out[: min(m, len(v))] = np.asarray(v, dtype=np.float64)[:m]
+    return out
+
+
 def _segments(parts: Sequence[tuple[int, Sequence[float]]], m: int) -> tuple[FloatArray, list[int]]:
-    rows = [np.tile(np.resize(np.asarray(v, dtype=np.float64), m), (k, 1)) for k, v in parts]
+    rows = [np.tile(_velocity(v, m), (k, 1)) for k, v in parts]
     return np.concatenate(rows), [int(x) for x in np.cumsum([k for k, _ in parts])]
 
 
@@ -224,7 +237,8 @@ def build_scenario(name: str, hand: HandSetup, config: SimConfig) -> SimScenario
         return SimScenario(name, cmds, start, (hand.objects["slot"],), phases)
     if name == "pull":
         cmds, ends = _segments(
-            [(n(c.pull_close_s), close), (n(c.hold_s * 0.6), hold), (n(c.pull_s), hold)], m
+            [(n(hand.pull_close_s or c.pull_close_s), close), (n(c.hold_s * 0.6), hold), (n(c.pull_s), hold)],
+            m,
         )
         phases = {"hold": (ends[0], ends[1]), "pull": (ends[1], ends[2])}
         force = tuple(float(c.pull_force * x) for x in hand.pull_direction)
@@ -381,7 +395,8 @@ def scenario_metrics(
         shift = (run.actual - reference.actual) @ scenario.direction
         pushed = float(shift[b - 1])
         t_after = run.time - run.time[b - 1]
-        window = (t_after >= 0.9) & (t_after <= 1.1)
+        late = min(1.1, float(t_after[-1]))  # 0.9-1.1 s after the push, or the last 0.2 s if shorter
+        window = (t_after >= late - 0.2) & (t_after <= late)
         frac = float(shift[window].mean() / pushed) if pushed != 0 else float("nan")
         key = "retained_fraction" if name == "push_along" else "residual_fraction"
         settle = np.flatnonzero(np.abs(shift[b:]) <= 0.1 * abs(pushed))
@@ -482,3 +497,39 @@ def mpl_setup(roc_path: str | os.PathLike[str]) -> HandSetup:
         finger_joints={f: tuple(range(4 * i, 4 * i + 4)) for i, f in enumerate(FINGERS)},
         info={"synergy": repr(g), "roc_file": os.fspath(roc_path)},
     )
+
+
+def benchmark_real_time_factor(
+    hand: HandSetup, config: SimConfig | None = None, scenario: str = "pinch_full", repeats: int = 2
+) -> dict[str, float]:
+    """Simulated seconds per wall-clock second of ``scenario`` on ``hand``, closed loop, per controller.
+
+    Also ``"plant"``: the same commands replayed open loop through the plant alone. Prints one line
+    per entry and returns the best of ``repeats`` runs each. Timing only; nothing asserts on it.
+    """
+    import time
+
+    cfg = SimConfig() if config is None else config
+    sc = build_scenario(scenario, hand, cfg)
+    out: dict[str, float] = {}
+    plant = hand.make_plant(sc.objects, noise_sd=cfg.noise_sd, feedback_delay=cfg.feedback_delay, dt=cfg.dt)
+    for name in CONTROLLERS:
+        best = np.inf
+        for _ in range(repeats):
+            start = time.perf_counter()
+            run = run_scenario(hand, sc, name, cfg, plant=plant)
+            best = min(best, time.perf_counter() - start)
+        out[name] = float(run.time[-1] / best)
+    commands = run.joint_command
+    best = np.inf
+    for _ in range(repeats):
+        plant.reset(seed=cfg.seed, posture=commands[0])
+        start = time.perf_counter()
+        for q in commands:
+            plant.step(q)
+            plant.contact_forces()
+        best = min(best, time.perf_counter() - start)
+    out["plant"] = float(commands.shape[0] * cfg.dt / best)
+    for name, factor in out.items():
+        print(f"{hand.name} hand, {scenario}, {name}: {factor:.1f} x real time")
+    return out

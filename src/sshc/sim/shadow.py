@@ -227,11 +227,13 @@ def shadow_slot_object() -> ObjectSpec:
 
 
 def shadow_cylinder() -> ObjectSpec:
-    """The pull-test cylinder for the Shadow hand (palm frame), presented across the fingers."""
+    """The pull-test cylinder for the Shadow hand (palm frame): 40 mm across, 60 mm long, axis across
+    the fingers, held out 40 mm in front of the palm at the proximal phalanges (a placement where a
+    mounted cylinder is touched by all five fingers as dimension 1 closes)."""
     return ObjectSpec(
         "cylinder",
-        (0.0, -0.03, 0.08),
-        (0.018, 0.035),
+        (0.01, -0.04, 0.09),
+        (0.02, 0.03),
         mass=0.1,
         euler_deg=(0.0, 90.0, 0.0),
         name="cylinder",
@@ -259,5 +261,6 @@ def shadow_setup(dims: int = 3) -> HandSetup:
         objects={"slot": shadow_slot_object(), "cylinder": shadow_cylinder()},
         pull_direction=(float(toward_tips[0]), float(toward_tips[1]), float(toward_tips[2])),
         finger_joints=fingers,
+        pull_close_s=3.0,
         info={"synergy": f"shadow eigengrasp-style, M = {dims}", "assets": str(probe.assets)},
     )

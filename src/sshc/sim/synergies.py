@@ -63,6 +63,11 @@ class SeparatedRocSynergy(SynergyMap):
 
     def __init__(self, closing: RocTable, separating: RocTable, gain: float = MPL_SEPARATION_GAIN) -> None:
         self._closing = RocSynergy(closing)
+        # The closing table's postures at its waypoints: piecewise-linear evaluation in one pass
+        # (the same numbers as RocSynergy's per-joint numpy.interp, without its per-joint loop).
+        self._w = np.asarray(closing.waypoints, dtype=np.float64)
+        self._rows = np.stack([self._closing(np.array([w])) for w in self._w])
+        self._slopes = np.diff(self._rows, axis=0) / np.diff(self._w)[:, None] if self._w.size > 1 else None
         sep = RocSynergy(separating)
         self._gain = as_positive("gain", gain)
         self._direction = self._gain * (sep(np.ones(1)) - sep(np.zeros(1)))
@@ -93,17 +98,34 @@ class SeparatedRocSynergy(SynergyMap):
         """Joint-space direction of dimension 2, ``gain * (S(1) - S(0))``, shape ``(20,)``."""
         return self._direction
 
+    def _segment(self, x: FloatArray) -> tuple[FloatArray, np.ndarray]:
+        """Positions clamped to the waypoint range and 0 to 1, and their (right-hand) segment index."""
+        lo, hi = max(0.0, self._w[0]), min(1.0, self._w[-1])
+        xc = np.clip(x, lo, hi)
+        seg = np.clip(np.searchsorted(self._w, xc, side="right") - 1, 0, max(self._w.size - 2, 0))
+        return xc, seg
+
+    def _closing_values(self, x: FloatArray) -> FloatArray:
+        if self._slopes is None:
+            return np.tile(self._rows[0], (x.shape[0], 1))
+        xc, seg = self._segment(x)
+        return self._rows[seg] + (xc - self._w[seg])[:, None] * self._slopes[seg]
+
     def __call__(self, p: FloatArray) -> FloatArray:
         x = self.check_position(p)
-        return self._closing(x[:1]) + x[1] * self._direction
+        return self._closing_values(x[:1])[0] + x[1] * self._direction
 
     def evaluate_batch(self, p: FloatArray) -> FloatArray:
         x = np.asarray(p, dtype=np.float64).reshape(-1, 2)
-        return self._closing.evaluate_batch(x[:, 0]) + x[:, 1:2] * self._direction
+        return self._closing_values(x[:, 0]) + x[:, 1:2] * self._direction
 
     def jacobian(self, p: FloatArray) -> FloatArray:
         x = self.check_position(p)
-        return np.column_stack([self._closing.jacobian(x[:1])[:, 0], self._direction])
+        col = np.zeros(self.n_joints)
+        inside = self._w[0] <= x[0] <= self._w[-1]
+        if self._slopes is not None and inside:
+            col = self._slopes[self._segment(x[:1])[1][0]]
+        return np.column_stack([col, self._direction])
 
     def __repr__(self) -> str:
         return f"SeparatedRocSynergy({self.table_names[0]!r}, {self.table_names[1]!r}, gain={self._gain:g})"
