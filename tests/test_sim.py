@@ -208,3 +208,54 @@ def test_benchmark_prints_a_factor(capsys: pytest.CaptureFixture[str]) -> None:
     factor = benchmark_real_time_factor(n_steps=20)
     assert factor > 0
     assert "x real time" in capsys.readouterr().out
+
+
+def test_presented_object_floats_until_let_go_then_falls_freely() -> None:
+    """A presented ball keeps its pose on its springs; let go, it falls as 0.5 g t^2 (no contacts)."""
+    ball = ObjectSpec("sphere", (0.0, 0.05, 0.15), (0.02,), mass=0.05, name="ball", presented=True)
+    plant = MujocoHand(objects=(ball,))
+    plant.reset(seed=0)
+    start = plant.object_position()
+    for _ in range(25):
+        plant.step(plant.open_posture)
+    np.testing.assert_allclose(plant.object_position(), start, atol=1e-6)
+    plant.let_go()
+    for _ in range(6):
+        plant.step(plant.open_posture)
+    drop = start[2] - plant.object_position()[2]
+    assert drop == pytest.approx(0.5 * 9.81 * 0.12**2, rel=0.05)
+    state = plant.object_state()
+    assert state["velocity"][2] == pytest.approx(-9.81 * 0.12, rel=0.05)
+    plant.reset(seed=0)  # springs and weightlessness come back
+    for _ in range(10):
+        plant.step(plant.open_posture)
+    np.testing.assert_allclose(plant.object_position(), start, atol=1e-6)
+
+
+def test_force_on_a_finger_and_on_a_free_object() -> None:
+    """A push on the middle distal phalanx flexes the middle finger while it lasts; a force on a
+    free block in free fall adds F / m to its acceleration."""
+    plant = MujocoHand()
+    posture = np.clip(np.full(20, 0.3), *np.array(MPL_HAND_LIMITS_RAD).T)
+    plant.reset(seed=0, posture=posture)
+    assert plant.finger_bodies("middle")[-1] == "middle_distal"
+    for _ in range(30):
+        plant.step(posture)
+    settled = plant.actual[5:8].sum()
+    plant.apply_force("middle_distal", [0.0, 0.0, 1.0], n_steps=30)  # +z: toward the palmar side
+    for _ in range(30):
+        plant.step(posture)
+    pushed = plant.actual[5:8].sum() - settled
+    for _ in range(40):
+        plant.step(posture)
+    assert pushed > 0.05
+    assert abs(plant.actual[5:8].sum() - settled) < 0.1 * pushed
+    cube = ObjectSpec("block", (0.0, 0.05, 0.2), (0.01, 0.01, 0.01), mass=0.1, name="cube")
+    plant = MujocoHand(objects=(cube,))
+    plant.reset(seed=0)
+    z0 = plant.object_position()[2]
+    plant.apply_force("cube", [0.0, 0.0, 2.0], n_steps=10)
+    for _ in range(10):
+        plant.step(plant.open_posture)
+    rise = plant.object_position()[2] - z0
+    assert rise == pytest.approx(0.5 * (2.0 / 0.1 - 9.81) * 0.2**2, rel=0.05)

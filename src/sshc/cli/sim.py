@@ -59,8 +59,8 @@ def _progress(done: int, total: int, label: str) -> None:
 def _camera(hand: str, plant: Any) -> dict[str, Any]:
     if hand == "mpl":
         return {"lookat": (0.02, 0.09, 0.33), "distance": 0.3, "azimuth": 300.0, "elevation": -25.0}
-    centre = plant.palm_world[:3, 3] + plant.palm_direction((0.0, -0.03, 0.09))
-    return {"lookat": tuple(centre), "distance": 0.42, "azimuth": 60.0, "elevation": -35.0}
+    centre = plant.palm_world[:3, 3] + plant.palm_direction((0.0, -0.04, 0.1))
+    return {"lookat": tuple(centre), "distance": 0.3, "azimuth": 60.0, "elevation": -30.0}
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -1,8 +1,10 @@
-"""Physics-simulated hands (MuJoCo; the optional ``mujoco`` extra).
+"""Physics-simulated hands (MuJoCo; the optional ``mujoco`` and ``shadow`` extras).
 
-Importing this package imports nothing heavy: the model builder
-(:mod:`sshc.sim.mpl_model`), the plant (:mod:`sshc.sim.plant`) and the scenarios
-(:mod:`sshc.sim.scenarios`) import ``mujoco`` only inside the functions that need it.
+Importing this package imports nothing heavy: the MPL-like model builder
+(:mod:`sshc.sim.mpl_model`), the plant (:mod:`sshc.sim.plant`), the Shadow hand
+(:mod:`sshc.sim.shadow`), the control spaces (:mod:`sshc.sim.synergies`), the grasp scenarios
+(:mod:`sshc.sim.experiments`) and headless rendering (:mod:`sshc.sim.render`) import ``mujoco``
+only inside the functions that need it.
 """
 
 from __future__ import annotations

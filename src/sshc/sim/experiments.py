@@ -130,7 +130,6 @@ class HandSetup:
     pull_direction: tuple[float, float, float]
     finger_joints: Mapping[str, tuple[int, ...]]
     stopped_early: tuple[str, ...] = ("middle",)
-    separating_finger: str = "middle"
     pull_close_s: float | None = None
     info: Mapping[str, Any] = field(default_factory=dict)
 
@@ -269,12 +268,11 @@ def build_scenario(name: str, hand: HandSetup, config: SimConfig) -> SimScenario
             direction=direction,
         )
     if name == "release":
-        sep = c.separation_speed
         cmds, ends = _segments(
             [
                 (n(c.pinch_s), close),
                 (n(c.squeeze_s), hold),
-                (n(c.hold_s * 1.5), (-c.open_speed, -sep)),
+                (n(c.hold_s * 1.5), (-c.open_speed, 0.0)),
             ],
             m,
         )

@@ -325,10 +325,10 @@ def _object(params: HandParams, obj: ObjectSpec) -> str:
         joint = (
             "".join(
                 f'<joint name="{obj.name}_slide{i}" type="slide" axis="{axis}" '
-                f'stiffness="{PRESENT_STIFFNESS:g}" damping="{PRESENT_DAMPING:g}"/>'
+                f'stiffness="{PRESENT_STIFFNESS:g}" damping="{PRESENT_DAMPING:g}" armature="0"/>'
                 for i, axis in enumerate(_world_axes_in(quat))
             )
-            + f'<joint name="{obj.name}_ball" type="ball" damping="{PRESENT_ROT_DAMPING:g}"/>'
+            + f'<joint name="{obj.name}_ball" type="ball" damping="{PRESENT_ROT_DAMPING:g}" armature="0"/>'
         )
         gravcomp = ' gravcomp="1"'
     inertial = (

@@ -1,8 +1,10 @@
-"""The MPL-like hand in MuJoCo as a plant: 20 ms control period, physics substeps inside.
+"""A MuJoCo hand as a plant: 20 ms control period, physics substeps inside.
 
-Per control period the command ``(20,)`` (radians, MiniVIE order) becomes the position
-actuators' set-points (clipped to the joint ranges by the actuators' control range), the physics
-runs ``substeps`` steps, and the joint-angle sensors are read. The feedback is that reading plus
+:class:`MujocoHand` is the MPL-like hand (:mod:`sshc.sim.mpl_model`); subclasses wrap other
+models (:class:`sshc.sim.shadow.ShadowHand`) with the same controls and measurements. Per control
+period the command ``(N,)`` (radians, in the plant's joint order) becomes the position
+actuators' set-points (clipped to their control ranges), the physics runs ``substeps`` steps,
+and the joint angles are read. The feedback is that reading plus
 Gaussian noise (sd ``noise_sd``, drawn from the plant's seeded Generator), delayed so that the
 feedback read at sample k shows the hand at sample ``k - feedback_delay`` (``feedback_delay >= 1``,
 the convention of :class:`sshc.plants.kinematic.KinematicHand`).
@@ -10,7 +12,10 @@ the convention of :class:`sshc.plants.kinematic.KinematicHand`).
 Scenario controls: :meth:`MujocoHand.hold` pins joints at given angles with soft equality
 constraints (a strong spring, stable at any stiffness since the solver treats it implicitly)
 until :meth:`MujocoHand.release`; :meth:`MujocoHand.apply_torque` adds an external joint torque
-for a number of control periods; :meth:`MujocoHand.set_object` re-places the first object.
+for a number of control periods, :meth:`MujocoHand.apply_force` a force on any body (an object,
+a phalanx); :meth:`MujocoHand.let_go` drops a presented object (see
+:class:`~sshc.sim.mpl_model.ObjectSpec`); :meth:`MujocoHand.set_object` re-places the first
+object. Measurements: contact force per finger and palm, servo torques, object state.
 """
 
 from __future__ import annotations
@@ -335,6 +340,22 @@ class MujocoHand:
     def contacts(self, threshold: float = 1e-3) -> dict[str, bool]:
         """Which hand parts touch an object with more than ``threshold`` N of normal force."""
         return {k: v > threshold for k, v in self.contact_forces().items()}
+
+    def object_state(self, index: int = 0) -> dict[str, FloatArray]:
+        """Object ``index``'s world ``position`` (3,), ``quat`` (4,, w x y z), ``velocity`` (3,) and
+        ``angular_velocity`` (3,) (both in the world frame)."""
+        if not 0 <= index < len(self.objects):
+            raise ValueError(f"index: the scene has {len(self.objects)} object(s)")
+        m, d = self.model, self.data
+        body = m.body(self.objects[index].name).id
+        vel = np.zeros(6)
+        self._mj.mj_objectVelocity(m, d, self._mj.mjtObj.mjOBJ_BODY, body, vel, 0)
+        return {
+            "position": np.array(d.xpos[body], dtype=np.float64),
+            "quat": np.array(d.xquat[body], dtype=np.float64),
+            "velocity": vel[3:].copy(),
+            "angular_velocity": vel[:3].copy(),
+        }
 
     def object_position(self, index: int = 0) -> FloatArray:
         """World position ``(3,)`` of object ``index``, m."""

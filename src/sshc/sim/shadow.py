@@ -84,7 +84,8 @@ def shadow_scene_xml(
         f'<include file="{hand / "shared.xml"}"/>'
         f'<asset><include file="{hand / "shared_asset.xml"}"/></asset>'
         "<default>"
-        '<default class="object"><geom contype="1" conaffinity="1" density="0" condim="4"/></default>'
+        '<default class="object">'
+        '<geom contype="1" conaffinity="1" density="0" condim="4" rgba="0.25 0.5 0.85 1"/></default>'
         "</default>"
         "<worldbody>"
         '<geom name="floor" type="plane" pos="1 1 0" size="1 1 0.05" contype="1" conaffinity="1"/>'
