@@ -12,7 +12,8 @@ batch), the map's analytic :meth:`~sshc.synergy.base.SynergyMap.jacobian` called
 otherwise, and if the map has none, forward differences with M more batched evaluations. Members
 with different maps belong in different :class:`BatchedParams`.
 
-The algebra is that of :mod:`sshc.estimation.fast` (block-gather prediction, ``H = blockdiag(J, I)``,
+Per-member covariances (:mod:`sshc.estimation.batched_members`): the algebra is that of
+:mod:`sshc.estimation.fast` (block-gather prediction, ``H = blockdiag(J, I)``,
 factored covariance update ``P+ = P - W^T W`` with ``W = L^{-1} H P``, ``S = L L^T``), written for
 stacked arrays: numpy batched ``matmul``, :func:`numpy.linalg.cholesky` and a triangular solve on the
 stacked Cholesky factors (scipy's ``solve_triangular`` does not broadcast over a batch axis). The
@@ -24,9 +25,10 @@ the same results to rounding.
 Shared covariances: with a linear map and fixed ``Q`` the covariance recursion does not depend on
 the data, so members with identical ``Q``, ``R`` and covariance can carry one covariance between
 them (:mod:`sshc.estimation.batched_groups`; :func:`batched_initial_state` groups them by default).
-A step then updates one covariance per group and its gain ``K^T = L^{-T} W``, and per member only
-the mean: ``x += K (z - h)``, one matrix product for all of a group's members. Adaptive process
-noise (:mod:`sshc.estimation.batched_adaptive`) is supported with one covariance per member.
+A step (:mod:`sshc.estimation.batched_shared`) then updates one covariance and gain per group, and
+per member only the mean, an affine map of the previous mean and the new measurement (a few matrix
+products for all of a group's members). Adaptive process noise
+(:mod:`sshc.estimation.batched_adaptive`) is supported with one covariance per member.
 """
 
 from __future__ import annotations
@@ -43,10 +45,10 @@ from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.estimation.batched_adaptive import (
     AdaptivePlan,
     adaptive_plan,
-    batched_next_monitor,
-    batched_noise_scale,
 )
 from sshc.estimation.batched_groups import CovarianceGroups, covariance_sharable, share_covariances
+from sshc.estimation.batched_members import TriangularSolve, batched_jacobian, member_step
+from sshc.estimation.batched_shared import shared_step
 from sshc.estimation.ekf import GaussianState, SSHCState
 from sshc.estimation.fast import (
     IndexArray,
@@ -56,7 +58,6 @@ from sshc.estimation.fast import (
 )
 from sshc.estimation.model import SSHCParams, Transition
 from sshc.synergy.base import SynergyMap
-from sshc.synergy.linear import LinearSynergy
 
 __all__ = [
     "Backend",
@@ -70,7 +71,6 @@ __all__ = [
     "unstack_state",
 ]
 
-TriangularSolve = Literal["auto", "lapack", "substitution"]
 Backend = Literal["numpy", "numba"]
 
 
@@ -288,79 +288,7 @@ def batched_initial_state(
     return share_covariances(bparams, state) if share else state
 
 
-def _batched_jacobian(bparams: BatchedParams, p: FloatArray, g_p: FloatArray) -> FloatArray:
-    """``dG/dp`` at each row of ``p`` ``(B, M)``: ``(N, M)`` if shared by all members, else ``(B, N, M)``."""
-    g = bparams.synergy
-    if isinstance(g, LinearSynergy) and type(g).jacobian is LinearSynergy.jacobian:
-        return g.weights  # constant, so one (N, M) matrix serves the whole batch
-    first = g.jacobian(p[0])
-    if first is not None:
-        rest = [np.asarray(g.jacobian(row), dtype=np.float64) for row in p[1:]]
-        return np.stack([np.asarray(first, dtype=np.float64), *rest])
-    # Forward differences with the same steps as sshc.synergy.base.forward_difference_jacobian, but
-    # one batched evaluation per control dimension.
-    step = bparams.members[0].jacobian_step
-    h = step * np.maximum(1.0, np.abs(p))
-    jac = np.empty((p.shape[0], g_p.shape[1], p.shape[1]))
-    for i in range(p.shape[1]):
-        shifted = p.copy()
-        shifted[:, i] += h[:, i]
-        h_taken = shifted[:, i] - p[:, i]  # the step actually taken after rounding
-        jac[:, :, i] = (np.asarray(g.evaluate_batch(shifted), dtype=np.float64) - g_p) / h_taken[:, None]
-    return jac
-
-
-def _solve_lower(chol: FloatArray, rhs: FloatArray, method: TriangularSolve) -> FloatArray:
-    """``chol^{-1} rhs`` for stacked lower-triangular ``chol`` ``(B, m, m)`` and ``rhs`` ``(B, m, k)``."""
-    b, m = chol.shape[0], chol.shape[1]
-    if method == "auto":
-        # Measured crossover (one BLAS thread): numpy's per-member LAPACK call costs a few microseconds
-        # of copying and dispatch, the substitution m numpy calls whatever B.
-        method = "substitution" if b >= 16 or m >= 32 else "lapack"
-    if method == "lapack":
-        return np.linalg.solve(chol, rhs)
-    if method != "substitution":
-        raise ValueError(f"triangular_solve: must be 'auto', 'lapack' or 'substitution', got {method!r}")
-    out = np.empty_like(rhs)
-    np.divide(rhs[:, 0], chol[:, 0, 0, None], out=out[:, 0])
-    for i in range(1, m):
-        # Row i: (rhs_i - L[i, :i] out[:i]) / L[i, i], the order of LAPACK's forward substitution.
-        acc = rhs[:, i] - (chol[:, i : i + 1, :i] @ out[:, :i])[:, 0]
-        np.divide(acc, chol[:, i, i, None], out=out[:, i])
-    return out
-
-
-def _predict_covariance(
-    bparams: BatchedParams, p_prev: FloatArray, q_value: FloatArray, scale: FloatArray | None
-) -> FloatArray:
-    """``F P F^T + Q_k`` for stacked covariances ``(K, n, n)``, as in fast._predict.
-
-    ``P = S P S^T + C + C^T + Q`` with ``C`` nonzero only in the p rows; ``scale`` ``(K,)`` (adaptive
-    noise) adds ``(s - 1) Q_p`` to the position block, as :func:`sshc.estimation.ekf.predict` does.
-    """
-    k, m, n, dt, src = p_prev.shape[0], bparams.n_controls, bparams.n_state, bparams.dt, bparams.source
-    p = p_prev.reshape(k, n * n).take(bparams.source_2d, axis=1).reshape(k, n, n)
-    c = p_prev[:, m : 2 * m].take(src, axis=2)
-    c *= dt
-    c[:, :, :m] += (0.5 * dt * dt) * p_prev[:, m : 2 * m, m : 2 * m]
-    p[:, :m] += c
-    p[:, :, :m] += c.transpose(0, 2, 1)
-    p.reshape(k, n * n)[:, bparams.q_index] += q_value
-    plan = bparams.adaptive_plan
-    if scale is not None and plan is not None:
-        p[:, :m, :m] += (scale - 1.0)[:, None, None] * plan.q_p
-    return p
-
-
-def _adaptive_scale(
-    bparams: BatchedParams, plan: AdaptivePlan, x_prev: FloatArray, monitor: FloatArray
-) -> FloatArray:
-    """Each member's ``s_k`` from its monitor and ``dG/dp`` at its last posterior position."""
-    p_last = x_prev[:, : bparams.n_controls]
-    g = bparams.synergy
-    constant = isinstance(g, LinearSynergy) and type(g).jacobian is LinearSynergy.jacobian
-    g_last = p_last if constant else np.asarray(g.evaluate_batch(p_last), dtype=np.float64)
-    return batched_noise_scale(plan, monitor, _batched_jacobian(bparams, p_last, g_last))
+_batched_jacobian = batched_jacobian  # the name sshc.estimation.compiled imports
 
 
 def batched_step(
@@ -427,80 +355,14 @@ def batched_step(
         groups.check(bparams)
         if bstate.P.shape[0] != groups.size:
             raise ValueError(f"bstate.P: expected {groups.size} group covariances, got {bstate.P.shape[0]}")
-    b, m, n_joints = bparams.size, bparams.n_controls, bparams.n_joints
-    n, n_meas, n_slots, dt = bparams.n_state, bparams.n_measurement, bparams.n_slots, bparams.dt
-    src = bparams.source
-    g = bparams.synergy
-
-    commands = np.empty_like(bstate.commands)
-    commands[:, :-1] = bstate.commands[:, 1:]
-    commands[:, -1] = command
-
-    x_prev = bstate.x
-    monitor, scale = None, None
-    if plan is not None:
-        monitor = np.zeros((b, m)) if bstate.monitor is None else bstate.monitor
-        scale = _adaptive_scale(bparams, plan, x_prev, monitor)
-    x = x_prev.take(src, axis=1)
-    x[:, :m] += dt * x_prev[:, m : 2 * m]
-    per_member = groups is None
-    q_value = bparams.q_value if groups is None else groups.q_value
-    r_value = bparams.r_value if groups is None else groups.r_value
-    p = _predict_covariance(bparams, bstate.P, q_value, scale)
-    k = p.shape[0]  # B, or G with shared covariances
-
-    # Measurement model: G on the whole batch, H = blockdiag(J, I).
-    g_p = np.asarray(g.evaluate_batch(x[:, :m]), dtype=np.float64)
-    jac = _batched_jacobian(bparams, x[:, :m], g_p)
-    jac_t = np.swapaxes(jac, -1, -2)
-
-    # rhs[:, :n] = P H^T and, per member, rhs[:, n] = z - h (see fast._update).
-    rhs = np.empty((k, n + 1 if per_member else n, n_meas))
-    rhs[:, :n, :n_joints] = p[:, :, :m] @ jac_t
-    rhs[:, :n, n_joints:] = p[:, :, m:]
-    nu = rhs[:, n] if per_member else np.empty((b, n_meas))
-    np.subtract(feedback, g_p, out=nu[:, :n_joints])
-    np.subtract(commands.reshape(b, n_slots * m), x[:, m:], out=nu[:, n_joints:])
-    if plan is not None and monitor is not None:
-        monitor = batched_next_monitor(plan, monitor, jac, nu[:, :n_joints])
-
-    s = np.empty((k, n_meas, n_meas))
-    s[:, :n_joints] = jac @ rhs[:, :m]
-    s[:, n_joints:] = rhs[:, m:n]
-    s.reshape(k, n_meas * n_meas)[:, bparams.r_index] += r_value
-
-    chol = np.linalg.cholesky(s)  # reads the lower triangle, like the dense cho_factor(lower=True)
-    sol = _solve_lower(chol, np.swapaxes(rhs, 1, 2), triangular_solve)  # L^{-1} [H P | z - h]
-    w = sol[:, :, :n]
-    x_post: FloatArray
-    if groups is None:
-        x_post = x + (np.swapaxes(w, 1, 2) @ sol[:, :, n:])[:, :, 0]
-    else:
-        # Per group the gain K^T = L^{-T} W = S^{-1} H P, then for all its members at once
-        # x += (z - h) K^T: one matrix product per group.
-        gain_t = np.linalg.solve(np.swapaxes(chol, 1, 2), w)
-        if groups.size == 1:
-            x_post = x + nu @ gain_t[0]
-        else:
-            x_post = x.copy()
-            for i, rows in enumerate(groups.members):
-                x_post[rows] += nu[rows] @ gain_t[i]
-    post = np.swapaxes(w, 1, 2) @ w  # W^T W = K S K^T
-    np.subtract(p, post, out=post)
-    out = post + np.swapaxes(post, 1, 2)
-    out *= 0.5
-
-    box = g.control_box
-    if bparams.members[0].constrain_to_box:
-        np.clip(x_post[:, :m], box.lower, box.upper, out=x_post[:, :m])
-    # Eq. 18-19 on the batch, in the order of ekf.output_position / ekf.joint_command.
-    position: FloatArray = x_post[:, :m] + dt * x_post[:, m:].reshape(b, n_slots, m).sum(axis=1)
-    if bparams.members[0].constrain_to_box:
-        position = box.clip(position)
-    q: FloatArray = np.asarray(g.evaluate_batch(position), dtype=np.float64)
-    if bparams.members[0].clip_output:
-        q = g.joint_limits.clip(q)
-    return BatchedState(x_post, out, commands, groups, monitor), q
+        x, cov, cmds, q = shared_step(
+            bparams, groups, bstate.x, bstate.P, bstate.commands, feedback, command, triangular_solve
+        )
+        return BatchedState(x, cov, cmds, groups, None), q
+    x, cov, cmds, monitor, q = member_step(
+        bparams, bstate.x, bstate.P, bstate.commands, bstate.monitor, feedback, command, triangular_solve
+    )
+    return BatchedState(x, cov, cmds, None, monitor), q
 
 
 def batched_output_position(bparams: BatchedParams, bstate: BatchedState) -> FloatArray:

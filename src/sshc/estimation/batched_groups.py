@@ -17,8 +17,9 @@ and covariance are identical bit for bit, and only when the model allows it: see
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -96,7 +97,13 @@ class CovarianceGroups:
         return int(self.representative.shape[0])
 
     def check(self, bparams: BatchedParams) -> None:
-        """Raise ValueError unless ``bparams`` has B members whose ``Q`` and ``R`` are their group's."""
+        """Raise ValueError unless ``bparams`` has B members whose ``Q`` and ``R`` are their group's.
+
+        Both objects are immutable, so a pair that passed is remembered (weakly) and not checked again.
+        """
+        checked = _CHECKED.get(self)
+        if checked is not None and checked() is bparams:
+            return
         if self.index.shape[0] != bparams.size:
             raise ValueError(f"groups: cover {self.index.shape[0]} members, the batch has {bparams.size}")
         if not (
@@ -104,6 +111,13 @@ class CovarianceGroups:
             and np.array_equal(bparams.r_value, self.r_value[self.index])
         ):
             raise ValueError("groups: a member's Q or R differs from the group it shares a covariance with")
+        _CHECKED[self] = weakref.ref(bparams)
+
+
+# groups -> the params they were last checked against (weakly on both sides).
+_CHECKED: weakref.WeakKeyDictionary[CovarianceGroups, weakref.ReferenceType[Any]] = (
+    weakref.WeakKeyDictionary()
+)
 
 
 def covariance_sharable(bparams: BatchedParams) -> bool:

@@ -1,0 +1,222 @@
+"""The batched SSHC step for members that share covariances (:mod:`sshc.estimation.batched_groups`).
+
+With a constant Jacobian ``H = blockdiag(W, I)`` and fixed ``Q`` the whole step is affine in the
+previous mean once the group's gain ``K`` is known. Per group (G of them, each with one covariance):
+
+* the covariance update of :mod:`sshc.estimation.fast`: ``P = F P F^T + Q``, ``S = H P H^T + R =
+  L L^T``, ``W = L^{-1} H P``, ``P+ = P - W^T W``, and the gain ``K^T = L^{-T} W = S^{-1} H P``;
+* the mean map ``x+ = F x + K (z - H F x - c) = A x + K (z - c)`` with ``A = (I - K H) F`` and
+  ``c = [q0, 0]`` (the map's offset), so that ``x+^T = x^T A^T + (z - c)^T K^T`` for all of the
+  group's members in two matrix products.
+
+Then, per member, the projection onto the control box and Eq. 18-19 (two more small products).
+This is algebraically :func:`sshc.estimation.ekf.sshc_step` on each member; the results agree to
+rounding (the tests hold them to 1e-12 against the dense and the structure-aware single steps).
+Per member that is about a dozen whole-batch numpy operations on ``(B, n)`` arrays and nothing that
+grows with the covariance, so a batch of many trials of one controller costs little more than one.
+"""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.linalg.lapack import dpotrf, dtrtri
+
+from sshc._validate import FloatArray
+from sshc.estimation.batched_groups import CovarianceGroups
+from sshc.estimation.batched_members import TriangularSolve, solve_lower
+from sshc.synergy.linear import LinearSynergy
+
+if TYPE_CHECKING:  # pragma: no cover - import cycle at run time
+    from sshc.estimation.batched import BatchedParams
+
+__all__ = ["SharedPlan", "shared_plan", "shared_step"]
+
+
+@dataclass(frozen=True, eq=False)
+class SharedPlan:
+    """Constants of the shared-covariance step of one :class:`~sshc.estimation.batched.BatchedParams`.
+
+    Attributes
+    ----------
+    f, f_t : ndarray, shape (n, n)
+        ``F`` and ``F^T``.
+    h, h_t : ndarray, shapes (m, n) and (n, m)
+        ``H = blockdiag(W, I)`` and ``H^T``.
+    hf_t : ndarray, shape (n, m)
+        ``(H F)^T``.
+    output_t : ndarray, shape (n, M)
+        Eq. 19 as a matrix, transposed: ``position = x @ output_t``.
+    origin, weights_t : ndarray, shapes (N,) and (M, N)
+        ``q0`` and ``W^T`` of the linear map.
+    box, joints : tuple of two ndarrays, or None
+        Control box and joint limits when the params clip to them.
+    state_box : tuple of two ndarrays of shape (n,), or None
+        The control box on the position part of the state, infinite on the velocities.
+    """
+
+    f: FloatArray
+    f_t: FloatArray
+    h: FloatArray
+    h_t: FloatArray
+    hf_t: FloatArray
+    output_t: FloatArray
+    origin: FloatArray
+    weights_t: FloatArray
+    box: tuple[FloatArray, FloatArray] | None
+    state_box: tuple[FloatArray, FloatArray] | None
+    joints: tuple[FloatArray, FloatArray] | None
+
+
+def _build(bparams: BatchedParams) -> SharedPlan:
+    g = bparams.synergy
+    if not isinstance(g, LinearSynergy):
+        raise ValueError("shared covariances need a LinearSynergy")
+    first = bparams.members[0]
+    m, n, n_joints, dt = bparams.n_controls, bparams.n_state, bparams.n_joints, bparams.dt
+    big_h = np.zeros((bparams.n_measurement, n))
+    big_h[:n_joints, :m] = g.weights
+    big_h[n_joints:, m:] = np.eye(n - m)
+    output = np.tile(dt * np.eye(m), (1, 1 + bparams.n_slots))
+    output[:, :m] = np.eye(m)
+    box, limits = g.control_box, g.joint_limits
+    arrays = {
+        "f": np.array(first.F),
+        "f_t": np.ascontiguousarray(first.F.T),
+        "h": big_h,
+        "h_t": np.ascontiguousarray(big_h.T),
+        "hf_t": np.ascontiguousarray((big_h @ first.F).T),
+        "output_t": np.ascontiguousarray(output.T),
+        "origin": np.array(g.origin),
+        "weights_t": np.ascontiguousarray(g.weights.T),
+    }
+    for value in arrays.values():
+        value.flags.writeable = False
+    return SharedPlan(
+        **arrays,
+        box=(np.array(box.lower), np.array(box.upper)) if first.constrain_to_box else None,
+        state_box=(
+            (
+                np.concatenate([box.lower, np.full(n - m, -np.inf)]),
+                np.concatenate([box.upper, np.full(n - m, np.inf)]),
+            )
+            if first.constrain_to_box
+            else None
+        ),
+        joints=(np.array(limits.lower), np.array(limits.upper)) if first.clip_output else None,
+    )
+
+
+_PLANS: dict[int, tuple[weakref.ref[BatchedParams], SharedPlan]] = {}
+
+
+def shared_plan(bparams: BatchedParams) -> SharedPlan:
+    """The :class:`SharedPlan` of ``bparams``, computed on first use and memoised per object."""
+    key = id(bparams)
+    entry = _PLANS.get(key)
+    if entry is not None and entry[0]() is bparams:
+        return entry[1]
+    plan = _build(bparams)
+
+    def forget(_ref: weakref.ref[BatchedParams], key: int = key) -> None:
+        _PLANS.pop(key, None)
+
+    _PLANS[key] = (weakref.ref(bparams, forget), plan)
+    return plan
+
+
+def _clip(a: FloatArray, bounds: tuple[FloatArray, FloatArray] | None) -> FloatArray:
+    """``a`` clipped into ``bounds`` in place (maximum then minimum, as ``np.clip``)."""
+    if bounds is not None:
+        np.minimum(np.maximum(a, bounds[0], out=a), bounds[1], out=a)
+    return a
+
+
+def _group_gains(
+    bparams: BatchedParams,
+    plan: SharedPlan,
+    groups: CovarianceGroups,
+    p_prev: FloatArray,
+    method: TriangularSolve,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Each group's posterior covariance ``(G, n, n)``, ``K^T`` ``(G, m, n)`` and ``A^T`` ``(G, n, n)``."""
+    n, n_meas = bparams.n_state, bparams.n_measurement
+    k = p_prev.shape[0]
+    # F P F^T + Q and S = H P H^T + R with the dense F and H: a few tiny products (the zeros of F
+    # and H add exactly), then the diagonal blocks of Q and R.
+    p = plan.f @ p_prev @ plan.f_t
+    p.reshape(k, n * n)[:, bparams.q_index] += groups.q_value
+    hp_t = p @ plan.h_t  # P H^T
+    s = plan.h @ hp_t
+    s.reshape(k, n_meas * n_meas)[:, bparams.r_index] += groups.r_value
+    if k == 1:
+        # One group: LAPACK on the 2-D arrays is cheaper than numpy's stacked calls. s.T is
+        # F-contiguous, so dpotrf factors s's lower triangle as S = U^T U in place; then the small
+        # triangular inverse U^{-1} (dtrtri; OpenBLAS's multi-threaded dtrtrs is pathologically slow at
+        # this size on a busy machine) and two products give W = U^{-T} H P and K^T = U^{-1} W.
+        u, info = dpotrf(s[0].T, lower=0, clean=1, overwrite_a=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(
+                f"innovation covariance S is not positive definite (dpotrf info={info})"
+            )
+        u_inv, info = dtrtri(u, lower=0)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"triangular inverse failed (dtrtri info={info})")
+        w0 = u_inv.T @ hp_t[0].T
+        w, gain_t = w0[None], (u_inv @ w0)[None]
+    else:
+        chol = np.linalg.cholesky(s)
+        w = solve_lower(chol, np.swapaxes(hp_t, 1, 2), method)  # (G, m, n): W = L^{-1} H P
+        gain_t = np.linalg.solve(np.swapaxes(chol, 1, 2), w)  # K^T = L^{-T} W
+    post = np.swapaxes(w, 1, 2) @ w
+    np.subtract(p, post, out=post)
+    cov = post + np.swapaxes(post, 1, 2)
+    cov *= 0.5
+    return cov, gain_t, plan.f_t - plan.hf_t @ gain_t  # A^T = ((I - K H) F)^T
+
+
+def shared_step(
+    bparams: BatchedParams,
+    groups: CovarianceGroups,
+    x_prev: FloatArray,
+    p_prev: FloatArray,
+    old_commands: FloatArray,
+    feedback: FloatArray,
+    command: FloatArray,
+    method: TriangularSolve = "auto",
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """One step of B members whose covariances ``p_prev`` ``(G, n, n)`` are shared per ``groups``.
+
+    Returns the new means ``(B, n)``, group covariances ``(G, n, n)``, command windows ``(B, L, M)``
+    and the joint commands ``(B, N)`` (all new arrays).
+    """
+    plan = shared_plan(bparams)
+    b, n_joints, n, n_meas = bparams.size, bparams.n_joints, bparams.n_state, bparams.n_measurement
+
+    cov, gain_t, a_t = _group_gains(bparams, plan, groups, p_prev, method)
+    k = cov.shape[0]
+
+    # Per member: x+ = x A^T + p'_f K_f^T + v_c K_c^T - q0 K_f^T, K = [K_f, K_c], for each group's rows.
+    commands = np.empty_like(old_commands)
+    commands[:, :-1] = old_commands[:, 1:]
+    commands[:, -1] = command
+    window = commands.reshape(b, n_meas - n_joints)
+    gain_f, gain_c = gain_t[:, :n_joints], gain_t[:, n_joints:]
+    bias = -(plan.origin @ gain_f)  # (G, n)
+    if k == 1:
+        x = x_prev @ a_t[0]
+        x += feedback @ gain_f[0]
+        x += window @ gain_c[0]
+        x += bias[0]
+    else:
+        x = np.empty((b, n))
+        for i, rows in enumerate(groups.members):
+            x[rows] = x_prev[rows] @ a_t[i] + feedback[rows] @ gain_f[i] + window[rows] @ gain_c[i] + bias[i]
+    _clip(x, plan.state_box)  # the position part onto the control box (the velocities are unbounded)
+    position = _clip(x @ plan.output_t, plan.box)  # Eq. 19
+    q = position @ plan.weights_t
+    q += plan.origin
+    return x, cov, commands, _clip(q, plan.joints)  # Eq. 18
