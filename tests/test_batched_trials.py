@@ -13,7 +13,11 @@ import numpy as np
 import pytest
 
 from sshc.controllers.batched import batched_controller
+from sshc.controllers.integrator import IntegratorController
+from sshc.controllers.inverse_feedback import InverseFeedbackController
 from sshc.controllers.safe import SafeSSHController
+from sshc.controllers.sshc import SSHController
+from sshc.estimation.defaults import default_params
 from sshc.plants.batched import BatchedKinematicHand
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
@@ -22,6 +26,7 @@ from sshc.scenarios.pushes import manifold_normal, without_push
 from sshc.scenarios.reproduce import CONTROLLERS, ReproduceConfig, make_controllers
 from sshc.scenarios.simulate import Scenario, simulate
 from sshc.scenarios.trials import run_paired_push_trials, run_trials, trial_seeds
+from sshc.synergy.limited import JointLimitedSynergy
 from sshc.synergy.linear import paper_synergy
 
 TOL = 1e-12
@@ -148,8 +153,12 @@ def test_unknown_controllers_and_plants_fall_back_to_the_loop() -> None:
         safe, paper_hand(), _short(paper.free(), 20), lambda t: {"n": float(len(t.time))}, SEEDS
     )
     assert rows == [{"n": 20.0}] * 3
+    # Controllers on other maps than a LinearSynergy stay unbatched.
+    limited = JointLimitedSynergy(g)
+    assert batched_controller(IntegratorController(limited), 2) is None
+    assert batched_controller(InverseFeedbackController(limited), 2) is None
+    assert batched_controller(SSHController(default_params(limited)), 2) is None
     ctl = batched_controller(make_controllers(ReproduceConfig())["integrator"], 3)
     assert ctl is not None
     with pytest.raises(ValueError, match="seeds"):
         simulate_batched(ctl, BatchedKinematicHand(paper_hand(), 2), paper.free(), SEEDS)
-    del g

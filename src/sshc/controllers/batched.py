@@ -5,7 +5,7 @@ Each batched controller runs, per member, the arithmetic of its single counterpa
 :class:`~sshc.controllers.inverse_feedback.InverseFeedbackController`) on arrays ``feedback`` (B, N)
 and ``command`` (B, M), and agrees with it to rounding. :func:`batched_controller` makes the batched
 version of a single controller, or returns None for a controller it does not know (the caller then
-loops over the single one).
+loops over the single one); it batches controllers on a linear map only.
 
 The batched SSHC steps :mod:`sshc.estimation.batched`: members that share ``Q`` and ``R`` (a batch
 of trials of one controller) share one covariance when the model allows it (linear map, fixed
@@ -222,8 +222,13 @@ def batched_controller(controller: object, size: int) -> BatchedController | Non
     """B copies of ``controller`` (at rest) as one batched controller, or None if its kind is unknown.
 
     Known: :class:`SSHController`, :class:`IntegratorController`, :class:`InverseFeedbackController`
-    (exactly those classes; subclasses may change the behaviour and are not batched).
+    (exactly those classes; subclasses may change the behaviour and are not batched) on a
+    :class:`~sshc.synergy.linear.LinearSynergy`. Other maps are left to the single controllers: a
+    piecewise map's Jacobian (ROC tables) jumps at its breakpoints, where the batched and single
+    steps, equal only to rounding, could linearise on different pieces.
     """
+    if type(getattr(controller, "synergy", None)) is not LinearSynergy:
+        return None
     kind = type(controller)
     if kind is SSHController and isinstance(controller, SSHController):
         return BatchedSSHC(controller.params, size, initial_variance=controller.initial_variance)
