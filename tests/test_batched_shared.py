@@ -25,7 +25,7 @@ from sshc.estimation.defaults import default_params
 from sshc.estimation.ekf import initial_state, output_position, sshc_step
 from sshc.estimation.fast import fast_sshc_step
 from sshc.estimation.model import SSHCParams
-from sshc.synergy import Box, SynergyMap, paper_synergy
+from sshc.synergy import Box, LinearSynergy, SynergyMap, paper_synergy
 
 
 class AnalyticTanhSynergy(SynergyMap):
@@ -69,16 +69,24 @@ def _inputs(rng: np.random.Generator, size: int, g: object, k: int) -> tuple[np.
     return feedback, rng.normal(scale=1.0, size=(size, m))
 
 
-def test_shared_covariances_match_each_member_alone() -> None:
-    rng = np.random.default_rng(21)
+@pytest.mark.parametrize("case", ["paper", "mpl"])
+def test_shared_covariances_match_each_member_alone(case: str) -> None:
+    rng = np.random.default_rng([21, case == "paper"])
     g = paper_synergy()
+    if case == "mpl":  # M = 3, N = 20, a general linear map and box
+        g = LinearSynergy(
+            rng.normal(scale=0.3, size=20),
+            rng.normal(scale=0.5, size=(20, 3)),
+            Box.uniform(3, -1.0, 1.0),
+            Box.uniform(20, -1.0, 1.0),
+        )
     a = default_params(g)
     b = default_params(g, feedback_variance=0.1, q_p_scale=1e-3)
     same_as_a = default_params(g)  # another object with a's values: shares a's covariance
     members = [a, b, a, a, same_as_a, b, a]
     bparams = BatchedParams(tuple(members))
     assert covariance_sharable(bparams)
-    start = rng.uniform([0.0, -1.0], [1.0, 0.0], size=(len(members), 2))
+    start = rng.uniform(g.control_box.lower, g.control_box.upper, size=(len(members), g.n_controls))
     bstate = batched_initial_state(bparams, start)
     assert bstate.groups is not None and bstate.groups.size == 2 and bstate.P.shape[0] == 2
     np.testing.assert_array_equal(bstate.groups.index, [0, 1, 0, 0, 0, 1, 0])

@@ -1,4 +1,8 @@
-"""Closed-loop simulation of one controller on one plant through one scenario."""
+"""Closed-loop simulation of one controller on one plant through one scenario.
+
+This is the reference; :func:`sshc.scenarios.batched.simulate_batched` runs many seeded trials of
+one scenario at once and agrees with it to rounding.
+"""
 
 from __future__ import annotations
 
