@@ -152,8 +152,9 @@ def shadow_synergy(
     ``p1 in [0, 1]`` closes every finger (MCP ``J2`` and the coupled ``J1`` of each finger, the
     little finger's metacarpal ``LFJ4``, thumb flexion ``THJ3``/``THJ1``/``THJ0``), ``p2 in [-1, 1]``
     extends (negative) or flexes the middle finger alone; with ``dims = 3``, ``p3 in [0, 1]``
-    rotates the thumb into opposition (``THJ4``) and flexes its base (``THJ2``). The origin is the
-    open hand with the thumb half opposed; the wrist stays at 0.
+    rotates the thumb into opposition (``THJ4``) and flexes its base (``THJ2``); with ``dims = 2``
+    dimension 1 does that too (the 3-D map on ``p3 = p1``, which is how the scenarios drive it).
+    The origin is the open hand with the thumb half opposed; the wrist stays at 0.
     """
     if dims not in (2, 3):
         raise ValueError(f"dims: expected 2 or 3, got {dims}")
@@ -180,9 +181,9 @@ def shadow_synergy(
     put(0, "THJ0", -0.8)
     put(1, "MFJ2", 0.6)
     put(1, "MFJ1", 0.5)
-    if dims == 3:
-        put(2, "THJ4", 0.5)
-        put(2, "THJ2", 0.2)
+    opposition = 2 if dims == 3 else 0  # with M = 2, dimension 1 opposes the thumb as it closes
+    put(opposition, "THJ4", 0.5)
+    put(opposition, "THJ2", 0.2)
     lo = np.array([0.0, -1.0, 0.0][:dims])
     hi = np.ones(dims)
     return LinearSynergy(q0, w, Box(lo, hi), Box(np.asarray(lower), np.asarray(upper)), joint_names=names)
