@@ -68,3 +68,5 @@ def test_pinch_then_full_grasp_on_the_shadow_hand(hand: HandSetup) -> None:
     assert met["pinch_hold_contact_middle"] == 0.0
     for finger in ("index", "middle", "thumb"):
         assert met[f"full_hold_contact_{finger}"] > 0.9
+    integ = run_one(hand, "pinch_full", "integrator", SimConfig())[1]
+    assert integ["full_hold_mismatch_stopped_early"] >= 2.0 * met["full_hold_mismatch_stopped_early"]
