@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dtrtri
@@ -135,6 +135,27 @@ def _clip(a: FloatArray, bounds: tuple[FloatArray, FloatArray] | None) -> FloatA
     return a
 
 
+# groups -> (the params they were built for, dense Q (G, n, n), dense R (G, m, m)), weakly.
+_NOISE: weakref.WeakKeyDictionary[CovarianceGroups, tuple[weakref.ReferenceType[Any], FloatArray, FloatArray]]
+_NOISE = weakref.WeakKeyDictionary()
+
+
+def _dense_noise(bparams: BatchedParams, groups: CovarianceGroups) -> tuple[FloatArray, FloatArray]:
+    """Each group's ``Q`` and ``R`` as dense matrices, built from its blocks once."""
+    entry = _NOISE.get(groups)
+    if entry is not None and entry[0]() is bparams:
+        return entry[1], entry[2]
+    k, n, n_meas = groups.size, bparams.n_state, bparams.n_measurement
+    q_flat, r_flat = np.zeros((k, n * n)), np.zeros((k, n_meas * n_meas))
+    q_flat[:, bparams.q_index] = groups.q_value
+    r_flat[:, bparams.r_index] = groups.r_value
+    q, r = q_flat.reshape(k, n, n), r_flat.reshape(k, n_meas, n_meas)
+    q.flags.writeable = False
+    r.flags.writeable = False
+    _NOISE[groups] = (weakref.ref(bparams), q, r)
+    return q, r
+
+
 def _group_gains(
     bparams: BatchedParams,
     plan: SharedPlan,
@@ -143,15 +164,15 @@ def _group_gains(
     method: TriangularSolve,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Each group's posterior covariance ``(G, n, n)``, ``K^T`` ``(G, m, n)`` and ``A^T`` ``(G, n, n)``."""
-    n, n_meas = bparams.n_state, bparams.n_measurement
     k = p_prev.shape[0]
-    # F P F^T + Q and S = H P H^T + R with the dense F and H: a few tiny products (the zeros of F
-    # and H add exactly), then the diagonal blocks of Q and R.
+    # F P F^T + Q and S = H P H^T + R with the dense F, H, Q and R: a few tiny products (the zeros
+    # of F and H add exactly) and additions.
+    q, r = _dense_noise(bparams, groups)
     p = plan.f @ p_prev @ plan.f_t
-    p.reshape(k, n * n)[:, bparams.q_index] += groups.q_value
+    p += q
     hp_t = p @ plan.h_t  # P H^T
     s = plan.h @ hp_t
-    s.reshape(k, n_meas * n_meas)[:, bparams.r_index] += groups.r_value
+    s += r
     if k == 1:
         # One group: LAPACK on the 2-D arrays is cheaper than numpy's stacked calls. s.T is
         # F-contiguous, so dpotrf factors s's lower triangle as S = U^T U in place; then the small
