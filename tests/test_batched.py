@@ -122,7 +122,7 @@ def make_members(
 CASES = ("paper", "mpl", "nonlinear", "vectorised_fd", "analytic", "dc10")
 
 
-@pytest.mark.parametrize("solver", ["lapack", "substitution"])
+@pytest.mark.parametrize("solver", ["lapack", "substitution", "inverse"])
 @pytest.mark.parametrize("size", [1, 7])
 @pytest.mark.parametrize("transition", ["paper", "shift"])
 @pytest.mark.parametrize("case", CASES)

@@ -15,11 +15,12 @@ with different maps belong in different :class:`BatchedParams`.
 Per-member covariances (:mod:`sshc.estimation.batched_members`): the algebra is that of
 :mod:`sshc.estimation.fast` (block-gather prediction, ``H = blockdiag(J, I)``,
 factored covariance update ``P+ = P - W^T W`` with ``W = L^{-1} H P``, ``S = L L^T``), written for
-stacked arrays: numpy batched ``matmul``, :func:`numpy.linalg.cholesky` and a triangular solve on the
-stacked Cholesky factors (scipy's ``solve_triangular`` does not broadcast over a batch axis). The
-solve is either :func:`numpy.linalg.solve` on the factors (LAPACK LU per member; cheapest for a few
-small members) or forward substitution written with batched numpy operations, one row per Python
-iteration (m iterations whatever B; cheapest for large B or m). ``"auto"`` picks by size; both give
+stacked arrays: numpy batched ``matmul`` (one 2-D product where the Jacobian is shared),
+:func:`numpy.linalg.cholesky` and a triangular solve on the stacked Cholesky factors (scipy's
+``solve_triangular`` does not broadcast over a batch axis): :func:`numpy.linalg.solve` on the factors
+(LAPACK LU per member), each member's triangular inverse and one stacked product (cheapest for small
+batches), or forward substitution written with batched numpy operations, one row per Python
+iteration (m iterations whatever B; cheapest for large B or m). ``"auto"`` picks by size; all give
 the same results to rounding.
 
 Shared covariances: with a linear map and fixed ``Q`` the covariance recursion does not depend on
@@ -313,7 +314,7 @@ def batched_step(
         Each member's joint feedback ``p'_f[k]``.
     command : ndarray, shape (B, M)
         Each member's command velocity ``v_c[k]``.
-    triangular_solve : {"auto", "lapack", "substitution"}
+    triangular_solve : {"auto", "lapack", "substitution", "inverse"}
         How ``L^{-1} [H P | z - h]`` is computed; see the module docstring (numpy backend only).
     backend : {"numpy", "numba"}
         ``"numba"`` runs :func:`sshc.estimation.compiled.compiled_batched_step` on states with one

@@ -39,6 +39,9 @@ class AdaptivePlan:
         ``R_f^{-1}`` of each member.
     q_p : ndarray, shape (B, M, M)
         ``Q_p`` of each member (scaled by ``s_k - 1`` and added to the predicted covariance).
+    shared_r_f : bool
+        True if every member has the same ``R_f`` (then, with a constant Jacobian, the information
+        matrix is computed once for the batch).
     """
 
     settings: AdaptiveProcessNoise
@@ -46,6 +49,7 @@ class AdaptivePlan:
     threshold: float
     r_f_inv: FloatArray
     q_p: FloatArray
+    shared_r_f: bool = False
 
 
 def adaptive_plan(members: Sequence[SSHCParams]) -> AdaptivePlan | None:
@@ -70,14 +74,17 @@ def adaptive_plan(members: Sequence[SSHCParams]) -> AdaptivePlan | None:
     q_p = np.stack([np.asarray(p.q_p, dtype=np.float64) for p in members])
     for value in (r_f_inv, q_p):
         value.flags.writeable = False
+    shared = all(np.array_equal(p.r_f, first.r_f) for p in members[1:])
     return AdaptivePlan(
-        settings, settings.beta(float(first.dt)), settings.threshold(first.n_controls), r_f_inv, q_p
+        settings, settings.beta(float(first.dt)), settings.threshold(first.n_controls), r_f_inv, q_p, shared
     )
 
 
 def _information(plan: AdaptivePlan, jac: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``R_f^{-1} J`` ``(B, N, M)`` and ``J^T R_f^{-1} J`` ``(B, M, M)``."""
-    r_inv_j = plan.r_f_inv @ jac
+    """``R_f^{-1} J`` and ``J^T R_f^{-1} J``: ``(N, M)`` and ``(M, M)`` when every member has the same
+    ``R_f`` and ``J`` is shared, else ``(B, N, M)`` and ``(B, M, M)``."""
+    r_f_inv = plan.r_f_inv[0] if plan.shared_r_f and jac.ndim == 2 else plan.r_f_inv
+    r_inv_j = r_f_inv @ jac
     return r_inv_j, np.swapaxes(jac, -1, -2) @ r_inv_j
 
 
@@ -85,7 +92,11 @@ def batched_noise_scale(plan: AdaptivePlan, monitor: FloatArray, jac: FloatArray
     """``s_k`` ``(B,)``, each member's factor on ``Q_p`` for the next prediction."""
     settings, beta = plan.settings, plan.beta
     _, info = _information(plan, jac)
-    d2 = (2.0 - beta) / beta * np.einsum("bi,bij,bj->b", monitor, info, monitor)
+    if info.ndim == 2:
+        quadratic = np.einsum("bi,ij,bj->b", monitor, info, monitor)
+    else:
+        quadratic = np.einsum("bi,bij,bj->b", monitor, info, monitor)
+    d2 = (2.0 - beta) / beta * quadratic
     excess = d2 / plan.threshold - 1.0
     return np.minimum(settings.max_scale, 1.0 + settings.gain * np.maximum(0.0, excess))
 
@@ -95,9 +106,15 @@ def batched_next_monitor(
 ) -> FloatArray:
     """The moving averages ``a_k`` ``(B, M)`` after this step's feedback innovations ``(B, N)``."""
     r_inv_j, info = _information(plan, jac)
-    rhs = np.einsum("bnm,bn->bm", r_inv_j, feedback_innovation)
+    if r_inv_j.ndim == 2:
+        rhs = feedback_innovation @ r_inv_j
+    else:
+        rhs = np.einsum("bnm,bn->bm", r_inv_j, feedback_innovation)
     try:
-        step = np.linalg.solve(info, rhs[:, :, None])[:, :, 0]  # (J^T R^-1 J)^-1 J^T R^-1 e
+        if info.ndim == 2:
+            step = np.linalg.solve(info, rhs.T).T  # (J^T R^-1 J)^-1 J^T R^-1 e, all members at once
+        else:
+            step = np.linalg.solve(info, rhs[:, :, None])[:, :, 0]
     except np.linalg.LinAlgError:
         # Some member's J has lost rank (joints at their limits): as manifold_step, the
         # minimum-norm least-squares step, member by member.

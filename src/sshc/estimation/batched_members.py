@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from scipy.linalg.lapack import dtrtri
 
 from sshc._validate import FloatArray
 from sshc.estimation.batched_adaptive import AdaptivePlan, batched_next_monitor, batched_noise_scale
@@ -23,20 +24,35 @@ if TYPE_CHECKING:  # pragma: no cover - import cycle at run time
 
 __all__ = ["TriangularSolve", "batched_jacobian", "member_step", "predict_covariance", "solve_lower"]
 
-TriangularSolve = Literal["auto", "lapack", "substitution"]
+TriangularSolve = Literal["auto", "lapack", "substitution", "inverse"]
 
 
 def solve_lower(chol: FloatArray, rhs: FloatArray, method: TriangularSolve) -> FloatArray:
-    """``chol^{-1} rhs`` for stacked lower-triangular ``chol`` ``(B, m, m)`` and ``rhs`` ``(B, m, k)``."""
+    """``chol^{-1} rhs`` for stacked lower-triangular ``chol`` ``(B, m, m)`` and ``rhs`` ``(B, m, k)``.
+
+    ``"lapack"``: :func:`numpy.linalg.solve` (LU per member); ``"substitution"``: forward
+    substitution with batched numpy operations, one row per Python iteration; ``"inverse"``: each
+    member's triangular inverse (LAPACK ``dtrtri``) and one stacked product. ``"auto"`` picks the
+    inverse for small batches and the substitution for large B or m (measured, one BLAS thread).
+    """
     b, m = chol.shape[0], chol.shape[1]
     if method == "auto":
-        # Measured crossover (one BLAS thread): numpy's per-member LAPACK call costs a few microseconds
-        # of copying and dispatch, the substitution m numpy calls whatever B.
-        method = "substitution" if b >= 16 or m >= 32 else "lapack"
+        method = "substitution" if b > 48 or m >= 32 else "inverse"
     if method == "lapack":
         return np.linalg.solve(chol, rhs)
+    if method == "inverse":
+        inverse = np.empty_like(chol)
+        for i in range(b):
+            # chol[i].T is F-contiguous and upper triangular: dtrtri inverts it without a copy.
+            inv_t, info = dtrtri(chol[i].T, lower=0)
+            if info != 0:
+                raise np.linalg.LinAlgError(f"triangular inverse failed (dtrtri info={info})")
+            inverse[i] = inv_t.T
+        return inverse @ rhs
     if method != "substitution":
-        raise ValueError(f"triangular_solve: must be 'auto', 'lapack' or 'substitution', got {method!r}")
+        raise ValueError(
+            f"triangular_solve: must be 'auto', 'lapack', 'substitution' or 'inverse', got {method!r}"
+        )
     out = np.empty_like(rhs)
     np.divide(rhs[:, 0], chol[:, 0, 0, None], out=out[:, 0])
     for i in range(1, m):
@@ -141,7 +157,10 @@ def member_step(
 
     # rhs[:, :n] = P H^T, rhs[:, n] = z - h (see fast._update).
     rhs = np.empty((b, n + 1, n_meas))
-    rhs[:, :n, :n_joints] = p[:, :, :m] @ jac_t
+    if jac.ndim == 2:  # one Jacobian for the batch: one 2-D product instead of B small ones
+        rhs[:, :n, :n_joints] = (p[:, :, :m].reshape(b * n, m) @ jac_t).reshape(b, n, n_joints)
+    else:
+        rhs[:, :n, :n_joints] = p[:, :, :m] @ jac_t
     rhs[:, :n, n_joints:] = p[:, :, m:]
     nu = rhs[:, n]
     np.subtract(feedback, g_p, out=nu[:, :n_joints])
@@ -150,7 +169,10 @@ def member_step(
         monitor = batched_next_monitor(plan, monitor, jac, nu[:, :n_joints])
 
     s = np.empty((b, n_meas, n_meas))
-    s[:, :n_joints] = jac @ rhs[:, :m]
+    if jac.ndim == 2:
+        s[:, :n_joints] = np.tensordot(jac, rhs[:, :m], axes=([1], [1])).transpose(1, 0, 2)
+    else:
+        s[:, :n_joints] = jac @ rhs[:, :m]
     s[:, n_joints:] = rhs[:, m:n]
     s.reshape(b, n_meas * n_meas)[:, bparams.r_index] += bparams.r_value
 
