@@ -84,6 +84,14 @@ def make_params(case: str, transition: str, rng: np.random.Generator) -> SSHCPar
         synergy, d_c = paper_synergy(), 10
     elif case == "no_delay":
         synergy, d_f, d_c = paper_synergy(), 0, 0
+    elif case == "rank_deficient":  # N < M: the compiled joint update instead of the reduced one
+        m, n = 3, 2
+        synergy = LinearSynergy(
+            rng.normal(scale=0.3, size=n),
+            rng.normal(scale=0.5, size=(n, m)),
+            Box.uniform(m, -1.0, 1.0),
+            Box.uniform(n, -1.0, 1.0),
+        )
     else:
         raise AssertionError(case)
     m, n = synergy.n_controls, synergy.n_joints
@@ -99,7 +107,7 @@ def make_params(case: str, transition: str, rng: np.random.Generator) -> SSHCPar
     )
 
 
-CASES = ("paper", "mpl", "nonlinear", "analytic", "dc10", "no_delay")
+CASES = ("paper", "mpl", "nonlinear", "analytic", "dc10", "no_delay", "rank_deficient")
 
 
 @pytest.mark.parametrize("transition", ["paper", "shift"])
@@ -213,3 +221,24 @@ def test_box_is_respected() -> None:
             params, state, np.array([5.0, 5.0, -5.0]), np.array([-3.0, 3.0])
         )
         assert box.contains(state.belief.x[:2])
+
+
+@pytest.mark.parametrize("case", ["paper", "rank_deficient"])
+def test_compiled_outputs_are_disjoint(case: str) -> None:
+    """The arrays returned are views of one new buffer that do not overlap, nor touch the inputs."""
+    rng = np.random.default_rng(12)
+    params = make_params(case, "shift", rng)
+    state = initial_state(params, np.zeros(params.n_controls))
+    new, out = compiled.compiled_sshc_step(
+        params, state, rng.normal(size=params.n_joints), rng.normal(size=params.n_controls)
+    )
+    arrays = (new.belief.x, new.belief.P, new.commands, out)
+    assert [a.shape for a in arrays] == [
+        (params.n_state,),
+        (params.n_state, params.n_state),
+        (params.n_slots, params.n_controls),
+        (params.n_joints,),
+    ]
+    for i, a in enumerate(arrays):
+        for b in (*arrays[i + 1 :], state.belief.x, state.belief.P, state.commands):
+            assert not np.shares_memory(a, b)

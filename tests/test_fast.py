@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sshc.estimation.ekf import GaussianState, SSHCState, initial_state, sshc_step
-from sshc.estimation.fast import fast_plan, fast_sshc_step
+from sshc.estimation.fast import DENSE_TRANSITION_MAX, fast_plan, fast_sshc_step, feedback_as_position
 from sshc.estimation.model import SSHCParams
 from sshc.synergy import Box, LinearSynergy, SynergyMap, paper_synergy
 
@@ -73,6 +73,10 @@ def make_params(case: str, transition: str, rng: np.random.Generator) -> SSHCPar
         synergy, d_c = paper_synergy(), 10
     elif case == "no_delay":
         synergy, d_f, d_c = paper_synergy(), 0, 0
+    elif case == "rank_deficient":  # N < M: the feedback cannot pin p down, so no reduced update
+        synergy = random_linear(rng, 3, 2)
+    elif case == "dc25":  # n = 56: the block-gather prediction
+        synergy, d_c = random_linear(rng, 2, 3), 25
     else:
         raise AssertionError(case)
     m, n = synergy.n_controls, synergy.n_joints
@@ -88,7 +92,7 @@ def make_params(case: str, transition: str, rng: np.random.Generator) -> SSHCPar
     )
 
 
-CASES = ("paper", "mpl", "nonlinear", "dc0", "dc10", "no_delay")
+CASES = ("paper", "mpl", "nonlinear", "dc0", "dc10", "no_delay", "rank_deficient")
 
 
 @pytest.mark.parametrize("form", ["factored", "joseph"])
@@ -184,3 +188,52 @@ def test_outputs_are_fresh_and_steps_repeatable() -> None:
             for b in (*arrays[i + 1 :], *second, second.belief.x, second.belief.P, out_second):
                 if isinstance(b, np.ndarray):
                     assert not np.shares_memory(a, b)
+
+
+@pytest.mark.parametrize("transition", ["paper", "shift"])
+def test_large_state_matches_dense(transition: str) -> None:
+    """n above DENSE_TRANSITION_MAX: the prediction by block gathers, the split triangular solve."""
+    rng = np.random.default_rng([21, transition == "shift"])
+    params = make_params("dc25", transition, rng)
+    plan = fast_plan(params)
+    assert plan.n_state > DENSE_TRANSITION_MAX and not plan.dense_transition and plan.reduced
+    assert 0 < plan.split < plan.n_state and plan.split % params.n_controls == 0
+    m, n = params.n_controls, params.n_joints
+    dense = fast = initial_state(params, rng.uniform(-0.2, 0.2, size=m))
+    for _ in range(200):
+        feedback = params.synergy(rng.uniform(-0.5, 0.5, size=m)) + rng.normal(scale=0.05, size=n)
+        command = rng.normal(scale=0.5, size=m)
+        dense, out_dense = sshc_step(params, dense, feedback, command)
+        fast, out_fast = fast_sshc_step(params, fast, feedback, command)
+        np.testing.assert_allclose(fast.belief.x, dense.belief.x, rtol=0, atol=TOL)
+        np.testing.assert_allclose(fast.belief.P, dense.belief.P, rtol=0, atol=TOL)
+        np.testing.assert_allclose(out_fast, out_dense, rtol=0, atol=TOL)
+        np.testing.assert_array_equal(fast.commands, dense.commands)
+        assert np.array_equal(fast.belief.P, fast.belief.P.T)
+
+
+def test_which_update_is_used() -> None:
+    """The reduced (H = I) update for linear maps that determine p; the full one otherwise."""
+    rng = np.random.default_rng(9)
+    assert fast_plan(make_params("paper", "shift", rng)).reduced
+    assert fast_plan(make_params("mpl", "shift", rng)).reduced
+    assert not fast_plan(make_params("nonlinear", "shift", rng)).reduced
+    assert not fast_plan(make_params("rank_deficient", "shift", rng)).reduced
+    # Two identical columns: W^T R_f^{-1} W is singular.
+    weights = np.repeat(rng.normal(size=(5, 1)), 2, axis=1)
+    assert feedback_as_position(weights, np.eye(5)) is None
+
+
+def test_feedback_as_position() -> None:
+    """T is the generalised least-squares left inverse of W and R_y its covariance."""
+    rng = np.random.default_rng(10)
+    weights = rng.normal(size=(6, 3))
+    r_f = random_spd(rng, 6, 1e-2)
+    result = feedback_as_position(weights, r_f)
+    assert result is not None
+    t_map, r_y = result
+    np.testing.assert_allclose(t_map @ weights, np.eye(3), atol=1e-12)
+    info = weights.T @ np.linalg.solve(r_f, weights)
+    np.testing.assert_allclose(r_y, np.linalg.inv(info), rtol=1e-10)
+    np.testing.assert_allclose(t_map, r_y @ weights.T @ np.linalg.inv(r_f), rtol=1e-9, atol=1e-12)
+    assert np.array_equal(r_y, r_y.T)

@@ -33,7 +33,15 @@ from sshc.estimation.model import SSHCParams
 from sshc.synergy.base import Box, forward_difference_jacobian
 from sshc.synergy.linear import LinearSynergy
 
-__all__ = ["BATCH_SIZES", "SIZES", "format_table", "make_params", "run_benchmark"]
+__all__ = [
+    "BATCH_SIZES",
+    "GROWTH_SIZES",
+    "SIZES",
+    "format_table",
+    "growth_exponents",
+    "make_params",
+    "run_benchmark",
+]
 
 #: name -> (M, N, d_f, d_c)
 SIZES: dict[str, tuple[int, int, int, int]] = {
@@ -47,6 +55,8 @@ SIZES: dict[str, tuple[int, int, int, int]] = {
 }
 BATCH_SIZES: tuple[int, ...] = (1, 100, 1000)
 AGREEMENT_TOL = 1e-9
+#: The sizes over which the growth of the cost with the state size n is fitted (only d_c varies).
+GROWTH_SIZES: tuple[str, ...] = ("delay_dc3", "delay_dc10", "delay_dc25", "delay_dc50")
 
 
 def make_params(
@@ -294,6 +304,40 @@ def _bench_batched(batch_sizes: tuple[int, ...], reps: int, seed: int) -> dict[s
     return {"size": "paper", "by_batch": {str(b): _bench_one_batch(b, reps, seed) for b in batch_sizes}}
 
 
+def growth_exponents(
+    sizes: dict[str, dict[str, Any]], names: tuple[str, ...] = GROWTH_SIZES
+) -> dict[str, Any]:
+    """Least-squares slope of ``log(us p50)`` against ``log(n)`` for each implementation.
+
+    Parameters
+    ----------
+    sizes : dict
+        ``run_benchmark()["sizes"]``.
+    names : tuple of str
+        The rows to fit (by default the delay sweep, where only ``d_c`` and so ``n`` changes).
+
+    Returns
+    -------
+    dict
+        ``{"sizes": names, "n": [...], "exponent": {impl: slope}}``: the cost grows like
+        ``n ** slope`` over that range. Implementations missing from a row are left out.
+    """
+    rows = [sizes[name] for name in names if name in sizes]
+    log_n = np.log([float(r["n_state"]) for r in rows])
+    impls = ("ours", "dense", "filterpy", "compiled")
+    exponents: dict[str, float] = {}
+    for impl in impls:
+        key = f"{impl}_us_p50"
+        if len(rows) >= 2 and all(key in r for r in rows):
+            slope = np.polyfit(log_n, np.log([float(r[key]) for r in rows]), 1)[0]
+            exponents[impl] = float(slope)
+    return {
+        "sizes": [n for n in names if n in sizes],
+        "n": [int(r["n_state"]) for r in rows],
+        "exponent": exponents,
+    }
+
+
 def _machine(blas: list[dict[str, Any]]) -> dict[str, Any]:
     import scipy
 
@@ -333,7 +377,8 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
     Returns
     -------
     dict
-        JSON-able: ``{"machine": {...}, "config": {...}, "sizes": {name: row}, "batched": {...}}``.
+        JSON-able: ``{"machine": {...}, "config": {...}, "sizes": {name: row}, "growth": {...},
+        "batched": {...}}``.
         Each row holds ``ours_us_p50``, ``ours_us_p99``, ``dense_us_p50``, ``dense_us_p99``,
         ``filterpy_us_p50``, ``filterpy_us_p99`` (microseconds per step), ``speedup_vs_filterpy``
         and ``speedup_vs_dense`` (ratios of medians), ``n_state``, ``n_meas`` and the largest
@@ -341,7 +386,10 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
         time, controller-steps per second and the speedup over looping the single fast step. With
         numba, rows also hold ``compiled_us_p50``, ``compiled_us_p99`` and
         ``compiled_speedup_vs_filterpy``, and batch entries ``compiled_us_per_controller``,
-        ``compiled_controller_steps_per_s`` and ``compiled_speedup_vs_loop``.
+        ``compiled_controller_steps_per_s`` and ``compiled_speedup_vs_loop``. Every column times the
+        function a user calls (``fast_sshc_step``, ``sshc_step``, ``compiled_sshc_step``, filterpy's
+        ``predict`` and ``update`` with the SSHC's input and output), Python overhead included.
+        ``growth`` is :func:`growth_exponents` of the delay sweep.
 
     Raises
     ------
@@ -368,6 +416,7 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
             "transition": "shift",
         },
         "sizes": sizes,
+        "growth": growth_exponents(sizes),
         "batched": batched,
     }
 
@@ -393,6 +442,10 @@ def format_table(result: dict[str, Any]) -> str:
         if with_compiled:
             cells += (f"{r['compiled_us_p50']:>12.1f}{r['compiled_speedup_vs_filterpy']:>11.2f}x",)
         lines.append(" | ".join(cells))
+    growth = result.get("growth")
+    if growth and growth["exponent"]:
+        fits = ", ".join(f"{impl} {k:.2f}" for impl, k in growth["exponent"].items())
+        lines += ["", f"cost ~ n^k over n = {growth['n']} ({', '.join(growth['sizes'])}): {fits}"]
     batched = result["batched"]
     lines += ["", f"batched step at size {batched['size']!r} vs looping fast_sshc_step over B controllers"]
     bhead = (

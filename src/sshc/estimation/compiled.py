@@ -4,27 +4,33 @@ Install with ``pip install 'sshc[fast]'``. Nothing here is needed by the rest of
 numba kernels are compiled on first use (not at import), and without numba the functions raise an
 ``ImportError`` that names the extra; :data:`NUMBA_AVAILABLE` says whether numba can be imported.
 
-The algebra is that of :mod:`sshc.estimation.fast` written as explicit loops: the prediction as
-row/column gathers plus the integrator rows, ``H = blockdiag(J, I)`` without forming H, the factored
-covariance update ``P+ = P - W^T W`` with ``W = L^{-1} H P`` and ``S = L L^T`` (Cholesky and forward
-substitution written out; no inverse), and the posterior exactly symmetric (only one triangle of
-``W^T W`` is accumulated). Results agree with the dense reference to rounding (tested to 1e-9).
+The algebra is that of :mod:`sshc.estimation.fast` written as explicit loops, with no inverse:
 
-* With a :class:`~sshc.synergy.linear.LinearSynergy` the whole step (G, its constant Jacobian and
-  the joint command included) runs in one compiled call.
+* With a :class:`~sshc.synergy.linear.LinearSynergy` whose ``W`` determines p
+  (:func:`sshc.estimation.fast.feedback_as_position`), one compiled call does the whole step in
+  the reduced form: the prediction as row/column gathers plus the integrator rows, ``S = F P F^T +
+  Q + R' = L L^T`` (Cholesky written out), ``[Y | y] = L^{-1} [R' | z - F x]`` by forward
+  substitution that skips the known zeros of the block lower triangular ``Y``, ``P+ = R' - Y^T Y``
+  (one triangle accumulated and mirrored, so exactly symmetric) and ``x+ = z - Y^T y``; then the box
+  projection and the joint command (Eq. 18-19). Other linear maps take the full ``z``, H and R in
+  the same single call (``P+ = P - W^T W`` with ``W = L^{-1} H P``).
 * Any other map is evaluated in Python between two compiled calls (prediction; then update and
   output position): its analytic :meth:`~sshc.synergy.base.SynergyMap.jacobian` if it has one,
   else the same forward differences as the dense step.
+
+Results agree with the dense reference to rounding (tested to 1e-9).
 
 :func:`compiled_batched_step` steps a :class:`~sshc.estimation.batched.BatchedParams` stack. With a
 linear map it is one compiled loop over the members, each running exactly the single-filter kernel,
 so batched and single compiled results are identical bit for bit; other maps are evaluated once per
 step on the whole batch (``evaluate_batch``) between compiled per-member calls.
 
-Cost: at the paper's size the compiled step's compute is a few microseconds; what remains is the
-call itself (argument unboxing for eleven arrays, four output allocations, the state tuples). At
-n >= 50 the plain loops lose to the BLAS/LAPACK kernels of the numpy path, which should be used
-there.
+Cost: at the paper's size a compiled step is about 6 microseconds on an idle core, of which 2-3 are
+arithmetic; the rest is the call itself: one ``np.empty`` for a single output buffer, one compiled
+call with seven arguments (all constants are packed in one array; the kernel holds the GIL, whose
+release would cost more than the work), four views of the buffer and the two state tuples. The
+loops are not blocked, so from n of about 50 the BLAS/LAPACK kernels of the numpy path are faster
+and should be used there.
 """
 
 from __future__ import annotations
@@ -36,11 +42,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sshc._validate import FloatArray
 from sshc.estimation.batched import BatchedParams, BatchedState, _batched_jacobian
 from sshc.estimation.ekf import GaussianState, SSHCState
+from sshc.estimation.fast import feedback_as_position
 from sshc.estimation.model import SSHCParams
 from sshc.synergy.base import forward_difference_jacobian
 from sshc.synergy.linear import LinearSynergy
@@ -58,6 +64,10 @@ def _numba_available() -> bool:
 #: True if numba can be found (the ``fast`` extra is installed); looked up, not imported.
 NUMBA_AVAILABLE: bool = _numba_available()
 
+#: Length of the header of :attr:`_CompiledPlan.floats`.
+_HEADER = 8
+_tuple_new = tuple.__new__
+
 
 @functools.cache
 def _kernels() -> dict[str, Any]:
@@ -69,6 +79,8 @@ def _kernels() -> dict[str, Any]:
             "the compiled SSHC step needs numba; install it with: pip install 'sshc[fast]'"
         ) from exc
     njit = numba.njit(cache=False, fastmath=False, nogil=True, error_model="numpy")
+    # The single step is a few microseconds: releasing and retaking the GIL would be a visible part.
+    njit_gil = numba.njit(cache=False, fastmath=False, nogil=False, error_model="numpy")
 
     @njit
     def predict(x, p, m, n_slots, dt, shift, q_p, q_v, xo, out):
@@ -230,12 +242,159 @@ def _kernels() -> dict[str, Any]:
             q[a] = origin[a] + acc
 
     @njit
-    def linear_step(x, p, old_commands, feedback, command, fc, ic, xo, po, co, qo):
-        # ic = [M, N, L, shift, use_box, use_limits]; fc = [dt, q_p, q_v, r_f, r_c, q0, W, box, limits]
-        m, n_joints, n_slots = ic[0], ic[1], ic[2]
-        shift, use_box, use_limits = ic[3] != 0, ic[4] != 0, ic[5] != 0
+    def reduced_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo):
+        # The update with the feedback as a direct measurement of p (sshc.estimation.fast): H = I,
+        # R' = blockdiag(R_y, R_c, ..., R_c), S = F P F^T + Q + R' = L L^T, Y = L^{-1} R' (block lower
+        # triangular), P+ = R' - Y^T Y, x+ = z - Y^T L^{-1} (z - F x). Layout of fc: see _pack.
         dt = fc[0]
-        o = 1
+        m, n_joints, n_slots = int(fc[1]), int(fc[2]), int(fc[3])
+        shift, use_box, use_limits = fc[4] != 0.0, fc[5] != 0.0, fc[6] != 0.0
+        o_rc = _HEADER + 2 * m * m + n_joints * n_joints
+        o_q0 = o_rc + m * m
+        o_w = o_q0 + n_joints
+        o_box = o_w + n_joints * m
+        o_lim = o_box + 2 * m
+        o_t = o_lim + 2 * n_joints
+        o_tq0 = o_t + m * n_joints
+        o_ry = o_tq0 + m
+        o_sp = o_ry + m * m
+        o_sv = o_sp + m * m
+        n = m * (1 + n_slots)
+        # One scratch allocation: z (n), S (n, n), B = [R' | nu] (n, n + 1), the lower triangle of
+        # Y^T Y (n, n); and src and the end of each coordinate's block (ints).
+        scratch = np.empty(n + 2 * n * n + n * (n + 1))
+        z = scratch[:n]
+        s = scratch[n : n + n * n].reshape((n, n))
+        work = scratch[n + n * n : n + 2 * n * n].reshape((n, n))
+        bm = scratch[n + 2 * n * n :].reshape((n, n + 1))
+        index = np.empty(2 * n, dtype=np.int64)
+        src = index[:n]
+        bend = index[n:]
+        for b in range(1 + n_slots):
+            blk = b + 1 if (shift and 1 <= b < n_slots) else b
+            for i in range(m):
+                src[b * m + i] = blk * m + i
+                bend[b * m + i] = (b + 1) * m
+        # z = [T p'_f - T q0, new window]; the window is also the new command state.
+        for b in range(n_slots):
+            for i in range(m):
+                c = old_commands[b + 1, i] if b + 1 < n_slots else command[i]
+                co[b, i] = c
+                z[m + b * m + i] = c
+        for a in range(m):
+            acc = 0.0
+            for j in range(n_joints):
+                acc += fc[o_t + a * n_joints + j] * feedback[j]
+            z[a] = acc - fc[o_tq0 + a]
+        # The lower triangle of F P F^T: F copies coordinate src[i] into i, except the p rows,
+        # A = [I, dt I, 0, ...]; the same operations as (F P) F^T formed row by row.
+        for i in range(m):
+            p_i, p_v = p[i], p[m + i]
+            for j in range(i + 1):
+                s[i, j] = (p_i[j] + dt * p_v[j]) + dt * (p_i[m + j] + dt * p_v[m + j])
+        for i in range(m, n):
+            p_s = p[src[i]]
+            s_i = s[i]
+            for j in range(m):
+                s_i[j] = p_s[j] + dt * p_s[m + j]
+            for j in range(m, i + 1):
+                s_i[j] = p_s[src[j]]
+        # B = [R' | nu], nu = z - F x.
+        for i in range(n):
+            for j in range(bend[i]):
+                bm[i, j] = 0.0
+        for b in range(1 + n_slots):
+            off = b * m
+            o_s = o_sp if b == 0 else o_sv
+            o_r = o_ry if b == 0 else o_rc
+            for a in range(m):
+                for c in range(m):
+                    bm[off + a, off + c] = fc[o_r + a * m + c]
+                for c in range(a + 1):
+                    s[off + a, off + c] += fc[o_s + a * m + c]
+        for i in range(m):
+            bm[i, n] = z[i] - (x[i] + dt * x[m + i])
+        for i in range(m, n):
+            bm[i, n] = z[i] - x[src[i]]
+        # Cholesky S = L L^T in the lower triangle of s.
+        for j in range(n):
+            s_j = s[j]
+            acc = s_j[j]
+            for k in range(j):
+                acc -= s_j[k] * s_j[k]
+            if not acc > 0.0:
+                return False
+            d = np.sqrt(acc)
+            s_j[j] = d
+            for i in range(j + 1, n):
+                s_i = s[i]
+                acc = s_i[j]
+                for k in range(j):
+                    acc -= s_i[k] * s_j[k]
+                s_i[j] = acc / d
+        # Forward substitution L [Y | y] = [R' | nu] in place. Column block c of R' is zero above
+        # row c m, and so is that block of Y: row i only touches the columns of blocks <= its own.
+        for i in range(n):
+            b_i = bm[i]
+            s_i = s[i]
+            for k in range(i):
+                lik = s_i[k]
+                b_k = bm[k]
+                for col in range(bend[k]):
+                    b_i[col] -= lik * b_k[col]
+                b_i[n] -= lik * b_k[n]
+            inv = 1.0 / s_i[i]
+            for col in range(bend[i]):
+                b_i[col] *= inv
+            b_i[n] *= inv
+        # x+ = z - Y^T y and the lower triangle of Y^T Y (outer-product accumulation over rows).
+        for i in range(n):
+            xo[i] = z[i]
+            for j in range(i + 1):
+                work[i, j] = 0.0
+        for k in range(n):
+            b_k = bm[k]
+            y_k = b_k[n]
+            for a in range(bend[k]):
+                b_ka = b_k[a]
+                xo[a] -= b_ka * y_k
+                w_a = work[a]
+                for c in range(a + 1):
+                    w_a[c] += b_ka * b_k[c]
+        # P+ = R' - Y^T Y in both triangles (exactly symmetric); R' is zero off its blocks.
+        for a in range(n):
+            for c in range(a + 1):
+                v = -work[a, c]
+                po[a, c] = v
+                po[c, a] = v
+        for b in range(1 + n_slots):
+            off = b * m
+            o_r = o_ry if b == 0 else o_rc
+            for a in range(m):
+                for c in range(a + 1):
+                    v = fc[o_r + a * m + c] - work[off + a, off + c]
+                    po[off + a, off + c] = v
+                    po[off + c, off + a] = v
+        box = fc[o_box : o_box + 2 * m]
+        if use_box:
+            clip(xo[:m], box[:m], box[m:])
+        pos = z[:m]  # z is no longer needed: reuse its head for the output position
+        output_position(xo, m, n_slots, dt, pos)
+        if use_box:
+            clip(pos, box[:m], box[m:])
+        weights = fc[o_w : o_w + n_joints * m].reshape((n_joints, m))
+        linear_eval(fc[o_q0 : o_q0 + n_joints], weights, pos, qo)
+        if use_limits:
+            clip(qo, fc[o_lim : o_lim + n_joints], fc[o_lim + n_joints : o_lim + 2 * n_joints])
+        return True
+
+    @njit
+    def joint_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo):
+        # The update with the full z, H and R (maps whose W does not allow the reduction).
+        dt = fc[0]
+        m, n_joints, n_slots = int(fc[1]), int(fc[2]), int(fc[3])
+        shift, use_box, use_limits = fc[4] != 0.0, fc[5] != 0.0, fc[6] != 0.0
+        o = _HEADER
         q_p = fc[o : o + m * m].reshape((m, m))
         o += m * m
         q_v = fc[o : o + m * m].reshape((m, m))
@@ -248,9 +407,9 @@ def _kernels() -> dict[str, Any]:
         o += n_joints
         weights = fc[o : o + n_joints * m].reshape((n_joints, m))
         o += n_joints * m
-        box = fc[o : o + 2 * m].reshape((2, m))
+        box = fc[o : o + 2 * m]
         o += 2 * m
-        limits = fc[o : o + 2 * n_joints].reshape((2, n_joints))
+        limits = fc[o : o + 2 * n_joints]
         n = m * (1 + n_slots)
         xp = np.empty(n)
         pp = np.empty((n, n))
@@ -262,21 +421,41 @@ def _kernels() -> dict[str, Any]:
         if not update(xp, pp, nu, weights, r_f, r_c, xo, po):
             return False
         if use_box:
-            clip(xo[:m], box[0], box[1])
+            clip(xo[:m], box[:m], box[m:])
         pos = np.empty(m)
         output_position(xo, m, n_slots, dt, pos)
         if use_box:
-            clip(pos, box[0], box[1])
+            clip(pos, box[:m], box[m:])
         linear_eval(origin, weights, pos, qo)
         if use_limits:
-            clip(qo, limits[0], limits[1])
+            clip(qo, limits[:n_joints], limits[n_joints:])
         return True
 
     @njit
-    def linear_batch(x, p, old_commands, feedback, command, fc, ic, xo, po, co, qo):
+    def linear_member(x, p, old_commands, feedback, command, fc, xo, po, co, qo):
+        if fc[7] != 0.0:
+            return reduced_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo)
+        return joint_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo)
+
+    def make_single(step):
+        @njit_gil
+        def single(x, p, old_commands, feedback, command, fc, out):
+            # out = [x+ (n), P+ (n n), window (L M), joint command (N)]: one buffer, sliced here.
+            m, n_joints, n_slots = int(fc[1]), int(fc[2]), int(fc[3])
+            n = m * (1 + n_slots)
+            a, b = n + n * n, n + n * n + n_slots * m
+            xo = out[:n]
+            po = out[n:a].reshape((n, n))
+            co = out[a:b].reshape((n_slots, m))
+            return step(x, p, old_commands, feedback, command, fc, xo, po, co, out[b : b + n_joints])
+
+        return single
+
+    @njit
+    def linear_batch(x, p, old_commands, feedback, command, fc, xo, po, co, qo):
         for k in range(x.shape[0]):
-            if not linear_step(
-                x[k], p[k], old_commands[k], feedback[k], command[k], fc[k], ic, xo[k], po[k], co[k], qo[k]
+            if not linear_member(
+                x[k], p[k], old_commands[k], feedback[k], command[k], fc[k], xo[k], po[k], co[k], qo[k]
             ):
                 return k
         return -1
@@ -288,7 +467,10 @@ def _kernels() -> dict[str, Any]:
         "output_position": output_position,
         "innovation_of": innovation_of,
         "linear_eval": linear_eval,
-        "linear_step": linear_step,
+        "reduced_step": reduced_step,
+        "joint_step": joint_step,
+        "reduced_single": make_single(reduced_step),
+        "joint_single": make_single(joint_step),
         "linear_batch": linear_batch,
     }
 
@@ -297,14 +479,21 @@ def _kernels() -> dict[str, Any]:
 class _CompiledPlan:
     """Per-params constants in the form the kernels take.
 
-    ``floats`` is ``[dt, q_p, q_v, r_f, r_c, q0, W, box (2, M), joint limits (2, N)]`` raveled (``q0``
-    and ``W`` are zeros unless the map is linear) and ``ints`` is ``[M, N, L, shift, use_box,
-    use_limits]``: two arguments instead of fourteen keep the compiled call's dispatch cheap.
+    ``floats`` packs everything a linear-map kernel reads into one array (one argument instead of
+    twenty keeps the compiled call's dispatch cheap): the header ``[dt, M, N, L, shift, use_box,
+    use_limits, reduced]``, then ``q_p, q_v, r_f, r_c, q0, W, box (2, M), joint limits (2, N)`` and,
+    if ``reduced``, the reduced update's ``T, T q0, R_y, Q_p + R_y, Q_v + R_c``, all raveled (zeros
+    where they do not apply, so that members of a batch share one layout). ``sizes`` are the
+    ``fast_call`` is, for a linear map, what the step's single compiled call needs, unpacked at once:
+    the kernel, ``floats``, the offsets ``n, a, b, c`` of ``P+``, the window, the joint command and
+    the end in the output buffer (``x+`` starts at 0) and the shapes of ``P+`` and the window.
     """
 
     floats: FloatArray
-    ints: NDArray[np.int64]
     linear: bool
+    reduced: bool
+    adaptive: bool
+    fast_call: tuple[Any, ...] | None
     q_p: FloatArray
     q_v: FloatArray
     r_f: FloatArray
@@ -315,23 +504,52 @@ class _CompiledPlan:
 
 def _pack(params: SSHCParams) -> _CompiledPlan:
     g = params.synergy
-    m, n_joints = params.n_controls, params.n_joints
+    m, n_joints, n_slots, n = params.n_controls, params.n_joints, params.n_slots, params.n_state
     linear = type(g) is LinearSynergy
     box = np.stack([g.control_box.lower, g.control_box.upper])
     limits = np.stack([g.joint_limits.lower, g.joint_limits.upper])
     origin = np.array(g.origin) if linear else np.zeros(n_joints)  # type: ignore[attr-defined]
     weights = np.array(g.weights) if linear else np.zeros((n_joints, m))  # type: ignore[attr-defined]
-    parts = (params.q_p, params.q_v, params.r_f, params.r_c, origin, weights, box, limits)
-    floats = np.concatenate([[float(params.dt)], *(np.ravel(a) for a in parts)]).astype(np.float64)
-    flags = (params.transition == "shift", params.constrain_to_box, params.clip_output)
-    ints = np.array([m, n_joints, params.n_slots, *(int(bool(f)) for f in flags)], dtype=np.int64)
+    reduction = feedback_as_position(weights, params.r_f) if linear else None
+    if reduction is not None:
+        t_map, r_y = reduction
+        reduced_parts: tuple[FloatArray, ...] = (
+            t_map,
+            t_map @ origin,
+            r_y,
+            params.q_p + r_y,
+            params.q_v + params.r_c,
+        )
+    else:
+        reduced_parts = (np.zeros((m, n_joints)), np.zeros(m), *(np.zeros((m, m)),) * 3)
+    flags = (params.transition == "shift", params.constrain_to_box, params.clip_output, reduction is not None)
+    header = [float(params.dt), m, n_joints, n_slots, *(float(bool(f)) for f in flags)]
+    assert len(header) == _HEADER
+    parts = (params.q_p, params.q_v, params.r_f, params.r_c, origin, weights, box, limits, *reduced_parts)
+    floats = np.concatenate([header, *(np.ravel(a) for a in parts)]).astype(np.float64)
     blocks = [
         np.ascontiguousarray(a, dtype=np.float64) for a in (params.q_p, params.q_v, params.r_f, params.r_c)
     ]
-    for arr in (floats, ints, box, limits, *blocks):
+    for arr in (floats, box, limits, *blocks):
         arr.flags.writeable = False
     q_p, q_v, r_f, r_c = blocks
-    return _CompiledPlan(floats, ints, linear, q_p, q_v, r_f, r_c, box, limits)
+    a = n + n * n
+    b = a + n_slots * m
+    kernel = _kernels()["reduced_single" if reduction is not None else "joint_single"]
+    fast_call = (kernel, floats, n, a, b, b + n_joints, (n, n), (n_slots, m))
+    return _CompiledPlan(
+        floats=floats,
+        linear=linear,
+        reduced=reduction is not None,
+        adaptive=params.adaptive is not None,
+        fast_call=fast_call if linear else None,
+        q_p=q_p,
+        q_v=q_v,
+        r_f=r_f,
+        r_c=r_c,
+        box=box,
+        limits=limits,
+    )
 
 
 _PLANS: dict[int, tuple[weakref.ref[SSHCParams], _CompiledPlan]] = {}
@@ -389,18 +607,25 @@ def compiled_sshc_step(
     numpy.linalg.LinAlgError
         If the innovation covariance is not numerically positive definite.
     """
-    if getattr(params, "adaptive", None) is not None:
+    entry = _PLANS.get(id(params))
+    plan = entry[1] if entry is not None and entry[0]() is params else _plan(params)
+    if plan.adaptive:
         raise NotImplementedError("compiled_sshc_step: params.adaptive is not supported; use ekf.sshc_step")
+    belief = state.belief
+    fast_call = plan.fast_call
+    if fast_call is not None:
+        # One compiled call writes x+, P+, the window and the joint command into one new buffer;
+        # the returned arrays are disjoint views of it (no two share memory).
+        single, floats, n, a, b, c, p_shape, c_shape = fast_call
+        out = np.empty(c)
+        if not single(belief.x, belief.P, state.commands, feedback, command, floats, out):
+            raise _not_positive_definite()
+        new_belief = _tuple_new(GaussianState, (out[:n], out[n:a].reshape(p_shape)))
+        return _tuple_new(SSHCState, (new_belief, out[a:b].reshape(c_shape), None)), out[b:]
     k = _kernels()
-    plan = _plan(params)
-    x, p, old = state.belief.x, state.belief.P, state.commands
+    x, p, old = belief.x, belief.P, state.commands
     n = x.shape[0]
     xo, po, co = np.empty(n), np.empty((n, n)), np.empty(old.shape)
-    if plan.linear:
-        qo = np.empty(params.n_joints)
-        if not k["linear_step"](x, p, old, feedback, command, plan.floats, plan.ints, xo, po, co, qo):
-            raise _not_positive_definite()
-        return SSHCState(GaussianState(xo, po), co), qo
     x, p, old, fb, cmd = (_as_f64(a) for a in (x, p, old, feedback, command))
     m, n_slots, dt = params.n_controls, params.n_slots, float(params.dt)
     shift = params.transition == "shift"
@@ -484,8 +709,7 @@ def compiled_batched_step(
     g = bparams.synergy
     if type(g) is LinearSynergy:
         qo = np.empty((b, bparams.n_joints))
-        ints = _plan(bparams.members[0]).ints
-        bad = k["linear_batch"](x, p, old, fb, cmd, _batch_floats(bparams), ints, xo, po, co, qo)
+        bad = k["linear_batch"](x, p, old, fb, cmd, _batch_floats(bparams), xo, po, co, qo)
         if bad >= 0:
             raise _not_positive_definite(f"member {bad}: ")
         return BatchedState(xo, po, co), qo

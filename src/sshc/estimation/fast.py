@@ -1,25 +1,51 @@
 """A structure-aware SSHC step, numerically equivalent to the dense :func:`sshc.estimation.ekf.sshc_step`.
 
 The dense reference forms ``F P F^T``, ``H P H^T`` and the Joseph product with full matrices. The SSHC
-model is much sparser than that (see :mod:`sshc.estimation.model`):
+model is much sparser than that (see :mod:`sshc.estimation.model`), and this module uses three of
+its properties.
 
-* ``F`` is a block permutation (identity for ``"paper"``, a one-slot shift of the velocity window
-  for ``"shift"``) except its p rows, the integrator rows ``A = [I, dt I, 0, ...]``. ``F P F^T`` is
-  therefore a row gather of ``P`` with its first M rows replaced by ``A P``, then the same on the
-  columns. The mean rides along as an extra row (``[P ; x^T]`` is transformed as one array), so
-  the whole prediction is four array operations, two of them rank-M products (see :func:`_predict`).
-* ``Q`` and ``R`` are block diagonal; they are added as stored (their off-block zeros add exactly,
-  and one whole-array addition is cheaper than scattering the blocks at these sizes).
-* ``H = blockdiag(J, I)`` with ``J = dG/dp`` of shape ``(N, M)``: ``P H^T`` is ``P[:, :M] J^T`` next
-  to ``P[:, M:]``, and ``H P H^T`` needs one more ``(N, M)`` product; no identity is multiplied.
+Prediction
+----------
+``F`` is a block selection (identity for ``"paper"``, a one-slot shift of the velocity window for
+``"shift"``) except its p rows, the integrator rows ``A = [I, dt I, 0, ...]``. Up to
+``n = DENSE_TRANSITION_MAX`` the prediction is the two products ``F P F^T`` with ``F`` stored
+dense (two BLAS calls cost less than the index arithmetic); above it, ``F P F^T`` is a row gather of
+``P`` with its first M rows replaced by ``A P``, then the same on the columns, with the mean riding
+along as an extra row (:func:`_predict`: four array operations, two of them rank-M products).
+
+Measurement: the feedback as a direct measurement of p
+------------------------------------------------------
+``z = [p'_f, v_c window]``, ``H = blockdiag(J, I)`` with ``J = dG/dp`` ``(N, M)``, and ``R =
+blockdiag(R_f, R_c, ..., R_c)`` is block diagonal, so the joint update equals the update by the
+feedback block and the command blocks taken one after the other, all linearised at the predicted
+mean. The feedback depends on the state only through p. When ``G`` is a
+:class:`~sshc.synergy.linear.LinearSynergy` ``q = q0 + W p`` whose ``W`` has full column rank, the
+feedback's likelihood as a function of p is, up to a factor that does not depend on the state, that
+of the M-dimensional generalised-least-squares estimate
+
+``y = T (p'_f - q0) = p + e_y``,  ``e_y ~ N(0, R_y)``,  ``R_y = (W^T R_f^{-1} W)^{-1}``,
+``T = R_y W^T R_f^{-1}``  (so ``T W = I``).
+
+``[y, v_c window]`` therefore measures every state coordinate once: ``H = I_n`` and ``R' =
+blockdiag(R_y, R_c, ..., R_c)``. The update is the textbook one with an identity measurement, ``S =
+P + R'`` of size ``n = M (1 + L)`` instead of ``m = N + M L`` (the "Woodbury" saving: the N-joint
+feedback costs M dimensions), and no product with H is formed at all. ``T``, ``T q0`` and ``R'`` are
+computed once per params with Cholesky solves (no inverse in the step) and kept in the plan. This
+``"reduced"`` path is used whenever it applies (linear map, ``N >= M``, ``W^T R_f^{-1} W`` with a
+condition number below :data:`REDUCED_MAX_CONDITION`); otherwise, and for ``covariance_form="joseph"``,
+the ``"general"`` path updates with the full ``z``, H and R:
+
+* ``P H^T`` is ``P[:, :M] J^T`` next to ``P[:, M:]``, and ``H P H^T`` needs one more ``(N, M)``
+  product; no identity is multiplied. ``Q`` and ``R`` are added as stored (their off-block zeros
+  add exactly, and one whole-array addition is cheaper than scattering the blocks at these sizes).
 
 Covariance update
 -----------------
 With ``S = H P H^T + R = U^T U`` (Cholesky, LAPACK ``dpotrf``) and ``W = U^{-T} H P`` (one
-triangular solve, ``dtrtrs``), the optimal-gain posterior is ``P+ = P - W^T W`` and the mean is ``x+
-= x + W^T U^{-T} (z - h)``; the innovation rides along as an extra right-hand side of the same
-solve, and ``[P ; x^T] - [W^T ; (U^{-T}(h - z))^T] W`` yields ``P+`` (before symmetrisation) and
-``x+`` from one product and one subtraction. This ``"factored"`` form is the default. It is
+triangular solve, BLAS ``dtrsm``), the optimal-gain posterior is ``P+ = P - W^T W`` and the mean is
+``x+ = x + W^T U^{-T} (z - h)``; the innovation rides along as an extra right-hand side of the same
+solve, so one product ``[W^T ; (U^{-T}(z - h))^T] W`` yields ``W^T W`` and ``(K (z - h))^T``. This
+``"factored"`` form is the default. It is
 algebraically identical to the Joseph form ``(I - K H) P (I - K H)^T + K R K^T`` whenever ``K = P
 H^T S^{-1}`` (both reduce to ``P - P H^T S^{-1} H P``). It is numerically safe because ``P - W^T W``
 is exactly the trailing block that a Cholesky factorisation of the joint covariance ``[[S, H P], [P
@@ -28,20 +54,36 @@ H^T, P]]`` computes after eliminating ``S``. That elimination is backward stable
 Cholesky factors. So it stays symmetric positive semi-definite as long as that joint matrix is not
 within rounding of being singular. The usual objection to ``P - K H P``, that an inaccurate
 separately computed ``K`` pushes its error into ``P`` at first order, does not apply: no ``K`` is
-formed, and no explicit inverse either. ``covariance_form="joseph"`` instead computes the Joseph
-form itself, with the structure (``I - K H`` assembled from ``K``'s blocks, ``K R K^T`` from ``R``'s
-blocks), for callers who want the textbook form. In the tests both agree with the dense Joseph form
-to 1e-9.
+formed, and no explicit inverse either. The posterior is then symmetrised, ``(P+ + P+^T) / 2``, as
+the dense reference does, so it is exactly symmetric. ``covariance_form="joseph"`` instead computes
+the Joseph form itself on the general path, with the structure (``I - K H`` assembled from ``K``'s
+blocks, ``K R K^T`` from ``R``'s blocks), for callers who want the textbook form. In the tests both
+agree with the dense Joseph form to 1e-9.
+
+The reduced path computes the same posterior from the noise side. With ``H = I`` the innovation is
+``nu = z - x = (x_true - x) + e``, so ``[[S, R'], [R', R']]`` is the joint covariance of ``nu`` and
+the measurement noise ``e``, and since ``x_true = z - e``: ``x+ = z - R' S^{-1} nu`` and ``P+ = R' -
+R' S^{-1} R'`` (the same as ``x + P S^{-1} nu`` and ``P - P S^{-1} P``, because ``P = S - R'``). With
+``Y = U^{-T} R'`` and ``y = U^{-T} nu``: ``P+ = R' - Y^T Y`` and ``x+ = z - Y^T y``. The right-hand
+side ``R'`` is a constant of the plan, so the predicted covariance is never formed (only ``S``);
+``Y^T Y`` is one symmetric BLAS product (``syrk``), so ``P+`` is exactly symmetric without a
+symmetrising pass; and ``P+`` is again the Schur complement of ``S`` in a joint covariance, so the
+argument above applies unchanged. Its rounding error is ``eps`` times ``|R'|``, which is why the
+reduced path is used only while ``R_y`` stays below :data:`REDUCED_MAX_VARIANCE`.
 
 Derived index arrays and constants for a given :class:`~sshc.estimation.model.SSHCParams` are
 computed once and memoised per params object (weakly referenced, so the cache never keeps
 parameters alive). The plan holds read-only constants only: every array a step writes is allocated
 by that step, so the function is pure and re-entrant, and the returned arrays share memory with
-nothing else (the posterior mean is a row of the step's own product buffer, disjoint from ``P+``).
+nothing else (the posterior mean is a row of the step's own product buffer, disjoint from ``P+``; the
+new command window is a slice of the step's own measurement vector).
 
-Cost: at the paper's size the step is bound by the fixed cost of ~30 numpy calls (about half a
-microsecond each) and two LAPACK wrappers; at n = 60 by ``dpotrf`` and ``dtrtrs`` on the
-``m x m`` innovation covariance. :mod:`sshc.estimation.compiled` removes the call overhead.
+Cost: at the paper's size (n = 12) the reduced step is about twenty numpy calls and two LAPACK/BLAS
+wrappers (:func:`_reduced_step`), each a fixed ~0.5-2 microseconds of dispatch, and the arithmetic
+is a few percent of the total. From n of about 50 the Cholesky factorisation (``n^3 / 3`` flops),
+the triangular solve and the symmetric product dominate; there the solve is split at a block
+boundary near ``n / 2`` (:func:`_split_solve`), which skips the known zeros of ``U^{-T} R'``.
+:mod:`sshc.estimation.compiled` removes the dispatch cost at small sizes.
 """
 
 from __future__ import annotations
@@ -52,6 +94,8 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.blas import dtrsm
 from scipy.linalg.lapack import dpotrf, dtrtrs
 
 from sshc._validate import FloatArray
@@ -60,10 +104,40 @@ from sshc.estimation.model import SSHCParams
 from sshc.synergy.base import forward_difference_jacobian
 from sshc.synergy.linear import LinearSynergy
 
-__all__ = ["CovarianceForm", "FastPlan", "fast_plan", "fast_sshc_step"]
+__all__ = [
+    "DENSE_TRANSITION_MAX",
+    "REDUCED_MAX_CONDITION",
+    "SPLIT_SOLVE_MIN",
+    "CovarianceForm",
+    "FastPlan",
+    "fast_plan",
+    "fast_sshc_step",
+]
 
 CovarianceForm = Literal["factored", "joseph"]
 IndexArray = NDArray[np.intp]
+
+#: Largest state size n whose prediction multiplies by a dense ``F`` (above it: block gathers).
+DENSE_TRANSITION_MAX = 30
+#: Smallest state size n whose reduced update splits its triangular solve in two (see _split_solve).
+SPLIT_SOLVE_MIN = 40
+#: Largest condition number of ``W^T R_f^{-1} W`` for which the reduced (``H = I``) update is used.
+REDUCED_MAX_CONDITION = 1e8
+#: Largest entry of ``R_y`` for which the reduced update is used (its rounding error is eps times it).
+REDUCED_MAX_VARIANCE = 1e4
+
+_ONE = np.ones(1)
+_ONE.flags.writeable = False
+_tuple_new = tuple.__new__
+
+
+def _clip_by_extremes(a: FloatArray, lower: FloatArray, upper: FloatArray, out: FloatArray) -> FloatArray:
+    return np.minimum(np.maximum(a, lower, out=out), upper, out=out)
+
+
+# The ufunc behind np.clip (same results, NaN included), called without np.clip's Python wrapper,
+# which costs more than the clipping at these sizes; maximum-then-minimum where it is not exposed.
+_clip: Any = getattr(getattr(getattr(np, "_core", None), "umath", None), "clip", _clip_by_extremes)
 
 
 def block_diagonal_flat_indices(first: int, block: int, n_blocks: int) -> IndexArray:
@@ -140,6 +214,32 @@ class FastPlan:
         ``q0`` ``(N,)`` and ``W`` ``(N, M)`` when the map is exactly a
         :class:`~sshc.synergy.linear.LinearSynergy` (then ``G`` and ``dG/dp`` are evaluated inline,
         with the same operations as the map's own methods), else None.
+    dense_transition : bool
+        True if ``n <= DENSE_TRANSITION_MAX``: the prediction multiplies by ``transition`` instead
+        of gathering blocks.
+    transition, transition_t : ndarray, shape (n, n)
+        ``F`` and ``F^T`` (C-contiguous).
+    reduced : bool
+        True if the update uses the feedback as a direct measurement of p (``H = I``; see the
+        module docstring). Then the three fields below are set, else they are None.
+    y_map : ndarray, shape (M, N) or None
+        ``T = R_y W^T R_f^{-1}``: ``y = T p'_f - y_offset`` estimates p from the feedback.
+    y_offset : ndarray, shape (M,) or None
+        ``T q0``.
+    r_reduced : ndarray, shape (n, n) or None
+        ``R' = blockdiag(R_y, R_c, ..., R_c)``, the covariance of ``[y, v_c window]``.
+    q_plus_r : ndarray, shape (n, n) or None
+        ``Q + R'``, added to ``F P F^T`` to give ``S``.
+    innovation_map : ndarray, shape (2 n, L M + M + N + n + 1) or None
+        Maps ``u = [old window, v_c[k], p'_f[k], x, 1]`` to ``[z - F x, z]`` with ``z = [T p'_f -
+        T q0, new window]`` (the window rows are exact copies: one 1 per row).
+    rhs_template : ndarray, shape (n + 2, n) or None
+        ``R'`` above two zero rows: the step's right-hand side ``[R' ; nu^T ; z^T]`` starts as a copy.
+    split : int
+        0, or (reduced update with ``n >= SPLIT_SOLVE_MIN``) the block boundary ``h`` near ``n / 2``
+        at which the triangular solve is split (see :func:`_split_solve`).
+    rhs1_template, rhs2_template : ndarray, shapes (h + 1, h) and (n + 1, n - h), or None
+        ``R'[:h, :h]`` above a zero row, and ``R'[h:, h:]`` in rows ``h..n-1`` (zeros elsewhere).
     """
 
     n_controls: int
@@ -168,6 +268,51 @@ class FastPlan:
     joint_upper: FloatArray | None
     linear_origin: FloatArray | None
     linear_weights: FloatArray | None
+    dense_transition: bool
+    transition: FloatArray
+    transition_t: FloatArray
+    reduced: bool
+    y_map: FloatArray | None
+    y_offset: FloatArray | None
+    r_reduced: FloatArray | None
+    q_plus_r: FloatArray | None
+    innovation_map: FloatArray | None
+    rhs_template: FloatArray | None
+    split: int
+    rhs1_template: FloatArray | None
+    rhs2_template: FloatArray | None
+
+
+def feedback_as_position(
+    weights: FloatArray,
+    r_f: FloatArray,
+    max_condition: float = REDUCED_MAX_CONDITION,
+    max_variance: float = REDUCED_MAX_VARIANCE,
+) -> tuple[FloatArray, FloatArray] | None:
+    """``(T, R_y)`` of the feedback's generalised-least-squares estimate of p, or None.
+
+    For ``q = q0 + W p + e``, ``e ~ N(0, R_f)``: ``R_y = (W^T R_f^{-1} W)^{-1}`` ``(M, M)`` and ``T =
+    R_y W^T R_f^{-1}`` ``(M, N)``, computed with Cholesky solves. None if ``W`` ``(N, M)`` has fewer
+    rows than columns, ``W^T R_f^{-1} W`` is not positive definite with a condition number of at
+    most ``max_condition``, or an entry of ``R_y`` exceeds ``max_variance`` (then the feedback does
+    not determine p well enough for the reduced update to be as accurate as the full one).
+    """
+    n_joints, m = weights.shape
+    if n_joints < m:
+        return None
+    rf_weights = cho_solve(cho_factor(r_f, lower=True), weights)  # R_f^{-1} W
+    info = weights.T @ rf_weights
+    info = 0.5 * (info + info.T)
+    eig = np.linalg.eigvalsh(info)
+    if not (np.all(np.isfinite(eig)) and eig[0] > 0.0 and eig[-1] <= max_condition * eig[0]):
+        return None
+    factor = cho_factor(info, lower=True)
+    r_y = cho_solve(factor, np.eye(m))
+    r_y = 0.5 * (r_y + r_y.T)
+    if not np.max(np.abs(r_y)) <= max_variance:
+        return None
+    t_map = cho_solve(factor, rf_weights.T)  # (W^T R_f^{-1} W)^{-1} W^T R_f^{-1}
+    return t_map, r_y
 
 
 def _build_plan(params: SSHCParams) -> FastPlan:
@@ -182,6 +327,45 @@ def _build_plan(params: SSHCParams) -> FastPlan:
     g = params.synergy
     linear = type(g) is LinearSynergy
     box, limits = g.control_box, g.joint_limits
+    f = np.array(params.F, dtype=np.float64)
+    reduction = feedback_as_position(np.asarray(g.weights), params.r_f) if linear else None  # type: ignore[attr-defined]
+    names = ("y_map", "y_offset", "r_reduced", "q_plus_r", "innovation_map", "rhs_template")
+    reduced: dict[str, FloatArray | None] = dict.fromkeys((*names, "rhs1_template", "rhs2_template"))
+    split = m * ((n // m) // 2) if reduction is not None and n >= SPLIT_SOLVE_MIN else 0
+    if reduction is not None:
+        y_map, r_y = reduction
+        y_offset = y_map @ np.asarray(g.origin)  # type: ignore[attr-defined]
+        r_reduced = np.zeros((n, n))
+        r_reduced.reshape(-1)[block_diagonal_flat_indices(m, m, n_slots)] = block_diagonal_values(
+            r_y, params.r_c, n_slots
+        )
+        # u = [old window (L M), v_c (M), p'_f (N), x (n), 1]; rows 0..n-1 give nu, n..2n-1 give z.
+        width = n_slots * m + m
+        c_fb, c_x, c_one = width, width + n_joints, width + n_joints + n
+        z_map = np.zeros((n, c_one + 1))
+        z_map[:m, c_fb:c_x] = y_map
+        z_map[:m, c_one] = -y_offset
+        z_map[m:, m:width] = np.eye(n - m)
+        nu_map = z_map.copy()
+        nu_map[:, c_x:c_one] = -f
+        rhs_template = np.zeros((n + 2, n))
+        rhs_template[:n] = r_reduced
+        reduced = {
+            "y_map": y_map,
+            "y_offset": y_offset,
+            "r_reduced": r_reduced,
+            "q_plus_r": np.array(params.Q) + r_reduced,
+            "innovation_map": np.concatenate([nu_map, z_map]),
+            "rhs_template": rhs_template,
+            "rhs1_template": None,
+            "rhs2_template": None,
+        }
+        if split:
+            rhs1 = np.zeros((split + 1, split))
+            rhs1[:split] = r_reduced[:split, :split]
+            rhs2 = np.zeros((n + 1, n - split))
+            rhs2[split:n] = r_reduced[split:, split:]
+            reduced["rhs1_template"], reduced["rhs2_template"] = rhs1, rhs2
     arrays: dict[str, Any] = {
         "source": source,
         "source_2d": source[:, None] * n + source[None, :],
@@ -200,6 +384,9 @@ def _build_plan(params: SSHCParams) -> FastPlan:
         "joint_upper": np.array(limits.upper) if params.clip_output else None,
         "linear_origin": np.array(g.origin) if linear else None,  # type: ignore[attr-defined]
         "linear_weights": np.array(g.weights) if linear else None,  # type: ignore[attr-defined]
+        "transition": f,
+        "transition_t": np.ascontiguousarray(f.T),
+        **reduced,
     }
     for value in arrays.values():
         if value is not None:
@@ -214,6 +401,9 @@ def _build_plan(params: SSHCParams) -> FastPlan:
         shift=params.transition == "shift",
         r_f=params.r_f,
         r_c=params.r_c,
+        dense_transition=n <= DENSE_TRANSITION_MAX,
+        reduced=reduction is not None,
+        split=split,
         **arrays,
     )
 
@@ -239,21 +429,31 @@ def fast_plan(params: SSHCParams) -> FastPlan:
 
 
 def _predict(plan: FastPlan, x_prev: FloatArray, p_prev: FloatArray) -> FloatArray:
-    """``[F P F^T + Q ; (F x)^T]`` as one new ``(n + 1, n)`` array, by block gathers.
+    """``[F P F^T + Q ; (F x)^T]`` as one new ``(n + 1, n)`` array.
 
-    ``F`` copies every coordinate from ``source`` except the p rows, which are the integrator rows
-    ``A = [I, dt I, 0, ...]``. So ``F [P ; x^T]`` on the rows is a gather of P's rows with the first
-    M rows replaced by ``A P``, and the same on the columns of the stacked ``(n + 1, n)`` array
-    gives ``F P F^T`` above ``(F x)^T``: four array operations, two of them rank-M products, whatever
-    n. The Q blocks are then added (Q's off-block zeros add exactly).
+    With ``plan.dense_transition`` these are two products with the dense ``F``. Otherwise by
+    block gathers: ``F`` copies every coordinate from ``source`` except the p rows, which are the
+    integrator rows ``A = [I, dt I, 0, ...]``. So ``F [P ; x^T]`` on the rows is a gather of P's
+    rows with ``dt`` times the first velocity slot's rows added to the first M rows, and the same
+    on the columns of the stacked ``(n + 1, n)`` array gives ``F P F^T`` above ``(F x)^T``: a few
+    elementwise operations on ``n^2`` entries, no product. The Q blocks are then added (Q's
+    off-block zeros add exactly).
     """
-    m, n, src = plan.n_controls, plan.n_state, plan.source
+    m, n = plan.n_controls, plan.n_state
+    if plan.dense_transition:
+        both = np.empty((n + 1, n))
+        f = plan.transition
+        np.add(f.dot(p_prev).dot(plan.transition_t), plan.q, out=both[:n])
+        f.dot(x_prev, out=both[n])
+        return both
+    src, dt = plan.source, plan.dt
     rows = np.empty((n + 1, n))
     p_prev.take(src, axis=0, out=rows[:n], mode="wrap")  # indices are in range; "wrap" avoids a buffer
-    np.matmul(plan.integrator, p_prev, out=rows[:m])
     rows[n] = x_prev
+    head = rows[:m]
+    head += p_prev[m : 2 * m] * dt  # A P = P[p] + dt P[v0] (rows[:m] holds P[p]: src is 0..M-1 there)
     both = rows.take(src, axis=1, mode="wrap")
-    np.matmul(rows, plan.integrator_t, out=both[:, :m])
+    both[:, :m] += rows[:, m : 2 * m] * dt  # ... and the same on the columns, x's row included
     np.add(both[:n], plan.q, out=both[:n])
     return both
 
@@ -400,11 +600,14 @@ def fast_sshc_step(
     if getattr(params, "adaptive", None) is not None:
         raise NotImplementedError("fast_sshc_step: params.adaptive is not supported; use ekf.sshc_step")
     plan = fast_plan(params)
+    belief = state.belief
+    if plan.reduced and covariance_form == "factored":
+        return _reduced_step(plan, belief.x, belief.P, state.commands, feedback, command)
     old = state.commands
     commands = np.empty_like(old)
     commands[:-1] = old[1:]
     commands[-1] = command
-    prior = _predict(plan, state.belief.x, state.belief.P)
+    prior = _predict(plan, belief.x, belief.P)
     x, p = _update(params, plan, prior, feedback, old, command, covariance_form)
     m = plan.n_controls
     lower, upper = plan.box_lower, plan.box_upper
@@ -414,6 +617,101 @@ def fast_sshc_step(
         head = x[:m]
         np.minimum(np.maximum(head, lower, out=head), upper, out=head)
     return SSHCState(GaussianState(x, p), commands), _joint_command(params, plan, x)
+
+
+def _split_solve(
+    plan: FastPlan, chol: FloatArray, nu: FloatArray, z: FloatArray, h: int
+) -> tuple[FloatArray, FloatArray]:
+    """``x+ = z - Y^T y`` and ``P+ = R' - Y^T Y`` with ``[Y | y] = U^{-T} [R' | nu]`` solved in two halves.
+
+    ``R'`` is block diagonal, so with ``U = [[U11, U12], [0, U22]]`` split at a block boundary ``h``
+    the first ``h`` rows of ``Y`` vanish outside their own columns: ``Y = [[Y1, 0], [Y21, Y22]]``
+    with ``[Y1 | y1] = U11^{-T} [R'_1 | nu_1]`` and ``[Y21 | Y22 | y2] = U22^{-T} [-U12^T Y1 | R'_2 |
+    nu_2 - U12^T y1]``. That is the same elimination as one solve, without the arithmetic on the
+    known zeros: ``3 n^3 / 8`` triangular-solve flops instead of ``n^3`` (plus an ``n^3 / 4`` product,
+    which BLAS does faster), and ``Y^T Y = [[Y1^T Y1, 0], [0, 0]] + [Y21 | Y22]^T [Y21 | Y22]`` is
+    two symmetric products of ``5 n^3 / 8`` flops instead of ``n^3``.
+    """
+    n = plan.n_state
+    b1 = plan.rhs1_template.copy()  # type: ignore[union-attr]  # [R'_1 ; 0], C-ordered (h + 1, h)
+    b1[h] = nu[:h]
+    dtrsm(1.0, chol[:h, :h], b1.T, 0, 0, 1, 0, 1)  # b1 = [Y1^T ; y1^T]
+    coupling = b1.dot(chol[:h, h:])  # [Y1^T U12 ; y1^T U12]
+    b2 = plan.rhs2_template.copy()  # type: ignore[union-attr]  # rows h..n-1: R'_2, C-ordered (n + 1, n - h)
+    np.negative(coupling[:h], out=b2[:h])
+    np.subtract(nu[h:], coupling[h], out=b2[n])
+    dtrsm(1.0, chol[h:, h:], b2.T, 0, 0, 1, 0, 1)  # b2 = [[Y21 | Y22]^T ; y2^T]
+    y2_t, y1_t = b2[:n], b1[:h]
+    p = y2_t.dot(y2_t.T)  # BLAS syrk: exactly symmetric
+    np.subtract(plan.r_reduced, p, out=p)  # type: ignore[arg-type]
+    p[:h, :h] -= y1_t.dot(y1_t.T)  # exactly symmetric, subtracted entry by entry: P+ stays so
+    x = y2_t.dot(b2[n])
+    x[:h] += y1_t.dot(b1[h])
+    np.subtract(z, x, out=x)
+    return x, p
+
+
+def _reduced_step(
+    plan: FastPlan,
+    x_prev: FloatArray,
+    p_prev: FloatArray,
+    old_commands: FloatArray,
+    feedback: FloatArray,
+    command: FloatArray,
+) -> tuple[SSHCState, FloatArray]:
+    """The whole step with the feedback as a direct measurement of p (``H = I``, module docstring).
+
+    A flat sequence of about fifteen array operations, because at the paper's size their fixed
+    dispatch cost is what the step costs; every array it writes is allocated here.
+    """
+    m, n = plan.n_controls, plan.n_state
+    # u = [old window, v_c[k], p'_f[k], x, 1]: u[m : m + L m] is the new window, and one product
+    # with the plan's (2n, len(u)) matrix gives nu = z - F x and z = [T p'_f - T q0, new window].
+    u = np.concatenate((old_commands, command, feedback, x_prev, _ONE), axis=None)
+    # rhs rows 0..n-1: R' (overwritten by the solve), row n: nu, row n + 1: z.
+    rhs = plan.rhs_template.copy()  # type: ignore[union-attr]
+    plan.innovation_map.dot(u, out=rhs[n:].reshape(-1))  # type: ignore[union-attr]
+    # S = F P F^T + Q + R' (see _predict for the two ways of forming F P F^T).
+    if plan.dense_transition:
+        s = plan.transition.dot(p_prev).dot(plan.transition_t)
+    else:
+        src, dt = plan.source, plan.dt
+        rows = p_prev.take(src, axis=0, mode="wrap")
+        rows[:m] += p_prev[m : 2 * m] * dt
+        s = rows.take(src, axis=1, mode="wrap")
+        s[:, :m] += rows[:, m : 2 * m] * dt
+    s += plan.q_plus_r
+    # s.T is F-contiguous, so LAPACK factors it in place: S = U^T U.
+    chol, info = dpotrf(s.T, 0, 0, 1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"innovation covariance S is not positive definite (dpotrf info={info})")
+    h = plan.split
+    if h:
+        x, p = _split_solve(plan, chol, rhs[n], rhs[n + 1], h)
+    else:
+        # In place: rhs[:n + 1].T = [R' | nu] becomes U^{-T} [R' | nu] = [Y | y], so rhs[:n] = Y^T
+        # and rhs[n] = y, with Y^T Y = R' S^{-1} R' and Y^T y = R' S^{-1} nu.
+        dtrsm(1.0, chol, rhs[: n + 1].T, 0, 0, 1, 0, 1)
+        y_t = rhs[:n]
+        p = y_t.dot(y_t.T)  # BLAS syrk: one triangle computed and mirrored, so exactly symmetric
+        np.subtract(plan.r_reduced, p, out=p)  # type: ignore[arg-type]  # P+ = R' - R' S^{-1} R'
+        x = y_t.dot(rhs[n])
+        np.subtract(rhs[n + 1], x, out=x)  # x+ = z - R' S^{-1} nu
+    lower, upper, j_lower, j_upper = plan.box_lower, plan.box_upper, plan.joint_lower, plan.joint_upper
+    if lower is not None and upper is not None:
+        head = x[:m]  # the dense step's projection onto the control box (P unchanged)
+        _clip(head, lower, upper, out=head)
+    position = plan.output.dot(x)  # Eq. 19
+    if lower is not None and upper is not None:
+        _clip(position, lower, upper, out=position)
+    q = plan.linear_weights.dot(position)  # type: ignore[union-attr]  # Eq. 18, q0 + W p
+    q += plan.linear_origin
+    if j_lower is not None and j_upper is not None:
+        _clip(q, j_lower, j_upper, out=q)
+    # The tuples are built with tuple.__new__ (what their generated __new__ does, without its frame).
+    belief = _tuple_new(GaussianState, (x, p))
+    window = u[m : m + plan.n_slots * m].reshape(plan.n_slots, m)
+    return _tuple_new(SSHCState, (belief, window, None)), q
 
 
 def _joint_command(params: SSHCParams, plan: FastPlan, x: FloatArray) -> FloatArray:
