@@ -9,7 +9,9 @@ previous mean once the group's gain ``K`` is known. Per group (G of them, each w
   ``c = [q0, 0]`` (the map's offset), so that ``x+^T = x^T A^T + (z - c)^T K^T`` for all of the
   group's members in two matrix products.
 
-Then, per member, the projection onto the control box and Eq. 18-19 (two more small products).
+Then, per member, the projection onto the control box and Eq. 18-19 (two more small products). The
+per-member arithmetic runs on member-last arrays ``(dim, B)``, whose rows are contiguous; the
+returned means, command windows and joint commands are batch-leading views of them.
 This is algebraically :func:`sshc.estimation.ekf.sshc_step` on each member; the results agree to
 rounding (the tests hold them to 1e-12 against the dense and the structure-aware single steps).
 Per member that is about a dozen whole-batch numpy operations on ``(B, n)`` arrays and nothing that
@@ -52,10 +54,10 @@ class SharedPlan:
         Eq. 19 as a matrix, transposed: ``position = x @ output_t``.
     origin, weights_t : ndarray, shapes (N,) and (M, N)
         ``q0`` and ``W^T`` of the linear map.
-    box, joints : tuple of two ndarrays, or None
-        Control box and joint limits when the params clip to them.
-    state_box : tuple of two ndarrays of shape (n,), or None
-        The control box on the position part of the state, infinite on the velocities.
+    output, weights : ndarray, shapes (M, n) and (N, M)
+        The same two matrices untransposed (for the member-last layout).
+    box_column, joints_column : tuple of two ndarrays of shapes (M, 1) and (N, 1), or None
+        Control box and joint limits as columns, when the params clip to them.
     """
 
     f: FloatArray
@@ -66,9 +68,10 @@ class SharedPlan:
     output_t: FloatArray
     origin: FloatArray
     weights_t: FloatArray
-    box: tuple[FloatArray, FloatArray] | None
-    state_box: tuple[FloatArray, FloatArray] | None
-    joints: tuple[FloatArray, FloatArray] | None
+    output: FloatArray
+    weights: FloatArray
+    box_column: tuple[FloatArray, FloatArray] | None
+    joints_column: tuple[FloatArray, FloatArray] | None
 
 
 def _build(bparams: BatchedParams) -> SharedPlan:
@@ -95,18 +98,16 @@ def _build(bparams: BatchedParams) -> SharedPlan:
     }
     for value in arrays.values():
         value.flags.writeable = False
+    box_column = (box.lower[:, None].copy(), box.upper[:, None].copy()) if first.constrain_to_box else None
+    joints_column = (
+        (limits.lower[:, None].copy(), limits.upper[:, None].copy()) if first.clip_output else None
+    )
     return SharedPlan(
         **arrays,
-        box=(np.array(box.lower), np.array(box.upper)) if first.constrain_to_box else None,
-        state_box=(
-            (
-                np.concatenate([box.lower, np.full(n - m, -np.inf)]),
-                np.concatenate([box.upper, np.full(n - m, np.inf)]),
-            )
-            if first.constrain_to_box
-            else None
-        ),
-        joints=(np.array(limits.lower), np.array(limits.upper)) if first.clip_output else None,
+        output=np.ascontiguousarray(output),
+        weights=np.array(g.weights),
+        box_column=box_column,
+        joints_column=joints_column,
     )
 
 
@@ -215,29 +216,30 @@ def shared_step(
     and the joint commands ``(B, N)`` (all new arrays).
     """
     plan = shared_plan(bparams)
-    b, n_joints, n, n_meas = bparams.size, bparams.n_joints, bparams.n_state, bparams.n_measurement
+    b, n_joints, n = bparams.size, bparams.n_joints, bparams.n_state
 
     cov, gain_t, a_t = _group_gains(bparams, plan, groups, p_prev, method)
     k = cov.shape[0]
 
-    # Per member: x+ = x A^T + p'_f K_f^T + v_c K_c^T - q0 K_f^T, K = [K_f, K_c], for each group's rows.
-    commands = np.empty_like(old_commands)
-    commands[:, :-1] = old_commands[:, 1:]
-    commands[:, -1] = command
-    window = commands.reshape(b, n_meas - n_joints)
+    # Per member, in a member-last layout (every array below is (dim, B) in memory, so its rows are
+    # contiguous): x+ = A x + K_f p'_f + K_c v_c - K_f q0, with K = [K_f, K_c], for each group.
+    m, n_slots = bparams.n_controls, bparams.n_slots
+    window = np.empty((n_slots * m, b))  # the new command window, slot-major rows
+    window[:-m] = old_commands.reshape(b, n_slots * m)[:, m:].T
+    window[-m:] = command.T
     gain_f, gain_c = gain_t[:, :n_joints], gain_t[:, n_joints:]
     bias = -(plan.origin @ gain_f)  # (G, n)
-    if k == 1:
-        x = x_prev @ a_t[0]
-        x += feedback @ gain_f[0]
-        x += window @ gain_c[0]
-        x += bias[0]
-    else:
-        x = np.empty((b, n))
-        for i, rows in enumerate(groups.members):
-            x[rows] = x_prev[rows] @ a_t[i] + feedback[rows] @ gain_f[i] + window[rows] @ gain_c[i] + bias[i]
-    _clip(x, plan.state_box)  # the position part onto the control box (the velocities are unbounded)
-    position = _clip(x @ plan.output_t, plan.box)  # Eq. 19
-    q = position @ plan.weights_t
-    q += plan.origin
-    return x, cov, commands, _clip(q, plan.joints)  # Eq. 18
+    x = np.empty((n, b))
+    for i, rows in enumerate(groups.members) if k > 1 else ((0, slice(None)),):
+        part = a_t[i].T @ x_prev[rows].T
+        part += gain_f[i].T @ feedback[rows].T
+        part += gain_c[i].T @ window[:, rows]
+        part += bias[i][:, None]
+        x[:, rows] = part
+    _clip(x[:m], plan.box_column)  # the position onto the control box (the velocities are unbounded)
+    position = _clip(plan.output @ x, plan.box_column)  # Eq. 19
+    q = plan.weights @ position
+    q += plan.origin[:, None]
+    _clip(q, plan.joints_column)  # Eq. 18
+    # Back to the batch-leading shapes, as views of the member-last arrays.
+    return x.T, cov, window.reshape(n_slots, m, b).transpose(2, 0, 1), q.T
