@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from scipy.linalg.lapack import dtrtri
+from scipy.linalg.lapack import dpotrf, dtrtri
 
 from sshc._validate import FloatArray
 from sshc.estimation.batched_adaptive import AdaptivePlan, batched_next_monitor, batched_noise_scale
@@ -27,6 +27,30 @@ __all__ = ["TriangularSolve", "batched_jacobian", "member_step", "predict_covari
 TriangularSolve = Literal["auto", "lapack", "substitution", "inverse"]
 
 
+def _resolve(method: TriangularSolve, b: int, m: int) -> TriangularSolve:
+    """``"auto"``: the triangular inverse for small batches, the substitution for large B or m."""
+    if method == "auto":
+        return "substitution" if b > 48 or m >= 32 else "inverse"
+    return method
+
+
+def _cholesky_inverse(s: FloatArray) -> FloatArray:
+    """``L^{-1}`` ``(B, m, m)`` of each member's Cholesky factor ``S = L L^T`` (lower triangle of ``s``)."""
+    inverse = np.empty_like(s)
+    for i in range(s.shape[0]):
+        # s[i].T is F-contiguous: LAPACK factors s[i]'s lower triangle as U^T U without a copy.
+        u, info = dpotrf(s[i].T, lower=0, clean=1, overwrite_a=0)
+        if info != 0:
+            raise np.linalg.LinAlgError(
+                f"innovation covariance S is not positive definite (dpotrf info={info})"
+            )
+        u_inv, info = dtrtri(u, lower=0, overwrite_c=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"triangular inverse failed (dtrtri info={info})")
+        inverse[i] = u_inv.T
+    return inverse
+
+
 def solve_lower(chol: FloatArray, rhs: FloatArray, method: TriangularSolve) -> FloatArray:
     """``chol^{-1} rhs`` for stacked lower-triangular ``chol`` ``(B, m, m)`` and ``rhs`` ``(B, m, k)``.
 
@@ -36,8 +60,7 @@ def solve_lower(chol: FloatArray, rhs: FloatArray, method: TriangularSolve) -> F
     inverse for small batches and the substitution for large B or m (measured, one BLAS thread).
     """
     b, m = chol.shape[0], chol.shape[1]
-    if method == "auto":
-        method = "substitution" if b > 48 or m >= 32 else "inverse"
+    method = _resolve(method, b, m)
     if method == "lapack":
         return np.linalg.solve(chol, rhs)
     if method == "inverse":
@@ -176,11 +199,20 @@ def member_step(
     s[:, n_joints:] = rhs[:, m:n]
     s.reshape(b, n_meas * n_meas)[:, bparams.r_index] += bparams.r_value
 
-    chol = np.linalg.cholesky(s)  # reads the lower triangle, like the dense cho_factor(lower=True)
-    sol = solve_lower(chol, np.swapaxes(rhs, 1, 2), triangular_solve)  # L^{-1} [H P | z - h]
+    rhs_t = np.swapaxes(rhs, 1, 2)
+    sol: FloatArray
+    if _resolve(triangular_solve, b, n_meas) == "inverse":
+        # Per member S = U^T U (dpotrf reads s's lower triangle, like the dense cho_factor) and
+        # L^{-1} = U^{-T}, in one loop; then one stacked product.
+        sol = _cholesky_inverse(s) @ rhs_t  # L^{-1} [H P | z - h]
+    else:
+        chol = np.linalg.cholesky(s)  # reads the lower triangle, like the dense cho_factor(lower=True)
+        sol = solve_lower(chol, rhs_t, triangular_solve)
     w = sol[:, :, :n]
-    x_post = x + (np.swapaxes(w, 1, 2) @ sol[:, :, n:])[:, :, 0]
-    post = np.swapaxes(w, 1, 2) @ w  # W^T W = K S K^T
+    # [W^T W | W^T L^{-1}(z - h)] = [K S K^T | K (z - h)] in one stacked product.
+    both = np.swapaxes(w, 1, 2) @ sol
+    x_post = x + both[:, :, n]
+    post = both[:, :, :n]
     np.subtract(p, post, out=post)
     out = post + np.swapaxes(post, 1, 2)
     out *= 0.5
