@@ -29,8 +29,9 @@ Cost: at the paper's size a compiled step is about 6 microseconds on an idle cor
 arithmetic; the rest is the call itself: one ``np.empty`` for a single output buffer, one compiled
 call with seven arguments (all constants are packed in one array; the kernel holds the GIL, whose
 release would cost more than the work), four views of the buffer and the two state tuples. The
-loops are not blocked, so from n of about 50 the BLAS/LAPACK kernels of the numpy path are faster
-and should be used there.
+loops are plain (not blocked): in ``sshc bench`` they stay ahead of the numpy path up to n = 106,
+but their cost grows faster with n (about ``n^2.2`` from n = 56 to 106, against ``n^1.5`` for the
+numpy path), so for larger states the numpy path's BLAS/LAPACK kernels win.
 """
 
 from __future__ import annotations
