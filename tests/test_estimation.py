@@ -9,6 +9,7 @@ import pytest
 from filterpy.kalman import ExtendedKalmanFilter
 
 from sshc.controllers.sshc import SSHController
+from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.estimation.defaults import default_params
 from sshc.estimation.ekf import (
     GaussianState,
@@ -175,13 +176,25 @@ def test_output_is_eq19_position_through_g(paper_params: SSHCParams) -> None:
 
 def test_controller_shell_agrees_with_pure_step(paper_params: SSHCParams) -> None:
     feedback, commands = _inputs(paper_params, 200, seed=5)
-    ctl = SSHController(paper_params)
+    dense = SSHController(paper_params, implementation="dense")
+    default = SSHController(paper_params)
+    assert default.implementation == "fast" and dense.implementation == "dense"
     state = initial_state(paper_params, np.zeros(2))
     for fb, cmd in zip(feedback, commands, strict=True):
         state, out_pure = sshc_step(paper_params, state, fb, cmd)
-        out_shell = ctl.step(fb, cmd)
-        np.testing.assert_array_equal(out_shell, out_pure)
-    np.testing.assert_array_equal(ctl.state.belief.P, state.belief.P)
+        np.testing.assert_array_equal(dense.step(fb, cmd), out_pure)
+        np.testing.assert_allclose(default.step(fb, cmd), out_pure, atol=1e-9)
+    np.testing.assert_array_equal(dense.state.belief.P, state.belief.P)
+    np.testing.assert_allclose(default.state.belief.P, state.belief.P, atol=1e-9)
+
+
+def test_controller_picks_the_dense_step_for_adaptive_noise(paper_params: SSHCParams) -> None:
+    adaptive = replace(paper_params, adaptive=AdaptiveProcessNoise())
+    assert SSHController(adaptive).implementation == "dense"
+    with pytest.raises(ValueError, match="adaptive"):
+        SSHController(adaptive, implementation="fast")
+    with pytest.raises(ValueError, match="implementation"):
+        SSHController(paper_params, implementation="sparse")  # type: ignore[arg-type]
 
 
 def test_pure_functions_do_not_modify_their_inputs(paper_params: SSHCParams) -> None:

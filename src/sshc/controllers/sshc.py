@@ -1,19 +1,28 @@
 """The State-Space Hand Controller as a stateful object for real-time loops.
 
-It holds an :class:`~sshc.estimation.ekf.SSHCState` and calls the pure
-:func:`~sshc.estimation.ekf.sshc_step`; all the maths live there.
+It holds an :class:`~sshc.estimation.ekf.SSHCState` and calls a pure step: the structure-aware
+:func:`~sshc.estimation.fast.fast_sshc_step` by default, the dense
+:func:`~sshc.estimation.ekf.sshc_step` (the reference, and the only one with adaptive process
+noise) when asked or needed. All the maths live there; both agree to rounding (tested).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Literal
 
 from numpy.typing import ArrayLike
 
 from sshc._validate import FloatArray
 from sshc.controllers.base import checked_inputs, start_position
 from sshc.estimation.ekf import SSHCState, initial_state, output_position, sshc_step
+from sshc.estimation.fast import fast_sshc_step
 from sshc.estimation.model import SSHCParams
 
-__all__ = ["SSHController"]
+__all__ = ["Implementation", "SSHController"]
+
+Implementation = Literal["auto", "fast", "dense"]
+Step = Callable[[SSHCParams, SSHCState, FloatArray, FloatArray], tuple[SSHCState, FloatArray]]
 
 
 class SSHController:
@@ -25,6 +34,10 @@ class SSHController:
         The filter's model; immutable.
     initial_variance : float
         Diagonal of the initial covariance, for position and velocity alike.
+    implementation : {"auto", "fast", "dense"}
+        Which pure step runs: ``"fast"`` (:mod:`sshc.estimation.fast`), ``"dense"``
+        (:func:`~sshc.estimation.ekf.sshc_step`), or ``"auto"``: fast unless ``params.adaptive`` is
+        set, which only the dense step implements.
 
     Examples
     --------
@@ -37,7 +50,17 @@ class SSHController:
 
     name = "sshc"
 
-    def __init__(self, params: SSHCParams, *, initial_variance: float = 1e-4) -> None:
+    def __init__(
+        self, params: SSHCParams, *, initial_variance: float = 1e-4, implementation: Implementation = "auto"
+    ) -> None:
+        adaptive = params.adaptive is not None
+        if implementation not in ("auto", "fast", "dense"):
+            raise ValueError(f"implementation: must be 'auto', 'fast' or 'dense', got {implementation!r}")
+        if implementation == "fast" and adaptive:
+            raise ValueError("implementation='fast': adaptive process noise needs the dense step")
+        use_fast = implementation == "fast" or (implementation == "auto" and not adaptive)
+        self._step: Step = fast_sshc_step if use_fast else sshc_step
+        self.implementation = "fast" if use_fast else "dense"
         self.params = params
         self.synergy = params.synergy
         self.initial_variance = initial_variance
@@ -64,5 +87,5 @@ class SSHController:
     def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
         """Consume ``p'_f[k]`` (N,) and ``v_c[k]`` (M,); return ``p'_c[k]`` (N,)."""
         q_f, v_c = checked_inputs(self.synergy, feedback, command)
-        self._state, out = sshc_step(self.params, self._state, q_f, v_c)
+        self._state, out = self._step(self.params, self._state, q_f, v_c)
         return out
