@@ -12,7 +12,14 @@ import pytest
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
 from sshc.scenarios.pushes import manifold_normal, retained_metrics
-from sshc.scenarios.reproduce import ReproduceConfig, make_controllers, run_frontier, run_scenarios
+from sshc.scenarios.reproduce import (
+    ReproduceConfig,
+    make_controllers,
+    oracle_release,
+    pareto_front,
+    run_frontier,
+    run_scenarios,
+)
 from sshc.scenarios.simulate import simulate
 from sshc.scenarios.trials import run_paired_push_trials
 from sshc.synergy.linear import paper_synergy
@@ -25,8 +32,9 @@ def metrics() -> dict:
 
 def test_metrics_have_the_documented_shape(metrics: dict) -> None:
     assert set(metrics) == {"fig5", "release", "along", "off", "hold_noise", "free"}
-    for per_controller in metrics.values():
-        assert set(per_controller) == {"sshc", "sshc_adaptive", "integrator", "inverse_feedback"}
+    for scenario, per_controller in metrics.items():
+        extra = {"contact_oracle"} if scenario == "release" else set()
+        assert set(per_controller) == {"sshc", "sshc_adaptive", "integrator", "inverse_feedback"} | extra
     fig5 = metrics["fig5"]["sshc"]
     for key in (
         "pinch_middle",
@@ -126,6 +134,20 @@ def test_frontier_reports_both_curves() -> None:
     # More position process noise means more compliance and more drift.
     drift = np.array(frontier["sshc"]["drift_rms"])
     assert drift[-1] > drift[0]
+
+
+def test_pareto_front_drops_beaten_settings() -> None:
+    points = [(0.2, 0.03), (0.5, 0.09), (0.4, 0.2), (0.8, 0.15), (0.1, 0.05), (0.8, 0.3)]
+    # (0.4, 0.2) is beaten by (0.5, 0.09) and (0.8, 0.15); (0.1, 0.05) by (0.2, 0.03).
+    assert pareto_front(points) == [(0.2, 0.03), (0.5, 0.09), (0.8, 0.15)]
+
+
+def test_contact_oracle_bounds_the_release_latency() -> None:
+    release = oracle_release(ReproduceConfig(trials=1))
+    # It reverses from exactly the contact: the servo's 3-sample group delay plus the 0.1 of p1
+    # the command must travel at 0.5 /s to reach 0.05 off the object, give or take a sample.
+    for hold in paper.RELEASE_HOLD_TIMES:
+        assert release[f"latency_s_T{hold:g}"] == pytest.approx(0.14, abs=0.021)
 
 
 @pytest.mark.parametrize(("field", "value"), [("trials", 0), ("noise_sd", -1.0), ("transition", "x")])

@@ -26,6 +26,7 @@ from sshc.estimation.defaults import (
 from sshc.estimation.model import TRANSITIONS, Transition
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
+from sshc.scenarios.oracle import ContactOracle
 from sshc.scenarios.pushes import manifold_normal
 from sshc.scenarios.simulate import Trajectory, simulate
 from sshc.scenarios.trials import run_paired_push_trials, run_trials, summarise, trial_seeds
@@ -36,6 +37,8 @@ __all__ = [
     "ReproduceConfig",
     "fig5_trajectories",
     "make_controllers",
+    "oracle_release",
+    "pareto_front",
     "run_frontier",
     "run_scenarios",
 ]
@@ -179,7 +182,26 @@ def run_scenarios(config: ReproduceConfig) -> dict[str, dict[str, dict[str, floa
     """``{SCENARIO: {CONTROLLER: {METRIC: value}}}`` for scenarios 1-6, mean and ``_sd`` over trials."""
     per_controller = {name: _scenario_metrics(config, ctl) for name, ctl in make_controllers(config).items()}
     scenarios = next(iter(per_controller.values())).keys()
-    return {s: {name: per_controller[name][s] for name in per_controller} for s in scenarios}
+    out = {s: {name: per_controller[name][s] for name in per_controller} for s in scenarios}
+    out["release"]["contact_oracle"] = oracle_release(config)
+    return out
+
+
+def oracle_release(config: ReproduceConfig) -> dict[str, float]:
+    """``release`` for :class:`~sshc.scenarios.oracle.ContactOracle` (the integrator told that the
+    index finger's object stops ``p1`` at 0.9): the latency the plant leaves a perfect estimator."""
+    g = paper_synergy()
+    contact_p1 = 1.0 - float(paper.OBJECT_LIMITS[1])  # the index finger is 1 - p1
+    oracle = ContactOracle(g, np.zeros(2), np.array([1.0, 0.0]), contact_p1, dt=paper.DT)
+    plant = paper_hand(noise_sd=config.noise_sd)
+    release: dict[str, float] = {}
+    for i, hold in enumerate(paper.RELEASE_HOLD_TIMES):
+        metric = partial(_latency_metric, hold_s=hold)
+        release |= summarise(
+            run_trials(oracle, plant, paper.release(hold), metric, _seeds(config, "release", i))
+        )
+    release["latency_s"] = max(release[f"latency_s_T{h:g}"] for h in paper.RELEASE_HOLD_TIMES)
+    return release
 
 
 FRONTIER_Q_P_SCALES = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)
@@ -202,13 +224,27 @@ def _frontier_point(config: ReproduceConfig, controller: Controller) -> tuple[fl
     return summarise(pushes)["fraction"], summarise(holds)["drift_rms"]
 
 
+def pareto_front(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The ``(retained_fraction, drift_rms)`` points no other point beats on both (at least as much
+    retained at no more drift, better in one), sorted by retained fraction.
+
+    A knob setting off this front is a worse compromise than another setting of the same
+    controller (for the SSHC, a ``Q_p`` so large that the wandering hand meets the box edges
+    retains less *and* drifts more), so it says nothing about the controller's frontier.
+    """
+
+    def beaten(a: tuple[float, float]) -> bool:
+        return any(b[0] >= a[0] and b[1] <= a[1] and b != a for b in points)
+
+    return sorted({a for a in points if not beaten(a)})
+
+
 def _drift_ratios(curve: list[tuple[float, float]], reference: list[tuple[float, float]]) -> list[float]:
-    """``drift(curve) / drift(reference)`` at each reference point whose retained fraction lies in
-    the curve's range (the curve's drift linearly interpolated there)."""
-    ret, drift = np.array(curve).T
-    order = np.argsort(ret)
+    """``drift(curve) / drift(reference)`` at each point of the reference's Pareto front whose
+    retained fraction lies within the curve's front (the curve's front linearly interpolated)."""
+    ret, drift = np.array(pareto_front(curve)).T
     return [
-        float(np.interp(r, ret[order], drift[order]) / d) for r, d in reference if ret.min() <= r <= ret.max()
+        float(np.interp(r, ret, drift) / d) for r, d in pareto_front(reference) if ret.min() <= r <= ret.max()
     ]
 
 
@@ -224,9 +260,10 @@ def run_frontier(config: ReproduceConfig) -> dict[str, dict[str, object]]:
     """Scenario 7: ``drift_rms`` against ``retained_fraction`` while sweeping the SSHC's position
     process noise (fixed and adaptive ``Q_p``) and the inverse-feedback cutoff.
 
-    ``comparison`` interpolates each SSHC curve's drift at every inverse-feedback point's
-    retained fraction (within the SSHC's swept range) and reports ``drift_sshc / drift_if``; a
-    curve dominates when every such ratio is below 1.
+    ``comparison`` compares Pareto fronts (:func:`pareto_front`): at every point of inverse
+    feedback's front whose retained fraction lies within the SSHC front's range, the SSHC front's
+    drift (linearly interpolated) over inverse feedback's, ``drift_sshc / drift_if``; a curve
+    dominates when every such ratio is below 1.
     """
     sshc_pts = [
         _frontier_point(config, make_controllers(config, q_p_scale=s)["sshc"]) for s in FRONTIER_Q_P_SCALES
