@@ -24,7 +24,7 @@ from sshc.estimation.defaults import (
     default_params,
 )
 from sshc.estimation.model import TRANSITIONS, Transition
-from sshc.plants.kinematic import paper_hand
+from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.scenarios import paper
 from sshc.scenarios.oracle import ContactOracle
 from sshc.scenarios.pushes import manifold_normal
@@ -127,6 +127,20 @@ def _latency_metric(traj: Trajectory, hold_s: float) -> dict[str, float]:
     return {f"latency_s_T{hold_s:g}": paper.release_latency(traj, hold_s)}
 
 
+def _release_metrics(
+    config: ReproduceConfig, controller: Controller, plant: KinematicHand
+) -> dict[str, float]:
+    """``latency_s_T{T}`` (mean and sd over trials) for every hold time T, and ``latency_s``, the worst."""
+    release: dict[str, float] = {}
+    for i, hold in enumerate(paper.RELEASE_HOLD_TIMES):
+        metric = partial(_latency_metric, hold_s=hold)
+        release |= summarise(
+            run_trials(controller, plant, paper.release(hold), metric, _seeds(config, "release", i))
+        )
+    release["latency_s"] = max(release[f"latency_s_T{h:g}"] for h in paper.RELEASE_HOLD_TIMES)
+    return release
+
+
 def _renamed(summary: dict[str, float], names: dict[str, str]) -> dict[str, float]:
     """Keep the metrics in ``names`` (and their ``_sd`` / ``_missing``) under their new names."""
     out = {}
@@ -146,14 +160,7 @@ def _scenario_metrics(config: ReproduceConfig, controller: Controller) -> dict[s
         run_trials(controller, plant, paper.fig5(), paper.fig5_metrics, _seeds(config, "fig5"))
     )
 
-    release: dict[str, float] = {}
-    for i, hold in enumerate(paper.RELEASE_HOLD_TIMES):
-        metric = partial(_latency_metric, hold_s=hold)
-        release |= summarise(
-            run_trials(controller, plant, paper.release(hold), metric, _seeds(config, "release", i))
-        )
-    release["latency_s"] = max(release[f"latency_s_T{h:g}"] for h in paper.RELEASE_HOLD_TIMES)
-    out["release"] = release
+    out["release"] = _release_metrics(config, controller, plant)
 
     along, d_along = paper.along(), paper.push_direction_along()
     noisy = summarise(run_paired_push_trials(controller, plant, along, d_along, _seeds(config, "along")))
@@ -193,15 +200,7 @@ def oracle_release(config: ReproduceConfig) -> dict[str, float]:
     g = paper_synergy()
     contact_p1 = 1.0 - float(paper.OBJECT_LIMITS[1])  # the index finger is 1 - p1
     oracle = ContactOracle(g, np.zeros(2), np.array([1.0, 0.0]), contact_p1, dt=paper.DT)
-    plant = paper_hand(noise_sd=config.noise_sd)
-    release: dict[str, float] = {}
-    for i, hold in enumerate(paper.RELEASE_HOLD_TIMES):
-        metric = partial(_latency_metric, hold_s=hold)
-        release |= summarise(
-            run_trials(oracle, plant, paper.release(hold), metric, _seeds(config, "release", i))
-        )
-    release["latency_s"] = max(release[f"latency_s_T{h:g}"] for h in paper.RELEASE_HOLD_TIMES)
-    return release
+    return _release_metrics(config, oracle, paper_hand(noise_sd=config.noise_sd))
 
 
 FRONTIER_Q_P_SCALES = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)
