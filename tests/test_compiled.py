@@ -82,6 +82,8 @@ def make_params(case: str, transition: str, rng: np.random.Generator) -> SSHCPar
         synergy = AnalyticTanhSynergy(rng.normal(scale=0.2, size=4), rng.normal(scale=0.6, size=(4, 2)))
     elif case == "dc10":
         synergy, d_c = paper_synergy(), 10
+    elif case == "dc20":  # n = 46 > SCRATCH_IN_OUTPUT_MAX: the kernel with its own scratch
+        synergy, d_c = paper_synergy(), 20
     elif case == "no_delay":
         synergy, d_f, d_c = paper_synergy(), 0, 0
     elif case == "rank_deficient":  # N < M: the compiled joint update instead of the reduced one
@@ -107,7 +109,7 @@ def make_params(case: str, transition: str, rng: np.random.Generator) -> SSHCPar
     )
 
 
-CASES = ("paper", "mpl", "nonlinear", "analytic", "dc10", "no_delay", "rank_deficient")
+CASES = ("paper", "mpl", "nonlinear", "analytic", "dc10", "dc20", "no_delay", "rank_deficient")
 
 
 @pytest.mark.parametrize("transition", ["paper", "shift"])
@@ -241,4 +243,28 @@ def test_compiled_outputs_are_disjoint(case: str) -> None:
     ]
     for i, a in enumerate(arrays):
         for b in (*arrays[i + 1 :], state.belief.x, state.belief.P, state.commands):
+            assert not np.shares_memory(a, b)
+
+
+@pytest.mark.parametrize("case", ["paper", "dc20"])
+def test_compiled_outputs_are_disjoint_and_repeatable(case: str) -> None:
+    """The returned arrays are views of one buffer (with the scratch for small n) sharing no memory."""
+    rng = np.random.default_rng([13, case == "dc20"])
+    params = make_params(case, "shift", rng)
+    state = initial_state(params, np.zeros(params.n_controls))
+    feedback, command = rng.normal(size=params.n_joints), rng.normal(size=params.n_controls)
+    first, out_first = compiled.compiled_sshc_step(params, state, feedback, command)
+    second, out_second = compiled.compiled_sshc_step(params, state, feedback, command)
+    np.testing.assert_array_equal(first.belief.x, second.belief.x)
+    np.testing.assert_array_equal(first.belief.P, second.belief.P)
+    np.testing.assert_array_equal(out_first, out_second)
+    arrays = (first.belief.x, first.belief.P, first.commands, out_first)
+    assert [a.shape for a in arrays] == [
+        (params.n_state,),
+        (params.n_state, params.n_state),
+        (params.n_slots, params.n_controls),
+        (params.n_joints,),
+    ]
+    for i, a in enumerate(arrays):
+        for b in (*arrays[i + 1 :], second.belief.x, second.belief.P, second.commands, out_second):
             assert not np.shares_memory(a, b)

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from sshc.estimation.ekf import GaussianState, SSHCState, initial_state, sshc_step
-from sshc.estimation.fast import DENSE_TRANSITION_MAX, fast_plan, fast_sshc_step, feedback_as_position
+from sshc.estimation.fast import (
+    DENSE_TRANSITION_MAX,
+    SMALL_STATE_MAX,
+    SPLIT_SOLVE_MIN,
+    fast_plan,
+    fast_sshc_step,
+    feedback_as_position,
+)
 from sshc.estimation.model import SSHCParams
 from sshc.synergy import Box, LinearSynergy, SynergyMap, paper_synergy
 
@@ -75,8 +82,10 @@ def make_params(case: str, transition: str, rng: np.random.Generator) -> SSHCPar
         synergy, d_f, d_c = paper_synergy(), 0, 0
     elif case == "rank_deficient":  # N < M: the feedback cannot pin p down, so no reduced update
         synergy = random_linear(rng, 3, 2)
-    elif case == "dc25":  # n = 56: the block-gather prediction
+    elif case == "dc25":  # n = 56: the right-sided solve, dense prediction
         synergy, d_c = random_linear(rng, 2, 3), 25
+    elif case == "dc45":  # n = 96: the block-gather prediction and the split solve
+        synergy, d_c = random_linear(rng, 2, 3), 45
     else:
         raise AssertionError(case)
     m, n = synergy.n_controls, synergy.n_joints
@@ -190,17 +199,23 @@ def test_outputs_are_fresh_and_steps_repeatable() -> None:
                     assert not np.shares_memory(a, b)
 
 
+@pytest.mark.parametrize("case", ["dc25", "dc45"])
 @pytest.mark.parametrize("transition", ["paper", "shift"])
-def test_large_state_matches_dense(transition: str) -> None:
-    """n above DENSE_TRANSITION_MAX: the prediction by block gathers, the split triangular solve."""
-    rng = np.random.default_rng([21, transition == "shift"])
-    params = make_params("dc25", transition, rng)
+def test_large_state_matches_dense(case: str, transition: str) -> None:
+    """n above SMALL_STATE_MAX: the right-sided solve; above the two thresholds, gathers and a split solve."""
+    rng = np.random.default_rng([21, transition == "shift", case == "dc45"])
+    params = make_params(case, transition, rng)
     plan = fast_plan(params)
-    assert plan.n_state > DENSE_TRANSITION_MAX and not plan.dense_transition and plan.reduced
-    assert 0 < plan.split < plan.n_state and plan.split % params.n_controls == 0
+    n_state = plan.n_state
+    assert plan.reduced and n_state > SMALL_STATE_MAX
+    if case == "dc25":
+        assert plan.dense_transition and plan.split == 0
+    else:
+        assert n_state > DENSE_TRANSITION_MAX and not plan.dense_transition and n_state >= SPLIT_SOLVE_MIN
+        assert 0 < plan.split < n_state and plan.split % params.n_controls == 0
     m, n = params.n_controls, params.n_joints
     dense = fast = initial_state(params, rng.uniform(-0.2, 0.2, size=m))
-    for _ in range(200):
+    for _ in range(150):
         feedback = params.synergy(rng.uniform(-0.5, 0.5, size=m)) + rng.normal(scale=0.05, size=n)
         command = rng.normal(scale=0.5, size=m)
         dense, out_dense = sshc_step(params, dense, feedback, command)
@@ -210,6 +225,27 @@ def test_large_state_matches_dense(transition: str) -> None:
         np.testing.assert_allclose(out_fast, out_dense, rtol=0, atol=TOL)
         np.testing.assert_array_equal(fast.commands, dense.commands)
         assert np.array_equal(fast.belief.P, fast.belief.P.T)
+    arrays = (fast.belief.x, fast.belief.P, fast.commands, out_fast)
+    for i, a in enumerate(arrays):
+        for b in arrays[i + 1 :]:
+            assert not np.shares_memory(a, b)
+
+
+def test_large_state_without_box_or_limits() -> None:
+    """The augmented output of the larger-state step without the box projection and joint clipping."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(23)
+    params = replace(make_params("dc25", "shift", rng), constrain_to_box=False, clip_output=False)
+    m, n = params.n_controls, params.n_joints
+    dense = fast = initial_state(params, np.zeros(m))
+    for _ in range(50):
+        feedback = params.synergy(rng.uniform(-2.0, 2.0, size=m)) + rng.normal(scale=0.05, size=n)
+        command = rng.normal(scale=2.0, size=m)
+        dense, out_dense = sshc_step(params, dense, feedback, command)
+        fast, out_fast = fast_sshc_step(params, fast, feedback, command)
+        np.testing.assert_allclose(fast.belief.x, dense.belief.x, rtol=0, atol=TOL)
+        np.testing.assert_allclose(out_fast, out_dense, rtol=0, atol=TOL)
 
 
 def test_which_update_is_used() -> None:

@@ -9,8 +9,8 @@ The algebra is that of :mod:`sshc.estimation.fast` written as explicit loops, wi
 * With a :class:`~sshc.synergy.linear.LinearSynergy` whose ``W`` determines p
   (:func:`sshc.estimation.fast.feedback_as_position`), one compiled call does the whole step in
   the reduced form: the prediction as row/column gathers plus the integrator rows, ``S = F P F^T +
-  Q + R' = L L^T`` (Cholesky written out), ``[Y | y] = L^{-1} [R' | z - F x]`` by forward
-  substitution that skips the known zeros of the block lower triangular ``Y``, ``P+ = R' - Y^T Y``
+  Q + R' = L L^T`` (Cholesky written out), ``[Y | y] = L^{-1} [R' | z - F x]`` by a substitution
+  that skips the known zeros of the block lower triangular ``Y``, ``P+ = R' - Y^T Y``
   (one triangle accumulated and mirrored, so exactly symmetric) and ``x+ = z - Y^T y``; then the box
   projection and the joint command (Eq. 18-19). Other linear maps take the full ``z``, H and R in
   the same single call (``P+ = P - W^T W`` with ``W = L^{-1} H P``).
@@ -25,13 +25,16 @@ linear map it is one compiled loop over the members, each running exactly the si
 so batched and single compiled results are identical bit for bit; other maps are evaluated once per
 step on the whole batch (``evaluate_batch``) between compiled per-member calls.
 
-Cost: at the paper's size a compiled step is about 6 microseconds on an idle core, of which 2-3 are
-arithmetic; the rest is the call itself: one ``np.empty`` for a single output buffer, one compiled
-call with seven arguments (all constants are packed in one array; the kernel holds the GIL, whose
-release would cost more than the work), four views of the buffer and the two state tuples. The
-loops are plain (not blocked): in ``sshc bench`` they stay ahead of the numpy path up to n = 106,
-but their cost grows faster with n (about ``n^2.2`` from n = 56 to 106, against ``n^1.5`` for the
-numpy path), so for larger states the numpy path's BLAS/LAPACK kernels win.
+Cost: at the paper's size a compiled step is a few microseconds, of which about half is the call
+itself: one ``np.empty`` for a single output buffer (up to :data:`SCRATCH_IN_OUTPUT_MAX` its tail is
+also the kernel's scratch: an allocation inside the kernel costs more than the arithmetic at this
+size), one compiled call with seven arguments (all constants are packed in one array, passed as a
+private writable copy: numba types a read-only argument on a slow path; the kernel holds the GIL,
+whose release would cost more than the work), four views of the buffer and the two state tuples.
+Up to that size the kernel is a right-looking Cholesky carried onto the right-hand side ``[nu |
+R']`` in one scratch array (rank-one updates of contiguous rows); above it, the left-looking form
+with its own scratch, which is the faster one there. The loops are plain (not blocked): their cost
+grows faster with n than the numpy path's BLAS/LAPACK kernels, which win for large states.
 """
 
 from __future__ import annotations
@@ -67,6 +70,9 @@ NUMBA_AVAILABLE: bool = _numba_available()
 
 #: Length of the header of :attr:`_CompiledPlan.floats`.
 _HEADER = 8
+#: Largest state size n whose single compiled step keeps its scratch ``(n, 2 n + 1)`` in the output
+#: buffer (saving an allocation, which is a visible part of a step this small) instead of allocating it.
+SCRATCH_IN_OUTPUT_MAX = 32
 _tuple_new = tuple.__new__
 
 
@@ -243,7 +249,155 @@ def _kernels() -> dict[str, Any]:
             q[a] = origin[a] + acc
 
     @njit
-    def reduced_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo):
+    def reduced_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo, a):
+        # The update with the feedback as a direct measurement of p (sshc.estimation.fast): H = I,
+        # R' = blockdiag(R_y, R_c, ..., R_c), S = F P F^T + Q + R' = U^T U, [y | Y] = U^{-T} [nu | R']
+        # (Y block lower triangular), P+ = R' - Y^T Y, x+ = z - Y^T y. Layout of fc: see _pack.
+        dt = fc[0]
+        m, n_joints, n_slots = int(fc[1]), int(fc[2]), int(fc[3])
+        shift, use_box, use_limits = fc[4] != 0.0, fc[5] != 0.0, fc[6] != 0.0
+        o_rc = _HEADER + 2 * m * m + n_joints * n_joints
+        o_q0 = o_rc + m * m
+        o_w = o_q0 + n_joints
+        o_box = o_w + n_joints * m
+        o_lim = o_box + 2 * m
+        o_t = o_lim + 2 * n_joints
+        o_tq0 = o_t + m * n_joints
+        o_ry = o_tq0 + m
+        o_sp = o_ry + m * m
+        o_sv = o_sp + m * m
+        n = m * (1 + n_slots)
+        # a, the scratch (n, 2 n + 1): row i is [S[i, :n] (upper triangle, becoming U), nu_i (becoming
+        # y_i), R'[i] (becoming Y[i]; only the columns of blocks up to i's own are ever used)].
+        # z = [T p'_f - T q0, new window], written into xo (x+ = z - Y^T y is then formed in place);
+        # the window is also the new command state.
+        for b in range(n_slots):
+            for i in range(m):
+                c = old_commands[b + 1, i] if b + 1 < n_slots else command[i]
+                co[b, i] = c
+                xo[m + b * m + i] = c
+        for i in range(m):
+            acc = 0.0
+            for j in range(n_joints):
+                acc += fc[o_t + i * n_joints + j] * feedback[j]
+            xo[i] = acc - fc[o_tq0 + i]
+        # The upper triangle of F P F^T and nu = z - F x: F copies coordinate src(j) into j (for
+        # "shift", src(j) = j + M on the velocity slots but the newest), except the p rows, which are
+        # A = [I, dt I, 0, ...]; the same operations as (F P) F^T formed row by row.
+        last = n - m if shift else m
+        for i in range(m):
+            p_i, p_v = p[i], p[m + i]
+            a_i = a[i]
+            for j in range(i, m):
+                a_i[j] = (p_i[j] + dt * p_v[j]) + dt * (p_i[m + j] + dt * p_v[m + j])
+            for j in range(m, last):
+                a_i[j] = p_i[j + m] + dt * p_v[j + m]
+            for j in range(last, n):
+                a_i[j] = p_i[j] + dt * p_v[j]
+            a_i[n] = xo[i] - (x[i] + dt * x[m + i])
+        for i in range(m, n):
+            src = i + m if i < last else i
+            p_s = p[src]
+            a_i = a[i]
+            for j in range(i, last):
+                a_i[j] = p_s[j + m]
+            for j in range(max(i, last), n):
+                a_i[j] = p_s[j]
+            a_i[n] = xo[i] - x[src]
+        # + Q + R' on the diagonal blocks; the right-hand side R' (zeros left of each block).
+        for b in range(1 + n_slots):
+            off = b * m
+            o_s = o_sp if b == 0 else o_sv
+            o_r = o_ry if b == 0 else o_rc
+            for r in range(m):
+                a_r = a[off + r]
+                for c in range(n + 1, n + 1 + off):
+                    a_r[c] = 0.0
+                for c in range(m):
+                    a_r[n + 1 + off + c] = fc[o_r + r * m + c]
+                for c in range(r, m):
+                    a_r[off + c] += fc[o_s + r * m + c]
+        # Right-looking Cholesky S = U^T U, carried onto the right-hand side: after step j row j is
+        # [U[j], y_j, Y[j]] and the later rows are updated by rank-one steps on contiguous rows. Row j
+        # of Y is zero right of its own block, so only the columns up to it are touched.
+        for j in range(n):
+            a_j = a[j]
+            d = a_j[j]
+            if not d > 0.0:
+                return False
+            d = np.sqrt(d)
+            a_j[j] = d
+            inv = 1.0 / d
+            e = n + 1 + (j // m + 1) * m
+            for k in range(j + 1, e):
+                a_j[k] *= inv
+            for i in range(j + 1, n):
+                f = a_j[i]
+                a_i = a[i]
+                for k in range(i, e):
+                    a_i[k] -= f * a_j[k]
+        # P+ = R' - Y^T Y (lower triangle, then mirrored: exactly symmetric), x+ = z - Y^T y.
+        for i in range(n):
+            po_i = po[i]
+            for c in range(i + 1):
+                po_i[c] = 0.0
+        for b in range(1 + n_slots):
+            off = b * m
+            o_r = o_ry if b == 0 else o_rc
+            for r in range(m):
+                for c in range(r + 1):
+                    po[off + r, off + c] = fc[o_r + r * m + c]
+        for k in range(n):
+            a_k = a[k]
+            y_k = a_k[n]
+            for r in range((k // m + 1) * m):
+                f = a_k[n + 1 + r]
+                xo[r] -= f * y_k
+                po_r = po[r]
+                for c in range(r + 1):
+                    po_r[c] -= f * a_k[n + 1 + c]
+        for r in range(n):
+            for c in range(r):
+                po[c, r] = po[r, c]
+        # The box projection of p, Eq. 19 (clipped) and Eq. 18 (clipped to the joint limits).
+        o_hi = o_box + m
+        if use_box:
+            for i in range(m):
+                v = xo[i]
+                if v < fc[o_box + i]:
+                    v = fc[o_box + i]
+                if v > fc[o_hi + i]:
+                    v = fc[o_hi + i]
+                xo[i] = v
+        pos = a[0]  # the scratch is no longer needed: its first row holds the output position
+        for i in range(m):
+            acc = 0.0
+            for b in range(n_slots):
+                acc += xo[m * (1 + b) + i]
+            v = xo[i] + dt * acc
+            if use_box:
+                if v < fc[o_box + i]:
+                    v = fc[o_box + i]
+                if v > fc[o_hi + i]:
+                    v = fc[o_hi + i]
+            pos[i] = v
+        for j in range(n_joints):
+            acc = 0.0
+            for c in range(m):
+                acc += fc[o_w + j * m + c] * pos[c]
+            v = fc[o_q0 + j] + acc
+            if use_limits:
+                if v < fc[o_lim + j]:
+                    v = fc[o_lim + j]
+                if v > fc[o_lim + n_joints + j]:
+                    v = fc[o_lim + n_joints + j]
+            qo[j] = v
+        return True
+
+    @njit
+    def reduced_step_large(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch_unused):
+        # reduced_step for n > SCRATCH_IN_OUTPUT_MAX, where this left-looking form (its own scratch,
+        # dot-product Cholesky, forward substitution row by row) is the faster one.
         # The update with the feedback as a direct measurement of p (sshc.estimation.fast): H = I,
         # R' = blockdiag(R_y, R_c, ..., R_c), S = F P F^T + Q + R' = L L^T, Y = L^{-1} R' (block lower
         # triangular), P+ = R' - Y^T Y, x+ = z - Y^T L^{-1} (z - F x). Layout of fc: see _pack.
@@ -390,7 +544,7 @@ def _kernels() -> dict[str, Any]:
         return True
 
     @njit
-    def joint_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo):
+    def joint_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch):
         # The update with the full z, H and R (maps whose W does not allow the reduction).
         dt = fc[0]
         m, n_joints, n_slots = int(fc[1]), int(fc[2]), int(fc[3])
@@ -433,30 +587,53 @@ def _kernels() -> dict[str, Any]:
         return True
 
     @njit
-    def linear_member(x, p, old_commands, feedback, command, fc, xo, po, co, qo):
+    def linear_member(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch):
         if fc[7] != 0.0:
-            return reduced_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo)
-        return joint_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo)
+            if x.shape[0] > SCRATCH_IN_OUTPUT_MAX:
+                return reduced_step_large(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch)
+            return reduced_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch)
+        return joint_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch)
 
     def make_single(step):
         @njit_gil
         def single(x, p, old_commands, feedback, command, fc, out):
-            # out = [x+ (n), P+ (n n), window (L M), joint command (N)]: one buffer, sliced here.
+            # out = [x+ (n), P+ (n n), window (L M), joint command (N), scratch?]: one buffer, sliced
+            # here. The kernel's scratch (n, 2 n + 1) is its tail if it has one, else allocated.
             m, n_joints, n_slots = int(fc[1]), int(fc[2]), int(fc[3])
             n = m * (1 + n_slots)
             a, b = n + n * n, n + n * n + n_slots * m
+            c = b + n_joints
             xo = out[:n]
             po = out[n:a].reshape((n, n))
             co = out[a:b].reshape((n_slots, m))
-            return step(x, p, old_commands, feedback, command, fc, xo, po, co, out[b : b + n_joints])
+            if out.shape[0] >= c + n * (2 * n + 1):
+                scratch = out[c : c + n * (2 * n + 1)].reshape((n, 2 * n + 1))
+            elif n <= SCRATCH_IN_OUTPUT_MAX:
+                scratch = np.empty((n, 2 * n + 1))
+            else:
+                scratch = np.empty((0, 0))  # the kernels for larger n allocate their own
+            return step(x, p, old_commands, feedback, command, fc, xo, po, co, out[b:c], scratch)
 
         return single
 
     @njit
     def linear_batch(x, p, old_commands, feedback, command, fc, xo, po, co, qo):
+        n = x.shape[1]
+        # Shared by the members, one after the other (the kernels for larger n allocate their own).
+        scratch = np.empty((n, 2 * n + 1)) if n <= SCRATCH_IN_OUTPUT_MAX else np.empty((0, 0))
         for k in range(x.shape[0]):
             if not linear_member(
-                x[k], p[k], old_commands[k], feedback[k], command[k], fc[k], xo[k], po[k], co[k], qo[k]
+                x[k],
+                p[k],
+                old_commands[k],
+                feedback[k],
+                command[k],
+                fc[k],
+                xo[k],
+                po[k],
+                co[k],
+                qo[k],
+                scratch,
             ):
                 return k
         return -1
@@ -471,6 +648,7 @@ def _kernels() -> dict[str, Any]:
         "reduced_step": reduced_step,
         "joint_step": joint_step,
         "reduced_single": make_single(reduced_step),
+        "reduced_large_single": make_single(reduced_step_large),
         "joint_single": make_single(joint_step),
         "linear_batch": linear_batch,
     }
@@ -484,10 +662,11 @@ class _CompiledPlan:
     twenty keeps the compiled call's dispatch cheap): the header ``[dt, M, N, L, shift, use_box,
     use_limits, reduced]``, then ``q_p, q_v, r_f, r_c, q0, W, box (2, M), joint limits (2, N)`` and,
     if ``reduced``, the reduced update's ``T, T q0, R_y, Q_p + R_y, Q_v + R_c``, all raveled (zeros
-    where they do not apply, so that members of a batch share one layout). ``sizes`` are the
+    where they do not apply, so that members of a batch share one layout).
     ``fast_call`` is, for a linear map, what the step's single compiled call needs, unpacked at once:
-    the kernel, ``floats``, the offsets ``n, a, b, c`` of ``P+``, the window, the joint command and
-    the end in the output buffer (``x+`` starts at 0) and the shapes of ``P+`` and the window.
+    the kernel, a writable copy of ``floats``, the offsets ``n, a, b, c`` of ``P+``, the window, the
+    joint command and its end in the output buffer (``x+`` starts at 0), the buffer's size (``c``,
+    or more when it also holds the kernel's scratch) and the shapes of ``P+`` and the window.
     """
 
     floats: FloatArray
@@ -536,8 +715,16 @@ def _pack(params: SSHCParams) -> _CompiledPlan:
     q_p, q_v, r_f, r_c = blocks
     a = n + n * n
     b = a + n_slots * m
-    kernel = _kernels()["reduced_single" if reduction is not None else "joint_single"]
-    fast_call = (kernel, floats, n, a, b, b + n_joints, (n, n), (n_slots, m))
+    small = n <= SCRATCH_IN_OUTPUT_MAX
+    name = "joint_single" if reduction is None else "reduced_single" if small else "reduced_large_single"
+    kernel = _kernels()[name]
+    # The kernels get a private writable copy of the constants: numba types a read-only array
+    # argument on a slow path (a few microseconds per call when its caches are cold). It is never
+    # written and never handed out. Up to SCRATCH_IN_OUTPUT_MAX the output buffer also holds the
+    # kernel's scratch, which saves the kernel an allocation.
+    c = b + n_joints
+    size = c + n * (2 * n + 1) if reduction is not None and small else c
+    fast_call = (kernel, floats.copy(), n, a, b, c, size, (n, n), (n_slots, m))
     return _CompiledPlan(
         floats=floats,
         linear=linear,
@@ -554,6 +741,9 @@ def _pack(params: SSHCParams) -> _CompiledPlan:
 
 
 _PLANS: dict[int, tuple[weakref.ref[SSHCParams], _CompiledPlan]] = {}
+# id(params) -> (weak reference to params, *what compiled_sshc_step's single call needs), for params
+# with a linear map and no adaptive noise: one dictionary lookup per step instead of the plan's.
+_CALLS: dict[int, tuple[Any, ...]] = {}
 
 
 def _plan(params: SSHCParams) -> _CompiledPlan:
@@ -565,6 +755,7 @@ def _plan(params: SSHCParams) -> _CompiledPlan:
 
     def forget(_ref: weakref.ref[SSHCParams], key: int = key) -> None:
         _PLANS.pop(key, None)
+        _CALLS.pop(key, None)
 
     _PLANS[key] = (weakref.ref(params, forget), plan)
     return plan
@@ -608,21 +799,34 @@ def compiled_sshc_step(
     numpy.linalg.LinAlgError
         If the innovation covariance is not numerically positive definite.
     """
-    entry = _PLANS.get(id(params))
-    plan = entry[1] if entry is not None and entry[0]() is params else _plan(params)
-    if plan.adaptive:
-        raise NotImplementedError("compiled_sshc_step: params.adaptive is not supported; use ekf.sshc_step")
+    key = id(params)
+    entry = _CALLS.get(key)
+    if entry is None or entry[0]() is not params:
+        plan = _plan(params)
+        if plan.adaptive:
+            raise NotImplementedError(
+                "compiled_sshc_step: params.adaptive is not supported; use ekf.sshc_step"
+            )
+        if plan.fast_call is None:
+            return _python_map_step(params, plan, state, feedback, command)
+        entry = _CALLS[key] = (_PLANS[key][0], *plan.fast_call)  # dropped with the plan (see _plan)
+    # A linear map: one compiled call writes x+, P+, the window and the joint command into one new
+    # buffer (up to SCRATCH_IN_OUTPUT_MAX its tail is the kernel's scratch); the returned arrays are
+    # disjoint views of it (no two share memory).
+    _, single, floats, n, a, b, c, size, p_shape, c_shape = entry
     belief = state.belief
-    fast_call = plan.fast_call
-    if fast_call is not None:
-        # One compiled call writes x+, P+, the window and the joint command into one new buffer;
-        # the returned arrays are disjoint views of it (no two share memory).
-        single, floats, n, a, b, c, p_shape, c_shape = fast_call
-        out = np.empty(c)
-        if not single(belief.x, belief.P, state.commands, feedback, command, floats, out):
-            raise _not_positive_definite()
-        new_belief = _tuple_new(GaussianState, (out[:n], out[n:a].reshape(p_shape)))
-        return _tuple_new(SSHCState, (new_belief, out[a:b].reshape(c_shape), None)), out[b:]
+    out = np.empty(size)
+    if not single(belief.x, belief.P, state.commands, feedback, command, floats, out):
+        raise _not_positive_definite()
+    new_belief = _tuple_new(GaussianState, (out[:n], out[n:a].reshape(p_shape)))
+    return _tuple_new(SSHCState, (new_belief, out[a:b].reshape(c_shape), None)), out[b:c]
+
+
+def _python_map_step(
+    params: SSHCParams, plan: _CompiledPlan, state: SSHCState, feedback: FloatArray, command: FloatArray
+) -> tuple[SSHCState, FloatArray]:
+    """:func:`compiled_sshc_step` for a map evaluated in Python: two compiled calls around it."""
+    belief = state.belief
     k = _kernels()
     x, p, old = belief.x, belief.P, state.commands
     n = x.shape[0]
@@ -666,8 +870,8 @@ def _batch_floats(bparams: BatchedParams) -> FloatArray:
     entry = _BATCH_PLANS.get(key)
     if entry is not None and entry[0]() is bparams:
         return entry[1]
+    # Writable (a read-only argument costs numba a slow typing path per call); private, never written.
     floats = np.stack([_plan(p).floats for p in bparams.members])
-    floats.flags.writeable = False
 
     def forget(_ref: weakref.ref[BatchedParams], key: int = key) -> None:
         _BATCH_PLANS.pop(key, None)

@@ -78,12 +78,20 @@ by that step, so the function is pure and re-entrant, and the returned arrays sh
 nothing else (the posterior mean is a row of the step's own product buffer, disjoint from ``P+``; the
 new command window is a slice of the step's own measurement vector).
 
-Cost: at the paper's size (n = 12) the reduced step is about twenty numpy calls and two LAPACK/BLAS
-wrappers (:func:`_reduced_step`), each a fixed ~0.5-2 microseconds of dispatch, and the arithmetic
-is a few percent of the total. From n of about 50 the Cholesky factorisation (``n^3 / 3`` flops),
-the triangular solve and the symmetric product dominate; there the solve is split at a block
-boundary near ``n / 2`` (:func:`_split_solve`), which skips the known zeros of ``U^{-T} R'``.
-:mod:`sshc.estimation.compiled` removes the dispatch cost at small sizes.
+Cost and the three forms of the reduced step: up to ``n = SMALL_STATE_MAX`` the step is about
+twenty numpy calls and two LAPACK/BLAS wrappers (:func:`_small_reduced_step`, upper factor ``S = U^T
+U`` and a left-sided solve), each a fixed ~0.5-2 microseconds of dispatch, and the arithmetic is a
+few percent of the total. Above it (:func:`_reduced_step`) the factor is the lower one, ``S = L
+L^T``, and the solve right-sided, ``[R' ; nu^T] L^{-T}`` on the transposed right-hand side: at n of
+about 50 OpenBLAS runs its right-sided ``dtrsm`` about twice as fast as the left-sided one and its
+lower ``dpotrf`` faster than the upper. ``[Y | y]^T [Y | y]`` is then one symmetric product of size
+``n + 1`` that holds ``Y^T Y`` and ``Y^T y`` together (``P+`` is the leading block of that array,
+``x+`` is formed in the trailing ``[z, 1]`` of the innovation vector), and the output map uses the
+trailing 1 (``[W | q0] [p, 1]``). The prediction stays two dense products with ``F`` up to
+``DENSE_TRANSITION_MAX`` (cheaper there than the gathers' several calls); from
+``SPLIT_SOLVE_MIN`` the solve is split at a block boundary near ``n / 2`` (:func:`_split_solve`),
+which skips the known zeros of ``L^{-1} R'``. :mod:`sshc.estimation.compiled` removes the dispatch
+cost at small sizes.
 """
 
 from __future__ import annotations
@@ -107,6 +115,7 @@ from sshc.synergy.linear import LinearSynergy
 __all__ = [
     "DENSE_TRANSITION_MAX",
     "REDUCED_MAX_CONDITION",
+    "SMALL_STATE_MAX",
     "SPLIT_SOLVE_MIN",
     "CovarianceForm",
     "FastPlan",
@@ -118,9 +127,11 @@ CovarianceForm = Literal["factored", "joseph"]
 IndexArray = NDArray[np.intp]
 
 #: Largest state size n whose prediction multiplies by a dense ``F`` (above it: block gathers).
-DENSE_TRANSITION_MAX = 30
+DENSE_TRANSITION_MAX = 64
+#: Largest state size n whose reduced update is :func:`_small_reduced_step` (see there).
+SMALL_STATE_MAX = 30
 #: Smallest state size n whose reduced update splits its triangular solve in two (see _split_solve).
-SPLIT_SOLVE_MIN = 40
+SPLIT_SOLVE_MIN = 80
 #: Largest condition number of ``W^T R_f^{-1} W`` for which the reduced (``H = I``) update is used.
 REDUCED_MAX_CONDITION = 1e8
 #: Largest entry of ``R_y`` for which the reduced update is used (its rounding error is eps times it).
@@ -230,16 +241,28 @@ class FastPlan:
         ``R' = blockdiag(R_y, R_c, ..., R_c)``, the covariance of ``[y, v_c window]``.
     q_plus_r : ndarray, shape (n, n) or None
         ``Q + R'``, added to ``F P F^T`` to give ``S``.
-    innovation_map : ndarray, shape (2 n, L M + M + N + n + 1) or None
-        Maps ``u = [old window, v_c[k], p'_f[k], x, 1]`` to ``[z - F x, z]`` with ``z = [T p'_f -
-        T q0, new window]`` (the window rows are exact copies: one 1 per row).
+    innovation_map : ndarray, shape (2 n + 1, L M + M + N + n + 1) or None
+        Maps ``u = [old window, v_c[k], p'_f[k], x, 1]`` to ``[z - F x, z, 1]`` with ``z = [T p'_f -
+        T q0, new window]`` (the window rows are exact copies: one 1 per row; so is the last row).
+    small_innovation_map : ndarray, shape (2 n, L M + M + N + n + 1) or None
+        Its first ``2 n`` rows (``[nu, z]``), for :func:`_small_reduced_step`.
     rhs_template : ndarray, shape (n + 2, n) or None
-        ``R'`` above two zero rows: the step's right-hand side ``[R' ; nu^T ; z^T]`` starts as a copy.
+        ``R'`` above two zero rows: :func:`_small_reduced_step`'s right-hand side ``[R' ; nu^T ;
+        z^T]`` starts as a copy.
+    r_augmented : ndarray, shape (n + 1, n + 1) or None
+        ``[[R', 0], [0, 0]]``: subtracting ``[Y | y]^T [Y | y]`` from it gives ``P+`` and ``-Y^T y``.
     split : int
         0, or (reduced update with ``n >= SPLIT_SOLVE_MIN``) the block boundary ``h`` near ``n / 2``
         at which the triangular solve is split (see :func:`_split_solve`).
-    rhs1_template, rhs2_template : ndarray, shapes (h + 1, h) and (n + 1, n - h), or None
-        ``R'[:h, :h]`` above a zero row, and ``R'[h:, h:]`` in rows ``h..n-1`` (zeros elsewhere).
+    solve2_template : ndarray, shape (n - h, n + 1) or None
+        ``[0 | R'[h:, h:] | 0]`` (the ``h`` leading columns and the last one zero).
+    output_augmented : ndarray, shape (M + 1, n + 1) or None
+        ``[[output, 0], [0, 1]]``: maps ``[x, 1]`` to ``[output @ x, 1]``.
+    box_lower_augmented, box_upper_augmented : ndarray, shape (M + 1,) or None
+        The control box with a last entry 1 (so that clipping keeps the trailing 1), if
+        ``constrain_to_box``.
+    weights_augmented : ndarray, shape (N, M + 1) or None
+        ``[W | q0]``: maps ``[p, 1]`` to ``q0 + W p`` in one product.
     """
 
     n_controls: int
@@ -277,10 +300,15 @@ class FastPlan:
     r_reduced: FloatArray | None
     q_plus_r: FloatArray | None
     innovation_map: FloatArray | None
+    small_innovation_map: FloatArray | None
     rhs_template: FloatArray | None
+    r_augmented: FloatArray | None
     split: int
-    rhs1_template: FloatArray | None
-    rhs2_template: FloatArray | None
+    solve2_template: FloatArray | None
+    output_augmented: FloatArray | None
+    box_lower_augmented: FloatArray | None
+    box_upper_augmented: FloatArray | None
+    weights_augmented: FloatArray | None
 
 
 def feedback_as_position(
@@ -329,17 +357,34 @@ def _build_plan(params: SSHCParams) -> FastPlan:
     box, limits = g.control_box, g.joint_limits
     f = np.array(params.F, dtype=np.float64)
     reduction = feedback_as_position(np.asarray(g.weights), params.r_f) if linear else None  # type: ignore[attr-defined]
-    names = ("y_map", "y_offset", "r_reduced", "q_plus_r", "innovation_map", "rhs_template")
-    reduced: dict[str, FloatArray | None] = dict.fromkeys((*names, "rhs1_template", "rhs2_template"))
+    names = (
+        "y_map",
+        "y_offset",
+        "r_reduced",
+        "q_plus_r",
+        "innovation_map",
+        "small_innovation_map",
+        "rhs_template",
+        "r_augmented",
+        "solve2_template",
+        "output_augmented",
+        "box_lower_augmented",
+        "box_upper_augmented",
+        "weights_augmented",
+    )
+    reduced: dict[str, FloatArray | None] = dict.fromkeys(names)
     split = m * ((n // m) // 2) if reduction is not None and n >= SPLIT_SOLVE_MIN else 0
     if reduction is not None:
         y_map, r_y = reduction
-        y_offset = y_map @ np.asarray(g.origin)  # type: ignore[attr-defined]
+        origin = np.asarray(g.origin, dtype=np.float64)  # type: ignore[attr-defined]
+        weights = np.asarray(g.weights, dtype=np.float64)  # type: ignore[attr-defined]
+        y_offset = y_map @ origin
         r_reduced = np.zeros((n, n))
         r_reduced.reshape(-1)[block_diagonal_flat_indices(m, m, n_slots)] = block_diagonal_values(
             r_y, params.r_c, n_slots
         )
-        # u = [old window (L M), v_c (M), p'_f (N), x (n), 1]; rows 0..n-1 give nu, n..2n-1 give z.
+        # u = [old window (L M), v_c (M), p'_f (N), x (n), 1]; rows 0..n-1 give nu, n..2n-1 give z
+        # and row 2n the trailing 1.
         width = n_slots * m + m
         c_fb, c_x, c_one = width, width + n_joints, width + n_joints + n
         z_map = np.zeros((n, c_one + 1))
@@ -348,24 +393,32 @@ def _build_plan(params: SSHCParams) -> FastPlan:
         z_map[m:, m:width] = np.eye(n - m)
         nu_map = z_map.copy()
         nu_map[:, c_x:c_one] = -f
-        rhs_template = np.zeros((n + 2, n))
-        rhs_template[:n] = r_reduced
-        reduced = {
-            "y_map": y_map,
-            "y_offset": y_offset,
-            "r_reduced": r_reduced,
-            "q_plus_r": np.array(params.Q) + r_reduced,
-            "innovation_map": np.concatenate([nu_map, z_map]),
-            "rhs_template": rhs_template,
-            "rhs1_template": None,
-            "rhs2_template": None,
-        }
+        one_row = np.zeros((1, c_one + 1))
+        one_row[0, c_one] = 1.0
+        r_augmented = np.zeros((n + 1, n + 1))
+        r_augmented[:n, :n] = r_reduced
+        output_augmented = np.zeros((m + 1, n + 1))
+        output_augmented[:m, :n] = output
+        output_augmented[m, n] = 1.0
+        reduced.update(
+            y_map=y_map,
+            y_offset=y_offset,
+            r_reduced=r_reduced,
+            q_plus_r=np.array(params.Q) + r_reduced,
+            innovation_map=np.concatenate([nu_map, z_map, one_row]),
+            small_innovation_map=np.concatenate([nu_map, z_map]),
+            rhs_template=np.concatenate([r_reduced, np.zeros((2, n))]),
+            r_augmented=r_augmented,
+            output_augmented=output_augmented,
+            weights_augmented=np.concatenate([weights, origin[:, None]], axis=1),
+        )
+        if params.constrain_to_box:
+            reduced["box_lower_augmented"] = np.append(np.asarray(box.lower, dtype=np.float64), 1.0)
+            reduced["box_upper_augmented"] = np.append(np.asarray(box.upper, dtype=np.float64), 1.0)
         if split:
-            rhs1 = np.zeros((split + 1, split))
-            rhs1[:split] = r_reduced[:split, :split]
-            rhs2 = np.zeros((n + 1, n - split))
-            rhs2[split:n] = r_reduced[split:, split:]
-            reduced["rhs1_template"], reduced["rhs2_template"] = rhs1, rhs2
+            solve2 = np.zeros((n - split, n + 1))
+            solve2[:, split:n] = r_reduced[split:, split:]
+            reduced["solve2_template"] = solve2
     arrays: dict[str, Any] = {
         "source": source,
         "source_2d": source[:, None] * n + source[None, :],
@@ -602,6 +655,8 @@ def fast_sshc_step(
     plan = fast_plan(params)
     belief = state.belief
     if plan.reduced and covariance_form == "factored":
+        if plan.n_state <= SMALL_STATE_MAX:
+            return _small_reduced_step(plan, belief.x, belief.P, state.commands, feedback, command)
         return _reduced_step(plan, belief.x, belief.P, state.commands, feedback, command)
     old = state.commands
     commands = np.empty_like(old)
@@ -619,36 +674,33 @@ def fast_sshc_step(
     return SSHCState(GaussianState(x, p), commands), _joint_command(params, plan, x)
 
 
-def _split_solve(
-    plan: FastPlan, chol: FloatArray, nu: FloatArray, z: FloatArray, h: int
-) -> tuple[FloatArray, FloatArray]:
-    """``x+ = z - Y^T y`` and ``P+ = R' - Y^T Y`` with ``[Y | y] = U^{-T} [R' | nu]`` solved in two halves.
+def _split_solve(plan: FastPlan, chol: FloatArray, nu_z: FloatArray, h: int) -> FloatArray:
+    """``[[P+, -Y^T y], [., .]]`` with ``[Y | y] = L^{-1} [R' | nu]`` solved in two halves.
 
-    ``R'`` is block diagonal, so with ``U = [[U11, U12], [0, U22]]`` split at a block boundary ``h``
-    the first ``h`` rows of ``Y`` vanish outside their own columns: ``Y = [[Y1, 0], [Y21, Y22]]``
-    with ``[Y1 | y1] = U11^{-T} [R'_1 | nu_1]`` and ``[Y21 | Y22 | y2] = U22^{-T} [-U12^T Y1 | R'_2 |
-    nu_2 - U12^T y1]``. That is the same elimination as one solve, without the arithmetic on the
+    ``R'`` is block diagonal, so with ``L = [[L11, 0], [L21, L22]]`` split at a block boundary ``h``
+    the first ``h`` rows of ``Y`` vanish outside their own columns: ``Y = [[Y11, 0], [Y21, Y22]]``
+    with ``[Y11 | y1] = L11^{-1} [R'_1 | nu_1]`` and ``[Y21 | Y22 | y2] = L22^{-1} [-L21 Y11 | R'_2 |
+    nu_2 - L21 y1]``. That is the same elimination as one solve, without the arithmetic on the
     known zeros: ``3 n^3 / 8`` triangular-solve flops instead of ``n^3`` (plus an ``n^3 / 4`` product,
-    which BLAS does faster), and ``Y^T Y = [[Y1^T Y1, 0], [0, 0]] + [Y21 | Y22]^T [Y21 | Y22]`` is
-    two symmetric products of ``5 n^3 / 8`` flops instead of ``n^3``.
+    which BLAS does faster), and ``Y^T Y = [[Y11^T Y11, 0], [0, 0]] + [Y21 | Y22]^T [Y21 | Y22]`` is
+    two symmetric products of ``5 n^3 / 8`` flops instead of ``n^3`` (``Y^T y`` likewise). Both
+    solves are right-sided, as in :func:`_reduced_step`.
     """
     n = plan.n_state
-    b1 = plan.rhs1_template.copy()  # type: ignore[union-attr]  # [R'_1 ; 0], C-ordered (h + 1, h)
-    b1[h] = nu[:h]
-    dtrsm(1.0, chol[:h, :h], b1.T, 0, 0, 1, 0, 1)  # b1 = [Y1^T ; y1^T]
-    coupling = b1.dot(chol[:h, h:])  # [Y1^T U12 ; y1^T U12]
-    b2 = plan.rhs2_template.copy()  # type: ignore[union-attr]  # rows h..n-1: R'_2, C-ordered (n + 1, n - h)
-    np.negative(coupling[:h], out=b2[:h])
-    np.subtract(nu[h:], coupling[h], out=b2[n])
-    dtrsm(1.0, chol[h:, h:], b2.T, 0, 0, 1, 0, 1)  # b2 = [[Y21 | Y22]^T ; y2^T]
-    y2_t, y1_t = b2[:n], b1[:h]
-    p = y2_t.dot(y2_t.T)  # BLAS syrk: exactly symmetric
-    np.subtract(plan.r_reduced, p, out=p)  # type: ignore[arg-type]
-    p[:h, :h] -= y1_t.dot(y1_t.T)  # exactly symmetric, subtracted entry by entry: P+ stays so
-    x = y2_t.dot(b2[n])
-    x[:h] += y1_t.dot(b1[h])
-    np.subtract(z, x, out=x)
-    return x, p
+    r_prime = plan.r_reduced
+    c1 = np.concatenate((r_prime[:h, :h], nu_z[:h, None]), axis=1)  # type: ignore[index]  # [R'_1 | nu_1]
+    dtrsm(1.0, chol[:h, :h], c1.T, 1, 1, 1, 0, 1)  # c1 = [Y11 | y1]
+    coupling = chol[h:, :h].dot(c1)  # [L21 Y11 | L21 y1]
+    c2 = plan.solve2_template.copy()  # type: ignore[union-attr]  # [0 | R'_2 | 0], C-ordered (n - h, n + 1)
+    np.negative(coupling[:, :h], out=c2[:, :h])
+    np.subtract(nu_z[h:n], coupling[:, h], out=c2[:, n])
+    dtrsm(1.0, chol[h:, h:], c2.T, 1, 1, 1, 0, 1)  # c2 = [Y21 | Y22 | y2]
+    g = np.matmul(c2.T, c2)  # BLAS syrk: exactly symmetric
+    np.subtract(plan.r_augmented, g, out=g)  # type: ignore[arg-type]
+    g1 = np.matmul(c1.T, c1)  # [[Y11^T Y11, Y11^T y1], [., .]], exactly symmetric
+    g[:h, :h] -= g1[:h, :h]  # subtracted entry by entry: P+ stays exactly symmetric
+    g[:h, n] -= g1[:h, h]
+    return g
 
 
 def _reduced_step(
@@ -661,16 +713,16 @@ def _reduced_step(
 ) -> tuple[SSHCState, FloatArray]:
     """The whole step with the feedback as a direct measurement of p (``H = I``, module docstring).
 
-    A flat sequence of about fifteen array operations, because at the paper's size their fixed
-    dispatch cost is what the step costs; every array it writes is allocated here.
+    Used above ``SMALL_STATE_MAX`` (module docstring: lower factor, right-sided solve, one augmented
+    symmetric product); every array it writes is allocated here. The returned
+    mean and covariance are views of two of these arrays (``x+`` the head of ``[x+, 1]``, ``P+`` the
+    leading block of an ``(n + 1, n + 1)`` array), disjoint from each other and from the window.
     """
     m, n = plan.n_controls, plan.n_state
     # u = [old window, v_c[k], p'_f[k], x, 1]: u[m : m + L m] is the new window, and one product
-    # with the plan's (2n, len(u)) matrix gives nu = z - F x and z = [T p'_f - T q0, new window].
+    # with the plan's (2n + 1, len(u)) matrix gives nu = z - F x, z = [T p'_f - T q0, new window], 1.
     u = np.concatenate((old_commands, command, feedback, x_prev, _ONE), axis=None)
-    # rhs rows 0..n-1: R' (overwritten by the solve), row n: nu, row n + 1: z.
-    rhs = plan.rhs_template.copy()  # type: ignore[union-attr]
-    plan.innovation_map.dot(u, out=rhs[n:].reshape(-1))  # type: ignore[union-attr]
+    nu_z = plan.innovation_map.dot(u)  # type: ignore[union-attr]
     # S = F P F^T + Q + R' (see _predict for the two ways of forming F P F^T).
     if plan.dense_transition:
         s = plan.transition.dot(p_prev).dot(plan.transition_t)
@@ -679,24 +731,84 @@ def _reduced_step(
         rows = p_prev.take(src, axis=0, mode="wrap")
         rows[:m] += p_prev[m : 2 * m] * dt
         s = rows.take(src, axis=1, mode="wrap")
-        s[:, :m] += rows[:, m : 2 * m] * dt
+        s[:m, :m] += rows[:m, m : 2 * m] * dt  # the upper triangle is all LAPACK reads
+    s += plan.q_plus_r
+    # s.T is F-contiguous, so LAPACK factors it in place: S = L L^T, L^T in s's upper triangle.
+    chol, info = dpotrf(s.T, 1, 0, 1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"innovation covariance S is not positive definite (dpotrf info={info})")
+    h = plan.split
+    if h:
+        g = _split_solve(plan, chol, nu_z, h)
+    else:
+        # c = [R' | nu], C-ordered: c.T is the Fortran-ordered [R' ; nu^T], and the right-sided
+        # solve c.T <- c.T L^{-T} (faster in BLAS than the left-sided L^{-1} [R' | nu] at these
+        # sizes) leaves c = L^{-1} [R' | nu] = [Y | y], with Y^T Y = R' S^{-1} R', Y^T y = R' S^{-1} nu.
+        c: FloatArray = np.concatenate((plan.r_reduced, nu_z[:n, None]), axis=1)  # type: ignore[arg-type]
+        dtrsm(1.0, chol, c.T, 1, 1, 1, 0, 1)
+        # One symmetric product (BLAS syrk: one triangle computed and mirrored, so exactly symmetric)
+        # gives [[Y^T Y, Y^T y], [y^T Y, y^T y]]; subtracted from [[R', 0], [0, 0]] it holds
+        # P+ = R' - R' S^{-1} R' and -R' S^{-1} nu.
+        g = np.matmul(c.T, c)
+        np.subtract(plan.r_augmented, g, out=g)  # type: ignore[arg-type]
+    p = g[:n, :n]
+    x_one = nu_z[n:]  # [z, 1], becoming [x+, 1] in place
+    x = x_one[:n]
+    x += g[:n, n]  # x+ = z - R' S^{-1} nu
+    lower, upper, j_limit = plan.box_lower_augmented, plan.box_upper_augmented, plan.joint_lower
+    if lower is not None and upper is not None:
+        head = x[:m]  # the dense step's projection onto the control box (P unchanged)
+        _clip(head, lower[:m], upper[:m], out=head)
+        position = plan.output_augmented.dot(x_one)  # type: ignore[union-attr]  # [Eq. 19, 1]
+        _clip(position, lower, upper, out=position)
+    else:
+        position = plan.output_augmented.dot(x_one)  # type: ignore[union-attr]
+    q = plan.weights_augmented.dot(position)  # type: ignore[union-attr]  # Eq. 18, W p + q0
+    if j_limit is not None:
+        _clip(q, j_limit, plan.joint_upper, out=q)
+    # The tuples are built with tuple.__new__ (what their generated __new__ does, without its frame).
+    belief = _tuple_new(GaussianState, (x, p))
+    window = u[m : m + plan.n_slots * m].reshape(plan.n_slots, m)
+    return _tuple_new(SSHCState, (belief, window, None)), q
+
+
+def _small_reduced_step(
+    plan: FastPlan,
+    x_prev: FloatArray,
+    p_prev: FloatArray,
+    old_commands: FloatArray,
+    feedback: FloatArray,
+    command: FloatArray,
+) -> tuple[SSHCState, FloatArray]:
+    """:func:`_reduced_step` for ``n <= SMALL_STATE_MAX``, where the fixed cost of each call is the cost.
+
+    The same algebra with the upper factor ``S = U^T U`` and the left-sided solve ``U^{-T} [R' | nu]``
+    on the C-ordered right-hand side ``[R' ; nu^T ; z^T]`` (which the innovation map fills in one
+    product), then ``P+ = R' - Y^T Y`` (one syrk) and ``x+ = z - Y^T y``: in the interleaved benchmark
+    this sequence of calls is the cheapest at these sizes. Every array it writes is allocated here.
+    """
+    m, n = plan.n_controls, plan.n_state
+    # u = [old window, v_c[k], p'_f[k], x, 1]: u[m : m + L m] is the new window, and one product
+    # with the plan's (2n, len(u)) matrix gives nu = z - F x and z = [T p'_f - T q0, new window].
+    u = np.concatenate((old_commands, command, feedback, x_prev, _ONE), axis=None)
+    # rhs rows 0..n-1: R' (overwritten by the solve), row n: nu, row n + 1: z.
+    rhs = plan.rhs_template.copy()  # type: ignore[union-attr]
+    plan.small_innovation_map.dot(u, out=rhs[n:].reshape(-1))  # type: ignore[union-attr]
+    # S = F P F^T + Q + R' (see _predict for the two ways of forming F P F^T).
+    s = plan.transition.dot(p_prev).dot(plan.transition_t)
     s += plan.q_plus_r
     # s.T is F-contiguous, so LAPACK factors it in place: S = U^T U.
     chol, info = dpotrf(s.T, 0, 0, 1)
     if info != 0:
         raise np.linalg.LinAlgError(f"innovation covariance S is not positive definite (dpotrf info={info})")
-    h = plan.split
-    if h:
-        x, p = _split_solve(plan, chol, rhs[n], rhs[n + 1], h)
-    else:
-        # In place: rhs[:n + 1].T = [R' | nu] becomes U^{-T} [R' | nu] = [Y | y], so rhs[:n] = Y^T
-        # and rhs[n] = y, with Y^T Y = R' S^{-1} R' and Y^T y = R' S^{-1} nu.
-        dtrsm(1.0, chol, rhs[: n + 1].T, 0, 0, 1, 0, 1)
-        y_t = rhs[:n]
-        p = y_t.dot(y_t.T)  # BLAS syrk: one triangle computed and mirrored, so exactly symmetric
-        np.subtract(plan.r_reduced, p, out=p)  # type: ignore[arg-type]  # P+ = R' - R' S^{-1} R'
-        x = y_t.dot(rhs[n])
-        np.subtract(rhs[n + 1], x, out=x)  # x+ = z - R' S^{-1} nu
+    # In place: rhs[:n + 1].T = [R' | nu] becomes U^{-T} [R' | nu] = [Y | y], so rhs[:n] = Y^T
+    # and rhs[n] = y, with Y^T Y = R' S^{-1} R' and Y^T y = R' S^{-1} nu.
+    dtrsm(1.0, chol, rhs[: n + 1].T, 0, 0, 1, 0, 1)
+    y_t = rhs[:n]
+    p = y_t.dot(y_t.T)  # BLAS syrk: one triangle computed and mirrored, so exactly symmetric
+    np.subtract(plan.r_reduced, p, out=p)  # type: ignore[arg-type]  # P+ = R' - R' S^{-1} R'
+    x = y_t.dot(rhs[n])
+    np.subtract(rhs[n + 1], x, out=x)  # x+ = z - R' S^{-1} nu
     lower, upper, j_lower, j_upper = plan.box_lower, plan.box_upper, plan.joint_lower, plan.joint_upper
     if lower is not None and upper is not None:
         head = x[:m]  # the dense step's projection onto the control box (P unchanged)
