@@ -28,7 +28,7 @@ ROW_KEYS = {
 def test_quick_benchmark_structure() -> None:
     result = run_benchmark(quick=True)
     json.dumps(result)
-    assert set(result) >= {"machine", "sizes", "growth", "batched"}
+    assert set(result) >= {"machine", "sizes", "growth", "batched", "batched_shared"}
     growth = result["growth"]
     assert growth["n"] == [12, 26, 56, 106]
     assert set(growth["exponent"]) >= {"ours", "dense", "filterpy"}

@@ -378,7 +378,7 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
     -------
     dict
         JSON-able: ``{"machine": {...}, "config": {...}, "sizes": {name: row}, "growth": {...},
-        "batched": {...}}``.
+        "batched": {...}, "batched_shared": {...}}``.
         Each row holds ``ours_us_p50``, ``ours_us_p99``, ``dense_us_p50``, ``dense_us_p99``,
         ``filterpy_us_p50``, ``filterpy_us_p99`` (microseconds per step), ``speedup_vs_filterpy``
         and ``speedup_vs_dense`` (ratios of medians), ``n_state``, ``n_meas`` and the largest
@@ -389,7 +389,10 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
         ``compiled_controller_steps_per_s`` and ``compiled_speedup_vs_loop``. Every column times the
         function a user calls (``fast_sshc_step``, ``sshc_step``, ``compiled_sshc_step``, filterpy's
         ``predict`` and ``update`` with the SSHC's input and output), Python overhead included.
-        ``growth`` is :func:`growth_exponents` of the delay sweep.
+        ``growth`` is :func:`growth_exponents` of the delay sweep. ``batched`` gives every member
+        its own ``Q`` (a tuning sweep: one covariance per member); ``batched_shared``
+        (:func:`sshc.bench_shared.bench_shared_batches`) times members that share one filter's
+        parameters (Monte Carlo trials: one covariance and gain for all).
 
     Raises
     ------
@@ -406,6 +409,9 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
             for k, (name, shape) in enumerate(SIZES.items())
         }
         batched = _bench_batched(BATCH_SIZES, reps, seed)
+        from sshc.bench_shared import bench_shared_batches  # it builds on this module's helpers
+
+        batched_shared = bench_shared_batches(BATCH_SIZES, reps, seed)
     return {
         "machine": _machine(blas),
         "config": {
@@ -418,6 +424,7 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
         "sizes": sizes,
         "growth": growth_exponents(sizes),
         "batched": batched,
+        "batched_shared": batched_shared,
     }
 
 
@@ -447,7 +454,7 @@ def format_table(result: dict[str, Any]) -> str:
         fits = ", ".join(f"{impl} {k:.2f}" for impl, k in growth["exponent"].items())
         lines += ["", f"cost ~ n^k over n = {growth['n']} ({', '.join(growth['sizes'])}): {fits}"]
     batched = result["batched"]
-    lines += ["", f"batched step at size {batched['size']!r} vs looping fast_sshc_step over B controllers"]
+    lines += ["", f"batched step at size {batched['size']!r}, each member its own Q, vs the looped step"]
     bhead = (
         f"{'B':>6} | {'call us':>10}{'us/ctrl':>9}{'ctrl-steps/s':>14} | {'loop us/ctrl':>12}"
         f"{'ctrl-steps/s':>14} | {'speedup':>8}"
@@ -465,6 +472,10 @@ def format_table(result: dict[str, Any]) -> str:
         if b_compiled:
             line += f" | {r['compiled_us_per_controller']:>16.2f}{r['compiled_speedup_vs_loop']:>8.2f}x"
         lines.append(line)
+    if "batched_shared" in result:
+        from sshc.bench_shared import format_shared_table
+
+        lines += ["", format_shared_table(result["batched_shared"])]
     m = result["machine"]
     lines += ["", f"{m['processor']}, {m['cpu_count']} CPUs, load {m['load_average']}, numpy {m['numpy']}"]
     return "\n".join(lines)
