@@ -28,56 +28,14 @@ from sshc.estimation.batched import (
 from sshc.estimation.ekf import initial_state, sshc_step
 from sshc.estimation.model import SSHCParams
 from sshc.synergy import Box, LinearSynergy, SynergyMap, paper_synergy
+from synthetic_maps import HalfTanhSynergy as TanhSynergy
+from synthetic_maps import VectorisedAnalyticHalfTanhSynergy as AnalyticTanhSynergy
+from synthetic_maps import VectorisedHalfTanhSynergy as VectorisedTanhSynergy
+from synthetic_maps import random_spd
 
 TOL = 1e-12
 FD_TOL = 1e-8
 STEPS = 300
-
-
-class TanhSynergy(SynergyMap):
-    """``q = q0 + W tanh(p / 2)`` without an analytic Jacobian (batched forward differences)."""
-
-    def __init__(self, origin: np.ndarray, weights: np.ndarray) -> None:
-        self._origin, self._weights = origin, weights
-        self.joint_names = tuple(f"q{i}" for i in range(origin.shape[0]))
-
-    @property
-    def n_controls(self) -> int:
-        return int(self._weights.shape[1])
-
-    @property
-    def n_joints(self) -> int:
-        return int(self._weights.shape[0])
-
-    @property
-    def control_box(self) -> Box:
-        return Box.uniform(self.n_controls, -2.0, 2.0)
-
-    @property
-    def joint_limits(self) -> Box:
-        return Box.uniform(self.n_joints, -1.5, 1.5)
-
-    def __call__(self, p: np.ndarray) -> np.ndarray:
-        return self._origin + self._weights @ np.tanh(0.5 * p)
-
-
-class VectorisedTanhSynergy(TanhSynergy):
-    """The same map with a vectorised batch evaluation (rounds differently from ``__call__``)."""
-
-    def evaluate_batch(self, p: np.ndarray) -> np.ndarray:
-        return self._origin + np.tanh(0.5 * p) @ self._weights.T
-
-
-class AnalyticTanhSynergy(VectorisedTanhSynergy):
-    """The same map with its analytic Jacobian ``W diag(1 - tanh(p / 2)^2) / 2`` (per-member Jacobians)."""
-
-    def jacobian(self, p: np.ndarray) -> np.ndarray:
-        return self._weights * (0.5 * (1.0 - np.tanh(0.5 * p) ** 2))[None, :]
-
-
-def random_spd(rng: np.random.Generator, size: int, scale: float) -> np.ndarray:
-    a = rng.normal(size=(size, size))
-    return scale * (a @ a.T / size + np.eye(size))
 
 
 def make_synergy(case: str, rng: np.random.Generator) -> SynergyMap:

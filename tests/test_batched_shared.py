@@ -25,38 +25,8 @@ from sshc.estimation.defaults import default_params
 from sshc.estimation.ekf import initial_state, output_position, sshc_step
 from sshc.estimation.fast import fast_sshc_step
 from sshc.estimation.model import SSHCParams
-from sshc.synergy import Box, LinearSynergy, SynergyMap, paper_synergy
-
-
-class AnalyticTanhSynergy(SynergyMap):
-    """``q = q0 + W tanh(p / 2)`` with its analytic Jacobian (a per-member, state-dependent H)."""
-
-    def __init__(self, origin: np.ndarray, weights: np.ndarray) -> None:
-        self._origin, self._weights = origin, weights
-        self.joint_names = tuple(f"q{i}" for i in range(origin.shape[0]))
-
-    @property
-    def n_controls(self) -> int:
-        return int(self._weights.shape[1])
-
-    @property
-    def n_joints(self) -> int:
-        return int(self._weights.shape[0])
-
-    @property
-    def control_box(self) -> Box:
-        return Box.uniform(self.n_controls, -2.0, 2.0)
-
-    @property
-    def joint_limits(self) -> Box:
-        return Box.uniform(self.n_joints, -1.5, 1.5)
-
-    def __call__(self, p: np.ndarray) -> np.ndarray:
-        return self._origin + self._weights @ np.tanh(0.5 * p)
-
-    def jacobian(self, p: np.ndarray) -> np.ndarray:
-        return self._weights * (0.5 * (1.0 - np.tanh(0.5 * p) ** 2))[None, :]
-
+from sshc.synergy import Box, LinearSynergy, paper_synergy
+from synthetic_maps import AnalyticHalfTanhSynergy as AnalyticTanhSynergy
 
 TOL = 1e-12
 

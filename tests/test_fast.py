@@ -18,42 +18,11 @@ from sshc.estimation.fast import (
 )
 from sshc.estimation.model import SSHCParams
 from sshc.synergy import Box, LinearSynergy, SynergyMap, paper_synergy
+from synthetic_maps import HalfTanhSynergy as TanhSynergy
+from synthetic_maps import random_spd
 
 TOL = 1e-9
 STEPS = 1000
-
-
-class TanhSynergy(SynergyMap):
-    """``q = q0 + W tanh(p / 2)``: smooth, nonlinear, and without an analytic Jacobian."""
-
-    def __init__(self, origin: np.ndarray, weights: np.ndarray) -> None:
-        self._origin, self._weights = origin, weights
-        self.joint_names = tuple(f"q{i}" for i in range(origin.shape[0]))
-
-    @property
-    def n_controls(self) -> int:
-        return int(self._weights.shape[1])
-
-    @property
-    def n_joints(self) -> int:
-        return int(self._weights.shape[0])
-
-    @property
-    def control_box(self) -> Box:
-        return Box.uniform(self.n_controls, -2.0, 2.0)
-
-    @property
-    def joint_limits(self) -> Box:
-        return Box.uniform(self.n_joints, -1.5, 1.5)
-
-    def __call__(self, p: np.ndarray) -> np.ndarray:
-        return self._origin + self._weights @ np.tanh(0.5 * p)
-
-
-def random_spd(rng: np.random.Generator, size: int, scale: float) -> np.ndarray:
-    """A random well-conditioned SPD matrix with entries of order ``scale``."""
-    a = rng.normal(size=(size, size))
-    return scale * (a @ a.T / size + np.eye(size))
 
 
 def random_linear(rng: np.random.Generator, m: int, n: int) -> LinearSynergy:
