@@ -33,5 +33,9 @@ class IntegratorController:
 
     def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
         _, v_c = checked_inputs(self.synergy, feedback, command)
-        self._p = self.synergy.control_box.clip(self._p + v_c * self.dt)
+        self._p = self._constrain(self._p + v_c * self.dt)
         return self.synergy.joint_limits.clip(self.synergy(self._p))
+
+    def _constrain(self, p: FloatArray) -> FloatArray:
+        """Where the integrated position may be: the control box (subclasses may narrow it)."""
+        return self.synergy.control_box.clip(p)

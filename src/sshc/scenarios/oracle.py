@@ -14,13 +14,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from sshc._validate import FloatArray, as_vector
-from sshc.controllers.base import checked_inputs, start_position
+from sshc.controllers.integrator import IntegratorController
 from sshc.synergy.base import SynergyMap
 
 __all__ = ["ContactOracle"]
 
 
-class ContactOracle:
+class ContactOracle(IntegratorController):
     """Eq. 2 integration, stopped where the closing path meets the object.
 
     Parameters
@@ -48,30 +48,16 @@ class ContactOracle:
         *,
         dt: float = 0.02,
     ) -> None:
+        super().__init__(synergy, dt)
         m = synergy.n_controls
-        self.synergy = synergy
         self._origin = as_vector("path_origin", path_origin, m)
         self._direction = as_vector("path_velocity", path_velocity, m)
         if not np.any(self._direction):
             raise ValueError("path_velocity: must be nonzero")
         self._contact = float(contact_fraction)
-        self._dt = float(dt)
-        self._p = start_position(synergy, None)
 
-    def reset(self, position: ArrayLike | None = None) -> None:
-        self._p = start_position(self.synergy, position)
-
-    @property
-    def position(self) -> FloatArray:
-        return self._p.copy()
-
-    def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
-        """Integrate ``v_c[k]`` (M,), stop at the contact, return ``G(p)`` (N,); ignores feedback."""
-        _, v_c = checked_inputs(self.synergy, feedback, command)
-        p = self._p + self._dt * v_c
+    def _constrain(self, p: FloatArray) -> FloatArray:
+        """Pull the position back onto the contact along the path if it passed it, then the box."""
         d = self._direction
         past = float((p - self._origin) @ d / (d @ d)) - self._contact
-        if past > 0.0:
-            p = p - past * d
-        self._p = self.synergy.control_box.clip(p)
-        return np.asarray(self.synergy(self._p), dtype=np.float64)
+        return super()._constrain(p - past * d if past > 0.0 else p)
