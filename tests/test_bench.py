@@ -20,6 +20,8 @@ ROW_KEYS = {
     "filterpy_us_p99",
     "speedup_vs_filterpy",
     "speedup_vs_dense",
+    "ours_transient_us_p50",
+    "transient_speedup_vs_filterpy",
     "n_state",
     "n_meas",
 }

@@ -14,6 +14,7 @@ Usage::
 
 from __future__ import annotations
 
+import copy
 import gc
 import os
 import platform
@@ -28,7 +29,7 @@ from sshc._validate import FloatArray
 from sshc.estimation import compiled
 from sshc.estimation.batched import BatchedParams, batched_step, stack_states
 from sshc.estimation.ekf import SSHCState, initial_state, joint_command, sshc_step
-from sshc.estimation.fast import fast_sshc_step
+from sshc.estimation.fast import fast_plan, fast_sshc_step
 from sshc.estimation.model import SSHCParams
 from sshc.synergy.base import Box, forward_difference_jacobian
 from sshc.synergy.linear import LinearSynergy
@@ -203,16 +204,44 @@ def _bench_size(m: int, n: int, d_f: int, d_c: int, steps: int, warmup: int, see
     def filterpy(i: int) -> None:
         runner.step(feedback[i], command[i])
 
-    steppers: dict[str, Callable[[int], object]] = {"ours": ours, "dense": dense, "filterpy": filterpy}
+    # The same step on an equal but distinct params object (its own plan and memo), with the memo of
+    # the factor of S cleared before every call: the cost of a step whose covariance has changed
+    # (before the recursion settles, or with time-varying noise), where "ours" reuses the factor
+    # once P has reached its fixed point (sshc.estimation.fast.FactorMemo).
+    params_t = copy.copy(params)
+    memo_t = fast_plan(params_t).factor_memo
+    states["ours_transient"] = start
+
+    def ours_transient(i: int) -> None:
+        memo_t.last = None
+        states["ours_transient"], _ = fast_sshc_step(
+            params_t, states["ours_transient"], feedback[i], command[i]
+        )
+
+    steppers: dict[str, Callable[[int], object]] = {
+        "ours": ours,
+        "dense": dense,
+        "filterpy": filterpy,
+        "ours_transient": ours_transient,
+    }
     if compiled.NUMBA_AVAILABLE:
-        states["compiled"] = start
+        states["compiled"] = states["compiled_transient"] = start
+        params_ct = copy.copy(params)
+        compiled_memo = compiled.factor_memo(params_ct)
 
         def comp(i: int) -> None:
             states["compiled"], _ = compiled.compiled_sshc_step(
                 params, states["compiled"], feedback[i], command[i]
             )
 
+        def comp_transient(i: int) -> None:
+            compiled_memo[:1] = 0.0
+            states["compiled_transient"], _ = compiled.compiled_sshc_step(
+                params_ct, states["compiled_transient"], feedback[i], command[i]
+            )
+
         steppers["compiled"] = comp
+        steppers["compiled_transient"] = comp_transient
     times = _interleaved(steppers, steps, warmup)
     row: dict[str, Any] = {"n_state": params.n_state, "n_meas": params.n_measurement}
     for name, t in times.items():
@@ -220,8 +249,12 @@ def _bench_size(m: int, n: int, d_f: int, d_c: int, steps: int, warmup: int, see
         row[f"{name}_us_p99"] = float(np.percentile(t, 99))
     row["speedup_vs_filterpy"] = row["filterpy_us_p50"] / row["ours_us_p50"]
     row["speedup_vs_dense"] = row["dense_us_p50"] / row["ours_us_p50"]
+    row["transient_speedup_vs_filterpy"] = row["filterpy_us_p50"] / row["ours_transient_us_p50"]
     if "compiled" in times:
         row["compiled_speedup_vs_filterpy"] = row["filterpy_us_p50"] / row["compiled_us_p50"]
+        row["compiled_transient_speedup_vs_filterpy"] = (
+            row["filterpy_us_p50"] / row["compiled_transient_us_p50"]
+        )
     row["max_abs_diff"] = worst
     row["M"], row["N"], row["d_f"], row["d_c"] = m, n, d_f, d_c
     return row
@@ -381,14 +414,17 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
         "batched": {...}, "batched_shared": {...}}``.
         Each row holds ``ours_us_p50``, ``ours_us_p99``, ``dense_us_p50``, ``dense_us_p99``,
         ``filterpy_us_p50``, ``filterpy_us_p99`` (microseconds per step), ``speedup_vs_filterpy``
-        and ``speedup_vs_dense`` (ratios of medians), ``n_state``, ``n_meas`` and the largest
+        and ``speedup_vs_dense`` (ratios of medians), ``ours_transient_us_p50``/``_p99`` and
+        ``transient_speedup_vs_filterpy`` (the same step with its factor memo cleared before every
+        call: the cost while the covariance still changes), ``n_state``, ``n_meas`` and the largest
         difference seen in the agreement check. ``batched["by_batch"][B]`` holds the batched call
         time, controller-steps per second and the speedup over looping the single fast step. With
-        numba, rows also hold ``compiled_us_p50``, ``compiled_us_p99`` and
-        ``compiled_speedup_vs_filterpy``, and batch entries ``compiled_us_per_controller``,
-        ``compiled_controller_steps_per_s`` and ``compiled_speedup_vs_loop``. Every column times the
-        function a user calls (``fast_sshc_step``, ``sshc_step``, ``compiled_sshc_step``, filterpy's
-        ``predict`` and ``update`` with the SSHC's input and output), Python overhead included.
+        numba, rows also hold ``compiled_us_p50``, ``compiled_us_p99``,
+        ``compiled_speedup_vs_filterpy`` and their ``compiled_transient_`` counterparts, and batch
+        entries ``compiled_us_per_controller``, ``compiled_controller_steps_per_s`` and
+        ``compiled_speedup_vs_loop``. Every column times the function a user calls
+        (``fast_sshc_step``, ``sshc_step``, ``compiled_sshc_step``, filterpy's ``predict`` and
+        ``update`` with the SSHC's input and output), Python overhead included.
         ``growth`` is :func:`growth_exponents` of the delay sweep. ``batched`` gives every member
         its own ``Q`` (a tuning sweep: one covariance per member); ``batched_shared``
         (:func:`sshc.bench_shared.bench_shared_batches`) times members that share one filter's
@@ -401,7 +437,7 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
     """
     from threadpoolctl import threadpool_info, threadpool_limits  # lazily: benchmark-only dependency
 
-    steps, warmup, reps = (150, 30, 5) if quick else (3000, 200, 40)
+    steps, warmup, reps = (150, 150, 5) if quick else (3000, 200, 40)
     with threadpool_limits(limits=1):
         blas = threadpool_info()
         sizes = {
@@ -449,6 +485,23 @@ def format_table(result: dict[str, Any]) -> str:
         if with_compiled:
             cells += (f"{r['compiled_us_p50']:>12.1f}{r['compiled_speedup_vs_filterpy']:>11.2f}x",)
         lines.append(" | ".join(cells))
+    lines += [
+        "",
+        "the same steps with the factor memo cleared before each (a step whose covariance changed;",
+        "above, a step reuses the factor of S once P has reached its fixed point)",
+    ]
+    thead = f"{'size':<11} | {'ours p50':>9}{'vs filterpy':>12}"
+    if with_compiled:
+        thead += f" | {'compiled p50':>12}{'vs filterpy':>12}"
+    lines += [thead, "-" * len(thead)]
+    for name, r in result["sizes"].items():
+        line = f"{name:<11} | {r['ours_transient_us_p50']:>9.1f}{r['transient_speedup_vs_filterpy']:>11.2f}x"
+        if with_compiled:
+            line += (
+                f" | {r['compiled_transient_us_p50']:>12.1f}"
+                f"{r['compiled_transient_speedup_vs_filterpy']:>11.2f}x"
+            )
+        lines.append(line)
     growth = result.get("growth")
     if growth and growth["exponent"]:
         fits = ", ".join(f"{impl} {k:.2f}" for impl, k in growth["exponent"].items())

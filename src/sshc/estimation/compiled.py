@@ -20,6 +20,14 @@ The algebra is that of :mod:`sshc.estimation.fast` written as explicit loops, wi
 
 Results agree with the dense reference to rounding (tested to 1e-9).
 
+Like the numpy step (:class:`sshc.estimation.fast.FactorMemo`), the small reduced kernel keeps a
+memo per params: when a step ends on a fixed point of the covariance recursion (``P+`` equal to
+``P`` bit for bit), it stores ``P``, the factor ``U``, ``Y`` and ``P+``; a later step whose ``P``
+matches works only ``y = U^{-T} nu`` and ``x+ = z - Y^T y``, with the same operations in the same
+order as the full step (no fused multiply-add: ``fastmath`` is off), so the result is the same bit
+for bit (tested). The kernel holds the GIL, so threads sharing a params object cannot interleave
+inside it.
+
 :func:`compiled_batched_step` steps a :class:`~sshc.estimation.batched.BatchedParams` stack. With a
 linear map it is one compiled loop over the members, each running exactly the single-filter kernel,
 so batched and single compiled results are identical bit for bit; other maps are evaluated once per
@@ -41,6 +49,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import math
 import weakref
 from dataclasses import dataclass
 from typing import Any
@@ -55,7 +64,7 @@ from sshc.estimation.model import SSHCParams
 from sshc.synergy.base import forward_difference_jacobian
 from sshc.synergy.linear import LinearSynergy
 
-__all__ = ["NUMBA_AVAILABLE", "compiled_batched_step", "compiled_sshc_step"]
+__all__ = ["NUMBA_AVAILABLE", "compiled_batched_step", "compiled_sshc_step", "factor_memo"]
 
 
 def _numba_available() -> bool:
@@ -249,7 +258,7 @@ def _kernels() -> dict[str, Any]:
             q[a] = origin[a] + acc
 
     @njit
-    def reduced_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo, a):
+    def reduced_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo, a, memo):
         # The update with the feedback as a direct measurement of p (sshc.estimation.fast): H = I,
         # R' = blockdiag(R_y, R_c, ..., R_c), S = F P F^T + Q + R' = U^T U, [y | Y] = U^{-T} [nu | R']
         # (Y block lower triangular), P+ = R' - Y^T Y, x+ = z - Y^T y. Layout of fc: see _pack.
@@ -281,6 +290,26 @@ def _kernels() -> dict[str, Any]:
             for j in range(n_joints):
                 acc += fc[o_t + i * n_joints + j] * feedback[j]
             xo[i] = acc - fc[o_tq0 + i]
+        # memo = [valid, P, U, Y, P+] of the last full step that ended on a fixed point (each n n,
+        # row-major; there P+ = P), or empty (no memo). If this step's P is bit for bit that P,
+        # then so are S, U, Y and P+, which depend on P and the constants only: the step then works
+        # y = U^{-T} nu and x+ = z - Y^T y alone, with the same operations in the same order as the
+        # full step, so the result is the same bit for bit (sshc.estimation.fast.FactorMemo says
+        # when this happens).
+        o_key, o_u, o_y, o_post = 1, 1 + n * n, 1 + 2 * n * n, 1 + 3 * n * n
+        hit = False
+        if memo.shape[0] > 0 and memo[0] == 1.0:
+            hit = True
+            for i in range(n):
+                p_i = p[i]
+                for j in range(n):
+                    v, w = p_i[j], memo[o_key + i * n + j]
+                    # equal and of the same sign (zeros included); a NaN never matches
+                    if v != w or math.copysign(1.0, v) != math.copysign(1.0, w):
+                        hit = False
+                        break
+                if not hit:
+                    break
         # The upper triangle of F P F^T and nu = z - F x: F copies coordinate src(j) into j (for
         # "shift", src(j) = j + M on the velocity slots but the newest), except the p rows, which are
         # A = [I, dt I, 0, ...]; the same operations as (F P) F^T formed row by row.
@@ -288,77 +317,118 @@ def _kernels() -> dict[str, Any]:
         for i in range(m):
             p_i, p_v = p[i], p[m + i]
             a_i = a[i]
-            for j in range(i, m):
-                a_i[j] = (p_i[j] + dt * p_v[j]) + dt * (p_i[m + j] + dt * p_v[m + j])
-            for j in range(m, last):
-                a_i[j] = p_i[j + m] + dt * p_v[j + m]
-            for j in range(last, n):
-                a_i[j] = p_i[j] + dt * p_v[j]
+            if not hit:
+                for j in range(i, m):
+                    a_i[j] = (p_i[j] + dt * p_v[j]) + dt * (p_i[m + j] + dt * p_v[m + j])
+                for j in range(m, last):
+                    a_i[j] = p_i[j + m] + dt * p_v[j + m]
+                for j in range(last, n):
+                    a_i[j] = p_i[j] + dt * p_v[j]
             a_i[n] = xo[i] - (x[i] + dt * x[m + i])
         for i in range(m, n):
             src = i + m if i < last else i
             p_s = p[src]
             a_i = a[i]
-            for j in range(i, last):
-                a_i[j] = p_s[j + m]
-            for j in range(max(i, last), n):
-                a_i[j] = p_s[j]
+            if not hit:
+                for j in range(i, last):
+                    a_i[j] = p_s[j + m]
+                for j in range(max(i, last), n):
+                    a_i[j] = p_s[j]
             a_i[n] = xo[i] - x[src]
-        # + Q + R' on the diagonal blocks; the right-hand side R' (zeros left of each block).
-        for b in range(1 + n_slots):
-            off = b * m
-            o_s = o_sp if b == 0 else o_sv
-            o_r = o_ry if b == 0 else o_rc
-            for r in range(m):
-                a_r = a[off + r]
-                for c in range(n + 1, n + 1 + off):
-                    a_r[c] = 0.0
-                for c in range(m):
-                    a_r[n + 1 + off + c] = fc[o_r + r * m + c]
-                for c in range(r, m):
-                    a_r[off + c] += fc[o_s + r * m + c]
-        # Right-looking Cholesky S = U^T U, carried onto the right-hand side: after step j row j is
-        # [U[j], y_j, Y[j]] and the later rows are updated by rank-one steps on contiguous rows. Row j
-        # of Y is zero right of its own block, so only the columns up to it are touched.
-        for j in range(n):
-            a_j = a[j]
-            d = a_j[j]
-            if not d > 0.0:
-                return False
-            d = np.sqrt(d)
-            a_j[j] = d
-            inv = 1.0 / d
-            e = n + 1 + (j // m + 1) * m
-            for k in range(j + 1, e):
-                a_j[k] *= inv
-            for i in range(j + 1, n):
-                f = a_j[i]
-                a_i = a[i]
-                for k in range(i, e):
-                    a_i[k] -= f * a_j[k]
-        # P+ = R' - Y^T Y (lower triangle, then mirrored: exactly symmetric), x+ = z - Y^T y.
-        for i in range(n):
-            po_i = po[i]
-            for c in range(i + 1):
-                po_i[c] = 0.0
-        for b in range(1 + n_slots):
-            off = b * m
-            o_r = o_ry if b == 0 else o_rc
-            for r in range(m):
-                for c in range(r + 1):
-                    po[off + r, off + c] = fc[o_r + r * m + c]
-        for k in range(n):
-            a_k = a[k]
-            y_k = a_k[n]
-            for r in range((k // m + 1) * m):
-                f = a_k[n + 1 + r]
-                xo[r] -= f * y_k
-                po_r = po[r]
-                for c in range(r + 1):
-                    po_r[c] -= f * a_k[n + 1 + c]
-        for r in range(n):
-            for c in range(r):
-                po[c, r] = po[r, c]
+        if hit:
+            # y = U^{-T} nu as the full step's column n; then x+ = z - Y^T y and P+ from the memo.
+            for j in range(n):
+                y_j = a[j, n] * (1.0 / memo[o_u + j * n + j])
+                a[j, n] = y_j
+                for i in range(j + 1, n):
+                    a[i, n] -= memo[o_u + j * n + i] * y_j
+            for k in range(n):
+                y_k = a[k, n]
+                for r in range((k // m + 1) * m):
+                    xo[r] -= memo[o_y + k * n + r] * y_k
+            for i in range(n):
+                po_i = po[i]
+                for j in range(n):
+                    po_i[j] = memo[o_post + i * n + j]
+        else:
+            # + Q + R' on the diagonal blocks; the right-hand side R' (zeros left of each block).
+            for b in range(1 + n_slots):
+                off = b * m
+                o_s = o_sp if b == 0 else o_sv
+                o_r = o_ry if b == 0 else o_rc
+                for r in range(m):
+                    a_r = a[off + r]
+                    for c in range(n + 1, n + 1 + off):
+                        a_r[c] = 0.0
+                    for c in range(m):
+                        a_r[n + 1 + off + c] = fc[o_r + r * m + c]
+                    for c in range(r, m):
+                        a_r[off + c] += fc[o_s + r * m + c]
+            # Right-looking Cholesky S = U^T U, carried onto the right-hand side: after step j row j
+            # is [U[j], y_j, Y[j]] and the later rows are updated by rank-one steps on contiguous
+            # rows. Row j of Y is zero right of its own block, so only the columns up to it are touched.
+            for j in range(n):
+                a_j = a[j]
+                d = a_j[j]
+                if not d > 0.0:
+                    return False
+                d = np.sqrt(d)
+                a_j[j] = d
+                inv = 1.0 / d
+                e = n + 1 + (j // m + 1) * m
+                for k in range(j + 1, e):
+                    a_j[k] *= inv
+                for i in range(j + 1, n):
+                    f = a_j[i]
+                    a_i = a[i]
+                    for k in range(i, e):
+                        a_i[k] -= f * a_j[k]
+            # P+ = R' - Y^T Y (lower triangle, then mirrored: exactly symmetric), x+ = z - Y^T y.
+            for i in range(n):
+                po_i = po[i]
+                for c in range(i + 1):
+                    po_i[c] = 0.0
+            for b in range(1 + n_slots):
+                off = b * m
+                o_r = o_ry if b == 0 else o_rc
+                for r in range(m):
+                    for c in range(r + 1):
+                        po[off + r, off + c] = fc[o_r + r * m + c]
+            for k in range(n):
+                a_k = a[k]
+                y_k = a_k[n]
+                for r in range((k // m + 1) * m):
+                    f = a_k[n + 1 + r]
+                    xo[r] -= f * y_k
+                    po_r = po[r]
+                    for c in range(r + 1):
+                        po_r[c] -= f * a_k[n + 1 + c]
+            for r in range(n):
+                for c in range(r):
+                    po[c, r] = po[r, c]
+            # Kept only at a fixed point (P+ is P bit for bit), where the next step will hit: storing
+            # 4 n^2 numbers every step would cost more than a miss saves (a recursion that settles
+            # on a cycle of rounding instead of a point never hits; sshc.estimation.fast.FactorMemo).
+            fixed = memo.shape[0] > 0
+            for i in range(n):
+                if not fixed:
+                    break
+                p_i, po_i = p[i], po[i]
+                for j in range(n):
+                    v, w = p_i[j], po_i[j]
+                    if v != w or math.copysign(1.0, v) != math.copysign(1.0, w):
+                        fixed = False
+                        break
+            if fixed:
+                memo[0] = 0.0
+                for i in range(n):
+                    a_i, p_i, po_i = a[i], p[i], po[i]
+                    for j in range(n):
+                        memo[o_key + i * n + j] = p_i[j]
+                        memo[o_u + i * n + j] = a_i[j] if j >= i else 0.0
+                        memo[o_y + i * n + j] = a_i[n + 1 + j]
+                        memo[o_post + i * n + j] = po_i[j]
+                memo[0] = 1.0
         # The box projection of p, Eq. 19 (clipped) and Eq. 18 (clipped to the joint limits).
         o_hi = o_box + m
         if use_box:
@@ -395,7 +465,7 @@ def _kernels() -> dict[str, Any]:
         return True
 
     @njit
-    def reduced_step_large(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch_unused):
+    def reduced_step_large(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch_unused, memo):
         # reduced_step for n > SCRATCH_IN_OUTPUT_MAX, where this left-looking form (its own scratch,
         # dot-product Cholesky, forward substitution row by row) is the faster one.
         # The update with the feedback as a direct measurement of p (sshc.estimation.fast): H = I,
@@ -544,7 +614,7 @@ def _kernels() -> dict[str, Any]:
         return True
 
     @njit
-    def joint_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch):
+    def joint_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch, memo):
         # The update with the full z, H and R (maps whose W does not allow the reduction).
         dt = fc[0]
         m, n_joints, n_slots = int(fc[1]), int(fc[2]), int(fc[3])
@@ -587,16 +657,17 @@ def _kernels() -> dict[str, Any]:
         return True
 
     @njit
-    def linear_member(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch):
+    def linear_member(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch, memo):
+        args = (x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch, memo)
         if fc[7] != 0.0:
             if x.shape[0] > SCRATCH_IN_OUTPUT_MAX:
-                return reduced_step_large(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch)
-            return reduced_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch)
-        return joint_step(x, p, old_commands, feedback, command, fc, xo, po, co, qo, scratch)
+                return reduced_step_large(*args)
+            return reduced_step(*args)
+        return joint_step(*args)
 
     def make_single(step):
         @njit_gil
-        def single(x, p, old_commands, feedback, command, fc, out):
+        def single(x, p, old_commands, feedback, command, fc, out, memo):
             # out = [x+ (n), P+ (n n), window (L M), joint command (N), scratch?]: one buffer, sliced
             # here. The kernel's scratch (n, 2 n + 1) is its tail if it has one, else allocated.
             m, n_joints, n_slots = int(fc[1]), int(fc[2]), int(fc[3])
@@ -612,7 +683,7 @@ def _kernels() -> dict[str, Any]:
                 scratch = np.empty((n, 2 * n + 1))
             else:
                 scratch = np.empty((0, 0))  # the kernels for larger n allocate their own
-            return step(x, p, old_commands, feedback, command, fc, xo, po, co, out[b:c], scratch)
+            return step(x, p, old_commands, feedback, command, fc, xo, po, co, out[b:c], scratch, memo)
 
         return single
 
@@ -621,6 +692,7 @@ def _kernels() -> dict[str, Any]:
         n = x.shape[1]
         # Shared by the members, one after the other (the kernels for larger n allocate their own).
         scratch = np.empty((n, 2 * n + 1)) if n <= SCRATCH_IN_OUTPUT_MAX else np.empty((0, 0))
+        no_memo = np.empty(0)  # the members differ: a memo of one member's factor would never hit
         for k in range(x.shape[0]):
             if not linear_member(
                 x[k],
@@ -634,6 +706,7 @@ def _kernels() -> dict[str, Any]:
                 co[k],
                 qo[k],
                 scratch,
+                no_memo,
             ):
                 return k
         return -1
@@ -724,7 +797,11 @@ def _pack(params: SSHCParams) -> _CompiledPlan:
     # kernel's scratch, which saves the kernel an allocation.
     c = b + n_joints
     size = c + n * (2 * n + 1) if reduction is not None and small else c
-    fast_call = (kernel, floats.copy(), n, a, b, c, size, (n, n), (n_slots, m))
+    # The memo of the small reduced kernel (the last full step's P and factor of S; see
+    # reduced_step): written only by that kernel, which holds the GIL, so steps on one plan from
+    # several threads cannot interleave inside it. The other kernels take an empty one.
+    memo = np.zeros(1 + 4 * n * n) if reduction is not None and small else np.empty(0)
+    fast_call = (kernel, floats.copy(), n, a, b, c, size, (n, n), (n_slots, m), memo)
     return _CompiledPlan(
         floats=floats,
         linear=linear,
@@ -759,6 +836,18 @@ def _plan(params: SSHCParams) -> _CompiledPlan:
 
     _PLANS[key] = (weakref.ref(params, forget), plan)
     return plan
+
+
+def factor_memo(params: SSHCParams) -> FloatArray:
+    """The memo of ``params``' single compiled step (see the module docstring), for inspection.
+
+    Shape ``(1 + 4 n^2,)``: ``[valid, P, U, Y, P+]`` of the last step computed in full that ended
+    on a fixed point of the covariance recursion (``P+`` equal to ``P`` bit for bit), for the
+    kernel of a reduced linear map with ``n <= SCRATCH_IN_OUTPUT_MAX``; empty for every other case
+    (those kernels keep no memo). Setting element 0 to 0 makes the next step compute in full.
+    """
+    call = _plan(params).fast_call
+    return call[-1] if call is not None else np.empty(0)
 
 
 def _not_positive_definite(where: str = "") -> np.linalg.LinAlgError:
@@ -813,10 +902,10 @@ def compiled_sshc_step(
     # A linear map: one compiled call writes x+, P+, the window and the joint command into one new
     # buffer (up to SCRATCH_IN_OUTPUT_MAX its tail is the kernel's scratch); the returned arrays are
     # disjoint views of it (no two share memory).
-    _, single, floats, n, a, b, c, size, p_shape, c_shape = entry
+    _, single, floats, n, a, b, c, size, p_shape, c_shape, memo = entry
     belief = state.belief
     out = np.empty(size)
-    if not single(belief.x, belief.P, state.commands, feedback, command, floats, out):
+    if not single(belief.x, belief.P, state.commands, feedback, command, floats, out, memo):
         raise _not_positive_definite()
     new_belief = _tuple_new(GaussianState, (out[:n], out[n:a].reshape(p_shape)))
     return _tuple_new(SSHCState, (new_belief, out[a:b].reshape(c_shape), None)), out[b:c]

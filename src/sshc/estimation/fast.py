@@ -71,10 +71,23 @@ symmetrising pass; and ``P+`` is again the Schur complement of ``S`` in a joint 
 argument above applies unchanged. Its rounding error is ``eps`` times ``|R'|``, which is why the
 reduced path is used only while ``R_y`` stays below :data:`REDUCED_MAX_VARIANCE`.
 
+The factor memo
+---------------
+In the reduced update ``S``, its factor and ``P+`` depend on the previous ``P`` and the plan's
+constants only; with a fixed ``Q`` the covariance recursion does not depend on the data, and in
+floating point it settles on a fixed point, bit for bit, after one to a few hundred steps (the
+benchmark's sizes: 100-430 steps; a few settle on a cycle of 2-4 values of rounding instead). The plan's
+:class:`FactorMemo` keeps the last step's ``(P, factor, P+)``; a step whose ``P`` is bit for bit
+that ``P`` skips the prediction of the covariance, the factorisation and (for ``n <=
+SMALL_STATE_MAX``) the product for ``P+``, and makes the same calls on the same numbers for the
+rest, so its result is the same bit for bit (tested). That is the steady-state Kalman filter,
+without its approximation: it is used exactly when the covariance has stopped changing.
+
 Derived index arrays and constants for a given :class:`~sshc.estimation.model.SSHCParams` are
 computed once and memoised per params object (weakly referenced, so the cache never keeps
 parameters alive). The plan holds read-only constants only: every array a step writes is allocated
-by that step, so the function is pure and re-entrant, and the returned arrays share memory with
+by that step (the factor memo aside, which never changes a result), so the function is pure and
+re-entrant, and the returned arrays share memory with
 nothing else (the posterior mean is a row of the step's own product buffer, disjoint from ``P+``; the
 new command window is a slice of the step's own measurement vector).
 
@@ -97,7 +110,7 @@ cost at small sizes.
 from __future__ import annotations
 
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -185,6 +198,26 @@ def transition_source(n_controls: int, n_slots: int, shift: bool) -> IndexArray:
     return (blocks[:, None] * n_controls + np.arange(n_controls)[None, :]).ravel().astype(np.intp)
 
 
+class FactorMemo:
+    """The Cholesky factor of the innovation covariance ``S`` for the last prior covariance seen.
+
+    In the reduced update ``S = F P F^T + Q + R'`` depends on the previous posterior covariance
+    ``P`` and the plan's constants only. With a linear map and fixed noise the covariance recursion
+    does not depend on the data, and it settles on a fixed point: from then on every step factors
+    the same ``S``. The memo keeps ``(P's bytes, factor)`` of the last step, so a step whose ``P``
+    is bit for bit the previous step's reuses the factor instead of forming and factoring ``S``
+    again. Reuse gives exactly the same floating-point result (the same factor goes into the same
+    calls), so it is invisible except in speed. The pair is one tuple, replaced whole (a single
+    attribute assignment), so concurrent steps on one plan can only miss the memo, never see half
+    of an entry.
+    """
+
+    __slots__ = ("last",)
+
+    def __init__(self) -> None:
+        self.last: tuple[bytes, FloatArray, FloatArray | None] | None = None
+
+
 @dataclass(frozen=True)
 class FastPlan:
     """Index arrays, constants and dense blocks of one :class:`SSHCParams`, derived once.
@@ -263,6 +296,9 @@ class FastPlan:
         ``constrain_to_box``.
     weights_augmented : ndarray, shape (N, M + 1) or None
         ``[W | q0]``: maps ``[p, 1]`` to ``q0 + W p`` in one product.
+    factor_memo : FactorMemo
+        The reduced update's factor of ``S`` for the last prior covariance (see
+        :class:`FactorMemo`): the one mutable member, a memo that never changes a result.
     """
 
     n_controls: int
@@ -309,6 +345,7 @@ class FastPlan:
     box_lower_augmented: FloatArray | None
     box_upper_augmented: FloatArray | None
     weights_augmented: FloatArray | None
+    factor_memo: FactorMemo = field(default_factory=FactorMemo, compare=False, repr=False)
 
 
 def feedback_as_position(
@@ -723,20 +760,28 @@ def _reduced_step(
     # with the plan's (2n + 1, len(u)) matrix gives nu = z - F x, z = [T p'_f - T q0, new window], 1.
     u = np.concatenate((old_commands, command, feedback, x_prev, _ONE), axis=None)
     nu_z = plan.innovation_map.dot(u)  # type: ignore[union-attr]
-    # S = F P F^T + Q + R' (see _predict for the two ways of forming F P F^T).
-    if plan.dense_transition:
-        s = plan.transition.dot(p_prev).dot(plan.transition_t)
+    memo, key = plan.factor_memo, p_prev.tobytes()
+    last = memo.last
+    if last is not None and last[0] == key:
+        chol = last[1]  # the same P as the last step: the same S, and its factor (see FactorMemo)
     else:
-        src, dt = plan.source, plan.dt
-        rows = p_prev.take(src, axis=0, mode="wrap")
-        rows[:m] += p_prev[m : 2 * m] * dt
-        s = rows.take(src, axis=1, mode="wrap")
-        s[:m, :m] += rows[:m, m : 2 * m] * dt  # the upper triangle is all LAPACK reads
-    s += plan.q_plus_r
-    # s.T is F-contiguous, so LAPACK factors it in place: S = L L^T, L^T in s's upper triangle.
-    chol, info = dpotrf(s.T, 1, 0, 1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"innovation covariance S is not positive definite (dpotrf info={info})")
+        # S = F P F^T + Q + R' (see _predict for the two ways of forming F P F^T).
+        if plan.dense_transition:
+            s = plan.transition.dot(p_prev).dot(plan.transition_t)
+        else:
+            src, dt = plan.source, plan.dt
+            rows = p_prev.take(src, axis=0, mode="wrap")
+            rows[:m] += p_prev[m : 2 * m] * dt
+            s = rows.take(src, axis=1, mode="wrap")
+            s[:m, :m] += rows[:m, m : 2 * m] * dt  # the upper triangle is all LAPACK reads
+        s += plan.q_plus_r
+        # s.T is F-contiguous, so LAPACK factors it in place: S = L L^T, L^T in s's upper triangle.
+        chol, info = dpotrf(s.T, 1, 0, 1)
+        if info != 0:
+            raise np.linalg.LinAlgError(
+                f"innovation covariance S is not positive definite (dpotrf info={info})"
+            )
+        memo.last = (key, chol, None)  # private to the memo: no returned array shares its memory
     h = plan.split
     if h:
         g = _split_solve(plan, chol, nu_z, h)
@@ -794,19 +839,31 @@ def _small_reduced_step(
     # rhs rows 0..n-1: R' (overwritten by the solve), row n: nu, row n + 1: z.
     rhs = plan.rhs_template.copy()  # type: ignore[union-attr]
     plan.small_innovation_map.dot(u, out=rhs[n:].reshape(-1))  # type: ignore[union-attr]
-    # S = F P F^T + Q + R' (see _predict for the two ways of forming F P F^T).
-    s = plan.transition.dot(p_prev).dot(plan.transition_t)
-    s += plan.q_plus_r
-    # s.T is F-contiguous, so LAPACK factors it in place: S = U^T U.
-    chol, info = dpotrf(s.T, 0, 0, 1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"innovation covariance S is not positive definite (dpotrf info={info})")
+    memo, key = plan.factor_memo, p_prev.tobytes()
+    last = memo.last
+    post = None
+    if last is not None and last[0] == key:
+        _, chol, post = last  # the same P as the last step: the same S, factor and P+ (FactorMemo)
+    else:
+        # S = F P F^T + Q + R' (see _predict for the two ways of forming F P F^T).
+        s = plan.transition.dot(p_prev).dot(plan.transition_t)
+        s += plan.q_plus_r
+        # s.T is F-contiguous, so LAPACK factors it in place: S = U^T U.
+        chol, info = dpotrf(s.T, 0, 0, 1)
+        if info != 0:
+            raise np.linalg.LinAlgError(
+                f"innovation covariance S is not positive definite (dpotrf info={info})"
+            )
     # In place: rhs[:n + 1].T = [R' | nu] becomes U^{-T} [R' | nu] = [Y | y], so rhs[:n] = Y^T
     # and rhs[n] = y, with Y^T Y = R' S^{-1} R' and Y^T y = R' S^{-1} nu.
     dtrsm(1.0, chol, rhs[: n + 1].T, 0, 0, 1, 0, 1)
     y_t = rhs[:n]
-    p = y_t.dot(y_t.T)  # BLAS syrk: one triangle computed and mirrored, so exactly symmetric
-    np.subtract(plan.r_reduced, p, out=p)  # type: ignore[arg-type]  # P+ = R' - R' S^{-1} R'
+    if post is not None:
+        p = post.copy()  # P+ depends on P only: the memo's, bit for bit (a copy: never shared)
+    else:
+        p = y_t.dot(y_t.T)  # BLAS syrk: one triangle computed and mirrored, so exactly symmetric
+        np.subtract(plan.r_reduced, p, out=p)  # type: ignore[arg-type]  # P+ = R' - R' S^{-1} R'
+        memo.last = (key, chol, p.copy())  # private to the memo: no returned array shares memory
     x = y_t.dot(rhs[n])
     np.subtract(rhs[n + 1], x, out=x)  # x+ = z - R' S^{-1} nu
     lower, upper, j_lower, j_upper = plan.box_lower, plan.box_upper, plan.joint_lower, plan.joint_upper
