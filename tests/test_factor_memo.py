@@ -4,7 +4,8 @@ With a linear map and fixed noise the SSHC's covariance recursion does not depen
 settles on a fixed point; from then on the structure-aware step (numpy, :class:`FactorMemo`) and
 the compiled step reuse the last step's factor of ``S`` (and ``P+``). These tests run the same
 inputs with the memo always cleared (every step computed in full), with a fresh memo, and with a
-memo left over from an earlier run, and require identical bits.
+memo left over from an earlier run, and require identical bits; and the same for the gains that a
+batch of members sharing one covariance reuses (:class:`sshc.estimation.batched_shared.GainMemo`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import numpy as np
 import pytest
 
 from sshc.estimation import compiled
+from sshc.estimation.batched import BatchedParams, batched_initial_state, batched_step
+from sshc.estimation.batched_shared import shared_plan
 from sshc.estimation.ekf import SSHCState, initial_state, sshc_step
 from sshc.estimation.fast import SMALL_STATE_MAX, fast_plan, fast_sshc_step
 from sshc.estimation.model import SSHCParams
@@ -128,3 +131,33 @@ def test_compiled_memo_changes_no_bit(d_c: int) -> None:
 
 def test_small_and_large_paths_are_both_covered() -> None:
     assert make_params(10, 3).n_state <= SMALL_STATE_MAX < make_params(25, 3).n_state
+
+
+def test_shared_batch_gain_memo_changes_no_bit() -> None:
+    """The shared-covariance batch reuses its gains at the fixed point; bit for bit the same."""
+    params = make_params(3, 3)
+    members = 4
+    bparams = BatchedParams((params,) * members)
+    rng = np.random.default_rng(2)
+    feedback = rng.normal(scale=0.3, size=(STEPS, members, 3))
+    command = rng.normal(scale=0.5, size=(STEPS, members, 2))
+    memo = shared_plan(bparams).gains_memo
+
+    def trajectory(forget: bool) -> list[np.ndarray]:
+        state = batched_initial_state(bparams, np.zeros((members, 2)))
+        assert state.groups is not None
+        trace = []
+        for k in range(STEPS):
+            if forget:
+                memo.recent = ()
+            state, q = batched_step(bparams, state, feedback[k], command[k])
+            trace += [state.x, state.P, q]
+        return trace
+
+    full = trajectory(forget=True)
+    reused = trajectory(forget=False)
+    # The recursion ended on a short cycle, whose covariances are all in the memo: it was reused.
+    assert any(entry[1] == full[-2].tobytes() for entry in memo.recent[1:])
+    assert_identical(full, reused)
+    reused[-2][...] = np.nan  # a returned covariance is the caller's own
+    assert_identical(full[:-2], trajectory(forget=False)[:-2])

@@ -21,7 +21,7 @@ grows with the covariance, so a batch of many trials of one controller costs lit
 from __future__ import annotations
 
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -36,6 +36,29 @@ if TYPE_CHECKING:  # pragma: no cover - import cycle at run time
     from sshc.estimation.batched import BatchedParams
 
 __all__ = ["SharedPlan", "shared_plan", "shared_step"]
+
+
+#: How many recent steps' gains :class:`GainMemo` keeps.
+GAIN_MEMO_SIZE = 16
+
+_GainEntry = tuple["CovarianceGroups", bytes, tuple[FloatArray, FloatArray]]
+
+
+class GainMemo:
+    """The gains of the last few steps, for a step whose covariances are bit for bit one of theirs.
+
+    Entries ``(groups, P's bytes, (P+, mean map))`` (see :func:`_group_gains`), newest first, at
+    most :data:`GAIN_MEMO_SIZE`; the tuple of entries is replaced whole by one attribute assignment.
+    The gains depend on the previous covariances and the groups' noise only, and with fixed noise
+    the covariance recursion settles, in floating point, on a fixed point or a short cycle of
+    rounding (4-12 steps at the paper's size), from where every step would compute one of a few
+    gains again. A hit returns them (``P+`` copied, the map read-only), so it changes no result.
+    """
+
+    __slots__ = ("recent",)
+
+    def __init__(self) -> None:
+        self.recent: tuple[_GainEntry, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,6 +81,8 @@ class SharedPlan:
         The same two matrices untransposed (for the member-last layout).
     box_column, joints_column : tuple of two ndarrays of shapes (M, 1) and (N, 1), or None
         Control box and joint limits as columns, when the params clip to them.
+    gains_memo : GainMemo
+        The last step's gains (the one mutable member; it never changes a result).
     """
 
     f: FloatArray
@@ -72,6 +97,7 @@ class SharedPlan:
     weights: FloatArray
     box_column: tuple[FloatArray, FloatArray] | None
     joints_column: tuple[FloatArray, FloatArray] | None
+    gains_memo: GainMemo = field(default_factory=GainMemo, repr=False)
 
 
 def _build(bparams: BatchedParams) -> SharedPlan:
@@ -86,7 +112,7 @@ def _build(bparams: BatchedParams) -> SharedPlan:
     output = np.tile(dt * np.eye(m), (1, 1 + bparams.n_slots))
     output[:, :m] = np.eye(m)
     box, limits = g.control_box, g.joint_limits
-    arrays = {
+    arrays: dict[str, Any] = {
         "f": np.array(first.F),
         "f_t": np.ascontiguousarray(first.F.T),
         "h": big_h,
@@ -163,8 +189,43 @@ def _group_gains(
     groups: CovarianceGroups,
     p_prev: FloatArray,
     method: TriangularSolve,
+) -> tuple[FloatArray, FloatArray]:
+    """Each group's posterior covariance ``(G, n, n)`` and mean map ``(G, n, n + m + 1)``.
+
+    ``x+ = [A | K | -K_f q0] [x ; z ; 1]`` with ``A = (I - K H) F`` and ``K = [K_f, K_c]``. From the
+    plan's :class:`GainMemo` when ``p_prev`` and ``groups`` are the last step's; the covariance is
+    always a new array, the maps are read-only.
+    """
+    key, memo = p_prev.tobytes(), plan.gains_memo
+    recent = memo.recent
+    for entry in recent:
+        if entry[1] == key and entry[0] is groups:
+            cov, maps = entry[2]
+            return cov.copy(), maps
+    cov, gain_t, a_t = _compute_gains(bparams, plan, groups, p_prev, method)
+    n_joints = bparams.n_joints
+    maps = np.concatenate(
+        (
+            np.swapaxes(a_t, 1, 2),
+            np.swapaxes(gain_t, 1, 2),
+            -(plan.origin @ gain_t[:, :n_joints])[:, :, None],
+        ),
+        axis=2,
+    )
+    cov.flags.writeable = False
+    maps.flags.writeable = False
+    memo.recent = ((groups, key, (cov, maps)), *recent[: GAIN_MEMO_SIZE - 1])
+    return cov.copy(), maps
+
+
+def _compute_gains(
+    bparams: BatchedParams,
+    plan: SharedPlan,
+    groups: CovarianceGroups,
+    p_prev: FloatArray,
+    method: TriangularSolve,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Each group's posterior covariance ``(G, n, n)``, ``K^T`` ``(G, m, n)`` and ``A^T`` ``(G, n, n)``."""
+    """:func:`_group_gains` without the memo."""
     k = p_prev.shape[0]
     # F P F^T + Q and S = H P H^T + R with the dense F, H, Q and R: a few tiny products (the zeros
     # of F and H add exactly) and additions.
@@ -218,24 +279,27 @@ def shared_step(
     plan = shared_plan(bparams)
     b, n_joints, n = bparams.size, bparams.n_joints, bparams.n_state
 
-    cov, gain_t, a_t = _group_gains(bparams, plan, groups, p_prev, method)
+    cov, maps = _group_gains(bparams, plan, groups, p_prev, method)
     k = cov.shape[0]
 
     # Per member, in a member-last layout (every array below is (dim, B) in memory, so its rows are
-    # contiguous): x+ = A x + K_f p'_f + K_c v_c - K_f q0, with K = [K_f, K_c], for each group.
+    # contiguous): x+ = A x + K_f p'_f + K_c v_c - K_f q0, with K = [K_f, K_c], for each group, as
+    # one product [A | K_f | K_c | -K_f q0] [x ; p'_f ; new window ; 1] per group.
     m, n_slots = bparams.n_controls, bparams.n_slots
-    window = np.empty((n_slots * m, b))  # the new command window, slot-major rows
-    window[:-m] = old_commands.reshape(b, n_slots * m)[:, m:].T
+    width = n_slots * m
+    inputs = np.empty((n + n_joints + width + 1, b))
+    inputs[:n] = x_prev.T
+    inputs[n : n + n_joints] = feedback.T
+    window = inputs[n + n_joints : n + n_joints + width]  # the new command window, slot-major rows
+    window[:-m] = old_commands.reshape(b, width)[:, m:].T
     window[-m:] = command.T
-    gain_f, gain_c = gain_t[:, :n_joints], gain_t[:, n_joints:]
-    bias = -(plan.origin @ gain_f)  # (G, n)
-    x = np.empty((n, b))
-    for i, rows in enumerate(groups.members) if k > 1 else ((0, slice(None)),):
-        part = a_t[i].T @ x_prev[rows].T
-        part += gain_f[i].T @ feedback[rows].T
-        part += gain_c[i].T @ window[:, rows]
-        part += bias[i][:, None]
-        x[:, rows] = part
+    inputs[-1] = 1.0
+    if k == 1:
+        x = maps[0] @ inputs
+    else:
+        x = np.empty((n, b))
+        for i, rows in enumerate(groups.members):
+            x[:, rows] = maps[i] @ inputs[:, rows]
     _clip(x[:m], plan.box_column)  # the position onto the control box (the velocities are unbounded)
     position = _clip(plan.output @ x, plan.box_column)  # Eq. 19
     q = plan.weights @ position
