@@ -66,27 +66,41 @@ def assert_identical(a: list[np.ndarray], b: list[np.ndarray]) -> None:
         assert u.tobytes() == v.tobytes()
 
 
-# d_c = 3 and 10 take the small reduced update, 25 the larger one (n = 56).
-@pytest.mark.parametrize("d_c", [3, 10, 25])
-def test_numpy_memo_changes_no_bit(d_c: int) -> None:
-    params = make_params(d_c, 3)
+# d_c = 3 and 10 take the small reduced update, 25 the larger one (n = 56); with 20 joints the
+# recursion ends on a cycle of rounding rather than a point.
+@pytest.mark.parametrize(("d_c", "n_joints"), [(3, 3), (10, 3), (25, 3), (3, 20)])
+def test_numpy_memo_changes_no_bit(d_c: int, n_joints: int) -> None:
+    params = make_params(d_c, n_joints)
     assert fast_plan(params).reduced
     memo = fast_plan(params).factor_memo
 
     def forget() -> None:
-        memo.last = None
+        memo.recent = ()
 
     full = run(fast_sshc_step, params, forget)
     fresh = run(fast_sshc_step, params)
     # The covariance reached its fixed point, so the last steps reused the factor...
-    assert memo.last is not None and memo.last[0] == full[-2].tobytes()
+    assert any(entry[0] == full[-2].tobytes() for entry in memo.recent)
     leftover = run(fast_sshc_step, params)  # ... and this run starts with that memo
     assert_identical(full, fresh)
     assert_identical(full, leftover)
     # and the memo did not make the step drift from the dense reference
-    dense = run(sshc_step, params)
+    dense = run(sshc_step, make_params(d_c, n_joints))
     worst = max(float(np.max(np.abs(u - v))) for u, v in zip(full, dense, strict=True))
     assert worst <= 1e-9
+
+
+def test_numpy_memo_on_repeated_calls() -> None:
+    """The same state stepped again (the memo's factor, then its stored ``P+``) gives the same bits."""
+    params = make_params(3, 3)
+    feedback, command = inputs(params)
+    state = initial_state(params, np.zeros(params.n_controls))
+    results = [fast_sshc_step(params, state, feedback[0], command[0]) for _ in range(4)]
+    for later in results[1:]:
+        assert later[0].belief.P.tobytes() == results[0][0].belief.P.tobytes()
+        assert later[0].belief.x.tobytes() == results[0][0].belief.x.tobytes()
+        assert later[1].tobytes() == results[0][1].tobytes()
+    assert fast_plan(params).factor_memo.recent[0][2] is not None  # P+ was stored at the first reuse
 
 
 def test_numpy_memo_returns_private_arrays() -> None:

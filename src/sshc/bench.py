@@ -213,7 +213,7 @@ def _bench_size(m: int, n: int, d_f: int, d_c: int, steps: int, warmup: int, see
     states["ours_transient"] = start
 
     def ours_transient(i: int) -> None:
-        memo_t.last = None
+        memo_t.recent = ()
         states["ours_transient"], _ = fast_sshc_step(
             params_t, states["ours_transient"], feedback[i], command[i]
         )

@@ -127,10 +127,12 @@ from sshc.synergy.linear import LinearSynergy
 
 __all__ = [
     "DENSE_TRANSITION_MAX",
+    "FACTOR_MEMO_SIZE",
     "REDUCED_MAX_CONDITION",
     "SMALL_STATE_MAX",
     "SPLIT_SOLVE_MIN",
     "CovarianceForm",
+    "FactorMemo",
     "FastPlan",
     "fast_plan",
     "fast_sshc_step",
@@ -147,6 +149,8 @@ SMALL_STATE_MAX = 30
 SPLIT_SOLVE_MIN = 80
 #: Largest condition number of ``W^T R_f^{-1} W`` for which the reduced (``H = I``) update is used.
 REDUCED_MAX_CONDITION = 1e8
+#: How many recent steps' factors of ``S`` a plan's :class:`FactorMemo` keeps.
+FACTOR_MEMO_SIZE = 4
 #: Largest entry of ``R_y`` for which the reduced update is used (its rounding error is eps times it).
 REDUCED_MAX_VARIANCE = 1e4
 
@@ -199,23 +203,25 @@ def transition_source(n_controls: int, n_slots: int, shift: bool) -> IndexArray:
 
 
 class FactorMemo:
-    """The Cholesky factor of the innovation covariance ``S`` for the last prior covariance seen.
+    """The Cholesky factors of the innovation covariance ``S`` for the last few prior covariances.
 
-    In the reduced update ``S = F P F^T + Q + R'`` depends on the previous posterior covariance
-    ``P`` and the plan's constants only. With a linear map and fixed noise the covariance recursion
-    does not depend on the data, and it settles on a fixed point: from then on every step factors
-    the same ``S``. The memo keeps ``(P's bytes, factor)`` of the last step, so a step whose ``P``
-    is bit for bit the previous step's reuses the factor instead of forming and factoring ``S``
-    again. Reuse gives exactly the same floating-point result (the same factor goes into the same
-    calls), so it is invisible except in speed. The pair is one tuple, replaced whole (a single
-    attribute assignment), so concurrent steps on one plan can only miss the memo, never see half
-    of an entry.
+    In the reduced update ``S = F P F^T + Q + R'``, its factor and ``P+`` depend on the previous
+    posterior covariance ``P`` and the plan's constants only. With a linear map and fixed noise the
+    covariance recursion does not depend on the data, and in floating point it settles on a fixed
+    point or a short cycle of rounding (2-4 steps): from then on every step factors one of a few
+    ``S`` again. The memo keeps ``(P's bytes, factor, P+ or None)`` of the last
+    :data:`FACTOR_MEMO_SIZE` steps that computed a factor, newest first; a step whose ``P`` is bit
+    for bit one of theirs reuses the factor (and, from the second reuse on, ``P+``, stored at the
+    first) instead of forming and factoring ``S`` again. Reuse gives exactly the same
+    floating-point result (the same numbers go into the same calls), so it is invisible except in
+    speed. The entries are one tuple, replaced whole (a single attribute assignment), so
+    concurrent steps on one plan can only miss the memo, never see half of an entry.
     """
 
-    __slots__ = ("last",)
+    __slots__ = ("recent",)
 
     def __init__(self) -> None:
-        self.last: tuple[bytes, FloatArray, FloatArray | None] | None = None
+        self.recent: tuple[tuple[bytes, FloatArray, FloatArray | None], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -761,9 +767,11 @@ def _reduced_step(
     u = np.concatenate((old_commands, command, feedback, x_prev, _ONE), axis=None)
     nu_z = plan.innovation_map.dot(u)  # type: ignore[union-attr]
     memo, key = plan.factor_memo, p_prev.tobytes()
-    last = memo.last
-    if last is not None and last[0] == key:
-        chol = last[1]  # the same P as the last step: the same S, and its factor (see FactorMemo)
+    recent = memo.recent
+    for entry in recent:
+        if entry[0] == key:
+            chol = entry[1]  # a recent step's P: the same S, and its factor (see FactorMemo)
+            break
     else:
         # S = F P F^T + Q + R' (see _predict for the two ways of forming F P F^T).
         if plan.dense_transition:
@@ -781,7 +789,8 @@ def _reduced_step(
             raise np.linalg.LinAlgError(
                 f"innovation covariance S is not positive definite (dpotrf info={info})"
             )
-        memo.last = (key, chol, None)  # private to the memo: no returned array shares its memory
+        # private to the memo: no returned array shares its memory
+        memo.recent = ((key, chol, None), *recent[: FACTOR_MEMO_SIZE - 1])
     h = plan.split
     if h:
         g = _split_solve(plan, chol, nu_z, h)
@@ -840,11 +849,13 @@ def _small_reduced_step(
     rhs = plan.rhs_template.copy()  # type: ignore[union-attr]
     plan.small_innovation_map.dot(u, out=rhs[n:].reshape(-1))  # type: ignore[union-attr]
     memo, key = plan.factor_memo, p_prev.tobytes()
-    last = memo.last
-    post = None
-    if last is not None and last[0] == key:
-        _, chol, post = last  # the same P as the last step: the same S, factor and P+ (FactorMemo)
+    recent = memo.recent
+    for found in recent:
+        if found[0] == key:
+            _, chol, post = found  # a recent step's P: the same S, factor and P+ (see FactorMemo)
+            break
     else:
+        found, post = None, None
         # S = F P F^T + Q + R' (see _predict for the two ways of forming F P F^T).
         s = plan.transition.dot(p_prev).dot(plan.transition_t)
         s += plan.q_plus_r
@@ -863,7 +874,12 @@ def _small_reduced_step(
     else:
         p = y_t.dot(y_t.T)  # BLAS syrk: one triangle computed and mirrored, so exactly symmetric
         np.subtract(plan.r_reduced, p, out=p)  # type: ignore[arg-type]  # P+ = R' - R' S^{-1} R'
-        memo.last = (key, chol, p.copy())  # private to the memo: no returned array shares memory
+        # Private to the memo (no returned array shares its memory); P+ is kept from the first
+        # reuse on, so a step that computes its factor pays no copy.
+        if found is None:
+            memo.recent = ((key, chol, None), *recent[: FACTOR_MEMO_SIZE - 1])
+        else:
+            memo.recent = tuple((key, chol, p.copy()) if e is found else e for e in recent)
     x = y_t.dot(rhs[n])
     np.subtract(rhs[n + 1], x, out=x)  # x+ = z - R' S^{-1} nu
     lower, upper, j_lower, j_upper = plan.box_lower, plan.box_upper, plan.joint_lower, plan.joint_upper
