@@ -55,6 +55,8 @@ SIZES: dict[str, tuple[int, int, int, int]] = {
     "delay_dc50": (2, 3, 1, 50),
 }
 BATCH_SIZES: tuple[int, ...] = (1, 100, 1000)
+#: Consecutive steps per turn when batched and looped steps are interleaved (see _interleaved).
+BATCH_BLOCK = 5
 AGREEMENT_TOL = 1e-9
 #: The sizes over which the growth of the cost with the state size n is fitted (only d_c varies).
 GROWTH_SIZES: tuple[str, ...] = ("delay_dc3", "delay_dc10", "delay_dc25", "delay_dc50")
@@ -158,9 +160,17 @@ def _check_agreement(params: SSHCParams, feedback: FloatArray, command: FloatArr
 
 
 def _interleaved(
-    stepper: dict[str, Callable[[int], object]], steps: int, warmup: int
+    stepper: dict[str, Callable[[int], object]], steps: int, warmup: int, *, block: int = 1
 ) -> dict[str, FloatArray]:
-    """Per-call wall times (microseconds), the implementations interleaved with rotating order."""
+    """Per-call wall times (microseconds), the implementations interleaved with rotating order.
+
+    Each turn runs ``block`` consecutive steps of one implementation, each timed. ``block = 1``
+    alternates every step (the single-step columns: calls of a few microseconds to a millisecond
+    each). The batch benchmarks use longer blocks: a batched step right after a thousand looped
+    single steps finds its arrays evicted from the caches and runs 3-5x slower than in the
+    back-to-back calls of a Monte Carlo run, and the loop, which is its own warm-up, does not have
+    that disadvantage.
+    """
     names = list(stepper)
     for i in range(warmup):
         for name in names:
@@ -171,13 +181,15 @@ def _interleaved(
     was_enabled = gc.isenabled()
     gc.disable()  # a collection inside one timed call would be charged to whichever ran then
     try:
-        for i in range(steps):
+        for start in range(0, steps, block):
+            stop = min(start + block, steps)
             for j in range(len(names)):
-                name = names[(i + j) % len(names)]
-                call = stepper[name]
-                t0 = clock()
-                call(warmup + i)
-                times[name][i] = (clock() - t0) * 1e-3
+                name = names[(start // block + j) % len(names)]
+                call, row = stepper[name], times[name]
+                for i in range(start, stop):
+                    t0 = clock()
+                    call(warmup + i)
+                    row[i] = (clock() - t0) * 1e-3
     finally:
         if was_enabled:
             gc.enable()
@@ -308,7 +320,7 @@ def _bench_one_batch(size: int, reps: int, seed: int) -> dict[str, float]:
             )
 
         steppers["compiled"] = comp
-    times = _interleaved(steppers, reps, 3)
+    times = _interleaved(steppers, reps, 3, block=BATCH_BLOCK)
     t_batched = float(np.median(times["batched"]))
     t_loop = float(np.median(times["loop"]))
     extra: dict[str, float] = {}

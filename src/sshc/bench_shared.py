@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sshc.bench import SIZES, _interleaved, make_params
+from sshc.bench import BATCH_BLOCK, SIZES, _interleaved, make_params
 from sshc.estimation.batched import BatchedParams, batched_initial_state, batched_step, unstack_state
 from sshc.estimation.ekf import initial_state
 from sshc.estimation.fast import fast_sshc_step
@@ -60,7 +60,7 @@ def _one(size: int, reps: int, seed: int) -> dict[str, float]:
         fb, cmd = feedback[i], command[i]
         holder["loop"] = [fast_sshc_step(params, s, fb[b], cmd[b])[0] for b, s in enumerate(holder["loop"])]
 
-    times = _interleaved({"batched": batched, "loop": loop}, reps, 3)
+    times = _interleaved({"batched": batched, "loop": loop}, reps, 3, block=BATCH_BLOCK)
     t_batched = float(np.median(times["batched"]))
     t_loop = float(np.median(times["loop"]))
     return {
