@@ -203,18 +203,20 @@ def _bench_size(m: int, n: int, d_f: int, d_c: int, steps: int, warmup: int, see
     feedback, command = _inputs(params, total, rng)
     worst = _check_agreement(params, feedback, command, min(50, total))
 
+    # Row views made once, so that no stepper pays for indexing the input arrays in its timing.
+    fb_rows, cmd_rows = list(feedback), list(command)
     start = initial_state(params, np.zeros(m))
     states = {"ours": start, "dense": start}
     runner = _FilterpyRunner(params, start)
 
     def ours(i: int) -> None:
-        states["ours"], _ = fast_sshc_step(params, states["ours"], feedback[i], command[i])
+        states["ours"], _ = fast_sshc_step(params, states["ours"], fb_rows[i], cmd_rows[i])
 
     def dense(i: int) -> None:
-        states["dense"], _ = sshc_step(params, states["dense"], feedback[i], command[i])
+        states["dense"], _ = sshc_step(params, states["dense"], fb_rows[i], cmd_rows[i])
 
     def filterpy(i: int) -> None:
-        runner.step(feedback[i], command[i])
+        runner.step(fb_rows[i], cmd_rows[i])
 
     # The same step on an equal but distinct params object (its own plan and memo), with the memo of
     # the factor of S cleared before every call: the cost of a step whose covariance has changed
@@ -227,7 +229,7 @@ def _bench_size(m: int, n: int, d_f: int, d_c: int, steps: int, warmup: int, see
     def ours_transient(i: int) -> None:
         memo_t.recent = ()
         states["ours_transient"], _ = fast_sshc_step(
-            params_t, states["ours_transient"], feedback[i], command[i]
+            params_t, states["ours_transient"], fb_rows[i], cmd_rows[i]
         )
 
     steppers: dict[str, Callable[[int], object]] = {
@@ -243,13 +245,13 @@ def _bench_size(m: int, n: int, d_f: int, d_c: int, steps: int, warmup: int, see
 
         def comp(i: int) -> None:
             states["compiled"], _ = compiled.compiled_sshc_step(
-                params, states["compiled"], feedback[i], command[i]
+                params, states["compiled"], fb_rows[i], cmd_rows[i]
             )
 
         def comp_transient(i: int) -> None:
-            compiled_memo[:1] = 0.0
+            compiled_memo[:1] = 0.0  # (empty for the kernels without a memo)
             states["compiled_transient"], _ = compiled.compiled_sshc_step(
-                params_ct, states["compiled_transient"], feedback[i], command[i]
+                params_ct, states["compiled_transient"], fb_rows[i], cmd_rows[i]
             )
 
         steppers["compiled"] = comp
