@@ -22,6 +22,7 @@ from sshc.plants.batched import BatchedKinematicHand
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
 from sshc.scenarios.batched import batched_trajectories, simulate_batched
+from sshc.scenarios.oracle import ContactOracle
 from sshc.scenarios.pushes import manifold_normal, without_push
 from sshc.scenarios.reproduce import CONTROLLERS, ReproduceConfig, make_controllers
 from sshc.scenarios.simulate import Scenario, simulate
@@ -162,3 +163,21 @@ def test_unknown_controllers_and_plants_fall_back_to_the_loop() -> None:
     assert ctl is not None
     with pytest.raises(ValueError, match="seeds"):
         simulate_batched(ctl, BatchedKinematicHand(paper_hand(), 2), paper.free(), SEEDS)
+
+
+def test_batched_contact_oracle_matches_the_loop() -> None:
+    """The oracle batches itself (its own ``batched_copies``); a subclass of it is not batched."""
+    g = paper_synergy()
+    oracle = ContactOracle(g, np.zeros(2), np.array([1.0, 0.0]), 0.9, dt=paper.DT)
+    plant = paper_hand(noise_sd=ReproduceConfig().noise_sd)
+    scenario = paper.release(0.5)
+    batch = batched_trajectories(oracle, plant, scenario, list(SEEDS))
+    assert batch is not None
+    for i, seed in enumerate(SEEDS):
+        _assert_same(batch[i], simulate(oracle, plant, scenario, np.random.default_rng(seed)))
+
+    class Narrower(ContactOracle):
+        pass
+
+    narrower = Narrower(g, np.zeros(2), np.array([1.0, 0.0]), 0.5, dt=paper.DT)
+    assert batched_trajectories(narrower, plant, scenario, list(SEEDS)) is None

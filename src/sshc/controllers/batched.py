@@ -157,8 +157,12 @@ class BatchedIntegrator:
     def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
         _, v_c = _inputs(self.synergy, self.size, feedback, command)
         g = self.synergy
-        self._p = g.control_box.clip(self._p + v_c * self.dt)
+        self._p = self._constrain(self._p + v_c * self.dt)
         return g.joint_limits.clip(np.asarray(g.evaluate_batch(self._p), dtype=np.float64))
+
+    def _constrain(self, p: FloatArray) -> FloatArray:
+        """Where the integrated positions ``(B, M)`` may be: the control box (subclasses may narrow it)."""
+        return self.synergy.control_box.clip(p)
 
 
 class BatchedInverseFeedback:
@@ -222,7 +226,8 @@ def batched_controller(controller: object, size: int) -> BatchedController | Non
     """B copies of ``controller`` (at rest) as one batched controller, or None if its kind is unknown.
 
     Known: :class:`SSHController`, :class:`IntegratorController`, :class:`InverseFeedbackController`
-    (exactly those classes; subclasses may change the behaviour and are not batched) on a
+    (exactly those classes; subclasses may change the behaviour and are not batched), and any class
+    that defines its own ``batched_copies(self, size)`` method, on a
     :class:`~sshc.synergy.linear.LinearSynergy`. Other maps are left to the single controllers: a
     piecewise map's Jacobian (ROC tables) jumps at its breakpoints, where the batched and single
     steps, equal only to rounding, could linearise on different pieces.
@@ -230,6 +235,10 @@ def batched_controller(controller: object, size: int) -> BatchedController | Non
     if type(getattr(controller, "synergy", None)) is not LinearSynergy:
         return None
     kind = type(controller)
+    # A class may say how to batch itself; only its own method counts (not one it inherits).
+    own = vars(kind).get("batched_copies")
+    if own is not None:
+        return own(controller, size)
     if kind is SSHController and isinstance(controller, SSHController):
         return BatchedSSHC(controller.params, size, initial_variance=controller.initial_variance)
     if kind is IntegratorController and isinstance(controller, IntegratorController):

@@ -14,10 +14,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from sshc._validate import FloatArray, as_vector
+from sshc.controllers.batched import BatchedIntegrator
 from sshc.controllers.integrator import IntegratorController
 from sshc.synergy.base import SynergyMap
 
-__all__ = ["ContactOracle"]
+__all__ = ["BatchedContactOracle", "ContactOracle"]
 
 
 class ContactOracle(IntegratorController):
@@ -61,3 +62,31 @@ class ContactOracle(IntegratorController):
         d = self._direction
         past = float((p - self._origin) @ d / (d @ d)) - self._contact
         return super()._constrain(p - past * d if past > 0.0 else p)
+
+    def batched_copies(self, size: int) -> BatchedContactOracle:
+        """``size`` copies at rest, stepped together (:func:`sshc.controllers.batched.batched_controller`)."""
+        return BatchedContactOracle(self.synergy, self._origin, self._direction, self._contact, size, self.dt)
+
+
+class BatchedContactOracle(BatchedIntegrator):
+    """B :class:`ContactOracle` with one path and contact: the same arithmetic on ``(B, M)`` positions."""
+
+    name = "contact_oracle"
+
+    def __init__(
+        self,
+        synergy: SynergyMap,
+        path_origin: FloatArray,
+        path_velocity: FloatArray,
+        contact_fraction: float,
+        size: int = 1,
+        dt: float = 0.02,
+    ) -> None:
+        self._origin, self._direction, self._contact = path_origin, path_velocity, contact_fraction
+        super().__init__(synergy, size, dt)
+
+    def _constrain(self, p: FloatArray) -> FloatArray:
+        d = self._direction
+        past = (p - self._origin) @ d / (d @ d) - self._contact
+        pulled = np.where((past > 0.0)[:, None], p - past[:, None] * d, p)
+        return super()._constrain(pulled)
