@@ -23,13 +23,12 @@ The algebra is that of :mod:`sshc.estimation.fast` written as explicit loops, wi
 Results agree with the dense reference to rounding (tested to 1e-9).
 
 The factor memo: like the numpy step (:class:`~sshc.estimation.fast.FactorMemo`), the small
-reduced kernel keeps a
-memo per params: when a step ends on a fixed point of the covariance recursion (``P+`` equal to
-``P`` bit for bit), it stores ``P``, the factor ``U``, ``Y`` and ``P+``; a later step whose ``P``
-matches works only ``y = U^{-T} nu`` and ``x+ = z - Y^T y``, with the same operations in the same
-order as the full step (no fused multiply-add: ``fastmath`` is off), so the result is the same bit
-for bit (tested). The kernel holds the GIL, so threads sharing a params object cannot interleave
-inside it.
+reduced kernel keeps a memo per params: when a step ends on a fixed point of the covariance
+recursion (``P+`` equal to ``P`` bit for bit), it stores ``P``, the factor ``U``, ``Y`` and ``P+``;
+a later step whose ``P`` matches works only ``y = U^{-T} nu`` and ``x+ = z - Y^T y``, with the same
+operations in the same order as the full step (no fused multiply-add: ``fastmath`` is off), so the
+result is the same bit for bit (tested). The kernel holds the GIL, so threads sharing a params
+object cannot interleave inside it.
 
 :func:`compiled_batched_step` steps a :class:`~sshc.estimation.batched.BatchedParams` stack. With a
 linear map it is one compiled loop over the members, each running exactly the single-filter kernel,
