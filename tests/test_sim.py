@@ -4,12 +4,24 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sshc.plants.contract import check_plant
+from sshc.sim.experiments import (
+    CONTROLLERS,
+    GraspRun,
+    HandSetup,
+    SimConfig,
+    benchmark_real_time_factor,
+    build_scenario,
+    mpl_setup,
+    run_scenario,
+    scenario_metrics,
+)
 from sshc.sim.mpl_model import (
     DEFAULT_FORCE_LIMIT,
     DEFAULT_KP,
@@ -20,16 +32,8 @@ from sshc.sim.mpl_model import (
     mpl_hand_xml,
     slot_object,
 )
-from sshc.sim.plant import MujocoHand
-from sshc.sim.scenarios import (
-    PARTS,
-    SlotGraspConfig,
-    benchmark_real_time_factor,
-    make_controller,
-    run_slot_grasp,
-    slot_grasp_metrics,
-    slot_synergy,
-)
+from sshc.sim.plant import PARTS, MujocoHand
+from sshc.sim.synergies import MPL_SEPARATION_GAIN
 from sshc.synergy.mpl import MPL_HAND_JOINT_NAMES, MPL_HAND_LIMITS_RAD
 
 # The modules above import MuJoCo only when a model is compiled; every test here compiles one.
@@ -166,48 +170,66 @@ def test_set_object_moves_a_free_object() -> None:
         plant.set_object(np.zeros(20))
 
 
+#: Closing on the slot object from ``p = (0, 1 / gain)``: the middle finger flexed by the "Middle"
+#: table at full weight, the path ``p = (x, 1)`` of the two tables superposed
+#: (:class:`~sshc.synergy.roc.CombinedRocSynergy`), along which the slot object was sized.
+SLOT_PATH_START = (0.0, 1.0 / MPL_SEPARATION_GAIN)
+#: Close 2.4 s, hold 0.6 s (the release scenario's squeeze), then a short opening.
+SLOT_CONFIG = SimConfig(pinch_s=2.4, squeeze_s=0.6, hold_s=0.2)
+
+SlotRuns = dict[str, tuple[GraspRun, dict[str, float]]]
+
+
+@pytest.fixture(scope="module")
+def mpl_hand() -> HandSetup:
+    return mpl_setup(ROC)
+
+
+@pytest.fixture(scope="module")
+def slot_runs(mpl_hand: HandSetup) -> SlotRuns:
+    """The release scenario's grasp, started on the slot path, for the integrator and the SSHC."""
+    scenario = build_scenario("release", mpl_hand, SLOT_CONFIG)
+    scenario = replace(scenario, start_position=np.array(SLOT_PATH_START))
+    out = {}
+    for name in ("integrator", "sshc"):
+        run = run_scenario(mpl_hand, scenario, name, SLOT_CONFIG)
+        out[name] = (run, scenario_metrics(run, mpl_hand, scenario))
+    return out
+
+
 @needs_data
-def test_slot_object_stops_fingers_at_different_angles() -> None:
+def test_slot_object_stops_fingers_at_different_angles(slot_runs: SlotRuns) -> None:
     """Integrator (open loop along the commanded path): middle meets the step first, index and
     thumb close further and touch later; all three in contact while holding."""
-    config = SlotGraspConfig(noise_sd=0.01, close_s=2.4, hold_s=0.4)
-    g = slot_synergy(ROC)
-    plant = MujocoHand(objects=(slot_object(),), noise_sd=config.noise_sd)
-    run = run_slot_grasp(make_controller("integrator", g, config), plant, config, seed=0)
-    met = slot_grasp_metrics(run, config)
-    first = met.first_contact_s
-    middle, index, thumb = first["middle"], first["index"], first["thumb"]
-    assert middle is not None and index is not None and thumb is not None
-    assert middle < index < thumb
+    run, met = slot_runs["integrator"]
+    touching = run.touching()
+    assert run.contact_force.shape == (run.time.size, len(PARTS))
+    first = {p: run.time[np.argmax(touching[:, i])] for i, p in enumerate(PARTS) if touching[:, i].any()}
+    assert first["middle"] < first["index"] < first["thumb"]
     for finger in ("index", "middle", "thumb"):
-        assert met.contact_fraction_hold[finger] > 0.9
-    assert met.contact_fraction_hold["palm"] == 0.0
+        assert met[f"hold_contact_{finger}"] > 0.9
+    assert not touching[:, PARTS.index("palm")].any()
     # Index and middle MCP/PIP/DIP get the same commands near the end; the object stops them apart.
-    flexion = run.actual[-1].reshape(5, 4)[:, 1:].sum(axis=1)
+    flexion = run.actual[run.phases["hold"][1] - 1].reshape(5, 4)[:, 1:].sum(axis=1)
     assert flexion[FINGERS.index("index")] - flexion[FINGERS.index("middle")] > 0.1
-    assert run.contact_force.shape == (config.n_steps, len(PARTS))
-    assert met.grip_force > 0.5
+    assert met["hold_grip_force"] > 0.5
 
 
 @needs_data
-def test_sshc_holds_the_slot_object_with_less_mismatch_than_the_integrator() -> None:
-    config = SlotGraspConfig(close_s=2.4, hold_s=0.6)
-    g = slot_synergy(ROC)
-    plant = MujocoHand(objects=(slot_object(),), noise_sd=config.noise_sd)
-    out = {
-        name: slot_grasp_metrics(run_slot_grasp(make_controller(name, g, config), plant, config, 0), config)
-        for name in ("sshc", "integrator")
-    }
+def test_sshc_holds_the_slot_object_with_less_mismatch_than_the_integrator(slot_runs: SlotRuns) -> None:
+    sshc, integ = slot_runs["sshc"][1], slot_runs["integrator"][1]
     for finger in ("index", "middle"):
-        assert out["sshc"].contact_fraction_hold[finger] > 0.9
-        assert out["sshc"].finger_mismatch[finger] < out["integrator"].finger_mismatch[finger]
-    assert out["sshc"].hold_mismatch < 0.75 * out["integrator"].hold_mismatch
+        assert sshc[f"hold_contact_{finger}"] > 0.9
+        assert sshc[f"hold_mismatch_{finger}"] < integ[f"hold_mismatch_{finger}"]
+    assert sshc["hold_mismatch_all"] < 0.75 * integ["hold_mismatch_all"]
 
 
-def test_benchmark_prints_a_factor(capsys: pytest.CaptureFixture[str]) -> None:
-    factor = benchmark_real_time_factor(n_steps=20)
-    assert factor > 0
-    assert "x real time" in capsys.readouterr().out
+@needs_data
+def test_benchmark_prints_a_factor(mpl_hand: HandSetup, capsys: pytest.CaptureFixture[str]) -> None:
+    factors = benchmark_real_time_factor(mpl_hand, SimConfig(time_scale=0.1), repeats=1)
+    assert set(factors) == {*CONTROLLERS, "plant"}
+    assert all(f > 0 for f in factors.values())
+    assert capsys.readouterr().out.count("x real time") == len(factors)
 
 
 def test_presented_object_floats_until_let_go_then_falls_freely() -> None:
