@@ -121,12 +121,12 @@ def test_plan_is_memoised_per_params_object() -> None:
     other = make_params("paper", "paper", rng)
     assert fast_plan(other) is not fast_plan(params)
     np.testing.assert_array_equal(fast_plan(other).q_index, fast_plan(params).q_index)
-    from sshc.estimation import fast as fast_module
+    from sshc.estimation import fast_plan as plan_module
 
     key = id(other)
     del other
     gc.collect()
-    assert key not in fast_module._PLANS or fast_module._PLANS[key][0]() is not None
+    assert key not in plan_module._PLANS or plan_module._PLANS[key][0]() is not None
 
 
 def test_rejects_unknown_covariance_form() -> None:

@@ -51,7 +51,7 @@ from sshc.estimation.batched_groups import CovarianceGroups, covariance_sharable
 from sshc.estimation.batched_members import TriangularSolve, batched_jacobian, member_step
 from sshc.estimation.batched_shared import shared_step
 from sshc.estimation.ekf import GaussianState, SSHCState
-from sshc.estimation.fast import (
+from sshc.estimation.fast_plan import (
     IndexArray,
     block_diagonal_flat_indices,
     block_diagonal_values,

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sshc._validate import FloatArray
-from sshc.estimation.fast import IndexArray
+from sshc.estimation.fast_plan import IndexArray
 from sshc.synergy.linear import LinearSynergy
 
 if TYPE_CHECKING:  # pragma: no cover - import cycle at run time

@@ -60,7 +60,7 @@ from sshc._validate import FloatArray
 from sshc.estimation.batched import BatchedParams, BatchedState, _batched_jacobian
 from sshc.estimation.compiled_kernels import HEADER, SCRATCH_IN_OUTPUT_MAX, kernels
 from sshc.estimation.ekf import GaussianState, SSHCState
-from sshc.estimation.fast import feedback_as_position
+from sshc.estimation.fast_plan import feedback_as_position
 from sshc.estimation.model import SSHCParams
 from sshc.synergy.base import forward_difference_jacobian
 from sshc.synergy.linear import LinearSynergy

@@ -199,8 +199,9 @@ def slot_object(
 
     By default a 35 x 23 x 38 mm block (centre 48 mm above the palm, just beyond the knuckles,
     over the index and middle fingers) with a 6 mm step on the ulnar (``-x``) half of its top,
-    under the middle finger. Along the path ``p = (x, 1)`` of :data:`sshc.sim.scenarios.SLOT_TABLES`
-    (kinematically, no servo error) the middle finger meets the step at about 20 % of ``x``, the
+    under the middle finger. Along the path ``p = (x, 1/3)`` of
+    :func:`~sshc.sim.synergies.mpl_pinch_synergy` ("Power Grasp" and "Middle" superposed at full
+    weight; kinematically, no servo error) the middle finger meets the step at about 20 % of ``x``, the
     index the lower part at about 54 % and the thumb the radial face at about 73 %: index and
     thumb close further than the middle finger. Mounted (``fixed``) by default. The defaults
     came from a random search over box and step sizes for those contact orders.
