@@ -75,21 +75,22 @@ The factor memo
 ---------------
 In the reduced update ``S``, its factor and ``P+`` depend on the previous ``P`` and the plan's
 constants only; with a fixed ``Q`` the covariance recursion does not depend on the data, and in
-floating point it settles on a fixed point, bit for bit, after one to a few hundred steps (the
-benchmark's sizes: 100-430 steps; a few settle on a cycle of 2-4 values of rounding instead). The plan's
-:class:`FactorMemo` keeps the last step's ``(P, factor, P+)``; a step whose ``P`` is bit for bit
-that ``P`` skips the prediction of the covariance, the factorisation and (for ``n <=
-SMALL_STATE_MAX``) the product for ``P+``, and makes the same calls on the same numbers for the
-rest, so its result is the same bit for bit (tested). That is the steady-state Kalman filter,
-without its approximation: it is used exactly when the covariance has stopped changing.
+floating point it settles bit for bit on a fixed point or on a cycle of 2-4 values of rounding
+(the benchmark's sizes: after 100-430 steps). The plan's :class:`FactorMemo` keeps ``(P, factor,
+P+)`` of the last :data:`FACTOR_MEMO_SIZE` steps that factored ``S``; a step whose ``P`` is bit for
+bit one of those skips the prediction of the covariance, the factorisation and (for ``n <=
+SMALL_STATE_MAX``, from the second reuse on) the product for ``P+``, and makes the same calls on
+the same numbers for the rest, so its result is the same bit for bit (tested). That is the
+steady-state Kalman filter without its approximation: it is used exactly when the covariance has
+stopped changing.
 
 Derived index arrays and constants for a given :class:`~sshc.estimation.model.SSHCParams` are
-computed once and memoised per params object (weakly referenced, so the cache never keeps
-parameters alive). The plan holds read-only constants only: every array a step writes is allocated
-by that step (the factor memo aside, which never changes a result), so the function is pure and
-re-entrant, and the returned arrays share memory with
-nothing else (the posterior mean is a row of the step's own product buffer, disjoint from ``P+``; the
-new command window is a slice of the step's own measurement vector).
+computed once and memoised per params object (:mod:`sshc.estimation.fast_plan`; weakly referenced,
+so the cache never keeps parameters alive). The plan holds read-only constants only: every array a
+step writes is allocated by that step (the factor memo aside, which never changes a result), so the
+function is pure and re-entrant, and the returned arrays share memory with nothing else (the
+posterior mean is a row of the step's own product buffer, disjoint from ``P+``; the new command
+window is a slice of the step's own measurement vector).
 
 Cost and the three forms of the reduced step: up to ``n = SMALL_STATE_MAX`` the step is about
 twenty numpy calls and two LAPACK/BLAS wrappers (:func:`_small_reduced_step`, upper factor ``S = U^T
