@@ -27,7 +27,6 @@ import numpy as np
 
 from sshc._validate import FloatArray
 from sshc.estimation import compiled
-from sshc.estimation.batched import BatchedParams, batched_step, stack_states
 from sshc.estimation.ekf import SSHCState, initial_state, joint_command, sshc_step
 from sshc.estimation.fast import fast_plan, fast_sshc_step
 from sshc.estimation.model import SSHCParams
@@ -274,83 +273,6 @@ def _bench_size(m: int, n: int, d_f: int, d_c: int, steps: int, warmup: int, see
     return row
 
 
-def _bench_one_batch(size: int, reps: int, seed: int) -> dict[str, float]:
-    """Batched step of ``size`` paper-size controllers vs looping the single fast step over them."""
-    m, n, d_f, d_c = SIZES["paper"]
-    rng = np.random.default_rng(seed + size)
-    base = make_params(m, n, d_f, d_c, rng)
-    # Per-member variances, one shared map: what BatchedParams allows.
-    members = tuple(
-        SSHCParams.from_variances(
-            base.synergy,
-            q_p=1e-4 * s,
-            q_v=1e-2 * s,
-            r_f=1e-3,
-            r_c=1e-2,
-            d_f=d_f,
-            d_c=d_c,
-            transition=base.transition,
-        )
-        for s in rng.uniform(0.5, 2.0, size=size)
-    )
-    bparams = BatchedParams(members)
-    total = reps + 3
-    feedback = base.synergy.evaluate_batch(rng.uniform(-0.5, 0.5, size=(total * size, m)))
-    feedback = feedback.reshape(total, size, n) + rng.normal(scale=0.03, size=(total, size, n))
-    command = rng.normal(scale=0.3, size=(total, size, m))
-    singles = [initial_state(p, np.zeros(m)) for p in members]
-    holder: dict[str, Any] = {"batched": stack_states(singles), "loop": singles}
-
-    def batched(i: int) -> None:
-        holder["batched"], _ = batched_step(bparams, holder["batched"], feedback[i], command[i])
-
-    def loop(i: int) -> None:
-        fb, cmd = feedback[i], command[i]
-        holder["loop"] = [
-            fast_sshc_step(p, s, fb[b], cmd[b])[0]
-            for b, (p, s) in enumerate(zip(members, holder["loop"], strict=True))
-        ]
-
-    steppers: dict[str, Callable[[int], object]] = {"batched": batched, "loop": loop}
-    if compiled.NUMBA_AVAILABLE:
-        holder["compiled"] = stack_states(singles)
-        compiled.compiled_batched_step(bparams, holder["compiled"], feedback[0], command[0])  # compile
-
-        def comp(i: int) -> None:
-            holder["compiled"], _ = compiled.compiled_batched_step(
-                bparams, holder["compiled"], feedback[i], command[i]
-            )
-
-        steppers["compiled"] = comp
-    times = _interleaved(steppers, reps, 3, block=BATCH_BLOCK)
-    t_batched = float(np.median(times["batched"]))
-    t_loop = float(np.median(times["loop"]))
-    extra: dict[str, float] = {}
-    if "compiled" in times:
-        t_comp = float(np.median(times["compiled"]))
-        extra = {
-            "compiled_call_us_p50": t_comp,
-            "compiled_us_per_controller": t_comp / size,
-            "compiled_controller_steps_per_s": size / t_comp * 1e6,
-            "compiled_speedup_vs_loop": t_loop / t_comp,
-        }
-    return {
-        **extra,
-        "batched_call_us_p50": t_batched,
-        "loop_call_us_p50": t_loop,
-        "batched_us_per_controller": t_batched / size,
-        "loop_us_per_controller": t_loop / size,
-        "controller_steps_per_s": size / t_batched * 1e6,
-        "loop_controller_steps_per_s": size / t_loop * 1e6,
-        "speedup_vs_loop": t_loop / t_batched,
-    }
-
-
-def _bench_batched(batch_sizes: tuple[int, ...], reps: int, seed: int) -> dict[str, Any]:
-    """Batched throughput at the paper size for each B in ``batch_sizes``."""
-    return {"size": "paper", "by_batch": {str(b): _bench_one_batch(b, reps, seed) for b in batch_sizes}}
-
-
 def growth_exponents(
     sizes: dict[str, dict[str, Any]], names: tuple[str, ...] = GROWTH_SIZES
 ) -> dict[str, Any]:
@@ -439,8 +361,9 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
         ``compiled_speedup_vs_loop``. Every column times the function a user calls
         (``fast_sshc_step``, ``sshc_step``, ``compiled_sshc_step``, filterpy's ``predict`` and
         ``update`` with the SSHC's input and output), Python overhead included.
-        ``growth`` is :func:`growth_exponents` of the delay sweep. ``batched`` gives every member
-        its own ``Q`` (a tuning sweep: one covariance per member); ``batched_shared``
+        ``growth`` is :func:`growth_exponents` of the delay sweep. ``batched``
+        (:func:`sshc.bench_members.bench_member_batches`) gives every member its own ``Q`` (a
+        tuning sweep: one covariance per member); ``batched_shared``
         (:func:`sshc.bench_shared.bench_shared_batches`) times members that share one filter's
         parameters (Monte Carlo trials: one covariance and gain for all).
 
@@ -458,9 +381,10 @@ def run_benchmark(*, quick: bool = False, seed: int = 20240521) -> dict[str, Any
             name: _bench_size(*shape, steps=steps, warmup=warmup, seed=seed + k)
             for k, (name, shape) in enumerate(SIZES.items())
         }
-        batched = _bench_batched(BATCH_SIZES, reps, seed)
-        from sshc.bench_shared import bench_shared_batches  # it builds on this module's helpers
+        from sshc.bench_members import bench_member_batches  # both build on this module's helpers
+        from sshc.bench_shared import bench_shared_batches
 
+        batched = bench_member_batches(BATCH_SIZES, reps, seed)
         batched_shared = bench_shared_batches(BATCH_SIZES, reps, seed)
     return {
         "machine": _machine(blas),
@@ -520,28 +444,11 @@ def format_table(result: dict[str, Any]) -> str:
     if growth and growth["exponent"]:
         fits = ", ".join(f"{impl} {k:.2f}" for impl, k in growth["exponent"].items())
         lines += ["", f"cost ~ n^k over n = {growth['n']} ({', '.join(growth['sizes'])}): {fits}"]
-    batched = result["batched"]
-    lines += ["", f"batched step at size {batched['size']!r}, each member its own Q, vs the looped step"]
-    bhead = (
-        f"{'B':>6} | {'call us':>10}{'us/ctrl':>9}{'ctrl-steps/s':>14} | {'loop us/ctrl':>12}"
-        f"{'ctrl-steps/s':>14} | {'speedup':>8}"
-    )
-    b_compiled = all("compiled_us_per_controller" in r for r in batched["by_batch"].values())
-    if b_compiled:
-        bhead += f" | {'compiled us/ctrl':>16}{'speedup':>9}"
-    lines += [bhead, "-" * len(bhead)]
-    for size, r in batched["by_batch"].items():
-        line = (
-            f"{size:>6} | {r['batched_call_us_p50']:>10.1f}{r['batched_us_per_controller']:>9.2f}"
-            f"{r['controller_steps_per_s']:>14,.0f} | {r['loop_us_per_controller']:>12.2f}"
-            f"{r['loop_controller_steps_per_s']:>14,.0f} | {r['speedup_vs_loop']:>7.2f}x"
-        )
-        if b_compiled:
-            line += f" | {r['compiled_us_per_controller']:>16.2f}{r['compiled_speedup_vs_loop']:>8.2f}x"
-        lines.append(line)
-    if "batched_shared" in result:
-        from sshc.bench_shared import format_shared_table
+    from sshc.bench_members import format_member_table  # both build on this module's helpers
+    from sshc.bench_shared import format_shared_table
 
+    lines += ["", format_member_table(result["batched"])]
+    if "batched_shared" in result:
         lines += ["", format_shared_table(result["batched_shared"])]
     m = result["machine"]
     lines += ["", f"{m['processor']}, {m['cpu_count']} CPUs, load {m['load_average']}, numpy {m['numpy']}"]
