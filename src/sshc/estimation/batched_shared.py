@@ -82,7 +82,7 @@ class SharedPlan:
     box_column, joints_column : tuple of two ndarrays of shapes (M, 1) and (N, 1), or None
         Control box and joint limits as columns, when the params clip to them.
     gains_memo : GainMemo
-        The last step's gains (the one mutable member; it never changes a result).
+        The last few steps' gains (the one mutable member; it never changes a result).
     """
 
     f: FloatArray

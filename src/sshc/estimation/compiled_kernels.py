@@ -279,7 +279,9 @@ def kernels() -> dict[str, Any]:
         n = x.shape[1]
         # Shared by the members, one after the other (the kernels for larger n allocate their own).
         scratch = np.empty((n, 2 * n + 1)) if n <= SCRATCH_IN_OUTPUT_MAX else np.empty((0, 0))
-        no_memo = np.empty(0)  # the members differ: a memo of one member's factor would never hit
+        # No factor memo here: one per member would need per-member storage, and this loop releases
+        # the GIL, so two threads stepping one batch could interleave inside a member's memo.
+        no_memo = np.empty(0)
         for k in range(x.shape[0]):
             if not linear_member(
                 x[k],

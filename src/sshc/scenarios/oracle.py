@@ -18,7 +18,19 @@ from sshc.controllers.batched import BatchedIntegrator
 from sshc.controllers.integrator import IntegratorController
 from sshc.synergy.base import SynergyMap
 
-__all__ = ["BatchedContactOracle", "ContactOracle"]
+__all__ = ["BatchedContactOracle", "ContactOracle", "pulled_onto_contact"]
+
+
+def pulled_onto_contact(
+    p: FloatArray, origin: FloatArray, direction: FloatArray, contact: float
+) -> FloatArray:
+    """``p`` ``(..., M)``, each position past the contact along the path pulled back onto it.
+
+    The path is ``origin + s direction``; a position whose path coordinate ``s`` exceeds
+    ``contact`` moves back along ``direction`` by the excess. One position or a stack of them.
+    """
+    past = (p - origin) @ direction / (direction @ direction) - contact
+    return np.where((past > 0.0)[..., None], p - past[..., None] * direction, p)
 
 
 class ContactOracle(IntegratorController):
@@ -59,9 +71,7 @@ class ContactOracle(IntegratorController):
 
     def _constrain(self, p: FloatArray) -> FloatArray:
         """Pull the position back onto the contact along the path if it passed it, then the box."""
-        d = self._direction
-        past = float((p - self._origin) @ d / (d @ d)) - self._contact
-        return super()._constrain(p - past * d if past > 0.0 else p)
+        return super()._constrain(pulled_onto_contact(p, self._origin, self._direction, self._contact))
 
     def batched_copies(self, size: int) -> BatchedContactOracle:
         """``size`` copies at rest, stepped together (:func:`sshc.controllers.batched.batched_controller`)."""
@@ -86,7 +96,4 @@ class BatchedContactOracle(BatchedIntegrator):
         super().__init__(synergy, size, dt)
 
     def _constrain(self, p: FloatArray) -> FloatArray:
-        d = self._direction
-        past = (p - self._origin) @ d / (d @ d) - self._contact
-        pulled = np.where((past > 0.0)[:, None], p - past[:, None] * d, p)
-        return super()._constrain(pulled)
+        return super()._constrain(pulled_onto_contact(p, self._origin, self._direction, self._contact))
