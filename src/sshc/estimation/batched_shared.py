@@ -193,7 +193,7 @@ def _group_gains(
     """Each group's posterior covariance ``(G, n, n)`` and mean map ``(G, n, n + m + 1)``.
 
     ``x+ = [A | K | -K_f q0] [x ; z ; 1]`` with ``A = (I - K H) F`` and ``K = [K_f, K_c]``. From the
-    plan's :class:`GainMemo` when ``p_prev`` and ``groups`` are the last step's; the covariance is
+    plan's :class:`GainMemo` when ``p_prev`` and ``groups`` are those of a recent step; the covariance is
     always a new array, the maps are read-only.
     """
     key, memo = p_prev.tobytes(), plan.gains_memo
