@@ -1,16 +1,18 @@
 """The 20-joint scenarios: metric shapes and the measured claims that hold at the defaults.
 
 Margins: the targets are the issue's (retained >= 0.6, residual <= 0.1, stopped-finger mismatch at
-most half the integrator's); single-trial values measured at these settings sit far from them
-(retained 0.86-1.16, residual below 0.01, mismatch ratio below 0.3), so one trial per scenario
-decides them. The release target (<= 0.25 s) is not met and is not asserted; what is asserted is
-the ordering against the contact oracle (an integrator told where the object is), whose latency
-is the plant's own share.
+most half the integrator's, release latency <= 0.25 s); single-trial values measured at these
+settings sit far from them (retained 0.86-1.16, residual below 0.01, mismatch ratio below 0.3), so
+one trial per scenario decides them. The adaptive SSHC's release latency, 0.18-0.21 s over 5
+trials (trial sd 0.015 s), is asserted <= 0.25 s, three trial sd inside the target; the fixed-Q
+SSHC's (0.28-0.46 s) is not. The contact oracle (an integrator told where the object is) gives the
+plant's own share, 0.14-0.16 s.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -47,6 +49,7 @@ def test_metrics_have_the_documented_shape(evaluated: tuple[HandTask, dict]) -> 
     for key in ("hold_mismatch", "stopped_mismatch", "free_mismatch", "contact_error", "free_closure"):
         assert key in sshc["grasp"] and f"{key}_sd" in sshc["grasp"]
     assert {"latency_s", "latency_s_T0.5", "latency_s_T2"} <= set(sshc["release"])
+    assert {"joint_latency_s", "joint_latency_s_T0.5", "joint_latency_s_T2"} <= set(sshc["release"])
     assert "retained_fraction" in sshc["along"] and "residual_fraction" in sshc["off"]
     assert {"drift_rms", "jitter_rms"} <= set(sshc["hold_noise"])
     assert {"box_excess", "command_excess", "limit_latency_s", "reopen_error"} <= set(sshc["limits"])
@@ -101,12 +104,35 @@ def test_release_latency_is_bounded_below_by_the_contact_oracle(evaluated: tuple
     _, metrics = evaluated
     release = metrics["release"]
     oracle = release["contact_oracle"]["latency_s"]
-    # The servo's box-car alone delays the reopening by 3 samples; the oracle is not instantaneous.
-    assert 0.06 <= oracle <= 0.3
-    for name in ("sshc", "sshc_adaptive", "integrator"):
+    # Box-car fill (3-4 samples) plus 5 % of the path at half a path per second (5 samples): the
+    # paper's 0.14 s, within a sample.
+    assert 0.12 <= oracle <= 0.18
+    for name in ("sshc", "sshc_adaptive"):
         assert release[name]["latency_s"] >= oracle - 0.02  # one sample of slack for the noise
+    # The integrator winds up to the box edge; on the human hand it may not reopen at all within
+    # the 1.5 s recorded (NaN), which is no sooner than the oracle either.
+    integrator = release["integrator"]["latency_s"]
+    assert np.isnan(integrator) or integrator >= oracle
     # Adaptive Q_p anchors the estimate at the contact: it reopens sooner than the fixed-Q SSHC.
     assert release["sshc_adaptive"]["latency_s"] < release["sshc"]["latency_s"]
+    assert release["sshc_adaptive"]["latency_s"] <= 0.25
+    # The joint-mean measure waits for joints the path hardly moves at the contact: never sooner.
+    assert release["contact_oracle"]["joint_latency_s"] >= oracle
+
+
+def test_release_opening_is_zero_on_the_object_and_one_a_release_fraction_back() -> None:
+    task = _task("roc:Power Grasp,Tip Grasp")
+    g, lim = task.synergy, task.synergy.joint_limits
+    postures = np.stack(
+        [
+            lim.clip(np.asarray(g(task.path(task.release_fraction - s))))
+            for s in (0.0, 0.5 * hands.RELEASE_PATH_FRACTION, hands.RELEASE_PATH_FRACTION)
+        ]
+    )
+    traj = SimpleNamespace(actual=postures)
+    opening = hands.release_opening(traj, task)  # type: ignore[arg-type]
+    assert opening[0] == 0.0 and opening[2] == pytest.approx(1.0, abs=1e-12)
+    assert opening[1] == pytest.approx(0.5, abs=0.05)  # linear ROC: midway unless a waypoint lies between
 
 
 def test_task_geometry() -> None:

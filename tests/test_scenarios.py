@@ -21,7 +21,7 @@ from sshc.scenarios.reproduce import (
     run_scenarios,
 )
 from sshc.scenarios.simulate import simulate
-from sshc.scenarios.trials import run_paired_push_trials
+from sshc.scenarios.trials import run_paired_push_trials, summarise, worst_of
 from sshc.synergy.linear import paper_synergy
 
 
@@ -154,3 +154,11 @@ def test_contact_oracle_bounds_the_release_latency() -> None:
 def test_bad_config_is_refused(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=field):
         ReproduceConfig(**{field: value})  # type: ignore[arg-type]
+
+
+def test_worst_latency_is_nan_when_a_trial_never_released() -> None:
+    released = summarise([{"a": 0.2, "b": 0.3}, {"a": 0.4, "b": 0.3}])
+    assert worst_of(released, ["a", "b"]) == pytest.approx(0.3)
+    one_never = summarise([{"a": 0.2, "b": float("nan")}, {"a": 0.4, "b": 0.1}])
+    assert one_never["b"] == pytest.approx(0.1) and one_never["b_missing"] == 1.0
+    assert np.isnan(worst_of(one_never, ["a", "b"]))  # not the 0.3 of the trials that did release

@@ -35,7 +35,7 @@ from sshc.scenarios.hands import HandTask
 from sshc.scenarios.limits import limit_metrics, limit_push
 from sshc.scenarios.oracle import ContactOracle
 from sshc.scenarios.simulate import Trajectory, simulate
-from sshc.scenarios.trials import run_paired_push_trials, run_trials, summarise, trial_seeds
+from sshc.scenarios.trials import run_paired_push_trials, run_trials, summarise, trial_seeds, worst_of
 from sshc.synergy.base import SynergyMap
 from sshc.synergy.limited import JointLimitedSynergy
 
@@ -67,7 +67,9 @@ class EvaluateConfig:
 
     ``noise_sd`` is the plant's feedback noise sd in radians; the SSHC's ``R_f`` is its square.
     ``release_hold_times`` are the closing-command durations after contact of the release
-    scenario (``latency_s`` is the worst of them); ``hold_duration`` is the noise-only hold, s.
+    scenario: ``latency_s`` (:func:`~sshc.scenarios.hands.release_latency`) is the worst of them,
+    NaN if a trial never released, and ``joint_latency_s`` the same for
+    :func:`~sshc.scenarios.hands.joint_release_latency`. ``hold_duration`` is the noise-only hold, s.
     """
 
     seed: int = 0
@@ -148,7 +150,10 @@ def _renamed(summary: dict[str, float], old: str, new: str) -> dict[str, float]:
 
 
 def _latency(traj: Trajectory, task: HandTask, hold_s: float) -> dict[str, float]:
-    return {f"latency_s_T{hold_s:g}": hands.release_latency(traj, task, hold_s)}
+    return {
+        f"latency_s_T{hold_s:g}": hands.release_latency(traj, task, hold_s),
+        f"joint_latency_s_T{hold_s:g}": hands.joint_release_latency(traj, task, hold_s),
+    }
 
 
 def _controller_metrics(
@@ -192,8 +197,8 @@ def _controller_metrics(
 
 
 def _with_worst_latency(release: dict[str, float], config: EvaluateConfig) -> dict[str, float]:
-    latencies = [release[f"latency_s_T{h:g}"] for h in config.release_hold_times]
-    release["latency_s"] = float(np.nanmax(latencies)) if np.any(np.isfinite(latencies)) else float("nan")
+    for name in ("latency_s", "joint_latency_s"):
+        release[name] = worst_of(release, [f"{name}_T{h:g}" for h in config.release_hold_times])
     return release
 
 

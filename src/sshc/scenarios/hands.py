@@ -33,6 +33,7 @@ __all__ = [
     "GRASP_HOLD",
     "GRIP_RATE",
     "PUSH_SIZE",
+    "RELEASE_PATH_FRACTION",
     "HandKind",
     "HandTask",
     "along",
@@ -42,9 +43,11 @@ __all__ = [
     "hold_noise",
     "hold_noise_metrics",
     "interior_normal",
+    "joint_release_latency",
     "off",
     "release",
     "release_latency",
+    "release_opening",
 ]
 
 HandKind = Literal["mpl", "human20"]
@@ -62,6 +65,9 @@ PUSH_SIZE = 0.2
 LIMIT_MARGIN = 0.1
 #: A stopped joint counts as released once it is this far off the object, radians.
 RELEASE_DISTANCE = 0.05
+#: The hand counts as released once it has opened this fraction of its closing path off the object:
+#: on the paper's hand, 5 % of the path is the index finger's 0.05 of ``sshc.scenarios.paper``.
+RELEASE_PATH_FRACTION = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,8 +112,8 @@ class HandTask:
             object.__setattr__(self, name, value)
         if not 0.0 < self.contact_fraction < self.grasp_end <= 1.0:
             raise ValueError("HandTask: needs 0 < contact_fraction < grasp_end <= 1")
-        if not 0.0 < self.release_fraction < 1.0:
-            raise ValueError("HandTask: needs 0 < release_fraction < 1")
+        if not RELEASE_PATH_FRACTION < self.release_fraction < 1.0:
+            raise ValueError(f"HandTask: needs {RELEASE_PATH_FRACTION} < release_fraction < 1")
         bad = [j for j in self.stopped_joints if not 0 <= j < g.n_joints]
         if bad or not self.stopped_joints:
             raise ValueError(f"HandTask: stopped_joints must be non-empty indices in 0..{g.n_joints - 1}")
@@ -243,9 +249,39 @@ def release(task: HandTask, hold_s: float) -> Scenario:
     return Scenario(f"release_{hold_s:g}", commands, task.open_position.copy(), contact=contact, dt=DT)
 
 
+def release_opening(traj: Trajectory, task: HandTask) -> FloatArray:
+    """How far the hand has opened off the release object, in fractions of the closing path,
+    shape ``(T,)``: 0 on the object, 1 once the object's joints are back where the path had them
+    :data:`RELEASE_PATH_FRACTION` before the contact.
+
+    The opening of :attr:`HandTask.release_joints` from the contact, projected (least squares) on
+    the path's last :data:`RELEASE_PATH_FRACTION` before it. The projection weighs each joint by
+    how far the path moves it there, so the joints that lead the hand's opening set the measure and
+    a joint the path no longer moves at the contact counts for nothing.
+    """
+    joints = list(task.release_joints)
+    lim, g = task.synergy.joint_limits, task.synergy
+    contact = lim.clip(np.asarray(g(task.path(task.release_fraction))))[joints]
+    before = lim.clip(np.asarray(g(task.path(task.release_fraction - RELEASE_PATH_FRACTION))))[joints]
+    chord = before - contact
+    if not chord @ chord > 0.0:
+        raise ValueError(f"{task.name}: the closing path does not move the release joints before the contact")
+    return np.asarray((traj.actual[:, joints] - contact) @ chord / (chord @ chord))
+
+
 def release_latency(traj: Trajectory, task: HandTask, hold_s: float) -> float:
+    """Seconds from the reversal until the hand has opened :data:`RELEASE_PATH_FRACTION` of its
+    closing path off the object (:func:`release_opening` reaches 1; NaN if it never does)."""
+    return first_time(release_opening(traj, task) >= 1.0, traj.time, _reversal(task, hold_s))
+
+
+def joint_release_latency(traj: Trajectory, task: HandTask, hold_s: float) -> float:
     """Seconds from the reversal until the object's joints are, on average, :data:`RELEASE_DISTANCE`
-    rad off the object (NaN if they never are)."""
+    rad off the object (NaN if they never are).
+
+    Every release joint weighs the same here, also those the path hardly moves at the contact, so
+    this measure is bounded below by the slowest joints of the plant (see docs/hands.md).
+    """
     joints = list(task.release_joints)
     opening = (task.release_contact[joints] - traj.actual[:, joints]) * task.closing[joints]
     return first_time(opening.mean(axis=1) >= RELEASE_DISTANCE, traj.time, _reversal(task, hold_s))

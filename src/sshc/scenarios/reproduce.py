@@ -29,7 +29,7 @@ from sshc.scenarios import paper
 from sshc.scenarios.oracle import ContactOracle
 from sshc.scenarios.pushes import manifold_normal
 from sshc.scenarios.simulate import Trajectory, simulate
-from sshc.scenarios.trials import run_paired_push_trials, run_trials, summarise, trial_seeds
+from sshc.scenarios.trials import run_paired_push_trials, run_trials, summarise, trial_seeds, worst_of
 from sshc.synergy.linear import LinearSynergy, paper_synergy
 
 __all__ = [
@@ -130,14 +130,15 @@ def _latency_metric(traj: Trajectory, hold_s: float) -> dict[str, float]:
 def _release_metrics(
     config: ReproduceConfig, controller: Controller, plant: KinematicHand
 ) -> dict[str, float]:
-    """``latency_s_T{T}`` (mean and sd over trials) for every hold time T, and ``latency_s``, the worst."""
+    """``latency_s_T{T}`` (mean and sd over trials) for every hold time T, and ``latency_s``, the
+    worst (NaN if a trial never released: :func:`~sshc.scenarios.trials.worst_of`)."""
     release: dict[str, float] = {}
     for i, hold in enumerate(paper.RELEASE_HOLD_TIMES):
         metric = partial(_latency_metric, hold_s=hold)
         release |= summarise(
             run_trials(controller, plant, paper.release(hold), metric, _seeds(config, "release", i))
         )
-    release["latency_s"] = max(release[f"latency_s_T{h:g}"] for h in paper.RELEASE_HOLD_TIMES)
+    release["latency_s"] = worst_of(release, [f"latency_s_T{h:g}" for h in paper.RELEASE_HOLD_TIMES])
     return release
 
 

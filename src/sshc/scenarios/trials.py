@@ -18,7 +18,7 @@ from sshc.scenarios.batched import batched_trajectories
 from sshc.scenarios.pushes import retained_metrics, without_push
 from sshc.scenarios.simulate import Scenario, ScenarioPlant, Trajectory, simulate
 
-__all__ = ["run_paired_push_trials", "run_trials", "summarise", "trial_seeds"]
+__all__ = ["run_paired_push_trials", "run_trials", "summarise", "trial_seeds", "worst_of"]
 
 
 def trial_seeds(seed: int, scenario_id: int, trials: int, variant: int = 0) -> list[list[int]]:
@@ -85,3 +85,13 @@ def summarise(rows: list[dict[str, float]]) -> dict[str, float]:
         if finite.size < values.size:
             out[f"{key}_missing"] = float(values.size - finite.size)
     return out
+
+
+def worst_of(summary: dict[str, float], keys: list[str]) -> float:
+    """The largest of the summarised means ``summary[key]``, or NaN if any trial of any of them
+    missed its event (``KEY_missing``, or no finite trial at all): a latency averaged over the
+    trials that did release must not stand for a run in which one never did."""
+    values = [summary[k] for k in keys]
+    if any(f"{k}_missing" in summary for k in keys) or not all(np.isfinite(values)):
+        return float("nan")
+    return float(max(values))
