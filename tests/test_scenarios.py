@@ -33,7 +33,7 @@ def metrics() -> dict:
 def test_metrics_have_the_documented_shape(metrics: dict) -> None:
     assert set(metrics) == {"fig5", "release", "along", "off", "hold_noise", "free"}
     for scenario, per_controller in metrics.items():
-        extra = {"contact_oracle"} if scenario == "release" else set()
+        extra = {"contact_oracle", "bayes_observer"} if scenario == "release" else set()
         assert set(per_controller) == {"sshc", "sshc_adaptive", "integrator", "inverse_feedback"} | extra
     fig5 = metrics["fig5"]["sshc"]
     for key in (
@@ -49,6 +49,7 @@ def test_metrics_have_the_documented_shape(metrics: dict) -> None:
     ):
         assert np.isfinite(fig5[key]) and f"{key}_sd" in fig5
     assert {f"latency_s_T{t:g}" for t in paper.RELEASE_HOLD_TIMES} <= set(metrics["release"]["sshc"])
+    assert {f"off_object_T{t:g}" for t in paper.RELEASE_HOLD_TIMES} <= set(metrics["release"]["sshc"])
 
 
 def test_sshc_grasps_the_slot_object(metrics: dict) -> None:

@@ -30,6 +30,7 @@ __all__ = [
     "off",
     "release",
     "release_latency",
+    "released_before_reversal",
 ]
 
 DT = 0.02
@@ -110,6 +111,14 @@ def release_latency(traj: Trajectory, hold_s: float, speed: float = 0.5) -> floa
     """Seconds from the reversal until the index finger is 0.05 off the object."""
     off_object = traj.actual[:, 1] >= OBJECT_LIMITS[1] + 0.05
     return first_time(off_object, traj.time, _release_reversal(hold_s, speed))
+
+
+def released_before_reversal(traj: Trajectory, hold_s: float, speed: float = 0.5) -> float:
+    """1.0 if the index finger had already left the object in the sample before the reversal,
+    else 0.0: the hand was not holding what the user kept closing on (a release latency of 0 then
+    says nothing about releasing)."""
+    k = int(np.searchsorted(traj.time, _release_reversal(hold_s, speed) - 1e-9))
+    return float(traj.actual[k - 1, 1] > OBJECT_LIMITS[1] + 1e-6)
 
 
 PUSH_SIZE = 0.3

@@ -26,6 +26,7 @@ from sshc.estimation.defaults import (
 from sshc.estimation.model import TRANSITIONS, Transition
 from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.scenarios import paper
+from sshc.scenarios.bayes_observer import BayesContactObserver
 from sshc.scenarios.oracle import ContactOracle
 from sshc.scenarios.pushes import manifold_normal
 from sshc.scenarios.simulate import Trajectory, simulate
@@ -37,6 +38,7 @@ __all__ = [
     "ReproduceConfig",
     "fig5_trajectories",
     "make_controllers",
+    "observer_release",
     "oracle_release",
     "pareto_front",
     "run_frontier",
@@ -124,14 +126,19 @@ def _seeds(config: ReproduceConfig, scenario: str, variant: int = 0) -> list[lis
 
 
 def _latency_metric(traj: Trajectory, hold_s: float) -> dict[str, float]:
-    return {f"latency_s_T{hold_s:g}": paper.release_latency(traj, hold_s)}
+    return {
+        f"latency_s_T{hold_s:g}": paper.release_latency(traj, hold_s),
+        f"off_object_T{hold_s:g}": paper.released_before_reversal(traj, hold_s),
+    }
 
 
 def _release_metrics(
     config: ReproduceConfig, controller: Controller, plant: KinematicHand
 ) -> dict[str, float]:
     """``latency_s_T{T}`` (mean and sd over trials) for every hold time T, and ``latency_s``, the
-    worst (NaN if a trial never released: :func:`~sshc.scenarios.trials.worst_of`)."""
+    worst (NaN if a trial never released: :func:`~sshc.scenarios.trials.worst_of`);
+    ``off_object_T{T}``, the fraction of trials whose index finger had left the object before the
+    reversal (:func:`~sshc.scenarios.paper.released_before_reversal`)."""
     release: dict[str, float] = {}
     for i, hold in enumerate(paper.RELEASE_HOLD_TIMES):
         metric = partial(_latency_metric, hold_s=hold)
@@ -192,6 +199,7 @@ def run_scenarios(config: ReproduceConfig) -> dict[str, dict[str, dict[str, floa
     scenarios = next(iter(per_controller.values())).keys()
     out = {s: {name: per_controller[name][s] for name in per_controller} for s in scenarios}
     out["release"]["contact_oracle"] = oracle_release(config)
+    out["release"]["bayes_observer"] = observer_release(config)
     return out
 
 
@@ -202,6 +210,24 @@ def oracle_release(config: ReproduceConfig) -> dict[str, float]:
     contact_p1 = 1.0 - float(paper.OBJECT_LIMITS[1])  # the index finger is 1 - p1
     oracle = ContactOracle(g, np.zeros(2), np.array([1.0, 0.0]), contact_p1, dt=paper.DT)
     return _release_metrics(config, oracle, paper_hand(noise_sd=config.noise_sd))
+
+
+def observer_release(config: ReproduceConfig) -> dict[str, float]:
+    """``release`` for :class:`~sshc.scenarios.bayes_observer.BayesContactObserver`: told the plant
+    and that an object will stop index and thumb together somewhere along ``p1`` (uniform prior
+    over the box), not where; the latency reachable by finding the object from the feedback."""
+    plant = paper_hand(noise_sd=config.noise_sd)
+    observer = BayesContactObserver(
+        paper_synergy(),
+        np.zeros(2),
+        np.array([1.0, 0.0]),
+        stopped_joints=(1, 2),
+        closing_direction=plant.closing_direction,
+        noise_sd=config.noise_sd,
+        grid=np.linspace(0.0, 1.0, 1001),
+        dt=paper.DT,
+    )
+    return _release_metrics(config, observer, plant)
 
 
 FRONTIER_Q_P_SCALES = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)
