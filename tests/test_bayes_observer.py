@@ -55,8 +55,8 @@ def test_posterior_concentrates_on_the_true_contact_under_the_paper_noise() -> N
     assert abs(mean - TRUE_CONTACT) < 4 * sd
 
 
-def test_it_releases_sooner_than_the_sshc_while_holding_the_object() -> None:
-    config = ReproduceConfig(trials=1)
+def test_it_releases_sooner_than_the_filter_alone_while_holding_the_object() -> None:
+    config = ReproduceConfig(trials=1, stall_restart=False)
     sshc = make_controllers(config)["sshc"]
     observer = _observer(config.noise_sd)
     plant = paper_hand(noise_sd=config.noise_sd)

@@ -3,7 +3,9 @@
 It holds an :class:`~sshc.estimation.ekf.SSHCState` and calls a pure step: the structure-aware
 :func:`~sshc.estimation.fast.fast_sshc_step` by default, the dense
 :func:`~sshc.estimation.ekf.sshc_step` (the reference, and the only one with adaptive process
-noise) when asked or needed. All the maths live there; both agree to rounding (tested).
+noise) when asked or needed. All the maths live there; both agree to rounding (tested). With
+``stall=StallRestart()`` the controller also keeps the stall posteriors of
+:mod:`sshc.estimation.stall` and restarts the estimate from them when the command reverses.
 """
 
 from __future__ import annotations
@@ -11,13 +13,31 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Literal
 
+import numpy as np
 from numpy.typing import ArrayLike
 
 from sshc._validate import FloatArray
 from sshc.controllers.base import checked_inputs, start_position
-from sshc.estimation.ekf import SSHCState, initial_state, output_position, sshc_step
+from sshc.estimation.ekf import (
+    GaussianState,
+    SSHCState,
+    initial_state,
+    output_position,
+    position_jacobian,
+    sshc_step,
+)
 from sshc.estimation.fast import fast_sshc_step
 from sshc.estimation.model import SSHCParams
+from sshc.estimation.stall import (
+    StallRestart,
+    StallTracks,
+    advance_tracks,
+    condition_tracks,
+    initial_tracks,
+    restart_on_reversal,
+    restarted_state,
+    stall_grids,
+)
 
 __all__ = ["Implementation", "SSHController"]
 
@@ -38,6 +58,9 @@ class SSHController:
         Which pure step runs: ``"fast"`` (:mod:`sshc.estimation.fast`), ``"dense"``
         (:func:`~sshc.estimation.ekf.sshc_step`), or ``"auto"``: fast unless ``params.adaptive`` is
         set, which only the dense step implements.
+    stall : StallRestart or None
+        Keep the stall posteriors of :mod:`sshc.estimation.stall` and restart the position
+        estimate from them when the command reverses; None (default): the filter alone.
 
     Examples
     --------
@@ -51,7 +74,12 @@ class SSHController:
     name = "sshc"
 
     def __init__(
-        self, params: SSHCParams, *, initial_variance: float = 1e-4, implementation: Implementation = "auto"
+        self,
+        params: SSHCParams,
+        *,
+        initial_variance: float = 1e-4,
+        implementation: Implementation = "auto",
+        stall: StallRestart | None = None,
     ) -> None:
         adaptive = params.adaptive is not None
         if implementation not in ("auto", "fast", "dense"):
@@ -64,7 +92,14 @@ class SSHController:
         self.params = params
         self.synergy = params.synergy
         self.initial_variance = initial_variance
+        self.stall = stall
+        self._grids = () if stall is None else stall_grids(params.synergy.control_box, stall.grid_step)
         self._state = self._fresh(None)
+        self._tracks = self._fresh_tracks()
+
+    def _fresh_tracks(self) -> StallTracks | None:
+        # The free course runs d_c samples late: the servo's delay (see sshc.estimation.stall).
+        return None if self.stall is None else initial_tracks(self._grids, 1, self.params.d_c)
 
     def _fresh(self, position: ArrayLike | None) -> SSHCState:
         p0 = start_position(self.synergy, position)
@@ -73,6 +108,12 @@ class SSHController:
 
     def reset(self, position: ArrayLike | None = None) -> None:
         self._state = self._fresh(position)
+        self._tracks = self._fresh_tracks()
+
+    @property
+    def tracks(self) -> StallTracks | None:
+        """The stall posteriors (batch of one), or None without ``stall``."""
+        return self._tracks
 
     @property
     def state(self) -> SSHCState:
@@ -87,5 +128,30 @@ class SSHController:
     def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
         """Consume ``p'_f[k]`` (N,) and ``v_c[k]`` (M,); return ``p'_c[k]`` (N,)."""
         q_f, v_c = checked_inputs(self.synergy, feedback, command)
+        if self._tracks is None:
+            self._state, out = self._step(self.params, self._state, q_f, v_c)
+            return out
+        p = self._restarted(q_f, v_c)
         self._state, out = self._step(self.params, self._state, q_f, v_c)
+        box = self.synergy.control_box
+        self._tracks = advance_tracks(self._grids, self._tracks, p[None], v_c[None], box, self.params.dt)
         return out
+
+    def _restarted(self, q_f: FloatArray, v_c: FloatArray) -> FloatArray:
+        """Condition the stall posteriors on ``q_f``; restart the state's position where the command
+        reverses. Returns the position the step starts from, (M,)."""
+        assert self._tracks is not None and self.stall is not None
+        params, m = self.params, self.params.n_controls
+        belief = self._state.belief
+        p = belief.x[:m]
+        g_p = np.asarray(self.synergy(p), dtype=np.float64)
+        jac = position_jacobian(params, p, g_p)
+        tracks = condition_tracks(
+            self._grids, self._tracks, p[None], jac[None], (q_f - g_p)[None], params.r_f[None]
+        )
+        self._tracks, moved, which = restart_on_reversal(self.stall, self._grids, tracks, p[None], v_c[None])
+        if not np.any(which):
+            return p
+        x, commands = restarted_state(params, belief.x[None], self._state.commands[None], moved, which)
+        self._state = self._state._replace(belief=GaussianState(x[0], belief.P), commands=commands[0])
+        return moved[0]

@@ -26,6 +26,7 @@ __all__ = [
     "joint_command",
     "measurement_model",
     "output_position",
+    "position_jacobian",
     "predict",
     "sshc_step",
     "update",
@@ -97,7 +98,7 @@ def measurement_model(params: SSHCParams, x: FloatArray) -> tuple[FloatArray, Fl
     m, n_joints = params.n_controls, params.n_joints
     p = x[:m]
     g_p = np.asarray(g(p), dtype=np.float64)
-    jac = _jacobian(params, p, g_p)
+    jac = position_jacobian(params, p, g_p)
     h = np.concatenate([g_p, x[m:]])
     big_h = np.zeros((params.n_measurement, params.n_state))
     big_h[:n_joints, :m] = jac
@@ -178,7 +179,7 @@ def sshc_step(
         return SSHCState(posterior, commands), joint_command(params, posterior.x)
     monitor = np.zeros(m) if state.monitor is None else state.monitor
     p_prev = state.belief.x[:m]
-    jac_prev = _jacobian(params, p_prev, None)
+    jac_prev = position_jacobian(params, p_prev)
     scale = noise_scale(settings, params.dt, monitor, jac_prev, params.r_f_cho)
     prior = predict(params, state.belief, scale)
     h, big_h = measurement_model(params, prior.x)
@@ -204,7 +205,9 @@ def _constrain(params: SSHCParams, belief: GaussianState) -> GaussianState:
     return GaussianState(x, belief.P)
 
 
-def _jacobian(params: SSHCParams, p: FloatArray, g_p: FloatArray | None) -> FloatArray:
+def position_jacobian(params: SSHCParams, p: FloatArray, g_p: FloatArray | None = None) -> FloatArray:
+    """``dG/dp`` at ``p``, shape ``(N, M)``: the map's analytic Jacobian, else forward differences
+    (``g_p``, ``G(p)``, saves one evaluation)."""
     jac = params.synergy.jacobian(p)
     if jac is None:
         g_at_p = np.asarray(params.synergy(p), dtype=np.float64) if g_p is None else g_p

@@ -29,6 +29,7 @@ from sshc.controllers.sshc import SSHController
 from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.estimation.defaults import DEFAULT_Q_V, DEFAULT_R_C, default_params
 from sshc.estimation.model import SSHCParams
+from sshc.estimation.stall import StallRestart
 from sshc.plants.hands import DEFAULT_NOISE_SD
 from sshc.scenarios import hands
 from sshc.scenarios.hands import HandTask
@@ -70,6 +71,8 @@ class EvaluateConfig:
     scenario: ``latency_s`` (:func:`~sshc.scenarios.hands.release_latency`) is the worst of them,
     NaN if a trial never released, and ``joint_latency_s`` the same for
     :func:`~sshc.scenarios.hands.joint_release_latency`. ``hold_duration`` is the noise-only hold, s.
+    ``stall_restart``: both SSHCs restart from their stall posteriors when the command reverses
+    (:mod:`sshc.estimation.stall`).
     """
 
     seed: int = 0
@@ -80,6 +83,7 @@ class EvaluateConfig:
     q_v: float = DEFAULT_Q_V
     r_c: float = DEFAULT_R_C
     inverse_cutoff_hz: float = 1.0
+    stall_restart: bool = True
     release_hold_times: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
     hold_duration: float = 10.0
 
@@ -97,6 +101,8 @@ class EvaluateConfig:
             "hold_duration",
         ):
             as_positive(name, getattr(self, name))
+        if not isinstance(self.stall_restart, bool):
+            raise ValueError(f"stall_restart: must be True or False, got {self.stall_restart!r}")
         if not self.release_hold_times or any(t <= 0 for t in self.release_hold_times):
             raise ValueError("release_hold_times: needs at least one positive duration")
 
@@ -119,16 +125,17 @@ def _sshc_params(g: SynergyMap, config: EvaluateConfig, *, adaptive: bool = Fals
 
 def make_controllers(task: HandTask, config: EvaluateConfig) -> dict[str, Controller]:
     """The SSHC (:func:`~sshc.estimation.defaults.default_params`; fixed ``Q`` as in the paper, and
-    with adaptive ``Q_p``) and both baselines, in the order of :data:`CONTROLLERS`, all on the
+    with adaptive ``Q_p``; both with the stall restart unless ``config.stall_restart`` is False) and
+    both baselines, in the order of :data:`CONTROLLERS`, all on the
     joint-limited map
     (:class:`~sshc.synergy.limited.JointLimitedSynergy`) of the task: what the hand can show.
     Inverse feedback is the box-clipped variant
     (:class:`~sshc.controllers.inverse_feedback.InverseFeedbackController` with ``clip_to_box``)."""
     g = JointLimitedSynergy(task.synergy)
-    params = _sshc_params(g, config)
+    stall = StallRestart() if config.stall_restart else None
     return {
-        "sshc": SSHController(params),
-        "sshc_adaptive": SSHController(_sshc_params(g, config, adaptive=True)),
+        "sshc": SSHController(_sshc_params(g, config), stall=stall),
+        "sshc_adaptive": SSHController(_sshc_params(g, config, adaptive=True), stall=stall),
         "integrator": IntegratorController(g),
         "inverse_feedback": InverseFeedbackController(
             g, cutoff_hz=config.inverse_cutoff_hz, clip_to_box=True
@@ -238,13 +245,16 @@ def limit_variants(task: HandTask, config: EvaluateConfig) -> dict[str, dict[str
     as an object); ``sshc_unconstrained``: ``constrain_to_box=False`` (the estimate may leave the
     control box).
     """
+    stall = StallRestart() if config.stall_restart else None
     raw = _sshc_params(task.synergy, config)
     free = replace(_sshc_params(JointLimitedSynergy(task.synergy), config), constrain_to_box=False)
     plant = task.plant(noise_sd=config.noise_sd)
     metric = partial(limit_metrics, task=task)
     scenario = limit_push(task)
     return {
-        name: summarise(run_trials(SSHController(params), plant, scenario, metric, _seeds(config, "limits")))
+        name: summarise(
+            run_trials(SSHController(params, stall=stall), plant, scenario, metric, _seeds(config, "limits"))
+        )
         for name, params in (("sshc_raw_model", raw), ("sshc_unconstrained", free))
     }
 

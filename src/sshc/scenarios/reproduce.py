@@ -24,6 +24,7 @@ from sshc.estimation.defaults import (
     default_params,
 )
 from sshc.estimation.model import TRANSITIONS, Transition
+from sshc.estimation.stall import StallRestart
 from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.scenarios import paper
 from sshc.scenarios.bayes_observer import BayesContactObserver
@@ -55,6 +56,8 @@ class ReproduceConfig:
 
     ``noise_sd`` is the plant's feedback noise standard deviation (default ``sqrt(0.3)``: the
     paper's ``N(0, 0.3)`` read as a variance); the SSHC's ``R_f`` is its square.
+    ``stall_restart``: both SSHCs keep the stall posteriors of :mod:`sshc.estimation.stall` and
+    restart from them when the command reverses (False: the filters alone).
     """
 
     seed: int = 0
@@ -66,6 +69,7 @@ class ReproduceConfig:
     q_v: float = DEFAULT_Q_V
     r_c: float = DEFAULT_R_C
     inverse_cutoff_hz: float = 1.0
+    stall_restart: bool = True
 
     def __post_init__(self) -> None:
         as_nonnegative_int("seed", self.seed)
@@ -77,6 +81,8 @@ class ReproduceConfig:
             raise ValueError(f"transition: must be one of {TRANSITIONS}, got {self.transition!r}")
         for name in ("q_p_scale", "adaptive_q_p_scale", "q_v", "r_c", "inverse_cutoff_hz"):
             as_positive(name, getattr(self, name))
+        if not isinstance(self.stall_restart, bool):
+            raise ValueError(f"stall_restart: must be True or False, got {self.stall_restart!r}")
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -90,22 +96,22 @@ def make_controllers(
     adaptive_q_p_scale: float | None = None,
     cutoff_hz: float | None = None,
 ) -> dict[str, Controller]:
-    """The SSHC (fixed ``Q`` as in the paper, and with adaptive ``Q_p``) and both baselines for
-    ``synergy`` (the paper's map by default), in the order of :data:`CONTROLLERS`."""
+    """The SSHC (fixed ``Q`` as in the paper, and with adaptive ``Q_p``; both with the stall restart
+    unless ``config.stall_restart`` is False) and both baselines for ``synergy`` (the paper's map by
+    default), in the order of :data:`CONTROLLERS`."""
     g = synergy if synergy is not None else paper_synergy()
 
     def sshc(scale: float, adaptive: AdaptiveProcessNoise | None) -> SSHController:
-        return SSHController(
-            default_params(
-                g,
-                feedback_variance=config.noise_sd**2,
-                q_p_scale=scale,
-                q_v=config.q_v,
-                r_c=config.r_c,
-                transition=config.transition,
-                adaptive=adaptive,
-            )
+        params = default_params(
+            g,
+            feedback_variance=config.noise_sd**2,
+            q_p_scale=scale,
+            q_v=config.q_v,
+            r_c=config.r_c,
+            transition=config.transition,
+            adaptive=adaptive,
         )
+        return SSHController(params, stall=StallRestart() if config.stall_restart else None)
 
     return {
         "sshc": sshc(config.q_p_scale if q_p_scale is None else q_p_scale, None),

@@ -1,0 +1,253 @@
+"""Where did the hand stop? Per-coordinate stall posteriors, and a restart when the command reverses.
+
+The SSHC's velocity slots follow the command (Eq. 7-9) while an object stops the hand, so when the
+user keeps closing on a grasped object its position estimate runs on past the contact, up to the
+edge of the control box. When the user then reverses, the hand does not move until the estimate
+has come back to the object: the release is late by the time that takes.
+
+This module keeps, for each control coordinate ``i`` (each synergy) while the command moves it one
+way, the posterior of the point ``c`` at which the hand's motion along it stopped:
+
+- the *free course* ``f_k`` is where the hand would be if nothing stopped it: the integral of the
+  command (clipped to the control box) since the coordinate began to move, ``delay`` samples late
+  (the servo's delay, ``d_c``);
+- the *evidence* at each step is the coordinate as the joint feedback places it, the weighted
+  least-squares step from the filter's last estimate ``p`` with the other coordinates held there:
+  ``m_k = p_i + (j_i^T R_f^-1 e) / (j_i^T R_f^-1 j_i)``, ``e = p'_f - G(p)``, ``j_i`` the i-th
+  column of ``dG/dp``, of variance ``1 / (j_i^T R_f^-1 j_i)``;
+- under the hypothesis "stopped at ``c``" the hand's coordinate is ``min(f_k, c)`` (``max`` when
+  moving down), so each step adds ``-(m_k - min(f_k, c))^2 / (2 var)`` to the log-likelihood of
+  every ``c`` on a grid over the box ahead of the start (uniform prior).
+
+Free motion leaves the posterior flat ahead of the hand; a stall piles it up at the contact.
+When the command along the coordinate turns the other way, the estimate's coordinate is moved back
+to the posterior's ``restart_quantile`` (the median by default) if it had run past it, and the
+track ends. Nothing else changes: without a reversal the filter runs exactly as without this
+module. This is what :class:`~sshc.scenarios.bayes_observer.BayesContactObserver` does with the
+object model given; here nothing about the object is known, only that a stall stops a coordinate.
+
+All functions are pure and batch-first: ``B`` members (1 for a single controller), ``M`` control
+coordinates, ``N`` joints, ``S_i`` grid points of coordinate ``i``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from sshc._validate import BoolArray, FloatArray
+from sshc.estimation.model import SSHCParams
+from sshc.synergy.base import Box
+
+__all__ = [
+    "StallRestart",
+    "StallTracks",
+    "advance_tracks",
+    "condition_tracks",
+    "initial_tracks",
+    "restart_on_reversal",
+    "restarted_state",
+    "stall_grids",
+    "stall_quantile",
+]
+
+
+@dataclass(frozen=True)
+class StallRestart:
+    """Settings of the stall posterior and the restart on reversal.
+
+    Parameters
+    ----------
+    restart_quantile : float
+        Posterior quantile, counted from where the motion began, that the estimate restarts from
+        when the command reverses; in (0, 1). 0.5: the median.
+    grid_step : float
+        Spacing of the contact grid, control-space units.
+    """
+
+    restart_quantile: float = 0.5
+    grid_step: float = 0.002
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.restart_quantile < 1.0:
+            raise ValueError(f"restart_quantile: must lie in (0, 1), got {self.restart_quantile!r}")
+        if not (np.isfinite(self.grid_step) and self.grid_step > 0.0):
+            raise ValueError(f"grid_step: must be a finite number > 0, got {self.grid_step!r}")
+
+
+class StallTracks(NamedTuple):
+    """The stall posteriors of B members.
+
+    Attributes
+    ----------
+    direction : ndarray, shape (B, M)
+        +1 or -1 while the command moves a coordinate up or down, 0 when it has no track.
+    start : ndarray, shape (B, M)
+        The coordinate where its track began.
+    free : ndarray, shape (B, D + 1, M)
+        The free course of the last ``D + 1`` samples, oldest first: ``free[:, 0]`` is ``f_k``.
+    log_likelihood : tuple of M ndarrays, shape (B, S_i)
+        Unnormalised log-posterior of the contact on coordinate i's grid (``-inf`` behind the start).
+    """
+
+    direction: FloatArray
+    start: FloatArray
+    free: FloatArray
+    log_likelihood: tuple[FloatArray, ...]
+
+
+def stall_grids(box: Box, step: float) -> tuple[FloatArray, ...]:
+    """One grid per coordinate over the control box, spacing ``step``, both edges included."""
+    if not (np.all(np.isfinite(box.lower)) and np.all(np.isfinite(box.upper))):
+        raise ValueError("stall restart: needs a finite control box (the contact grid spans it)")
+    grids = []
+    for lo, hi in zip(box.lower, box.upper, strict=True):
+        n = max(int(np.ceil((hi - lo) / step)), 1) + 1
+        grids.append(np.linspace(lo, hi, n))
+    return tuple(grids)
+
+
+def initial_tracks(grids: tuple[FloatArray, ...], size: int, delay: int) -> StallTracks:
+    """B members with no track, free courses of ``delay + 1`` samples."""
+    m = len(grids)
+    return StallTracks(
+        direction=np.zeros((size, m)),
+        start=np.zeros((size, m)),
+        free=np.zeros((size, delay + 1, m)),
+        log_likelihood=tuple(np.zeros((size, g.size)) for g in grids),
+    )
+
+
+def _stopped(direction: FloatArray, free: FloatArray, grid: FloatArray) -> FloatArray:
+    # Where the hand would be, (B, S), had it stopped at each grid point while moving `direction`.
+    return np.where(
+        direction[:, None] > 0.0, np.minimum(free[:, None], grid), np.maximum(free[:, None], grid)
+    )
+
+
+def condition_tracks(
+    grids: tuple[FloatArray, ...],
+    tracks: StallTracks,
+    p: FloatArray,
+    jacobian: FloatArray,
+    residual: FloatArray,
+    r_f: FloatArray,
+) -> StallTracks:
+    """Add one feedback sample's evidence to every active track.
+
+    Parameters
+    ----------
+    p : ndarray, shape (B, M)
+        The filter's last position estimate (where ``residual`` was formed).
+    jacobian : ndarray, shape (B, N, M)
+        ``dG/dp`` at ``p``.
+    residual : ndarray, shape (B, N)
+        ``p'_f - G(p)``.
+    r_f : ndarray, shape (B, N, N)
+        Feedback noise covariances.
+    """
+    if not np.any(tracks.direction):
+        return tracks
+    r_inv_j = np.linalg.solve(r_f, jacobian)  # R^-1 J, (B, N, M)
+    info = np.einsum("bnm,bnk->bmk", jacobian, r_inv_j)  # J^T R^-1 J, (B, M, M)
+    rhs = np.einsum("bnm,bn->bm", r_inv_j, residual)
+    cov = np.linalg.pinv(info)  # a coordinate no joint feels (joints at limits) has no information
+    measured = p + np.einsum("bmk,bk->bm", cov, rhs)
+    variance = np.einsum("bmm->bm", cov)
+    seen = variance > 0.0
+    precision = np.where(seen, 1.0 / np.where(seen, variance, 1.0), 0.0)
+    out = list(tracks.log_likelihood)
+    for i, grid in enumerate(grids):
+        active = (tracks.direction[:, i] != 0.0) & seen[:, i]
+        if not np.any(active):
+            continue
+        predicted = _stopped(tracks.direction[:, i], tracks.free[:, 0, i], grid)
+        term = -0.5 * precision[:, i, None] * (measured[:, i, None] - predicted) ** 2
+        out[i] = out[i] + np.where(active[:, None], term, 0.0)
+    return tracks._replace(log_likelihood=tuple(out))
+
+
+def stall_quantile(
+    grid: FloatArray, log_likelihood: FloatArray, direction: FloatArray, q: float
+) -> FloatArray:
+    """The posterior's ``q`` quantile on ``grid`` for each member, (B,), counted from the start of
+    the motion (from below when moving up, from above when moving down)."""
+    w = np.exp(log_likelihood - log_likelihood.max(axis=1, keepdims=True))
+    up = direction > 0.0
+    ordered = np.where(up[:, None], w, w[:, ::-1])
+    cdf = np.cumsum(ordered, axis=1) / ordered.sum(axis=1, keepdims=True)
+    index = np.minimum((cdf < q).sum(axis=1), grid.size - 1)
+    return np.where(up, grid[index], grid[::-1][index])
+
+
+def restart_on_reversal(
+    settings: StallRestart,
+    grids: tuple[FloatArray, ...],
+    tracks: StallTracks,
+    p: FloatArray,
+    command: FloatArray,
+) -> tuple[StallTracks, FloatArray, BoolArray]:
+    """End the tracks whose command turned the other way; move ``p`` (B, M) back to the restart
+    quantile where it had run past it. Returns the new tracks, the positions and which (B, M)
+    coordinates were moved."""
+    reversing = tracks.direction * command < 0.0
+    moved = np.zeros(p.shape, dtype=bool)
+    if not np.any(reversing):
+        return tracks, p, moved
+    p = p.copy()
+    for i, grid in enumerate(grids):
+        rows = reversing[:, i]
+        if not np.any(rows):
+            continue
+        s = stall_quantile(grid, tracks.log_likelihood[i], tracks.direction[:, i], settings.restart_quantile)
+        past = rows & (tracks.direction[:, i] * (p[:, i] - s) > 0.0)
+        p[:, i] = np.where(past, s, p[:, i])
+        moved[:, i] = past
+    return tracks._replace(direction=np.where(reversing, 0.0, tracks.direction)), p, moved
+
+
+def restarted_state(
+    params: SSHCParams, x: FloatArray, commands: FloatArray, p: FloatArray, which: BoolArray
+) -> tuple[FloatArray, FloatArray]:
+    """The filter state (B, n) and command windows (B, L, M) restarted where ``which`` (B, M):
+    the position from ``p`` (B, M), and, since the stall says the hand did not move, that
+    coordinate's velocity slots and the commands that measured them set to 0 (the reversing
+    command, appended by the next step, measures the newest slot)."""
+    m = params.n_controls
+    x = x.copy()
+    x[:, :m] = np.where(which, p, x[:, :m])
+    slots = x[:, m:].reshape(x.shape[0], params.n_slots, m)
+    x[:, m:] = np.where(which[:, None, :], 0.0, slots).reshape(x.shape[0], -1)
+    commands = np.where(which[:, None, :], 0.0, commands)
+    return x, commands
+
+
+def advance_tracks(
+    grids: tuple[FloatArray, ...],
+    tracks: StallTracks,
+    p: FloatArray,
+    command: FloatArray,
+    box: Box,
+    dt: float,
+) -> StallTracks:
+    """Begin a track for every coordinate the command starts to move (at ``p`` (B, M)), and move
+    every free course on by this step's command (clipped to the box)."""
+    starting = (tracks.direction == 0.0) & (command != 0.0)
+    direction = np.where(starting, np.sign(command), tracks.direction)
+    start = np.where(starting, p, tracks.start)
+    free = np.where(starting[:, None, :], p[:, None, :], tracks.free)
+    out = list(tracks.log_likelihood)
+    for i, grid in enumerate(grids):
+        rows = starting[:, i]
+        if np.any(rows):
+            # Uniform prior over the grid ahead of the start (half a step of slack behind it).
+            ahead = direction[rows, i, None] * (grid - p[rows, i, None]) >= -0.5 * (grid[1] - grid[0])
+            out[i] = out[i].copy()
+            out[i][rows] = np.where(ahead, 0.0, -np.inf)
+    moving = direction != 0.0
+    newest = box.clip(free[:, -1] + command * dt)
+    newest = np.where(moving, newest, free[:, -1])
+    free = np.concatenate([free[:, 1:], newest[:, None, :]], axis=1)
+    return StallTracks(direction, start, free, tuple(out))
