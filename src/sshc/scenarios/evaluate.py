@@ -243,18 +243,15 @@ def limit_variants(task: HandTask, config: EvaluateConfig) -> dict[str, dict[str
 
     ``sshc_raw_model``: the SSHC whose measurement model is the raw G (a joint at its limit reads
     as an object); ``sshc_unconstrained``: ``constrain_to_box=False`` (the estimate may leave the
-    control box).
+    control box). Both run without the stall restart, so that they show the filter's own handling.
     """
-    stall = StallRestart() if config.stall_restart else None
     raw = _sshc_params(task.synergy, config)
     free = replace(_sshc_params(JointLimitedSynergy(task.synergy), config), constrain_to_box=False)
     plant = task.plant(noise_sd=config.noise_sd)
     metric = partial(limit_metrics, task=task)
     scenario = limit_push(task)
     return {
-        name: summarise(
-            run_trials(SSHController(params, stall=stall), plant, scenario, metric, _seeds(config, "limits"))
-        )
+        name: summarise(run_trials(SSHController(params), plant, scenario, metric, _seeds(config, "limits")))
         for name, params in (("sshc_raw_model", raw), ("sshc_unconstrained", free))
     }
 
