@@ -3,10 +3,10 @@
 Margins: the targets are the issue's (retained >= 0.6, residual <= 0.1, stopped-finger mismatch at
 most half the integrator's, release latency <= 0.25 s); single-trial values measured at these
 settings sit far from them (retained 0.86-1.16, residual below 0.01, mismatch ratio below 0.3), so
-one trial per scenario decides them. The adaptive SSHC's release latency, 0.18-0.21 s over 5
-trials (trial sd 0.015 s), is asserted <= 0.25 s, three trial sd inside the target; the fixed-Q
-SSHC's (0.28-0.46 s) is not. The contact oracle (an integrator told where the object is) gives the
-plant's own share, 0.14-0.16 s.
+one trial per scenario decides them. Both SSHCs restart from their stall posteriors on reversal
+and release in 0.14-0.18 s over 5 trials (trial sd at most 0.023 s), within 0.04 s of the contact
+oracle (an integrator told where the object is: the plant's own share, 0.14-0.16 s); asserted
+<= 0.25 s and within 0.06 s of the oracle, three trial sd of slack.
 """
 
 from __future__ import annotations
@@ -113,9 +113,9 @@ def test_release_latency_is_bounded_below_by_the_contact_oracle(evaluated: tuple
     # the 1.5 s recorded (NaN), which is no sooner than the oracle either.
     integrator = release["integrator"]["latency_s"]
     assert np.isnan(integrator) or integrator >= oracle
-    # Adaptive Q_p anchors the estimate at the contact: it reopens sooner than the fixed-Q SSHC.
-    assert release["sshc_adaptive"]["latency_s"] < release["sshc"]["latency_s"]
-    assert release["sshc_adaptive"]["latency_s"] <= 0.25
+    # The stall restart puts both SSHCs within a few samples of the oracle (measured 0.00-0.04 s).
+    for name in ("sshc", "sshc_adaptive"):
+        assert release[name]["latency_s"] <= min(0.25, oracle + 0.06)
     # The joint-mean measure waits for joints the path hardly moves at the contact: never sooner.
     assert release["contact_oracle"]["joint_latency_s"] >= oracle
 
