@@ -45,14 +45,14 @@ def test_without_a_reversal_the_filter_runs_as_without_the_posteriors() -> None:
     a = simulate(plain, paper_hand(), scenario, np.random.default_rng(4))
     b = simulate(with_stall, paper_hand(), scenario, np.random.default_rng(4))
     np.testing.assert_array_equal(a.joint_command, b.joint_command)
-    tracks = with_stall.tracks
+    tracks = with_stall.restarts.stall
     assert tracks is not None and tracks.direction[0, 0] == 1.0
 
 
 def test_free_motion_leaves_the_posterior_flat_ahead_of_the_hand() -> None:
     _, ctl = _controllers()
     simulate(ctl, paper_hand(noise_sd=0.0), paper.free(), np.random.default_rng(0))
-    tracks = ctl.tracks
+    tracks = ctl.restarts.stall
     assert tracks is not None
     grid, ll = stall_grids(paper_synergy().control_box, 0.002)[0], tracks.log_likelihood[0][0]
     ahead = grid > tracks.free[0, -1, 0]
@@ -66,7 +66,7 @@ def test_a_stall_piles_the_posterior_up_at_the_contact_and_the_reversal_restarts
     closing = Scenario("closing", release.commands[:reversal], release.start_position, release.contact)
     plant = paper_hand(noise_sd=0.0)
     simulate(ctl, plant, closing, np.random.default_rng(0))
-    tracks = ctl.tracks
+    tracks = ctl.restarts.stall
     assert tracks is not None
     grid = stall_grids(paper_synergy().control_box, 0.002)[0]
     median = stall_quantile(grid, tracks.log_likelihood[0], tracks.direction[:, 0], 0.5)[0]
@@ -79,7 +79,7 @@ def test_a_stall_piles_the_posterior_up_at_the_contact_and_the_reversal_restarts
     # measuring the opening command.
     slots = x[2:].reshape(-1, 2)[:, 0]
     assert np.all(slots <= 0.0) and slots[-1] < 0.0
-    assert ctl.tracks is not None and ctl.tracks.direction[0, 0] == -1.0  # a new track, opening
+    assert ctl.restarts.stall is not None and ctl.restarts.stall.direction[0, 0] == -1.0  # a new track, opening
 
 
 def test_restart_moves_only_estimates_past_the_quantile_either_way() -> None:

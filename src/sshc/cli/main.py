@@ -85,10 +85,16 @@ def _reproduce(args: argparse.Namespace) -> int:
     comparison: dict[str, Any] = dict(frontier["comparison"])
     ratios = ", ".join(f"{r:.2f}" for r in comparison["drift_ratio_at_equal_retained"])
     print(f"[frontier] SSHC/inverse-feedback drift at equal retained fraction: {ratios or 'no overlap'}")
-    print(f"[frontier] SSHC dominates: {comparison['sshc_dominates']}")
+    print(
+        f"[frontier] SSHC dominates: {comparison['sshc_dominates']}"
+        f" (beats every point of inverse feedback's front: {comparison['sshc_beats_every_point']})"
+    )
     ratios = ", ".join(f"{r:.2f}" for r in comparison["adaptive_drift_ratio_at_equal_retained"])
     print(f"[frontier] adaptive SSHC/inverse-feedback drift at equal retained: {ratios or 'no overlap'}")
-    print(f"[frontier] adaptive SSHC dominates: {comparison['sshc_adaptive_dominates']}")
+    print(
+        f"[frontier] adaptive SSHC dominates: {comparison['sshc_adaptive_dominates']}"
+        f" (beats every point: {comparison['sshc_adaptive_beats_every_point']})"
+    )
     print(f"wrote {out / 'fig5.png'}, {out / 'frontier.png'}, {out / 'metrics.json'} ({elapsed:.1f} s)")
     return 0
 

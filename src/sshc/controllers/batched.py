@@ -33,16 +33,9 @@ from sshc.estimation.batched import (
 )
 from sshc.estimation.batched_members import batched_jacobian
 from sshc.estimation.model import SSHCParams
-from sshc.estimation.stall import (
-    StallRestart,
-    StallTracks,
-    advance_tracks,
-    condition_tracks,
-    initial_tracks,
-    restart_on_reversal,
-    restarted_state,
-    stall_grids,
-)
+from sshc.estimation.push import PushRestart
+from sshc.estimation.restarts import RestartModel, after_step, before_step
+from sshc.estimation.stall import StallRestart
 from sshc.synergy.base import SynergyMap
 from sshc.synergy.inverse import least_squares_inverse
 from sshc.synergy.linear import LinearSynergy
@@ -113,8 +106,8 @@ class BatchedSSHC:
         B (ignored when ``params`` is a sequence).
     initial_variance : float
         Diagonal of the initial covariances.
-    stall : StallRestart or None
-        As for :class:`~sshc.controllers.sshc.SSHController`: one stall posterior per member.
+    stall, push : StallRestart or PushRestart, or None
+        As for :class:`~sshc.controllers.sshc.SSHController`: the restart tests, one per member.
     """
 
     name = "sshc"
@@ -126,14 +119,15 @@ class BatchedSSHC:
         *,
         initial_variance: float = 1e-4,
         stall: StallRestart | None = None,
+        push: PushRestart | None = None,
     ) -> None:
         members = (params,) * int(size) if isinstance(params, SSHCParams) else tuple(params)
         self.bparams = BatchedParams(members)
         self.synergy = self.bparams.synergy
         self.size = self.bparams.size
         self.initial_variance = initial_variance
-        self.stall = stall
-        self._grids = () if stall is None else stall_grids(self.synergy.control_box, stall.grid_step)
+        self.stall, self.push = stall, push
+        self._restart_model = RestartModel(members[0], stall, push)
         self._r_f = np.stack([member.r_f for member in members])
         self.reset()
 
@@ -141,10 +135,7 @@ class BatchedSSHC:
         p0 = _start_positions(self.synergy, self.size, position)
         v = self.initial_variance
         self._state = batched_initial_state(self.bparams, p0, position_variance=v, velocity_variance=v)
-        d_c = self.bparams.members[0].d_c
-        self._tracks: StallTracks | None = (
-            None if self.stall is None else initial_tracks(self._grids, self.size, d_c)
-        )
+        self._restarts = self._restart_model.initial(self.size)
 
     @property
     def state(self) -> BatchedState:
@@ -157,24 +148,23 @@ class BatchedSSHC:
 
     def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
         q_f, v_c = _inputs(self.synergy, self.size, feedback, command)
-        if self._tracks is None or self.stall is None:
+        if not self._restart_model.active:
             self._state, out = batched_step(self.bparams, self._state, q_f, v_c)
             return out
         # The same composition as SSHController.step, for B members at once.
         m = self.synergy.n_controls
-        p = self._state.x[:, :m]
-        g_p = np.asarray(self.synergy.evaluate_batch(p), dtype=np.float64)
-        jac = np.broadcast_to(batched_jacobian(self.bparams, p, g_p), (self.size, *g_p.shape[1:], m))
-        tracks = condition_tracks(self._grids, self._tracks, p, jac, q_f - g_p, self._r_f)
-        tracks, moved, which = restart_on_reversal(self.stall, self._grids, tracks, p, v_c)
-        if np.any(which):  # some member reversed past its stall: restart it there
-            member = self.bparams.members[0]
-            x, commands = restarted_state(member, self._state.x, self._state.commands, moved, which)
+        x_in, commands_in = self._state.x, self._state.commands
+        g_p = np.asarray(self.synergy.evaluate_batch(x_in[:, :m]), dtype=np.float64)
+        jac = np.broadcast_to(
+            batched_jacobian(self.bparams, x_in[:, :m], g_p), (self.size, *g_p.shape[1:], m)
+        )
+        self._restarts, x, commands, p = before_step(
+            self._restart_model, self._restarts, x_in, commands_in, g_p, jac, q_f, v_c, self._r_f
+        )
+        if x is not x_in or commands is not commands_in:  # a test restarted some member
             self._state = self._state._replace(x=x, commands=commands)
-            p = moved
         self._state, out = batched_step(self.bparams, self._state, q_f, v_c)
-        box = self.synergy.control_box
-        self._tracks = advance_tracks(self._grids, tracks, p, v_c, box, self.bparams.members[0].dt)
+        self._restarts = after_step(self._restart_model, self._restarts, p, v_c, self.synergy.control_box)
         return out
 
 
@@ -283,7 +273,11 @@ def batched_controller(controller: object, size: int) -> BatchedController | Non
         return own(controller, size)
     if kind is SSHController and isinstance(controller, SSHController):
         return BatchedSSHC(
-            controller.params, size, initial_variance=controller.initial_variance, stall=controller.stall
+            controller.params,
+            size,
+            initial_variance=controller.initial_variance,
+            stall=controller.stall,
+            push=controller.push,
         )
     if kind is IntegratorController and isinstance(controller, IntegratorController):
         return BatchedIntegrator(controller.synergy, size, controller.dt)

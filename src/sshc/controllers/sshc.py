@@ -4,8 +4,8 @@ It holds an :class:`~sshc.estimation.ekf.SSHCState` and calls a pure step: the s
 :func:`~sshc.estimation.fast.fast_sshc_step` by default, the dense
 :func:`~sshc.estimation.ekf.sshc_step` (the reference, and the only one with adaptive process
 noise) when asked or needed. All the maths live there; both agree to rounding (tested). With
-``stall=StallRestart()`` the controller also keeps the stall posteriors of
-:mod:`sshc.estimation.stall` and restarts the estimate from them when the command reverses.
+``stall=StallRestart()`` and ``push=PushRestart()`` it also runs the tests of
+:mod:`sshc.estimation.restarts` beside the filter and restarts the estimate where they say.
 """
 
 from __future__ import annotations
@@ -28,16 +28,9 @@ from sshc.estimation.ekf import (
 )
 from sshc.estimation.fast import fast_sshc_step
 from sshc.estimation.model import SSHCParams
-from sshc.estimation.stall import (
-    StallRestart,
-    StallTracks,
-    advance_tracks,
-    condition_tracks,
-    initial_tracks,
-    restart_on_reversal,
-    restarted_state,
-    stall_grids,
-)
+from sshc.estimation.push import PushRestart
+from sshc.estimation.restarts import RestartModel, Restarts, after_step, before_step
+from sshc.estimation.stall import StallRestart
 
 __all__ = ["Implementation", "SSHController"]
 
@@ -60,7 +53,10 @@ class SSHController:
         set, which only the dense step implements.
     stall : StallRestart or None
         Keep the stall posteriors of :mod:`sshc.estimation.stall` and restart the position
-        estimate from them when the command reverses; None (default): the filter alone.
+        estimate from them when the command reverses; None (default): no such restart.
+    push : PushRestart or None
+        Test at rest whether the environment moved the hand (:mod:`sshc.estimation.push`) and
+        restart the estimate where it went; None (default): no such restart.
 
     Examples
     --------
@@ -80,6 +76,7 @@ class SSHController:
         initial_variance: float = 1e-4,
         implementation: Implementation = "auto",
         stall: StallRestart | None = None,
+        push: PushRestart | None = None,
     ) -> None:
         adaptive = params.adaptive is not None
         if implementation not in ("auto", "fast", "dense"):
@@ -92,14 +89,10 @@ class SSHController:
         self.params = params
         self.synergy = params.synergy
         self.initial_variance = initial_variance
-        self.stall = stall
-        self._grids = () if stall is None else stall_grids(params.synergy.control_box, stall.grid_step)
+        self.stall, self.push = stall, push
+        self._restart_model = RestartModel(params, stall, push)
         self._state = self._fresh(None)
-        self._tracks = self._fresh_tracks()
-
-    def _fresh_tracks(self) -> StallTracks | None:
-        # The free course runs d_c samples late: the servo's delay (see sshc.estimation.stall).
-        return None if self.stall is None else initial_tracks(self._grids, 1, self.params.d_c)
+        self._restarts = self._restart_model.initial(1)
 
     def _fresh(self, position: ArrayLike | None) -> SSHCState:
         p0 = start_position(self.synergy, position)
@@ -108,12 +101,12 @@ class SSHController:
 
     def reset(self, position: ArrayLike | None = None) -> None:
         self._state = self._fresh(position)
-        self._tracks = self._fresh_tracks()
+        self._restarts = self._restart_model.initial(1)
 
     @property
-    def tracks(self) -> StallTracks | None:
-        """The stall posteriors (batch of one), or None without ``stall``."""
-        return self._tracks
+    def restarts(self) -> Restarts:
+        """The restart tests' state (a batch of one; None where a test is off)."""
+        return self._restarts
 
     @property
     def state(self) -> SSHCState:
@@ -128,30 +121,28 @@ class SSHController:
     def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
         """Consume ``p'_f[k]`` (N,) and ``v_c[k]`` (M,); return ``p'_c[k]`` (N,)."""
         q_f, v_c = checked_inputs(self.synergy, feedback, command)
-        if self._tracks is None:
+        if not self._restart_model.active:
             self._state, out = self._step(self.params, self._state, q_f, v_c)
             return out
-        p = self._restarted(q_f, v_c)
-        self._state, out = self._step(self.params, self._state, q_f, v_c)
-        box = self.synergy.control_box
-        self._tracks = advance_tracks(self._grids, self._tracks, p[None], v_c[None], box, self.params.dt)
-        return out
-
-    def _restarted(self, q_f: FloatArray, v_c: FloatArray) -> FloatArray:
-        """Condition the stall posteriors on ``q_f``; restart the state's position where the command
-        reverses. Returns the position the step starts from, (M,)."""
-        assert self._tracks is not None and self.stall is not None
         params, m = self.params, self.params.n_controls
         belief = self._state.belief
-        p = belief.x[:m]
-        g_p = np.asarray(self.synergy(p), dtype=np.float64)
-        jac = position_jacobian(params, p, g_p)
-        tracks = condition_tracks(
-            self._grids, self._tracks, p[None], jac[None], (q_f - g_p)[None], params.r_f[None]
+        g_p = np.asarray(self.synergy(belief.x[:m]), dtype=np.float64)
+        jac = position_jacobian(params, belief.x[:m], g_p)
+        x_in, commands_in = belief.x[None], self._state.commands[None]
+        self._restarts, x, commands, p = before_step(
+            self._restart_model,
+            self._restarts,
+            x_in,
+            commands_in,
+            g_p[None],
+            jac[None],
+            q_f[None],
+            v_c[None],
+            params.r_f[None],
         )
-        self._tracks, moved, which = restart_on_reversal(self.stall, self._grids, tracks, p[None], v_c[None])
-        if not np.any(which):
-            return p
-        x, commands = restarted_state(params, belief.x[None], self._state.commands[None], moved, which)
-        self._state = self._state._replace(belief=GaussianState(x[0], belief.P), commands=commands[0])
-        return moved[0]
+        if x is not x_in or commands is not commands_in:  # a test restarted the estimate
+            self._state = self._state._replace(belief=GaussianState(x[0], belief.P), commands=commands[0])
+        self._state, out = self._step(params, self._state, q_f, v_c)
+        box = self.synergy.control_box
+        self._restarts = after_step(self._restart_model, self._restarts, p, v_c[None], box)
+        return out

@@ -29,6 +29,7 @@ from sshc.controllers.sshc import SSHController
 from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.estimation.defaults import DEFAULT_Q_V, DEFAULT_R_C, default_params
 from sshc.estimation.model import SSHCParams
+from sshc.estimation.push import PushRestart
 from sshc.estimation.stall import StallRestart
 from sshc.plants.hands import DEFAULT_NOISE_SD
 from sshc.scenarios import hands
@@ -72,7 +73,8 @@ class EvaluateConfig:
     NaN if a trial never released, and ``joint_latency_s`` the same for
     :func:`~sshc.scenarios.hands.joint_release_latency`. ``hold_duration`` is the noise-only hold, s.
     ``stall_restart``: both SSHCs restart from their stall posteriors when the command reverses
-    (:mod:`sshc.estimation.stall`).
+    (:mod:`sshc.estimation.stall`); ``push_restart``: where a test at rest finds the hand moved
+    (:mod:`sshc.estimation.push`).
     """
 
     seed: int = 0
@@ -84,6 +86,7 @@ class EvaluateConfig:
     r_c: float = DEFAULT_R_C
     inverse_cutoff_hz: float = 1.0
     stall_restart: bool = True
+    push_restart: bool = True
     release_hold_times: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
     hold_duration: float = 10.0
 
@@ -101,8 +104,9 @@ class EvaluateConfig:
             "hold_duration",
         ):
             as_positive(name, getattr(self, name))
-        if not isinstance(self.stall_restart, bool):
-            raise ValueError(f"stall_restart: must be True or False, got {self.stall_restart!r}")
+        for name in ("stall_restart", "push_restart"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: must be True or False, got {getattr(self, name)!r}")
         if not self.release_hold_times or any(t <= 0 for t in self.release_hold_times):
             raise ValueError("release_hold_times: needs at least one positive duration")
 
@@ -125,17 +129,18 @@ def _sshc_params(g: SynergyMap, config: EvaluateConfig, *, adaptive: bool = Fals
 
 def make_controllers(task: HandTask, config: EvaluateConfig) -> dict[str, Controller]:
     """The SSHC (:func:`~sshc.estimation.defaults.default_params`; fixed ``Q`` as in the paper, and
-    with adaptive ``Q_p``; both with the stall restart unless ``config.stall_restart`` is False) and
-    both baselines, in the order of :data:`CONTROLLERS`, all on the
+    with adaptive ``Q_p``; both with the stall and push restarts unless switched off in ``config``)
+    and both baselines, in the order of :data:`CONTROLLERS`, all on the
     joint-limited map
     (:class:`~sshc.synergy.limited.JointLimitedSynergy`) of the task: what the hand can show.
     Inverse feedback is the box-clipped variant
     (:class:`~sshc.controllers.inverse_feedback.InverseFeedbackController` with ``clip_to_box``)."""
     g = JointLimitedSynergy(task.synergy)
     stall = StallRestart() if config.stall_restart else None
+    push = PushRestart() if config.push_restart else None
     return {
-        "sshc": SSHController(_sshc_params(g, config), stall=stall),
-        "sshc_adaptive": SSHController(_sshc_params(g, config, adaptive=True), stall=stall),
+        "sshc": SSHController(_sshc_params(g, config), stall=stall, push=push),
+        "sshc_adaptive": SSHController(_sshc_params(g, config, adaptive=True), stall=stall, push=push),
         "integrator": IntegratorController(g),
         "inverse_feedback": InverseFeedbackController(
             g, cutoff_hz=config.inverse_cutoff_hz, clip_to_box=True

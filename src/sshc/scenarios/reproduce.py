@@ -24,6 +24,7 @@ from sshc.estimation.defaults import (
     default_params,
 )
 from sshc.estimation.model import TRANSITIONS, Transition
+from sshc.estimation.push import PushRestart
 from sshc.estimation.stall import StallRestart
 from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.scenarios import paper
@@ -57,7 +58,8 @@ class ReproduceConfig:
     ``noise_sd`` is the plant's feedback noise standard deviation (default ``sqrt(0.3)``: the
     paper's ``N(0, 0.3)`` read as a variance); the SSHC's ``R_f`` is its square.
     ``stall_restart``: both SSHCs keep the stall posteriors of :mod:`sshc.estimation.stall` and
-    restart from them when the command reverses (False: the filters alone).
+    restart from them when the command reverses; ``push_restart``: they test at rest whether the
+    hand was moved (:mod:`sshc.estimation.push`) and restart where it went (False: without).
     """
 
     seed: int = 0
@@ -70,6 +72,7 @@ class ReproduceConfig:
     r_c: float = DEFAULT_R_C
     inverse_cutoff_hz: float = 1.0
     stall_restart: bool = True
+    push_restart: bool = True
 
     def __post_init__(self) -> None:
         as_nonnegative_int("seed", self.seed)
@@ -81,8 +84,9 @@ class ReproduceConfig:
             raise ValueError(f"transition: must be one of {TRANSITIONS}, got {self.transition!r}")
         for name in ("q_p_scale", "adaptive_q_p_scale", "q_v", "r_c", "inverse_cutoff_hz"):
             as_positive(name, getattr(self, name))
-        if not isinstance(self.stall_restart, bool):
-            raise ValueError(f"stall_restart: must be True or False, got {self.stall_restart!r}")
+        for name in ("stall_restart", "push_restart"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: must be True or False, got {getattr(self, name)!r}")
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -96,9 +100,9 @@ def make_controllers(
     adaptive_q_p_scale: float | None = None,
     cutoff_hz: float | None = None,
 ) -> dict[str, Controller]:
-    """The SSHC (fixed ``Q`` as in the paper, and with adaptive ``Q_p``; both with the stall restart
-    unless ``config.stall_restart`` is False) and both baselines for ``synergy`` (the paper's map by
-    default), in the order of :data:`CONTROLLERS`."""
+    """The SSHC (fixed ``Q`` as in the paper, and with adaptive ``Q_p``; both with the stall and
+    push restarts unless ``config.stall_restart`` / ``config.push_restart`` is False) and both
+    baselines for ``synergy`` (the paper's map by default), in the order of :data:`CONTROLLERS`."""
     g = synergy if synergy is not None else paper_synergy()
 
     def sshc(scale: float, adaptive: AdaptiveProcessNoise | None) -> SSHController:
@@ -111,7 +115,11 @@ def make_controllers(
             transition=config.transition,
             adaptive=adaptive,
         )
-        return SSHController(params, stall=StallRestart() if config.stall_restart else None)
+        return SSHController(
+            params,
+            stall=StallRestart() if config.stall_restart else None,
+            push=PushRestart() if config.push_restart else None,
+        )
 
     return {
         "sshc": sshc(config.q_p_scale if q_p_scale is None else q_p_scale, None),
@@ -280,6 +288,22 @@ def _drift_ratios(curve: list[tuple[float, float]], reference: list[tuple[float,
     ]
 
 
+def _beats_every_point(curve: list[tuple[float, float]], reference: list[tuple[float, float]]) -> bool:
+    """True if ``curve``'s Pareto front beats every point of ``reference``'s: at equal retained
+    fraction with less drift where the point's retained fraction lies within ``curve``'s front
+    (linearly interpolated), and outright (as much retained or more at less drift, or more retained
+    at no more drift) where it lies outside."""
+    front = pareto_front(curve)
+    ret, drift = np.array(front).T
+    for r, d in pareto_front(reference):
+        if ret.min() <= r <= ret.max():
+            if not float(np.interp(r, ret, drift)) < d:
+                return False
+        elif not any((rs >= r and ds < d) or (rs > r and ds <= d) for rs, ds in front):
+            return False
+    return True
+
+
 def _curve(knob: str, values: tuple[float, ...], points: list[tuple[float, float]]) -> dict[str, object]:
     return {
         knob: list(values),
@@ -295,7 +319,10 @@ def run_frontier(config: ReproduceConfig) -> dict[str, dict[str, object]]:
     ``comparison`` compares Pareto fronts (:func:`pareto_front`): at every point of inverse
     feedback's front whose retained fraction lies within the SSHC front's range, the SSHC front's
     drift (linearly interpolated) over inverse feedback's, ``drift_sshc / drift_if``; a curve
-    dominates when every such ratio is below 1.
+    dominates when every such ratio is below 1 (the comparison at equal retained fraction).
+    ``*_beats_every_point`` is the stricter test that also covers inverse feedback's front points
+    outside the SSHC front's range, each beaten outright by one of its points
+    (:func:`_beats_every_point`).
     """
     sshc_pts = [
         _frontier_point(config, make_controllers(config, q_p_scale=s)["sshc"]) for s in FRONTIER_Q_P_SCALES
@@ -317,8 +344,10 @@ def run_frontier(config: ReproduceConfig) -> dict[str, dict[str, object]]:
         "comparison": {
             "drift_ratio_at_equal_retained": fixed_ratios,
             "sshc_dominates": bool(fixed_ratios) and all(r < 1.0 for r in fixed_ratios),
+            "sshc_beats_every_point": _beats_every_point(sshc_pts, if_pts),
             "adaptive_drift_ratio_at_equal_retained": adaptive_ratios,
             "sshc_adaptive_dominates": bool(adaptive_ratios) and all(r < 1.0 for r in adaptive_ratios),
+            "sshc_adaptive_beats_every_point": _beats_every_point(adaptive_pts, if_pts),
         },
     }
 
