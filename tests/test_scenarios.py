@@ -77,12 +77,10 @@ def test_integrator_has_no_compliance(metrics: dict) -> None:
 
 
 def test_sshc_is_compliant_along_the_manifold_without_noise(metrics: dict) -> None:
-    # Noise-free the push response is deterministic: the fixed-Q filter's retained fraction is
-    # set by Q_p / R_f (0.56 at the defaults); the adaptive Q_p yields more to a sustained push.
-    fixed = metrics["along"]["sshc"]["retained_fraction_noise_free"]
-    adaptive = metrics["along"]["sshc_adaptive"]["retained_fraction_noise_free"]
-    assert 0.5 <= fixed <= 1.0
-    assert adaptive >= fixed
+    # Noise-free the push response is deterministic: the displacement test at rest measures no
+    # noise, finds the push at once and restarts the estimate on it (asked: >= 0.85).
+    for name in ("sshc", "sshc_adaptive"):
+        assert metrics["along"][name]["retained_fraction_noise_free"] == pytest.approx(1.0, abs=0.01)
 
 
 def test_noise_free_along_push_is_retained_and_off_push_rejected_exactly() -> None:
@@ -98,7 +96,7 @@ def test_noise_free_along_push_is_retained_and_off_push_rejected_exactly() -> No
     direction = paper.push_direction_along()
     kept = retained_metrics(simulate(ctl, quiet, along, 0), along, direction)["fraction"]
     paired = run_paired_push_trials(ctl, quiet, along, direction, [[0]])[0]["fraction"]
-    assert 0.5 <= kept <= 1.0
+    assert kept == pytest.approx(1.0, abs=0.01)  # the push restart keeps the whole push
     assert paired == pytest.approx(kept, abs=1e-12)  # without noise the reference run is still
 
 
