@@ -7,6 +7,7 @@ import pytest
 
 from sshc.controllers.sshc import SSHController
 from sshc.estimation.defaults import default_params
+from sshc.estimation.manifold import feedback_positions
 from sshc.estimation.push import PushRestart, initial_push_tracks, measured_noise_scale, push_restart
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
@@ -44,8 +45,9 @@ def test_the_noise_is_measured_from_second_differences() -> None:
         tracks = initial_push_tracks(settings, 1, 2, 3)
         for _ in range(110):
             y = g(p[0]) + rng.normal(0.0, sd, 3)
+            seen = feedback_positions(p, jac, (y - g(p[0]))[None], r_f)
             tracks, _, _ = push_restart(
-                settings, tracks, p, jac, (y - g(p[0]))[None], y[None], np.ones((1, 2)), r_f, g.control_box
+                settings, tracks, p, seen, y[None], np.ones((1, 2)), r_f, g.control_box
             )
         assert measured_noise_scale(tracks, r_f)[0] == pytest.approx(sd**2 / 0.3, rel=0.3)
 

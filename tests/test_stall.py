@@ -79,7 +79,9 @@ def test_a_stall_piles_the_posterior_up_at_the_contact_and_the_reversal_restarts
     # measuring the opening command.
     slots = x[2:].reshape(-1, 2)[:, 0]
     assert np.all(slots <= 0.0) and slots[-1] < 0.0
-    assert ctl.restarts.stall is not None and ctl.restarts.stall.direction[0, 0] == -1.0  # a new track, opening
+    assert (
+        ctl.restarts.stall is not None and ctl.restarts.stall.direction[0, 0] == -1.0
+    )  # a new track, opening
 
 
 def test_restart_moves_only_estimates_past_the_quantile_either_way() -> None:

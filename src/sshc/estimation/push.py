@@ -6,8 +6,8 @@ rate set by the feedback noise: in the paper's noise it keeps about half of a 1 
 adds the evidence a fixed gain cannot weigh, the persistence of a displacement:
 
 - while the command has been zero for ``settle`` samples (the servo has come to rest), every
-  feedback sample is turned into the control-space position where it puts the hand, the weighted
-  least-squares step from the filter's estimate ``z_k = p + (J^T R^-1 J)^-1 J^T R^-1 (p'_f - G(p))``;
+  feedback sample is turned into the control-space position ``z_k`` where it puts the hand
+  (:mod:`sshc.estimation.manifold`);
 - against the reference ``p_ref`` (the estimate when the rest began, or after the last restart) it
   tests, over the last ``window`` samples, the hypothesis that the hand has been at a new position
   since ``j`` samples ago: the generalised likelihood ratio
@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
+from sshc.estimation.manifold import FeedbackPositions
 from sshc.synergy.base import Box
 
 __all__ = ["PushRestart", "PushTracks", "initial_push_tracks", "measured_noise_scale", "push_restart"]
@@ -147,8 +148,7 @@ def push_restart(
     settings: PushRestart,
     tracks: PushTracks,
     p: FloatArray,
-    jacobian: FloatArray,
-    residual: FloatArray,
+    located: FeedbackPositions,
     feedback: FloatArray,
     command: FloatArray,
     r_f: FloatArray,
@@ -160,10 +160,9 @@ def push_restart(
     ----------
     p : ndarray, shape (B, M)
         The filter's estimate before this step.
-    jacobian : ndarray, shape (B, N, M)
-        ``dG/dp`` at ``p``.
-    residual : ndarray, shape (B, N)
-        ``p'_f - G(p)``.
+    located : FeedbackPositions
+        Where this step's feedback puts the hand
+        (:func:`~sshc.estimation.manifold.feedback_positions` from ``p``).
     feedback : ndarray, shape (B, N)
     command : ndarray, shape (B, M)
     r_f : ndarray, shape (B, N, N)
@@ -195,10 +194,8 @@ def push_restart(
         return tracks._replace(rest=rest, reference=reference, n_positions=count), p, restarted
 
     scale = measured_noise_scale(tracks, r_f)
-    r_inv_j = np.linalg.solve(r_f, jacobian)  # (B, N, M)
-    info = np.einsum("bnm,bnk->bmk", jacobian, r_inv_j)  # J^T R_f^-1 J, (B, M, M)
-    step = np.einsum("bmk,bk->bm", np.linalg.pinv(info), np.einsum("bnm,bn->bm", r_inv_j, residual))
-    positions = _pushed_in(tracks.positions, p + step, testing)
+    info = located.information
+    positions = _pushed_in(tracks.positions, located.positions, testing)
     count = np.where(testing, np.minimum(count + 1, positions.shape[1]), 0)
 
     # zbar_j for the last j = 1..W samples, and the log-likelihood ratio of each.

@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from sshc._validate import FloatArray
+from sshc.estimation.manifold import feedback_positions
 from sshc.estimation.model import SSHCParams
 from sshc.estimation.push import PushRestart, PushTracks, initial_push_tracks, push_restart
 from sshc.estimation.stall import (
@@ -102,18 +103,18 @@ def before_step(
     params, m = model.params, model.params.n_controls
     box = params.synergy.control_box
     p = x[:, :m]
-    residual = feedback - g_p
+    # Both tests weigh the same evidence. A stall restart happens only with a command, when the
+    # push test is off, so the positions seen from the estimate before it serve both.
+    located = feedback_positions(p, jacobian, feedback - g_p, r_f)
     stall, push = restarts
     if model.stall is not None and stall is not None:
-        stall = condition_tracks(model.grids, stall, p, jacobian, residual, r_f)
+        stall = condition_tracks(model.grids, stall, located)
         stall, moved, which = restart_on_reversal(model.stall, model.grids, stall, p, command)
         if np.any(which):
             x, commands = restarted_state(params, x, commands, moved, which)
             p = x[:, :m]
     if model.push is not None and push is not None:
-        push, moved_to, restarted = push_restart(
-            model.push, push, p, jacobian, residual, feedback, command, r_f, box
-        )
+        push, moved_to, restarted = push_restart(model.push, push, p, located, feedback, command, r_f, box)
         if np.any(restarted):
             x = x.copy()
             x[:, :m] = moved_to

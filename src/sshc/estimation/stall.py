@@ -12,9 +12,10 @@ way, the posterior of the point ``c`` at which the hand's motion along it stoppe
   command (clipped to the control box) since the coordinate began to move, ``delay`` samples late
   (the servo's delay, ``d_c``);
 - the *evidence* at each step is the coordinate as the joint feedback places it, the weighted
-  least-squares step from the filter's last estimate ``p`` with the other coordinates held there:
-  ``m_k = p_i + (j_i^T R_f^-1 e) / (j_i^T R_f^-1 j_i)``, ``e = p'_f - G(p)``, ``j_i`` the i-th
-  column of ``dG/dp``, of variance ``1 / (j_i^T R_f^-1 j_i)``;
+  least-squares position of :mod:`sshc.estimation.manifold` with all coordinates estimated
+  together (``m_k = z_i``, of variance ``[(J^T R_f^-1 J)^+]_ii``). Holding the other coordinates
+  at the estimate instead would bias it: a finger stopped by the object, which the filter explains
+  only slowly by another coordinate, would read as this coordinate stopping early;
 - under the hypothesis "stopped at ``c``" the hand's coordinate is ``min(f_k, c)`` (``max`` when
   moving down), so each step adds ``-(m_k - min(f_k, c))^2 / (2 var)`` to the log-likelihood of
   every ``c`` on a grid over the box ahead of the start (uniform prior).
@@ -38,6 +39,7 @@ from typing import NamedTuple
 import numpy as np
 
 from sshc._validate import BoolArray, FloatArray
+from sshc.estimation.manifold import FeedbackPositions
 from sshc.estimation.model import SSHCParams
 from sshc.synergy.base import Box
 
@@ -128,43 +130,22 @@ def _stopped(direction: FloatArray, free: FloatArray, grid: FloatArray) -> Float
 
 
 def condition_tracks(
-    grids: tuple[FloatArray, ...],
-    tracks: StallTracks,
-    p: FloatArray,
-    jacobian: FloatArray,
-    residual: FloatArray,
-    r_f: FloatArray,
+    grids: tuple[FloatArray, ...], tracks: StallTracks, located: FeedbackPositions
 ) -> StallTracks:
-    """Add one feedback sample's evidence to every active track.
-
-    Parameters
-    ----------
-    p : ndarray, shape (B, M)
-        The filter's last position estimate (where ``residual`` was formed).
-    jacobian : ndarray, shape (B, N, M)
-        ``dG/dp`` at ``p``.
-    residual : ndarray, shape (B, N)
-        ``p'_f - G(p)``.
-    r_f : ndarray, shape (B, N, N)
-        Feedback noise covariances.
-    """
+    """Add one feedback sample's evidence (:func:`~sshc.estimation.manifold.feedback_positions`)
+    to every active track."""
     if not np.any(tracks.direction):
         return tracks
-    r_inv_j = np.linalg.solve(r_f, jacobian)  # R^-1 J, (B, N, M)
-    info = np.einsum("bnm,bnk->bmk", jacobian, r_inv_j)  # J^T R^-1 J, (B, M, M)
-    rhs = np.einsum("bnm,bn->bm", r_inv_j, residual)
-    cov = np.linalg.pinv(info)  # a coordinate no joint feels (joints at limits) has no information
-    measured = p + np.einsum("bmk,bk->bm", cov, rhs)
-    variance = np.einsum("bmm->bm", cov)
-    seen = variance > 0.0
-    precision = np.where(seen, 1.0 / np.where(seen, variance, 1.0), 0.0)
+    variance = np.einsum("bmm->bm", located.covariance)
+    felt = variance > 0.0  # a coordinate no joint feels gathers nothing
+    precision = np.where(felt, 1.0 / np.where(felt, variance, 1.0), 0.0)
     out = list(tracks.log_likelihood)
     for i, grid in enumerate(grids):
-        active = (tracks.direction[:, i] != 0.0) & seen[:, i]
+        active = (tracks.direction[:, i] != 0.0) & felt[:, i]
         if not np.any(active):
             continue
         predicted = _stopped(tracks.direction[:, i], tracks.free[:, 0, i], grid)
-        term = -0.5 * precision[:, i, None] * (measured[:, i, None] - predicted) ** 2
+        term = -0.5 * precision[:, i, None] * (located.positions[:, i, None] - predicted) ** 2
         out[i] = out[i] + np.where(active[:, None], term, 0.0)
     return tracks._replace(log_likelihood=tuple(out))
 
