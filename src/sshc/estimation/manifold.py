@@ -36,6 +36,9 @@ def feedback_positions(
     ``p'_f - G(p)`` (B, N) and ``r_f`` (B, N, N)."""
     r_inv_j = np.linalg.solve(r_f, jacobian)  # R_f^-1 J, (B, N, M)
     information = np.einsum("bnm,bnk->bmk", jacobian, r_inv_j)
-    covariance = np.linalg.pinv(information)
+    try:
+        covariance = np.linalg.inv(information)
+    except np.linalg.LinAlgError:  # some member has a coordinate that no joint feels
+        covariance = np.linalg.pinv(information)
     step = np.einsum("bmk,bk->bm", covariance, np.einsum("bnm,bn->bm", r_inv_j, residual))
     return FeedbackPositions(p + step, information, covariance)

@@ -135,10 +135,14 @@ def measured_noise_scale(tracks: PushTracks, r_f: FloatArray, minimum_samples: i
     ``minimum_samples`` second differences are in, then the median estimate (at least 1e-6)."""
     assumed = np.einsum("bnn->b", r_f) / r_f.shape[1]
     k = tracks.second_differences.shape[1]
-    valid = np.arange(k)[None, :] >= k - tracks.filled[:, None]  # (B, K): the newest `filled` rows
-    values = np.where(valid[:, :, None], tracks.second_differences, np.nan)
-    with np.errstate(all="ignore"):
-        median = np.nanmedian(values.reshape(values.shape[0], -1), axis=1)
+    median = np.ones(tracks.filled.shape[0])
+    # Members that have seen as many samples share one slice (in batched trials, all of them).
+    for filled in np.unique(tracks.filled):
+        if filled == 0:
+            continue
+        rows = tracks.filled == filled
+        values = tracks.second_differences[rows, k - int(filled) :].reshape(int(rows.sum()), -1)
+        median[rows] = np.median(values, axis=1)
     measured = median / (6.0 * _CHI2_1_MEDIAN)
     scale = np.maximum(measured / assumed, 1e-6)
     return np.where(tracks.filled >= minimum_samples, scale, 1.0)
