@@ -45,8 +45,10 @@ class TanhSynergy(SynergyMap):
     def __call__(self, p: np.ndarray) -> np.ndarray:
         return self.q0 + self.w @ np.tanh(p)
 
-    def jacobian(self, p: np.ndarray) -> np.ndarray | None:
-        return self.w * (1.0 - np.tanh(p) ** 2) if self.analytic else None
+    def jacobian(self, p: np.ndarray) -> np.ndarray:
+        if not self.analytic:
+            return super().jacobian(p)  # forward differences
+        return self.w * (1.0 - np.tanh(p) ** 2)
 
 
 class HalfTanhSynergy(SynergyMap):

@@ -15,7 +15,6 @@ import pytest
 from sshc.controllers.batched import batched_controller
 from sshc.controllers.integrator import IntegratorController
 from sshc.controllers.inverse_feedback import InverseFeedbackController
-from sshc.controllers.safe import SafeSSHController
 from sshc.controllers.sshc import SSHController
 from sshc.estimation.defaults import default_params
 from sshc.plants.batched import BatchedKinematicHand
@@ -138,7 +137,11 @@ def test_batched_metrics_match_the_loop(name: str) -> None:
 
 def test_unknown_controllers_and_plants_fall_back_to_the_loop() -> None:
     g = paper_synergy()
-    safe = SafeSSHController(make_controllers(ReproduceConfig())["sshc"].params)  # type: ignore[attr-defined]
+
+    class Unknown(IntegratorController):  # a subclass that does not say how to batch itself
+        pass
+
+    safe = Unknown(g)
     assert batched_controller(safe, 2) is None
     assert batched_trajectories(safe, paper_hand(), paper.free(), SEEDS) is None
 

@@ -9,7 +9,6 @@ import pytest
 from filterpy.kalman import ExtendedKalmanFilter
 
 from sshc.controllers.sshc import SSHController
-from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.estimation.defaults import default_params
 from sshc.estimation.ekf import (
     GaussianState,
@@ -85,6 +84,9 @@ def _filterpy_reference(params: SSHCParams, jac_fn, feedback, commands, p0, var)
     return outputs, states
 
 
+KERNEL_NAMES = ("reference", "structured")
+
+
 @pytest.mark.parametrize("transition", ["paper", "shift"])
 @pytest.mark.parametrize("nonlinear", [False, True])
 def test_sshc_matches_filterpy_over_1000_steps(transition: str, nonlinear: bool) -> None:
@@ -101,16 +103,25 @@ def test_sshc_matches_filterpy_over_1000_steps(transition: str, nonlinear: bool)
     p0 = np.array([0.2, -0.1])
     ref_out, ref_states = _filterpy_reference(params, jac_fn, feedback, commands, p0, 1e-2)
     state = initial_state(params, p0, position_variance=1e-2, velocity_variance=1e-2)
+    # The dense single step and the one filter on both kernels (as the filter alone).
+    shells = [SSHController(params, features=(), kernel=k, initial_variance=1e-2) for k in KERNEL_NAMES]
+    for shell in shells:
+        shell.reset(p0)
     worst = 0.0
     for k in range(1000):
         state, out = sshc_step(params, state, feedback[k], commands[k])
         x_ref, p_ref = ref_states[k]
-        worst = max(
-            worst,
-            float(np.max(np.abs(state.belief.x - x_ref))),
-            float(np.max(np.abs(state.belief.P - p_ref))),
-            float(np.max(np.abs(out - np.clip(ref_out[k], g.joint_limits.lower, g.joint_limits.upper)))),
-        )
+        q_ref = np.clip(ref_out[k], g.joint_limits.lower, g.joint_limits.upper)
+        runs = [(state.belief.x, state.belief.P, out)]
+        runs += [(s.state.x[0], s.state.P[0], s.step(feedback[k], commands[k])) for s in shells]
+        runs[1:] = [(s.state.x[0], s.state.P[0], o) for s, (_, _, o) in zip(shells, runs[1:], strict=True)]
+        for x, p, q in runs:
+            worst = max(
+                worst,
+                float(np.max(np.abs(x - x_ref))),
+                float(np.max(np.abs(p - p_ref))),
+                float(np.max(np.abs(q - q_ref))),
+            )
     assert worst < 1e-9, f"largest difference from filterpy: {worst:.3e}"
 
 
@@ -156,7 +167,8 @@ def test_numerical_jacobian_costs_m_evaluations_and_matches_analytic(tanh_synerg
     params = SSHCParams.from_variances(g, q_p=1e-3, q_v=1e-2, r_f=0.3, r_c=1e-2)
     calls.clear()
     _, big_h = measurement_model(params, np.concatenate([p, np.zeros(params.n_state - 2)]))
-    assert len(calls) == 1 + g.n_controls, "h and H must cost 1 + M evaluations of G"
+    # G(p) for h, then the map's own forward differences: G(p) and M shifted evaluations.
+    assert len(calls) == 2 + g.n_controls, "h and H must cost 2 + M evaluations of G"
     np.testing.assert_array_equal(big_h[g.n_joints :, 2:], np.eye(params.n_state - 2))
 
 
@@ -174,27 +186,24 @@ def test_output_is_eq19_position_through_g(paper_params: SSHCParams) -> None:
     )
 
 
-def test_controller_shell_agrees_with_pure_step(paper_params: SSHCParams) -> None:
+@pytest.mark.parametrize("kernel", ["reference", "structured"])
+def test_controller_shell_agrees_with_pure_step(paper_params: SSHCParams, kernel: str) -> None:
+    """The filter alone (no features) on either kernel is the dense reference step, to rounding."""
     feedback, commands = _inputs(paper_params, 200, seed=5)
-    dense = SSHController(paper_params, implementation="dense")
-    default = SSHController(paper_params)
-    assert default.implementation == "fast" and dense.implementation == "dense"
+    ctl = SSHController(paper_params, features=(), kernel=kernel)
     state = initial_state(paper_params, np.zeros(2))
     for fb, cmd in zip(feedback, commands, strict=True):
         state, out_pure = sshc_step(paper_params, state, fb, cmd)
-        np.testing.assert_array_equal(dense.step(fb, cmd), out_pure)
-        np.testing.assert_allclose(default.step(fb, cmd), out_pure, atol=1e-9)
-    np.testing.assert_array_equal(dense.state.belief.P, state.belief.P)
-    np.testing.assert_allclose(default.state.belief.P, state.belief.P, atol=1e-9)
+        np.testing.assert_allclose(ctl.step(fb, cmd), out_pure, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ctl.state.P[0], state.belief.P, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ctl.state.x[0], state.belief.x, rtol=0, atol=1e-9)
 
 
-def test_controller_picks_the_dense_step_for_adaptive_noise(paper_params: SSHCParams) -> None:
-    adaptive = replace(paper_params, adaptive=AdaptiveProcessNoise())
-    assert SSHController(adaptive).implementation == "dense"
-    with pytest.raises(ValueError, match="adaptive"):
-        SSHController(adaptive, implementation="fast")
-    with pytest.raises(ValueError, match="implementation"):
-        SSHController(paper_params, implementation="sparse")  # type: ignore[arg-type]
+def test_controller_refuses_an_unknown_kernel(paper_params: SSHCParams) -> None:
+    with pytest.raises(ValueError, match="kernel"):
+        SSHController(paper_params, kernel="sparse")
+    with pytest.raises(ValueError, match="kernel"):
+        SSHController(paper_params, kernel=object())  # type: ignore[arg-type]
 
 
 def test_pure_functions_do_not_modify_their_inputs(paper_params: SSHCParams) -> None:
@@ -251,10 +260,12 @@ def test_parameters_are_immutable(paper_params: SSHCParams) -> None:
 
 
 def test_controller_rejects_malformed_inputs(paper_params: SSHCParams) -> None:
-    ctl = SSHController(paper_params)
+    ctl = SSHController(paper_params, features=())
     with pytest.raises(ValueError, match="feedback: expected length 3"):
         ctl.step(np.zeros(4), np.zeros(2))
-    with pytest.raises(ValueError, match="command: non-finite entries at indices \\[1\\]"):
+    with pytest.raises(
+        ValueError, match="command: non-finite entries or magnitudes beyond 1e\\+150 at indices \\[1\\]"
+    ):
         ctl.step(np.zeros(3), np.array([0.0, np.nan]))
     with pytest.raises(ValueError, match="feedback: expected a 1-D vector"):
         ctl.step(np.zeros((3, 1)), np.zeros(2))

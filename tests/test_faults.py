@@ -44,13 +44,13 @@ GRASP = (
 
 @pytest.fixture(scope="module")
 def rows() -> dict:
-    return run_fault_rows(FaultConfig(seed=0, trials=3, controllers=("sshc_safe",)))[0]
+    return run_fault_rows(FaultConfig(seed=0, trials=3, controllers=("sshc",)))[0]
 
 
 def test_no_nonfinite_or_out_of_limit_output_under_any_fault(rows: dict) -> None:
     assert set(rows) == {f.name for f in FAULTS}
     for fault, per in rows.items():
-        for row in per["sshc_safe"]:
+        for row in per["sshc"]:
             assert row["crashed"] == 0, fault
             assert row["nonfinite_outputs"] == 0 and row["limit_violations"] == 0, fault
             assert (row["estimator_faults"] == 0 and row["injected"] > 0) or fault == "g_nan_region", fault
@@ -58,25 +58,26 @@ def test_no_nonfinite_or_out_of_limit_output_under_any_fault(rows: dict) -> None
 
 @pytest.mark.parametrize("fault", ["spikes_1pct", "dropout_30pct"])
 def test_grasp_metrics_stay_within_005_of_the_clean_run(rows: dict, fault: str) -> None:
-    for row in rows[fault]["sshc_safe"]:
+    for row in rows[fault]["sshc"]:
         changes = {k: row[f"{k}_change"] for k in GRASP}
         assert max(abs(v) for v in changes.values()) <= 0.05, changes
 
 
 def test_spikes_are_gated_and_barely_change_the_drift(rows: dict) -> None:
-    for row in rows["spikes_1pct"]["sshc_safe"]:
+    for row in rows["spikes_1pct"]["sshc"]:
         assert abs(row["drift_rms_change"]) < 0.2 * row["drift_rms_clean"]
-        assert row["joints_gated"] >= 0.9 * row["injected"]
+        # A spike is a one-sample jump: left out before the gate (and the restarts) see it.
+        assert row["jumps_rejected"] + row["joints_gated"] >= 0.9 * row["injected"]
 
 
 def test_hand_holds_still_after_the_command_stream_stops(rows: dict) -> None:
-    for row in rows["command_stop_1s"]["sshc_safe"]:
+    for row in rows["command_stop_1s"]["sshc"]:
         assert row["motion_after_command_loss"] < 0.02
         assert row["watchdog_trips"] >= 2 and row["hold_steps"] > 0
 
 
 def test_g_faults_are_reported(rows: dict) -> None:
-    for row in rows["g_nan_region"]["sshc_safe"]:
+    for row in rows["g_nan_region"]["sshc"]:
         assert row["output_faults"] > 0 and row["model_faults"] > 0
 
 
@@ -115,13 +116,15 @@ def test_command_faults_and_the_nan_region() -> None:
 def test_cli_writes_faults_json_and_figures(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    small = partial(FaultConfig, faults=("spikes_1pct", "command_stop_1s"), controllers=("sshc_safe", "sshc"))
+    small = partial(
+        FaultConfig, faults=("spikes_1pct", "command_stop_1s"), controllers=("sshc", "filter_alone")
+    )
     monkeypatch.setattr(fault_trials, "FaultConfig", small)
     assert main(["faults", "--out", str(tmp_path), "--trials", "1", "--seed", "2"]) == 0
     data = json.loads((tmp_path / "faults.json").read_text())
     assert set(data["faults"]) == {"spikes_1pct", "command_stop_1s"}
-    assert data["faults"]["spikes_1pct"]["sshc_safe"]["nonfinite_outputs"] == 0
-    assert data["faults"]["command_stop_1s"]["sshc"]["crashed"] == 1
+    assert data["faults"]["spikes_1pct"]["sshc"]["nonfinite_outputs"] == 0
+    assert data["faults"]["command_stop_1s"]["filter_alone"]["crashed"] == 1
     assert (tmp_path / "faults_spikes.png").stat().st_size > 0 and (tmp_path / "faults_commands.png").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
     printed = capsys.readouterr().out

@@ -33,7 +33,7 @@ def _task(spec: str = SPEC) -> HandTask:
 
 @pytest.fixture(scope="module")
 def rows() -> dict:
-    config = HandFaultConfig(seed=0, trials=3, hold_duration=4.0, controllers=("sshc_safe",))
+    config = HandFaultConfig(seed=0, trials=3, hold_duration=4.0, controllers=("sshc",))
     return run_hand_fault_rows(_task(), config)[0]
 
 
@@ -54,7 +54,7 @@ def test_specs_adapt_every_fault_to_the_hand() -> None:
 def test_no_nonfinite_or_out_of_limit_output_under_any_fault(rows: dict) -> None:
     assert set(rows) == {f.name for f in FAULTS}
     for fault, per in rows.items():
-        for row in per["sshc_safe"]:
+        for row in per["sshc"]:
             assert row["crashed"] == 0, fault
             assert row["nonfinite_outputs"] == 0 and row["limit_violations"] == 0, fault
             assert row["estimator_faults"] == 0, fault
@@ -63,27 +63,27 @@ def test_no_nonfinite_or_out_of_limit_output_under_any_fault(rows: dict) -> None
 
 @pytest.mark.parametrize("fault", ["spikes_1pct", "dropout_30pct"])
 def test_grasp_metrics_stay_within_005_rad_of_the_clean_run(rows: dict, fault: str) -> None:
-    for row in rows[fault]["sshc_safe"]:
+    for row in rows[fault]["sshc"]:
         changes = {k: row[f"{k}_change"] for k in GRASP}
         assert max(abs(v) for v in changes.values()) <= 0.05, changes
 
 
 def test_spikes_are_gated_and_barely_change_the_drift(rows: dict) -> None:
-    for row in rows["spikes_1pct"]["sshc_safe"]:
+    for row in rows["spikes_1pct"]["sshc"]:
         assert abs(row["drift_rms_change"]) < 0.2 * row["drift_rms_clean"]
-        assert row["joints_gated"] >= row["injected"]
+        assert row["jumps_rejected"] + row["joints_gated"] >= row["injected"]
 
 
 def test_hand_holds_still_after_the_command_stream_stops(rows: dict) -> None:
-    for row in rows["command_stop_1s"]["sshc_safe"]:
+    for row in rows["command_stop_1s"]["sshc"]:
         assert row["motion_after_command_loss"] < 0.02
         assert row["watchdog_trips"] >= 2 and row["hold_steps"] > 0
 
 
 def test_g_faults_and_stuck_sensors_are_reported(rows: dict) -> None:
-    for row in rows["g_nan_region"]["sshc_safe"]:
+    for row in rows["g_nan_region"]["sshc"]:
         assert row["output_faults"] > 0 and row["model_faults"] > 0
-    for row in rows["stuck_sensor"]["sshc_safe"]:
+    for row in rows["stuck_sensor"]["sshc"]:
         assert row["stuck_samples"] > 0
 
 
@@ -93,12 +93,12 @@ def test_human20_hand_never_emits_a_bad_command() -> None:
         seed=1,
         trials=1,
         hold_duration=2.0,
-        controllers=("sshc_safe",),
+        controllers=("sshc",),
         faults=("spikes_1pct", "g_nan_region"),
     )
     rows = run_hand_fault_rows(task, config)[0]
     for fault, per in rows.items():
-        row = per["sshc_safe"][0]
+        row = per["sshc"][0]
         assert row["crashed"] == 0 and row["nonfinite_outputs"] == 0 and row["limit_violations"] == 0, fault
 
 
@@ -110,7 +110,7 @@ def test_cli_writes_hand_faults_json_and_figures(
         HandFaultConfig,
         faults=("spikes_1pct", "command_stop_1s"),
         hold_duration=1.0,
-        controllers=("sshc_safe", "sshc"),
+        controllers=("sshc", "filter_alone"),
     )
     monkeypatch.setattr(hand_faults, "HandFaultConfig", small)
     args = ["faults", "--hand", "mpl", "--data", str(DATA), "--out", str(tmp_path), "--trials", "1"]
@@ -118,9 +118,9 @@ def test_cli_writes_hand_faults_json_and_figures(
     data = json.loads((tmp_path / "faults.json").read_text())
     assert data["config"]["synergy"] == SPEC and data["config"]["noise_sd"] == 0.05
     assert set(data["faults"]) == {"spikes_1pct", "command_stop_1s"}
-    assert data["faults"]["spikes_1pct"]["sshc_safe"]["nonfinite_outputs"] == 0
-    assert data["faults"]["command_stop_1s"]["sshc"]["crashed"] == 1
-    assert np.isfinite(data["faults"]["command_stop_1s"]["sshc_safe"]["motion_after_command_loss"])
+    assert data["faults"]["spikes_1pct"]["sshc"]["nonfinite_outputs"] == 0
+    assert data["faults"]["command_stop_1s"]["filter_alone"]["crashed"] == 1
+    assert np.isfinite(data["faults"]["command_stop_1s"]["sshc"]["motion_after_command_loss"])
     assert (tmp_path / "faults_spikes.png").stat().st_size > 0 and (tmp_path / "faults_commands.png").exists()
     printed = capsys.readouterr().out
     assert "[spikes_1pct]" in printed and "stopped_mismatch" in printed

@@ -1,17 +1,22 @@
-"""Stall posteriors and the restart on reversal (sshc.estimation.stall) in the SSHC."""
+"""Stall posteriors and the restart on reversal (sshc.features.stall) in the SSHC."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.typing import ArrayLike
 
+from sshc._validate import FloatArray
 from sshc.controllers.sshc import SSHController
 from sshc.estimation.defaults import default_params
-from sshc.estimation.stall import (
+from sshc.estimation.plan import filter_plan
+from sshc.features.stall import (
     StallRestart,
+    StallTracks,
     advance_tracks,
     initial_tracks,
     restart_on_reversal,
+    restarted_state,
     stall_grids,
     stall_quantile,
 )
@@ -27,7 +32,11 @@ CONTACT_P1 = 0.9  # the slot object stops index and thumb at p1 = 0.9
 
 def _controllers() -> tuple[SSHController, SSHController]:
     params = default_params(paper_synergy(), feedback_variance=NOISE_SD**2)
-    return SSHController(params), SSHController(params, stall=StallRestart())
+    return SSHController(params, features=()), SSHController(params, features=(StallRestart(),))
+
+
+def _tracks(ctl: SSHController) -> StallTracks:
+    return ctl.feature_state("stall_restart").tracks
 
 
 def test_settings_are_checked_by_name() -> None:
@@ -45,15 +54,13 @@ def test_without_a_reversal_the_filter_runs_as_without_the_posteriors() -> None:
     a = simulate(plain, paper_hand(), scenario, np.random.default_rng(4))
     b = simulate(with_stall, paper_hand(), scenario, np.random.default_rng(4))
     np.testing.assert_array_equal(a.joint_command, b.joint_command)
-    tracks = with_stall.restarts.stall
-    assert tracks is not None and tracks.direction[0, 0] == 1.0
+    assert _tracks(with_stall).direction[0, 0] == 1.0
 
 
 def test_free_motion_leaves_the_posterior_flat_ahead_of_the_hand() -> None:
     _, ctl = _controllers()
     simulate(ctl, paper_hand(noise_sd=0.0), paper.free(), np.random.default_rng(0))
-    tracks = ctl.restarts.stall
-    assert tracks is not None
+    tracks = _tracks(ctl)
     grid, ll = stall_grids(paper_synergy().control_box, 0.002)[0], tracks.log_likelihood[0][0]
     ahead = grid > tracks.free[0, -1, 0]
     assert np.ptp(ll[ahead]) == 0.0  # every contact the hand has not reached explains it alike
@@ -66,22 +73,21 @@ def test_a_stall_piles_the_posterior_up_at_the_contact_and_the_reversal_restarts
     closing = Scenario("closing", release.commands[:reversal], release.start_position, release.contact)
     plant = paper_hand(noise_sd=0.0)
     simulate(ctl, plant, closing, np.random.default_rng(0))
-    tracks = ctl.restarts.stall
-    assert tracks is not None
+    tracks = _tracks(ctl)
     grid = stall_grids(paper_synergy().control_box, 0.002)[0]
     median = stall_quantile(grid, tracks.log_likelihood[0], tracks.direction[:, 0], 0.5)[0]
     assert median == pytest.approx(CONTACT_P1, abs=0.01)
-    assert ctl.state.belief.x[0] > CONTACT_P1 + 0.05  # the filter alone has run past the object
+    assert ctl.state.x[0, 0] > CONTACT_P1 + 0.05  # the filter alone has run past the object
     ctl.step(plant.actual, release.commands[reversal])
-    x = ctl.state.belief.x
+    assert ctl.batch.last_step is not None
+    assert ctl.batch.last_step.diagnostics["stall_restarts"].tolist() == [True]
+    x = ctl.state.x[0]
     assert x[0] < CONTACT_P1 + 0.01  # restarted at the contact, then opening
     # The stalled hand was not moving: p1's velocity slots restart from rest, the newest one
     # measuring the opening command.
     slots = x[2:].reshape(-1, 2)[:, 0]
     assert np.all(slots <= 0.0) and slots[-1] < 0.0
-    assert (
-        ctl.restarts.stall is not None and ctl.restarts.stall.direction[0, 0] == -1.0
-    )  # a new track, opening
+    assert _tracks(ctl).direction[0, 0] == -1.0  # a new track, opening
 
 
 def test_restart_moves_only_estimates_past_the_quantile_either_way() -> None:
@@ -101,8 +107,12 @@ def test_restart_moves_only_estimates_past_the_quantile_either_way() -> None:
         assert np.all(ended.direction == 0.0)
 
 
-def test_release_latency_meets_the_target_over_twenty_trials() -> None:
+@pytest.mark.parametrize("default", [False, True], ids=["stall_alone", "default_controller"])
+def test_release_latency_meets_the_target_over_twenty_trials(default: bool) -> None:
+    # The stall restart alone, and in the default controller (fault handling, both restarts).
     plain, ctl = _controllers()
+    if default:
+        ctl = SSHController(plain.params)
     plant = paper_hand(noise_sd=NOISE_SD)
     for hold in (0.5, 2.0):
         ours, theirs, off = [], [], 0.0
@@ -112,8 +122,68 @@ def test_release_latency_meets_the_target_over_twenty_trials() -> None:
             off += paper.released_before_reversal(traj, hold)
             base = simulate(plain, plant, paper.release(hold), np.random.default_rng([7, seed]))
             theirs.append(paper.release_latency(base, hold))
-        # Measured means 0.12-0.20 s with a trial sd of at most 0.1 s: the standard error of a
-        # 20-trial mean is 0.022 s, so 0.25 s lies more than 2 standard errors above.
+        # Measured means 0.12-0.20 s with a trial sd of at most 0.1 s (the default controller:
+        # 0.13 and 0.18 s, sd 0.04 and 0.06 s): the standard error of a 20-trial mean is 0.022 s,
+        # so 0.25 s lies more than 2 standard errors above.
         assert np.mean(ours) <= 0.25
         assert np.mean(ours) < np.mean(theirs) - 0.08
         assert off == 0.0  # the restart acts at the reversal only: the hand held the object
+
+
+def test_restarted_state_moves_only_the_chosen_coordinates_and_stops_their_motion() -> None:
+    params = default_params(paper_synergy())
+    plan = filter_plan(params)
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(2, plan.n_state))
+    commands = rng.normal(size=(2, plan.n_slots, plan.n_controls))
+    p = np.array([[0.9, -0.1], [0.2, 0.3]])
+    which = np.array([[True, False], [False, False]])
+    got_x, got_commands = restarted_state(plan, x, commands, p, which)
+    assert got_x[0, 0] == 0.9 and got_x[0, 1] == x[0, 1]
+    slots, old = got_x[:, 2:].reshape(2, -1, 2), x[:, 2:].reshape(2, -1, 2)
+    assert np.all(slots[0, :, 0] == 0.0) and np.all(got_commands[0, :, 0] == 0.0)
+    np.testing.assert_array_equal(slots[0, :, 1], old[0, :, 1])
+    np.testing.assert_array_equal(got_commands[0, :, 1], commands[0, :, 1])
+    np.testing.assert_array_equal(got_x[1], x[1])  # nothing chosen: left as it was
+    np.testing.assert_array_equal(got_commands[1], commands[1])
+    assert got_x is not x and x[0, 0] != 0.9  # the inputs are not changed
+
+
+class _Dropping:
+    """A controller whose feedback loses each reading with probability ``rate`` (NaN)."""
+
+    name = "dropping"
+
+    def __init__(self, inner: SSHController, rate: float, seed: int) -> None:
+        self.inner, self.rate, self.rng = inner, rate, np.random.default_rng(seed)
+        self.synergy = inner.synergy
+
+    def reset(self, position: ArrayLike | None = None) -> None:
+        self.inner.reset(position)
+
+    @property
+    def position(self) -> FloatArray:
+        return self.inner.position
+
+    def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
+        fb = np.asarray(feedback, dtype=np.float64)
+        return self.inner.step(np.where(self.rng.random(fb.shape) < self.rate, np.nan, fb), command)
+
+
+def test_the_default_controller_restarts_at_the_contact_with_readings_missing() -> None:
+    # The stall's evidence uses the rows the filter uses: a reading lost (NaN) is left out, not
+    # taken as a joint at zero, so the posterior still piles up at the contact.
+    params = default_params(paper_synergy(), feedback_variance=NOISE_SD**2)
+    ctl = SSHController(params)
+    assert ctl.feature_names == ("fault_handling", "stall_restart", "push_restart")
+    release = paper.release(2.0)
+    reversal = int(np.flatnonzero(release.commands[:, 0] < 0)[0])
+    closing = Scenario("closing", release.commands[:reversal], release.start_position, release.contact)
+    plant = paper_hand(noise_sd=0.0)
+    simulate(_Dropping(ctl, 0.2, seed=5), plant, closing, np.random.default_rng(0))
+    assert ctl.summary()["feedback_missing"] > 0
+    assert ctl.state.x[0, 0] > CONTACT_P1 + 0.05
+    ctl.step(plant.actual, release.commands[reversal])
+    assert ctl.batch.last_step is not None
+    assert ctl.batch.last_step.diagnostics["stall_restarts"].tolist() == [True]
+    assert ctl.state.x[0, 0] < CONTACT_P1 + 0.01

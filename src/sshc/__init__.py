@@ -15,28 +15,38 @@ Conventions, once for the whole package
 
 from sshc.controllers.integrator import IntegratorController
 from sshc.controllers.inverse_feedback import InverseFeedbackController
-from sshc.controllers.safe import SafeSettings, SafeSSHController
-from sshc.controllers.sshc import SSHController
-from sshc.estimation.adaptive import AdaptiveProcessNoise
+from sshc.controllers.sshc import BatchedSSHC, SSHController, default_features
 from sshc.estimation.defaults import default_params
 from sshc.estimation.model import SSHCParams
+from sshc.features import AdaptiveProcessNoise, FaultHandling, Gating, PushRestart, StallRestart
+from sshc.plants.hands import human20_hand, mpl_hand
 from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.synergy.base import Box, SynergyMap
+from sshc.synergy.files import load_synergy
+from sshc.synergy.limited import JointLimitedSynergy
 from sshc.synergy.linear import LinearSynergy, paper_synergy
 
 __all__ = [
     "AdaptiveProcessNoise",
+    "BatchedSSHC",
     "Box",
+    "FaultHandling",
+    "Gating",
     "IntegratorController",
     "InverseFeedbackController",
+    "JointLimitedSynergy",
     "KinematicHand",
     "LinearSynergy",
+    "PushRestart",
     "SSHCParams",
     "SSHController",
-    "SafeSSHController",
-    "SafeSettings",
+    "StallRestart",
     "SynergyMap",
+    "default_features",
     "default_params",
+    "human20_hand",
+    "load_synergy",
+    "mpl_hand",
     "paper_hand",
     "paper_synergy",
 ]

@@ -7,11 +7,31 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["as_matrix", "as_nonnegative_int", "as_positive", "as_spd_matrix", "as_vector"]
+__all__ = ["as_matrix", "as_nonnegative_int", "as_positive", "as_real", "as_spd_matrix", "as_vector"]
 
 #: Arrays of floating-point numbers; the package creates float64 throughout.
 FloatArray = NDArray[np.floating[Any]]
 BoolArray = NDArray[np.bool_]
+
+
+def _real_array(name: str, value: ArrayLike, what: str) -> FloatArray:
+    """``value`` as a new float64 array; complex, boolean-free text and objects are refused."""
+    if isinstance(value, (str, bytes)) or np.iscomplexobj(value):
+        raise ValueError(f"{name}: expected a real numeric {what}, got {type(value).__name__}")
+    try:
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ValueError(f"{name}: expected a real numeric {what}, got {type(value).__name__}") from exc
+
+
+def as_real(name: str, value: object) -> float:
+    """Return ``value`` as a Python float; text, booleans, complex numbers and NaN are refused."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: expected a real number, got {value!r}")
+    out = float(value)
+    if np.isnan(out):
+        raise ValueError(f"{name}: expected a real number, got nan")
+    return out
 
 
 def as_vector(name: str, value: ArrayLike, size: int | None = None, *, finite: bool = True) -> FloatArray:
@@ -22,10 +42,7 @@ def as_vector(name: str, value: ArrayLike, size: int | None = None, *, finite: b
     ValueError
         If the value is not 1-D, has the wrong length, or holds non-finite entries.
     """
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: expected a numeric vector, got {type(value).__name__}") from exc
+    arr = _real_array(name, value, "vector")
     if arr.ndim != 1:
         raise ValueError(f"{name}: expected a 1-D vector, got an array of shape {arr.shape}")
     if size is not None and arr.shape[0] != size:
@@ -38,10 +55,7 @@ def as_vector(name: str, value: ArrayLike, size: int | None = None, *, finite: b
 
 def as_matrix(name: str, value: ArrayLike, shape: tuple[int, int]) -> FloatArray:
     """Return ``value`` as a new float64 2-D array of exactly ``shape`` with finite entries."""
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: expected a numeric matrix, got {type(value).__name__}") from exc
+    arr = _real_array(name, value, "matrix")
     if arr.shape != shape:
         raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -63,8 +77,8 @@ def as_spd_matrix(name: str, value: ArrayLike, size: int) -> FloatArray:
 
 
 def as_positive(name: str, value: float) -> float:
-    """Return ``value`` as a finite float > 0."""
-    out = float(value)
+    """Return ``value`` as a finite float > 0 (text, booleans and complex numbers are refused)."""
+    out = as_real(name, value)
     if not np.isfinite(out) or out <= 0.0:
         raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
     return out

@@ -11,72 +11,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["add_parser", "format_fault_table"]
-
-#: Metrics shown in the printed table (every metric is in faults.json).
-TABLE_METRICS = (
-    "pinch_index",
-    "pinch_thumb",
-    "full_middle",
-    "full_index",
-    "hold_mismatch",
-    "stopped_mismatch",
-    "free_mismatch",
-    "contact_error",
-    "free_closure",
-    "full_middle_mismatch",
-    "reopen_error",
-    "drift_rms",
-    "jitter_rms",
-)
-TABLE_COUNTS = (
-    "nonfinite_outputs",
-    "limit_violations",
-    "motion_after_command_loss",
-    "injected",
-    "joints_gated",
-    "blocks_gated",
-    "feedback_missing",
-    "stuck_samples",
-    "commands_rejected",
-    "commands_missing",
-    "watchdog_trips",
-    "hold_steps",
-    "output_faults",
-    "model_faults",
-    "updates_skipped",
-    "crashed",
-)
-
-
-def _cell(value: Any) -> str:
-    if value is None or (isinstance(value, float) and not np.isfinite(value)):
-        return "-"
-    return f"{value:.3f}" if abs(value) < 1e4 else f"{value:.3g}"
-
-
-def format_fault_table(faults: Mapping[str, Mapping[str, Mapping[str, float]]]) -> str:
-    """Per fault and controller: clean, faulty and change of each core metric, then the counts."""
-    lines: list[str] = []
-    for fault, per_controller in faults.items():
-        lines.append(f"[{fault}]")
-        for name, m in per_controller.items():
-            lines.append(f"  {name}: {'metric':22s}{'clean':>10s}{'faulty':>10s}{'change':>10s}")
-            for key in TABLE_METRICS:
-                if key in m:
-                    cells = (m.get(f"{key}_clean"), m.get(key), m.get(f"{key}_change"))
-                    lines.append(
-                        f"  {'':{len(name) + 2}s}{key:22s}" + "".join(f"{_cell(c):>10s}" for c in cells)
-                    )
-            counts = ", ".join(f"{k}={_cell(m[k])}" for k in TABLE_COUNTS if k in m)
-            lines.append(f"  {'':{len(name) + 2}s}{counts}")
-    return "\n".join(lines)
+__all__ = ["add_parser"]
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -87,6 +27,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.synergy is not None or args.file is not None:
         print("sshc faults: --synergy and --file need --hand mpl or --hand human20", file=sys.stderr)
         return 2
+    from sshc.cli.fault_tables import config_meta, format_fault_table
     from sshc.cli.output import save_figure_atomic, write_json_atomic
     from sshc.plotting.faults import fault_figures
     from sshc.scenarios.fault_trials import FaultConfig, run_faults
@@ -109,22 +50,6 @@ def _run(args: argparse.Namespace) -> int:
     print(format_fault_table(table))
     print(f"wrote {out / 'faults.json'}, {', '.join(written)} in {out} ({elapsed:.1f} s)")
     return 0
-
-
-def config_meta(config: Any) -> dict[str, Any]:
-    """The study's seed, trials, noise and safety settings, for ``faults.json``."""
-    settings = config.safe
-    return {
-        "seed": config.seed,
-        "trials": config.trials,
-        "noise_sd": config.noise_sd,
-        "watchdog_s": settings.watchdog_s,
-        "max_command": settings.max_command,
-        "stuck_samples": settings.stuck_samples,
-        "joint_threshold": settings.robust.joint_threshold,
-        "nis_false_alarm": settings.robust.nis_false_alarm,
-        "readmit_after": settings.robust.readmit_after,
-    }
 
 
 def add_parser(subparsers: Any) -> None:

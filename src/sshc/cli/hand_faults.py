@@ -17,7 +17,7 @@ DEFAULT_SYNERGY = {"mpl": "roc:Power Grasp,Tip Grasp", "human20": "eigen:2"}
 def run_hand(args: argparse.Namespace) -> int:
     """Run the study on ``args.hand`` in ``args.synergy`` and write ``faults.json`` and figures."""
     from sshc.cli.evaluate import DEFAULT_FILES
-    from sshc.cli.faults import config_meta, format_fault_table
+    from sshc.cli.fault_tables import config_meta, format_fault_table
     from sshc.cli.output import save_figure_atomic, write_json_atomic
     from sshc.plants.hands import DEFAULT_NOISE_SD
     from sshc.plotting.hand_faults import hand_fault_figures

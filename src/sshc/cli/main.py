@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
 import time
 from collections.abc import Sequence
@@ -21,7 +22,6 @@ __all__ = ["build_parser", "main"]
 #: Modules that each add one subcommand: ``add_parser(subparsers)`` registers it and sets
 #: ``func`` (a callable taking the parsed arguments and returning the exit status).
 _SUBCOMMAND_MODULES: tuple[str, ...] = (
-    "sshc.cli.bench",
     "sshc.cli.synergy",
     "sshc.cli.evaluate",
     "sshc.cli.faults",
@@ -56,6 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.set_defaults(func=_reproduce)
     for module in _SUBCOMMAND_MODULES:
         importlib.import_module(module).add_parser(sub)
+    # Commands of installed add-on packages (the benchmarks register `sshc bench` this way):
+    # entry points of the group "sshc.commands", each an ``add_parser(subparsers)`` function.
+    for entry in importlib.metadata.entry_points(group="sshc.commands"):
+        entry.load()(sub)
     return parser
 
 

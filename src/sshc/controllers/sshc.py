@@ -1,68 +1,323 @@
-"""The State-Space Hand Controller as a stateful object for real-time loops.
+"""The State-Space Hand Controller: the one filter with the features a user picks, as a shell.
 
-It holds an :class:`~sshc.estimation.ekf.SSHCState` and calls a pure step: the structure-aware
-:func:`~sshc.estimation.fast.fast_sshc_step` by default, the dense
-:func:`~sshc.estimation.ekf.sshc_step` (the reference, and the only one with adaptive process
-noise) when asked or needed. All the maths live there; both agree to rounding (tested). With
-``stall=StallRestart()`` and ``push=PushRestart()`` it also runs the tests of
-:mod:`sshc.estimation.restarts` beside the filter and restarts the estimate where they say.
+:class:`BatchedSSHC` holds B members' state and steps them through the one filter
+(:mod:`sshc.estimation.filter`) on a kernel (:mod:`sshc.estimation.kernels`), calling the hooks
+of its features (:mod:`sshc.features`) at their points of the step. :class:`SSHController` is a
+batch of one with 1-D inputs and outputs. By default both have every feature the project has
+found to make the best controller (:func:`default_features`): fault handling, the stall restart
+and the push restart; ``features=()`` is the paper's filter alone.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Literal
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from sshc._validate import FloatArray
-from sshc.controllers.base import checked_inputs, start_position
-from sshc.estimation.ekf import (
-    GaussianState,
-    SSHCState,
-    initial_state,
-    output_position,
-    position_jacobian,
-    sshc_step,
+from sshc._validate import FloatArray, as_positive
+from sshc.controllers.base import start_position
+from sshc.estimation.filter import (
+    condition_step,
+    finish_step,
+    joint_commands,
+    output_positions,
+    predict_step,
 )
-from sshc.estimation.fast import fast_sshc_step
+from sshc.estimation.kernels import Kernel, get_kernel
+from sshc.estimation.kernels.base import Posterior
+from sshc.estimation.layout import FilterState, expand, initial_filter_state
 from sshc.estimation.model import SSHCParams
-from sshc.estimation.push import PushRestart
-from sshc.estimation.restarts import RestartModel, Restarts, after_step, before_step
-from sshc.estimation.stall import StallRestart
+from sshc.estimation.plan import FilterPlan, filter_plan
+from sshc.features.base import HOOKS, Feature, Step
+from sshc.features.sets import default_features, describe_features, feature_set
+from sshc.synergy.base import SynergyMap
 
-__all__ = ["Implementation", "SSHController"]
+__all__ = ["BatchedSSHC", "SSHController", "default_features", "describe_features", "feature_set"]
 
-Implementation = Literal["auto", "fast", "dense"]
-Step = Callable[[SSHCParams, SSHCState, FloatArray, FloatArray], tuple[SSHCState, FloatArray]]
+# The feature sets are re-exported here: building a controller is where they are asked for.
 
 
-class SSHController:
-    """Real-time shell around the SSHC's pure step.
+_DEFAULT: Any = object()
+#: Without fault handling, inputs beyond this magnitude are refused: their squares overflow.
+_MAX_MAGNITUDE = 1e150
+
+
+def _checked_features(features: Sequence[Feature]) -> tuple[Feature, ...]:
+    out = tuple(features)
+    names = []
+    for i, feature in enumerate(out):
+        if not callable(getattr(feature, "start", None)) or not isinstance(
+            getattr(feature, "name", None), str
+        ):
+            raise ValueError(f"features[{i}]: {feature!r} is not a feature (needs a name and start())")
+        names.append(feature.name)
+    if len(set(names)) != len(names):
+        raise ValueError(f"features: a feature is given twice ({names})")
+    return out
+
+
+class BatchedSSHC:
+    """B State-Space Hand Controllers stepped together on a leading batch axis.
 
     Parameters
     ----------
-    params : SSHCParams
-        The filter's model; immutable.
+    params : SSHCParams or sequence of SSHCParams
+        One for all B members, or one per member (they must share the map and the structure).
+    size : int
+        B (ignored when ``params`` is a sequence).
+    features : sequence of features, optional
+        The parts to compose with the filter, in the order their hooks run; default
+        :func:`default_features`; ``()`` is the filter alone.
+    kernel : str or Kernel
+        ``"structured"`` (numpy, the default), ``"reference"`` (dense, the oracle), or a kernel object.
     initial_variance : float
         Diagonal of the initial covariance, for position and velocity alike.
-    implementation : {"auto", "fast", "dense"}
-        Which pure step runs: ``"fast"`` (:mod:`sshc.estimation.fast`), ``"dense"``
-        (:func:`~sshc.estimation.ekf.sshc_step`), or ``"auto"``: fast unless ``params.adaptive`` is
-        set, which only the dense step implements.
-    stall : StallRestart or None
-        Keep the stall posteriors of :mod:`sshc.estimation.stall` and restart the position
-        estimate from them when the command reverses; None (default): no such restart.
-    push : PushRestart or None
-        Test at rest whether the environment moved the hand (:mod:`sshc.estimation.push`) and
-        restart the estimate where it went; None (default): no such restart.
+    """
+
+    name = "sshc"
+
+    def __init__(
+        self,
+        params: SSHCParams | Sequence[SSHCParams],
+        size: int = 1,
+        *,
+        features: Sequence[Feature] = _DEFAULT,
+        kernel: str | Kernel = "structured",
+        initial_variance: float = 1e-4,
+    ) -> None:
+        if isinstance(params, SSHCParams):
+            if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
+                raise ValueError(f"size: must be an integer >= 1, got {size!r}")
+            members: tuple[SSHCParams, ...] = (params,)
+            member_params = np.zeros(int(size), dtype=np.intp)
+        else:
+            given = tuple(params)
+            unique = list(dict.fromkeys(given))
+            members = tuple(unique)
+            member_params = np.array([unique.index(p) for p in given], dtype=np.intp)
+        self.plan: FilterPlan = filter_plan(members)
+        self.synergy: SynergyMap = self.plan.synergy
+        self.size = int(member_params.shape[0])
+        self._member_params = member_params
+        self.kernel: Kernel = get_kernel(kernel)
+        self.features = _checked_features(default_features() if features is _DEFAULT else features)
+        self.initial_variance = as_positive("initial_variance", initial_variance)
+        # Each hook: the (feature index, bound method) of the features that have it, in feature order.
+        self._hooks: dict[str, tuple[tuple[int, Callable[..., Any]], ...]] = {
+            hook: tuple(
+                (i, getattr(f, hook)) for i, f in enumerate(self.features) if callable(getattr(f, hook, None))
+            )
+            for hook in HOOKS
+        }
+        self._screens = bool(self._hooks["screen"])
+        self.reset()
+
+    @property
+    def params(self) -> tuple[SSHCParams, ...]:
+        """The parameter sets (member ``b`` uses ``params[member_params[b]]``)."""
+        return self.plan.params
+
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in self.features)
+
+    def reset(self, position: ArrayLike | None = None) -> None:
+        """Every member at rest at ``position``: (M,) for all, (B, M) one each, None the box's clip of 0."""
+        g, b = self.synergy, self.size
+        if position is None or np.ndim(position) == 1:
+            p0 = np.tile(start_position(g, position), (b, 1))
+        else:
+            rows = np.asarray(position, dtype=np.float64)
+            if rows.shape != (b, g.n_controls):
+                raise ValueError(f"position: expected shape ({g.n_controls},) or {(b, g.n_controls)}")
+            p0 = np.stack([start_position(g, row) for row in rows])
+        v = self.initial_variance
+        self._state = initial_filter_state(
+            self.plan,
+            p0,
+            member_params=self._member_params,
+            position_variance=v,
+            velocity_variance=v,
+            share=self.plan.affine is not None,
+        )
+        self._feature_states = [f.start(self.plan, p0) for f in self.features]
+        self._position = output_positions(self.plan, self._state.x)
+        self.last_step: Step | None = None
+
+    @property
+    def state(self) -> FilterState:
+        """The filter's state after the last step."""
+        return self._state
+
+    @property
+    def position(self) -> FloatArray:
+        """The control-space positions (B, M) behind the last joint commands (Eq. 19)."""
+        return self._position.copy()
+
+    def feature_state(self, name: str) -> Any:
+        """The state of the feature called ``name``."""
+        for feature, state in zip(self.features, self._feature_states, strict=True):
+            if feature.name == name:
+                return state
+        raise KeyError(f"no feature named {name!r}; this controller has {list(self.feature_names)}")
+
+    def summary(self) -> dict[str, float]:
+        """What the features report (counts of faults handled, restarts), summed over members."""
+        out: dict[str, float] = {}
+        for feature, state in zip(self.features, self._feature_states, strict=True):
+            report = getattr(feature, "summary", None)
+            if callable(report):
+                out |= report(state)
+        return out
+
+    def _inputs(self, feedback: ArrayLike, command: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        b, g = self.size, self.synergy
+        out: list[FloatArray] = []
+        for name, value, dim in (("feedback", feedback, g.n_joints), ("command", command, g.n_controls)):
+            if value is None and self._screens:
+                out.append(np.full((b, dim), np.nan))
+                continue
+            fast = type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (b, dim)
+            # abs().max() is NaN or inf for any non-finite entry, so one comparison checks both.
+            if fast and (self._screens or np.abs(value).max() <= _MAX_MAGNITUDE):
+                out.append(value)  # type: ignore[arg-type]
+                continue
+            if isinstance(value, (str, bytes)) or np.iscomplexobj(value):
+                raise ValueError(f"{name}: expected real numbers, got {type(value).__name__}")
+            try:
+                arr = np.array(value, dtype=np.float64)
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise ValueError(f"{name}: expected real numbers of shape {(b, dim)}") from exc
+            if arr.shape != (b, dim):
+                raise ValueError(f"{name}: expected shape {(b, dim)}, got {arr.shape}")
+            if not self._screens and not (np.isfinite(arr).all() and np.all(np.abs(arr) <= _MAX_MAGNITUDE)):
+                bad = np.flatnonzero(~(np.abs(arr) <= _MAX_MAGNITUDE).all(axis=0)).tolist()
+                raise ValueError(
+                    f"{name}: non-finite entries or magnitudes beyond {_MAX_MAGNITUDE:g} at indices {bad} "
+                    "(this controller has no fault handling)"
+                )
+            out.append(arr)
+        return out[0], out[1]
+
+    def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
+        """Consume ``p'_f[k]`` (B, N) and ``v_c[k]`` (B, M); return ``p'_c[k]`` (B, N).
+
+        With fault handling, NaN (or None) entries are missing inputs and the output is always
+        finite and inside the joint limits. Without it, non-finite inputs raise ``ValueError``.
+        Either way a ``ValueError`` leaves the state as it was.
+        """
+        fb, cmd = self._inputs(feedback, command)
+        plan, kernel, hooks = self.plan, self.kernel, self._hooks
+        states = list(self._feature_states)
+        step = Step(plan, self._state, fb, cmd)
+        for i, hook in hooks["screen"]:
+            states[i] = hook(states[i], step)
+        for i, hook in hooks["restart"]:
+            states[i] = hook(states[i], step)
+        step.start_positions = step.state.x[:, : plan.n_controls]
+        for i, hook in hooks["noise"]:
+            factor = hook(states[i], step)
+            if factor is not None:
+                step.q_scale = factor if step.q_scale is None else step.q_scale * factor
+        usable = step.usable_feedback()
+        rows = None if usable.all() else usable
+        try:
+            predicted = predict_step(kernel, plan, step.state, step.command, step.q_scale)
+            step.predicted = predicted
+            wants_nis = bool(hooks["gate"])
+            predicted, posterior = condition_step(
+                kernel, plan, predicted, fb, rows, step.r_scale, nis=wants_nis
+            )
+            step.predicted, step.posterior = predicted, posterior
+            step.feedback_used = usable
+            for i, hook in hooks["gate"]:
+                states[i], gated = hook(states[i], step)
+                if gated is not None:
+                    predicted, posterior = condition_step(kernel, plan, predicted, fb, gated, step.r_scale)
+                    step.predicted, step.posterior, step.feedback_used = predicted, posterior, gated
+            new_state = finish_step(plan, predicted, posterior)
+        except np.linalg.LinAlgError:
+            if not self._screens:
+                raise
+            new_state = self._skipped_update(step)
+        new_state = self._finite(new_state, step)
+        step.state = new_state
+        for i, hook in hooks["after"]:
+            states[i] = hook(states[i], step)
+        step.position = output_positions(plan, step.state.x)
+        try:
+            step.joint_command = joint_commands(plan, step.position)
+        except Exception:  # G is user code; the guard holds the last safe output
+            if not hooks["guard"]:
+                raise
+            step.joint_command = np.full((self.size, plan.n_joints), np.nan)
+        for i, hook in hooks["guard"]:
+            states[i] = hook(states[i], step)
+        self._state, self._feature_states = step.state, states
+        self._position = step.position
+        self.last_step = step
+        return step.joint_command
+
+    def _skipped_update(self, step: Step) -> FilterState:
+        """An update that could not be factored: the prediction, its covariance inflated 5 %."""
+        predicted = step.predicted
+        if predicted is None:  # the prediction itself failed: keep the state, report the fault
+            step.diagnostics["estimator_fault"] = np.ones(self.size, dtype=bool)
+            return self._state
+        posterior = Posterior(predicted.prior.x.copy(), 1.05 * predicted.prior.P, np.zeros(self.size))
+        step.diagnostics["update_skipped"] = np.ones(self.size, dtype=bool)
+        return finish_step(self.plan, predicted, posterior)
+
+    def _finite(self, new: FilterState, step: Step) -> FilterState:
+        """Members whose new state is not finite keep their old mean and covariance."""
+        # A sum is finite only if every entry is (or, rarely, huge entries overflow: checked below).
+        if math.isfinite(new.x.sum()) and math.isfinite(new.P.sum()):
+            return new
+        bad_x = ~np.isfinite(new.x).all(axis=1)
+        bad_p = np.asarray(~np.isfinite(new.P).reshape(new.P.shape[0], -1).all(axis=1))
+        bad: np.ndarray = bad_x | bad_p[new.group]
+        if not bad.any():
+            return new
+        if not self._screens:
+            raise ValueError("step: the inputs made the estimate non-finite; the state is left as it was")
+        step.diagnostics["estimator_fault"] = bad
+        old = self._state
+        new, old = expand(new), expand(old)
+        x = np.where(bad[:, None], old.x, new.x)
+        p = np.where(bad[:, None, None], old.P, new.P)
+        return new._replace(x=x, P=p)
+
+    def declare_dead(self, joints: ArrayLike, members: ArrayLike | None = None) -> None:
+        """Leave the sensors of ``joints`` out (of ``members``, default all) until declared alive."""
+        self._set_alive(joints, members, False)
+
+    def declare_alive(self, joints: ArrayLike, members: ArrayLike | None = None) -> None:
+        """Read the sensors of ``joints`` again."""
+        self._set_alive(joints, members, True)
+
+    def _set_alive(self, joints: ArrayLike, members: ArrayLike | None, alive: bool) -> None:
+        for k, feature in enumerate(self.features):
+            declare = getattr(feature, "with_alive", None)
+            if callable(declare):
+                self._feature_states[k] = declare(self._feature_states[k], joints, members, alive)
+                return
+        raise ValueError("declare_dead: this controller has no fault handling to leave sensors out")
+
+
+class SSHController:
+    """The SSHC for one hand: :class:`BatchedSSHC` with one member and 1-D inputs and outputs.
+
+    Parameters are those of :class:`BatchedSSHC` (without ``size``). The default is the project's
+    best controller (:func:`default_features`); ``features=()`` is the paper's filter alone.
 
     Examples
     --------
     >>> import numpy as np
     >>> from sshc import SSHController, default_params, paper_synergy
-    >>> ctl = SSHController(default_params(paper_synergy()))
+    >>> ctl = SSHController(default_params(paper_synergy(), feedback_variance=0.3))
     >>> ctl.step(np.array([1.0, 1.0, -1.0]), np.array([0.5, 0.0])).shape
     (3,)
     """
@@ -73,76 +328,79 @@ class SSHController:
         self,
         params: SSHCParams,
         *,
+        features: Sequence[Feature] = _DEFAULT,
+        kernel: str | Kernel = "structured",
         initial_variance: float = 1e-4,
-        implementation: Implementation = "auto",
-        stall: StallRestart | None = None,
-        push: PushRestart | None = None,
     ) -> None:
-        adaptive = params.adaptive is not None
-        if implementation not in ("auto", "fast", "dense"):
-            raise ValueError(f"implementation: must be 'auto', 'fast' or 'dense', got {implementation!r}")
-        if implementation == "fast" and adaptive:
-            raise ValueError("implementation='fast': adaptive process noise needs the dense step")
-        use_fast = implementation == "fast" or (implementation == "auto" and not adaptive)
-        self._step: Step = fast_sshc_step if use_fast else sshc_step
-        self.implementation = "fast" if use_fast else "dense"
+        if not isinstance(params, SSHCParams):
+            raise ValueError(f"params: expected SSHCParams, got {type(params).__name__}")
+        self.batch = BatchedSSHC(
+            params, 1, features=features, kernel=kernel, initial_variance=initial_variance
+        )
         self.params = params
         self.synergy = params.synergy
-        self.initial_variance = initial_variance
-        self.stall, self.push = stall, push
-        self._restart_model = RestartModel(params, stall, push)
-        self._state = self._fresh(None)
-        self._restarts = self._restart_model.initial(1)
+        self.features = self.batch.features
+        self.initial_variance = self.batch.initial_variance
 
-    def _fresh(self, position: ArrayLike | None) -> SSHCState:
-        p0 = start_position(self.synergy, position)
-        v = self.initial_variance
-        return initial_state(self.params, p0, position_variance=v, velocity_variance=v)
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        return self.batch.feature_names
 
     def reset(self, position: ArrayLike | None = None) -> None:
-        self._state = self._fresh(position)
-        self._restarts = self._restart_model.initial(1)
+        self.batch.reset(position)
 
     @property
-    def restarts(self) -> Restarts:
-        """The restart tests' state (a batch of one; None where a test is off)."""
-        return self._restarts
-
-    @property
-    def state(self) -> SSHCState:
-        """The filter's state after the last step (immutable arrays are not copied)."""
-        return self._state
+    def state(self) -> FilterState:
+        """The filter's state (a batch of one)."""
+        return self.batch.state
 
     @property
     def position(self) -> FloatArray:
-        """Eq. 19's ``p[k+d_c+1]``, the control-space position behind the last joint command."""
-        return output_position(self.params, self._state.belief.x)
+        """Eq. 19's ``p[k+d_c+1]`` (M,), the control-space position behind the last joint command."""
+        return self.batch.position[0]
 
-    def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
+    def feature_state(self, name: str) -> Any:
+        return self.batch.feature_state(name)
+
+    def summary(self) -> dict[str, float]:
+        return self.batch.summary()
+
+    def declare_dead(self, joints: ArrayLike) -> None:
+        self.batch.declare_dead(joints)
+
+    def declare_alive(self, joints: ArrayLike) -> None:
+        self.batch.declare_alive(joints)
+
+    def step(self, feedback: ArrayLike | None, command: ArrayLike | None) -> FloatArray:
         """Consume ``p'_f[k]`` (N,) and ``v_c[k]`` (M,); return ``p'_c[k]`` (N,)."""
-        q_f, v_c = checked_inputs(self.synergy, feedback, command)
-        if not self._restart_model.active:
-            self._state, out = self._step(self.params, self._state, q_f, v_c)
-            return out
-        params, m = self.params, self.params.n_controls
-        belief = self._state.belief
-        g_p = np.asarray(self.synergy(belief.x[:m]), dtype=np.float64)
-        jac = position_jacobian(params, belief.x[:m], g_p)
-        x_in, commands_in = belief.x[None], self._state.commands[None]
-        self._restarts, x, commands, p = before_step(
-            self._restart_model,
-            self._restarts,
-            x_in,
-            commands_in,
-            g_p[None],
-            jac[None],
-            q_f[None],
-            v_c[None],
-            params.r_f[None],
+        g = self.synergy
+        rows = _row("feedback", feedback, g.n_joints), _row("command", command, g.n_controls)
+        return self.batch.step(*rows)[0]
+
+    def batched_copies(self, size: int) -> BatchedSSHC:
+        """``size`` copies of this controller at rest, stepped together."""
+        return BatchedSSHC(
+            self.params,
+            size,
+            features=self.features,
+            kernel=self.batch.kernel,
+            initial_variance=self.initial_variance,
         )
-        if x is not x_in or commands is not commands_in:  # a test restarted the estimate
-            self._state = self._state._replace(belief=GaussianState(x[0], belief.P), commands=commands[0])
-        self._state, out = self._step(params, self._state, q_f, v_c)
-        box = self.synergy.control_box
-        self._restarts = after_step(self._restart_model, self._restarts, p, v_c[None], box)
-        return out
+
+
+def _row(name: str, value: ArrayLike | None, size: int) -> Any:
+    if value is None:
+        return None
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,):
+        return value[None, :]  # the common case, checked in full below otherwise
+    if isinstance(value, (str, bytes)) or np.iscomplexobj(value):
+        raise ValueError(f"{name}: expected real numbers, got {type(value).__name__}")
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ValueError(f"{name}: expected a real numeric vector, got {type(value).__name__}") from exc
+    if arr.ndim != 1:
+        raise ValueError(f"{name}: expected a 1-D vector, got an array of shape {arr.shape}")
+    if arr.shape[0] != size:
+        raise ValueError(f"{name}: expected length {size}, got length {arr.shape[0]}")
+    return arr[None, :]

@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from sshc._validate import FloatArray, as_positive
-from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.estimation.model import SSHCParams, Transition
-from sshc.synergy.base import SynergyMap, forward_difference_jacobian
+from sshc.synergy.base import SynergyMap
 
 __all__ = [
     "DEFAULT_ADAPTIVE_Q_P_SCALE",
@@ -41,9 +40,7 @@ def joint_isotropic_position_noise(synergy: SynergyMap, scale: float) -> FloatAr
     as_positive("scale", scale)
     box = synergy.control_box
     centre = 0.5 * (np.clip(box.lower, -1e6, 1e6) + np.clip(box.upper, -1e6, 1e6))
-    jac = synergy.jacobian(centre)
-    if jac is None:
-        jac = forward_difference_jacobian(synergy, centre, synergy(centre))
+    jac = np.asarray(synergy.jacobian(centre), dtype=np.float64)
     gram = jac.T @ jac
     # Solve rather than invert: (J^T J) X = I.
     q = scale * np.linalg.solve(gram, np.eye(synergy.n_controls))
@@ -61,18 +58,17 @@ def default_params(
     dt: float = 0.02,
     d_f: int = 1,
     d_c: int = 3,
-    adaptive: AdaptiveProcessNoise | None = None,
 ) -> SSHCParams:
     """The project's default SSHC for ``synergy``: ``R_f`` is the feedback noise variance times I.
 
     ``q_p_scale`` is given relative to the paper's noise variance 0.3 and scaled with
     ``feedback_variance``, so that the compliance time constant (set by ``Q_p / R_f``) is the
-    same at every noise level; ``None`` takes :data:`DEFAULT_Q_P_SCALE`, or
-    :data:`DEFAULT_ADAPTIVE_Q_P_SCALE` when ``adaptive`` is given. ``adaptive`` settings make
-    ``Q_p`` time-varying (:mod:`sshc.estimation.adaptive`); ``None`` is the paper's fixed ``Q``.
+    same at every noise level; ``None`` takes :data:`DEFAULT_Q_P_SCALE` (a controller with
+    adaptive process noise, :class:`~sshc.features.adaptive.AdaptiveProcessNoise`, is stiffer:
+    :data:`DEFAULT_ADAPTIVE_Q_P_SCALE`).
     """
     if q_p_scale is None:
-        q_p_scale = DEFAULT_Q_P_SCALE if adaptive is None else DEFAULT_ADAPTIVE_Q_P_SCALE
+        q_p_scale = DEFAULT_Q_P_SCALE
     as_positive("feedback_variance", feedback_variance)
     m, n = synergy.n_controls, synergy.n_joints
     return SSHCParams(
@@ -85,5 +81,4 @@ def default_params(
         d_f=d_f,
         d_c=d_c,
         transition=transition,
-        adaptive=adaptive,
     )

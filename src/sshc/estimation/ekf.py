@@ -13,9 +13,7 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
 from sshc._validate import FloatArray
-from sshc.estimation.adaptive import next_monitor, noise_scale
 from sshc.estimation.model import SSHCParams
-from sshc.synergy.base import forward_difference_jacobian
 
 __all__ = [
     "GaussianState",
@@ -49,14 +47,10 @@ class SSHCState(NamedTuple):
         Posterior ``x_{k-1|k-1}``, ``P_{k-1|k-1}``.
     commands : ndarray, shape (L, M)
         The last L command velocities, oldest first: row j is ``v_c[k-1-d_f-d_c+j]``.
-    monitor : ndarray of shape (M,), or None
-        Moving average of the manifold-projected feedback innovation; used only when
-        ``params.adaptive`` is set (``None`` reads as zeros).
     """
 
     belief: GaussianState
     commands: FloatArray
-    monitor: FloatArray | None = None
 
 
 def initial_state(
@@ -92,13 +86,13 @@ def measurement_model(params: SSHCParams, x: FloatArray) -> tuple[FloatArray, Fl
     """``h(x)`` (Eq. 17) and its Jacobian ``H = dh/dx``, shapes ``(m,)`` and ``(m, n)``.
 
     ``h`` is nonlinear only through ``G(p)``: the p block of H is G's Jacobian (analytic if the map
-    has one, else M forward differences), the velocity rows are an identity.
+    has one, else forward differences), the velocity rows are an identity.
     """
     g = params.synergy
     m, n_joints = params.n_controls, params.n_joints
     p = x[:m]
     g_p = np.asarray(g(p), dtype=np.float64)
-    jac = position_jacobian(params, p, g_p)
+    jac = position_jacobian(params, p)
     h = np.concatenate([g_p, x[m:]])
     big_h = np.zeros((params.n_measurement, params.n_state))
     big_h[:n_joints, :m] = jac
@@ -155,6 +149,9 @@ def sshc_step(
 ) -> tuple[SSHCState, FloatArray]:
     """One control step at time k: shift in ``v_c[k]``, predict, update, emit ``p'_c[k]``.
 
+    The paper's filter on one member, written densely: the textbook reference that the kernels of
+    :mod:`sshc.estimation.kernels` are checked against.
+
     Parameters
     ----------
     params : SSHCParams
@@ -171,24 +168,9 @@ def sshc_step(
         The state after step k and the joint command ``p'_c[k]``.
     """
     commands = np.concatenate([state.commands[1:], command[None, :]])
-    n_joints, m = params.n_joints, params.n_controls
-    settings = params.adaptive
-    if settings is None:
-        prior = predict(params, state.belief)
-        posterior = _constrain(params, update(params, prior, build_measurement(feedback, commands)))
-        return SSHCState(posterior, commands), joint_command(params, posterior.x)
-    monitor = np.zeros(m) if state.monitor is None else state.monitor
-    p_prev = state.belief.x[:m]
-    jac_prev = position_jacobian(params, p_prev)
-    scale = noise_scale(settings, params.dt, monitor, jac_prev, params.r_f_cho)
-    prior = predict(params, state.belief, scale)
-    h, big_h = measurement_model(params, prior.x)
-    innovation = build_measurement(feedback, commands) - h
-    posterior = _constrain(params, condition_on(params, prior, innovation, big_h))
-    monitor = next_monitor(
-        settings, params.dt, monitor, big_h[:n_joints, :m], innovation[:n_joints], params.r_f_cho
-    )
-    return SSHCState(posterior, commands, monitor), joint_command(params, posterior.x)
+    prior = predict(params, state.belief)
+    posterior = _constrain(params, update(params, prior, build_measurement(feedback, commands)))
+    return SSHCState(posterior, commands), joint_command(params, posterior.x)
 
 
 def _constrain(params: SSHCParams, belief: GaussianState) -> GaussianState:
@@ -205,11 +187,6 @@ def _constrain(params: SSHCParams, belief: GaussianState) -> GaussianState:
     return GaussianState(x, belief.P)
 
 
-def position_jacobian(params: SSHCParams, p: FloatArray, g_p: FloatArray | None = None) -> FloatArray:
-    """``dG/dp`` at ``p``, shape ``(N, M)``: the map's analytic Jacobian, else forward differences
-    (``g_p``, ``G(p)``, saves one evaluation)."""
-    jac = params.synergy.jacobian(p)
-    if jac is None:
-        g_at_p = np.asarray(params.synergy(p), dtype=np.float64) if g_p is None else g_p
-        jac = forward_difference_jacobian(params.synergy, p, g_at_p, params.jacobian_step)
-    return jac
+def position_jacobian(params: SSHCParams, p: FloatArray) -> FloatArray:
+    """``dG/dp`` at ``p``, shape ``(N, M)``, as the map gives it (:meth:`SynergyMap.jacobian`)."""
+    return np.asarray(params.synergy.jacobian(p), dtype=np.float64)

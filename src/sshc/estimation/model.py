@@ -23,7 +23,6 @@ import numpy as np
 from scipy.linalg import block_diag, cho_factor
 
 from sshc._validate import FloatArray, as_nonnegative_int, as_positive, as_spd_matrix
-from sshc.estimation.adaptive import AdaptiveProcessNoise
 from sshc.synergy.base import SynergyMap
 
 __all__ = ["TRANSITIONS", "SSHCParams", "Transition", "transition_matrix"]
@@ -73,8 +72,6 @@ class SSHCParams:
         Feedback and control delays in samples.
     transition : {"paper", "shift"}
         Velocity-slot transition model; see :func:`transition_matrix`.
-    jacobian_step : float
-        Relative step of the forward-difference Jacobian when G has no analytic one.
     clip_output : bool
         Clip the joint command to G's joint limits (the servo cannot go beyond them anyway).
     constrain_to_box : bool
@@ -82,10 +79,6 @@ class SSHCParams:
         estimate is projected onto the box after each update). Off, the filter is the paper's
         unconstrained EKF; on, the controller cannot wind up past the edges of the control space
         where the joint limits hide the state from the feedback.
-    adaptive : AdaptiveProcessNoise or None
-        ``None`` (the default) keeps ``Q`` fixed, exactly as the paper's filter. Settings make
-        ``Q_p`` time-varying, scaled up while the feedback innovation persists
-        (:mod:`sshc.estimation.adaptive`).
 
     Use :meth:`from_variances` for the common case of isotropic covariances.
     Derived matrices (``F``, ``Q``, ``R``) are computed once here and are read-only.
@@ -100,10 +93,8 @@ class SSHCParams:
     d_f: int = 1
     d_c: int = 3
     transition: Transition = "shift"
-    jacobian_step: float = 1e-6
     clip_output: bool = True
     constrain_to_box: bool = True
-    adaptive: AdaptiveProcessNoise | None = None
     F: FloatArray = field(init=False, repr=False, compare=False)
     Q: FloatArray = field(init=False, repr=False, compare=False)
     R: FloatArray = field(init=False, repr=False, compare=False)
@@ -126,12 +117,10 @@ class SSHCParams:
             "dt": as_positive("dt", self.dt),
             "d_f": as_nonnegative_int("d_f", self.d_f),
             "d_c": as_nonnegative_int("d_c", self.d_c),
-            "jacobian_step": as_positive("jacobian_step", self.jacobian_step),
         }
-        if self.adaptive is not None and not isinstance(self.adaptive, AdaptiveProcessNoise):
-            raise ValueError(
-                f"adaptive: expected AdaptiveProcessNoise or None, got {type(self.adaptive).__name__}"
-            )
+        for name in ("clip_output", "constrain_to_box"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: must be True or False, got {getattr(self, name)!r}")
         if self.transition not in TRANSITIONS:
             raise ValueError(f"transition: must be one of {TRANSITIONS}, got {self.transition!r}")
         for name, value in checked.items():

@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 
 from sshc._validate import FloatArray
 from sshc.plants.kinematic import KinematicHand
-from sshc.synergy.base import Box, SynergyMap, forward_difference_jacobian
+from sshc.synergy.base import Box, SynergyMap
 from sshc.synergy.eigengrasp import HUMAN_HAND_JOINT_NAMES, human_hand_limits_box
 from sshc.synergy.mpl import MPL_HAND_JOINT_NAMES, mpl_hand_limits_box
 
@@ -58,9 +58,7 @@ def closing_directions(
     slope = np.zeros(g.n_joints)
     for t in np.linspace(0.0, 1.0, samples):
         p = p0 + t * step
-        jac = g.jacobian(p)
-        if jac is None:
-            jac = forward_difference_jacobian(g, p, np.asarray(g(p), dtype=np.float64))
+        jac = np.asarray(g.jacobian(p), dtype=np.float64)
         slope += jac @ step
     tiny = 1e-12
     sign = np.where(np.abs(net) > tiny, np.sign(net), np.sign(slope))

@@ -25,12 +25,10 @@ from sshc._validate import as_nonnegative_int, as_positive
 from sshc.controllers.base import Controller
 from sshc.controllers.integrator import IntegratorController
 from sshc.controllers.inverse_feedback import InverseFeedbackController
-from sshc.controllers.sshc import SSHController
-from sshc.estimation.adaptive import AdaptiveProcessNoise
+from sshc.controllers.sshc import SSHController, describe_features, feature_set
 from sshc.estimation.defaults import DEFAULT_Q_V, DEFAULT_R_C, default_params
 from sshc.estimation.model import SSHCParams
-from sshc.estimation.push import PushRestart
-from sshc.estimation.stall import StallRestart
+from sshc.features.base import Feature
 from sshc.plants.hands import DEFAULT_NOISE_SD
 from sshc.scenarios import hands
 from sshc.scenarios.hands import HandTask
@@ -59,7 +57,7 @@ SCENARIOS = ("grasp", "release", "along", "off", "hold_noise", "limits")
 _SCENARIO_IDS = {name: 11 + i for i, name in enumerate(SCENARIOS)}
 #: ``q_p_scale`` of the 20-joint evaluation (relative to noise variance 0.3; see the module notes).
 HAND_Q_P_SCALE = 3e-4
-#: Nominal ``q_p_scale`` of the adaptive SSHC (:mod:`sshc.estimation.adaptive`) on the 20-joint hands.
+#: Nominal ``q_p_scale`` of the adaptive SSHC (:mod:`sshc.features.adaptive`) on the 20-joint hands.
 HAND_ADAPTIVE_Q_P_SCALE = 1e-4
 
 
@@ -73,8 +71,8 @@ class EvaluateConfig:
     NaN if a trial never released, and ``joint_latency_s`` the same for
     :func:`~sshc.scenarios.hands.joint_release_latency`. ``hold_duration`` is the noise-only hold, s.
     ``stall_restart``: both SSHCs restart from their stall posteriors when the command reverses
-    (:mod:`sshc.estimation.stall`); ``push_restart``: where a test at rest finds the hand moved
-    (:mod:`sshc.estimation.push`).
+    (:mod:`sshc.features.stall`); ``push_restart``: where a test at rest finds the hand moved
+    (:mod:`sshc.features.push`).
     """
 
     seed: int = 0
@@ -85,6 +83,7 @@ class EvaluateConfig:
     q_v: float = DEFAULT_Q_V
     r_c: float = DEFAULT_R_C
     inverse_cutoff_hz: float = 1.0
+    fault_handling: bool = True
     stall_restart: bool = True
     push_restart: bool = True
     release_hold_times: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
@@ -104,7 +103,7 @@ class EvaluateConfig:
             "hold_duration",
         ):
             as_positive(name, getattr(self, name))
-        for name in ("stall_restart", "push_restart"):
+        for name in ("fault_handling", "stall_restart", "push_restart"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: must be True or False, got {getattr(self, name)!r}")
         if not self.release_hold_times or any(t <= 0 for t in self.release_hold_times):
@@ -113,6 +112,11 @@ class EvaluateConfig:
     def as_dict(self) -> dict[str, object]:
         out = asdict(self)
         out["release_hold_times"] = list(self.release_hold_times)
+        # The features each SSHC runs with (what make_controllers builds for any task).
+        out["features"] = {
+            "sshc": describe_features(_features(self, False)),
+            "sshc_adaptive": describe_features(_features(self, True)),
+        }
         return out
 
 
@@ -123,7 +127,12 @@ def _sshc_params(g: SynergyMap, config: EvaluateConfig, *, adaptive: bool = Fals
         q_p_scale=config.adaptive_q_p_scale if adaptive else config.q_p_scale,
         q_v=config.q_v,
         r_c=config.r_c,
-        adaptive=AdaptiveProcessNoise() if adaptive else None,
+    )
+
+
+def _features(config: EvaluateConfig, adaptive: bool) -> tuple[Feature, ...]:
+    return feature_set(
+        faults=config.fault_handling, stall=config.stall_restart, push=config.push_restart, adaptive=adaptive
     )
 
 
@@ -136,11 +145,13 @@ def make_controllers(task: HandTask, config: EvaluateConfig) -> dict[str, Contro
     Inverse feedback is the box-clipped variant
     (:class:`~sshc.controllers.inverse_feedback.InverseFeedbackController` with ``clip_to_box``)."""
     g = JointLimitedSynergy(task.synergy)
-    stall = StallRestart() if config.stall_restart else None
-    push = PushRestart() if config.push_restart else None
+
+    def features(adaptive: bool) -> tuple[Feature, ...]:
+        return _features(config, adaptive)
+
     return {
-        "sshc": SSHController(_sshc_params(g, config), stall=stall, push=push),
-        "sshc_adaptive": SSHController(_sshc_params(g, config, adaptive=True), stall=stall, push=push),
+        "sshc": SSHController(_sshc_params(g, config), features=features(False)),
+        "sshc_adaptive": SSHController(_sshc_params(g, config, adaptive=True), features=features(True)),
         "integrator": IntegratorController(g),
         "inverse_feedback": InverseFeedbackController(
             g, cutoff_hz=config.inverse_cutoff_hz, clip_to_box=True
@@ -256,7 +267,9 @@ def limit_variants(task: HandTask, config: EvaluateConfig) -> dict[str, dict[str
     metric = partial(limit_metrics, task=task)
     scenario = limit_push(task)
     return {
-        name: summarise(run_trials(SSHController(params), plant, scenario, metric, _seeds(config, "limits")))
+        name: summarise(
+            run_trials(SSHController(params, features=()), plant, scenario, metric, _seeds(config, "limits"))
+        )
         for name, params in (("sshc_raw_model", raw), ("sshc_unconstrained", free))
     }
 

@@ -2,8 +2,9 @@
 
 Every fault of :data:`~sshc.scenarios.faults.FAULTS` is run on two base scenarios of the paper,
 ``fig5`` (grasp metrics) and ``hold_noise`` (``drift_rms``, ``jitter_rms``), with the same plant
-noise seed as the clean run, for the fault-tolerant SSHC (``sshc_safe``) and the plain one
-(``sshc``, which stops with ``ValueError`` on non-finite inputs: such runs count as ``crashed``).
+noise seed as the clean run, for the project's default SSHC (``sshc``: fault handling and both
+restarts) and the filter alone (``filter_alone``, which stops with ``ValueError`` on non-finite
+inputs: such runs count as ``crashed``).
 
 Metrics per fault and controller (mean and ``_sd`` over trials): each core metric under the
 fault, ``METRIC_clean`` and ``METRIC_change`` (faulty minus clean, per trial), then
@@ -22,9 +23,9 @@ from functools import partial
 import numpy as np
 
 from sshc.controllers.base import Controller
-from sshc.controllers.safe import SafeSettings, SafeSSHController
-from sshc.controllers.sshc import SSHController
+from sshc.controllers.sshc import SSHController, feature_set
 from sshc.estimation.defaults import default_params
+from sshc.features.faults import FaultHandling
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
 from sshc.scenarios.faults import (
@@ -54,10 +55,11 @@ __all__ = [
     "run_faults",
 ]
 
-FAULT_CONTROLLERS = ("sshc_safe", "sshc")
+FAULT_CONTROLLERS = ("sshc", "filter_alone")
 #: Plant-noise scenario ids shared with :mod:`sshc.scenarios.reproduce` (fig5 1, hold_noise 5).
 _BASE_IDS = {"fig5": 1, "hold_noise": 5}
 SUMMARY_COUNTS = (
+    "jumps_rejected",
     "joints_gated",
     "blocks_gated",
     "feedback_missing",
@@ -77,7 +79,7 @@ SUMMARY_COUNTS = (
 
 #: Safety settings of the study: the defaults, plus stuck-sensor detection (the paper's plant
 #: has analogue noise, so a reading repeated bit for bit for 0.5 s means a stuck sensor).
-STUDY_SETTINGS = SafeSettings(stuck_samples=25)
+STUDY_SETTINGS = FaultHandling(stuck_samples=25)
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,7 @@ class FaultConfig:
     seed: int = 0
     trials: int = 3
     noise_sd: float = float(np.sqrt(0.3))
-    safe: SafeSettings = STUDY_SETTINGS
+    safe: FaultHandling = STUDY_SETTINGS
     controllers: tuple[str, ...] = FAULT_CONTROLLERS
     faults: tuple[str, ...] = tuple(f.name for f in FAULTS)
 
@@ -117,7 +119,7 @@ class FaultRun:
 
 def _controller(name: str, g: SynergyMap, config: FaultConfig) -> Controller:
     params = default_params(g, feedback_variance=config.noise_sd**2)
-    return SafeSSHController(params, config.safe) if name == "sshc_safe" else SSHController(params)
+    return SSHController(params, features=feature_set(faults=config.safe) if name == "sshc" else ())
 
 
 def _core(base: str, traj: Trajectory, g: SynergyMap) -> dict[str, float]:
@@ -186,10 +188,10 @@ def record_run(
     row |= {f"{k}_change": core[k] - core_clean[k] for k in core}
     for key, value in _output_checks(traj, g).items():
         checks[key] += value
-    if isinstance(controller, SafeSSHController):
-        summary = controller.summary()
-        for key in SUMMARY_COUNTS:
-            counts[key] += summary[key]
+    report = getattr(controller, "summary", None)
+    summary: dict[str, float] = report() if callable(report) else {}
+    for key in SUMMARY_COUNTS:
+        counts[key] += summary.get(key, 0.0)
     return True
 
 
@@ -201,7 +203,7 @@ def finish_row(
     if isinstance(fault, CommandStop):
         row.setdefault("motion_after_command_loss", float("nan"))
     row |= checks if not row["crashed"] else dict.fromkeys(checks, float("nan"))
-    if name == "sshc_safe":
+    if name == "sshc":
         row |= counts
     return row
 
@@ -262,7 +264,7 @@ def run_fault_rows(config: FaultConfig) -> tuple[Rows, list[FaultRun]]:
             for spec in specs:
                 row, fig5_traj = _fault_row(spec, name, config, trial, clean)
                 rows[spec.name][name].append(row)
-                if name == "sshc_safe" and trial == 0 and fig5_traj is not None:
+                if name == "sshc" and trial == 0 and fig5_traj is not None:
                     runs.append(FaultRun(spec, clean["fig5"], fig5_traj))
     return rows, runs
 

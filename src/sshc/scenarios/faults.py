@@ -272,8 +272,6 @@ class NaNRegionSynergy(SynergyMap):
         q = np.asarray(self.base(p), dtype=np.float64)
         return np.full_like(q, np.nan) if self.region.contains(p) else q
 
-    def jacobian(self, p: FloatArray) -> FloatArray | None:
-        jac = self.base.jacobian(p)
-        if jac is None or not self.region.contains(p):
-            return jac
-        return np.full_like(jac, np.nan)
+    def jacobian(self, p: FloatArray) -> FloatArray:
+        jac = np.asarray(self.base.jacobian(p), dtype=np.float64)
+        return np.full_like(jac, np.nan) if self.region.contains(p) else jac

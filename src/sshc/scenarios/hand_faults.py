@@ -32,9 +32,9 @@ import numpy as np
 
 from sshc._validate import as_nonnegative_int, as_positive
 from sshc.controllers.base import Controller
-from sshc.controllers.safe import SafeSettings, SafeSSHController
-from sshc.controllers.sshc import SSHController
+from sshc.controllers.sshc import SSHController, feature_set
 from sshc.estimation.defaults import default_params
+from sshc.features.faults import FaultHandling
 from sshc.plants.hands import DEFAULT_NOISE_SD
 from sshc.scenarios import hands
 from sshc.scenarios.evaluate import HAND_Q_P_SCALE
@@ -104,7 +104,7 @@ class HandFaultConfig:
     noise_sd: float = DEFAULT_NOISE_SD
     q_p_scale: float = HAND_Q_P_SCALE
     hold_duration: float = 10.0
-    safe: SafeSettings = STUDY_SETTINGS
+    safe: FaultHandling = STUDY_SETTINGS
     controllers: tuple[str, ...] = FAULT_CONTROLLERS
     faults: tuple[str, ...] = tuple(f.name for f in FAULTS)
 
@@ -150,7 +150,7 @@ def _model_map(task: HandTask) -> SynergyMap:
 
 def _controller(name: str, g: SynergyMap, config: HandFaultConfig) -> Controller:
     params = default_params(g, feedback_variance=config.noise_sd**2, q_p_scale=config.q_p_scale)
-    return SafeSSHController(params, config.safe) if name == "sshc_safe" else SSHController(params)
+    return SSHController(params, features=feature_set(faults=config.safe) if name == "sshc" else ())
 
 
 def _base(
@@ -249,7 +249,7 @@ def run_hand_fault_rows(task: HandTask, config: HandFaultConfig) -> tuple[Rows, 
             for spec in specs:
                 row, grasp_traj = _fault_row(task, spec, name, config, trial, clean)
                 rows[spec.name][name].append(row)
-                if name == "sshc_safe" and trial == 0 and grasp_traj is not None:
+                if name == "sshc" and trial == 0 and grasp_traj is not None:
                     runs.append(FaultRun(spec, clean["grasp"], grasp_traj))
     return rows, runs
 

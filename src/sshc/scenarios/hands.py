@@ -25,7 +25,7 @@ from sshc.plants.kinematic import KinematicHand
 from sshc.scenarios.metrics import first_time, rms, schedule, window, window_mean
 from sshc.scenarios.pushes import push_scenario
 from sshc.scenarios.simulate import Scenario, Trajectory
-from sshc.synergy.base import SynergyMap, forward_difference_jacobian
+from sshc.synergy.base import SynergyMap
 from sshc.synergy.limited import JointLimitedSynergy
 
 __all__ = [
@@ -174,9 +174,7 @@ def _steps(duration: float) -> int:
 
 def _jacobian(g: SynergyMap, p: FloatArray) -> FloatArray:
     # The map as the hand shows it: joints beyond a limit do not move.
-    limited = JointLimitedSynergy(g)
-    jac = limited.jacobian(p)
-    return forward_difference_jacobian(limited, p, limited(p)) if jac is None else np.asarray(jac)
+    return np.asarray(JointLimitedSynergy(g).jacobian(p), dtype=np.float64)
 
 
 def _room(g: SynergyMap, p: FloatArray, margin: float) -> BoolArray:

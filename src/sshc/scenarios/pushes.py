@@ -7,7 +7,7 @@ import numpy as np
 from sshc._validate import FloatArray
 from sshc.scenarios.metrics import first_time, window_mean
 from sshc.scenarios.simulate import Push, Scenario, Trajectory
-from sshc.synergy.base import SynergyMap, forward_difference_jacobian
+from sshc.synergy.base import SynergyMap
 
 __all__ = ["manifold_normal", "push_scenario", "retained_metrics", "without_push"]
 
@@ -20,9 +20,7 @@ def manifold_normal(g: SynergyMap, p: FloatArray) -> FloatArray:
     """
     if g.n_joints <= g.n_controls:
         raise ValueError(f"manifold_normal: needs N > M, got N={g.n_joints}, M={g.n_controls}")
-    jac = g.jacobian(p)
-    if jac is None:
-        jac = forward_difference_jacobian(g, p, g(p))
+    jac = np.asarray(g.jacobian(p), dtype=np.float64)
     u, _, _ = np.linalg.svd(jac)
     normal = u[:, g.n_controls]
     return normal / np.linalg.norm(normal) * np.sign(normal[np.argmax(np.abs(normal))])

@@ -14,8 +14,7 @@ from sshc._validate import as_nonnegative_int, as_positive
 from sshc.controllers.base import Controller
 from sshc.controllers.integrator import IntegratorController
 from sshc.controllers.inverse_feedback import InverseFeedbackController
-from sshc.controllers.sshc import SSHController
-from sshc.estimation.adaptive import AdaptiveProcessNoise
+from sshc.controllers.sshc import SSHController, describe_features, feature_set
 from sshc.estimation.defaults import (
     DEFAULT_ADAPTIVE_Q_P_SCALE,
     DEFAULT_Q_P_SCALE,
@@ -24,8 +23,6 @@ from sshc.estimation.defaults import (
     default_params,
 )
 from sshc.estimation.model import TRANSITIONS, Transition
-from sshc.estimation.push import PushRestart
-from sshc.estimation.stall import StallRestart
 from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.scenarios import paper
 from sshc.scenarios.bayes_observer import BayesContactObserver
@@ -57,9 +54,9 @@ class ReproduceConfig:
 
     ``noise_sd`` is the plant's feedback noise standard deviation (default ``sqrt(0.3)``: the
     paper's ``N(0, 0.3)`` read as a variance); the SSHC's ``R_f`` is its square.
-    ``stall_restart``: both SSHCs keep the stall posteriors of :mod:`sshc.estimation.stall` and
+    ``stall_restart``: both SSHCs keep the stall posteriors of :mod:`sshc.features.stall` and
     restart from them when the command reverses; ``push_restart``: they test at rest whether the
-    hand was moved (:mod:`sshc.estimation.push`) and restart where it went (False: without).
+    hand was moved (:mod:`sshc.features.push`) and restart where it went (False: without).
     """
 
     seed: int = 0
@@ -71,6 +68,7 @@ class ReproduceConfig:
     q_v: float = DEFAULT_Q_V
     r_c: float = DEFAULT_R_C
     inverse_cutoff_hz: float = 1.0
+    fault_handling: bool = True
     stall_restart: bool = True
     push_restart: bool = True
 
@@ -84,12 +82,19 @@ class ReproduceConfig:
             raise ValueError(f"transition: must be one of {TRANSITIONS}, got {self.transition!r}")
         for name in ("q_p_scale", "adaptive_q_p_scale", "q_v", "r_c", "inverse_cutoff_hz"):
             as_positive(name, getattr(self, name))
-        for name in ("stall_restart", "push_restart"):
+        for name in ("fault_handling", "stall_restart", "push_restart"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: must be True or False, got {getattr(self, name)!r}")
 
     def as_dict(self) -> dict[str, object]:
-        return asdict(self)
+        """The settings, and the features each SSHC ran with (names and settings)."""
+        out = asdict(self)
+        out["features"] = {
+            name: describe_features(ctl.features)  # type: ignore[attr-defined]
+            for name, ctl in make_controllers(self).items()
+            if name.startswith("sshc")
+        }
+        return out
 
 
 def make_controllers(
@@ -105,7 +110,7 @@ def make_controllers(
     baselines for ``synergy`` (the paper's map by default), in the order of :data:`CONTROLLERS`."""
     g = synergy if synergy is not None else paper_synergy()
 
-    def sshc(scale: float, adaptive: AdaptiveProcessNoise | None) -> SSHController:
+    def sshc(scale: float, adaptive: bool) -> SSHController:
         params = default_params(
             g,
             feedback_variance=config.noise_sd**2,
@@ -113,19 +118,19 @@ def make_controllers(
             q_v=config.q_v,
             r_c=config.r_c,
             transition=config.transition,
+        )
+        features = feature_set(
+            faults=config.fault_handling,
+            stall=config.stall_restart,
+            push=config.push_restart,
             adaptive=adaptive,
         )
-        return SSHController(
-            params,
-            stall=StallRestart() if config.stall_restart else None,
-            push=PushRestart() if config.push_restart else None,
-        )
+        return SSHController(params, features=features)
 
     return {
-        "sshc": sshc(config.q_p_scale if q_p_scale is None else q_p_scale, None),
+        "sshc": sshc(config.q_p_scale if q_p_scale is None else q_p_scale, False),
         "sshc_adaptive": sshc(
-            config.adaptive_q_p_scale if adaptive_q_p_scale is None else adaptive_q_p_scale,
-            AdaptiveProcessNoise(),
+            config.adaptive_q_p_scale if adaptive_q_p_scale is None else adaptive_q_p_scale, True
         ),
         "integrator": IntegratorController(g),
         "inverse_feedback": InverseFeedbackController(

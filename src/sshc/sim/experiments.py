@@ -41,13 +41,13 @@ from sshc._validate import FloatArray
 from sshc.controllers.base import Controller
 from sshc.controllers.integrator import IntegratorController
 from sshc.controllers.inverse_feedback import InverseFeedbackController
-from sshc.controllers.sshc import SSHController
+from sshc.controllers.sshc import SSHController, default_features, describe_features
 from sshc.estimation.defaults import default_params
 from sshc.scenarios.evaluate import HAND_Q_P_SCALE
 from sshc.scenarios.pushes import manifold_normal
 from sshc.sim.mpl_model import FINGERS, ObjectSpec, slot_object
 from sshc.sim.plant import PARTS, MujocoHand
-from sshc.synergy.base import SynergyMap, forward_difference_jacobian
+from sshc.synergy.base import SynergyMap
 
 __all__ = [
     "CONTROLLERS",
@@ -103,8 +103,8 @@ class SimConfig:
     time_scale: float = 1.0
 
     def as_dict(self) -> dict[str, object]:
-        """Plain dictionary (JSON-ready)."""
-        return asdict(self)
+        """Plain dictionary (JSON-ready), with the features the SSHC runs with."""
+        return asdict(self) | {"features": {"sshc": describe_features(default_features())}}
 
     def n(self, seconds: float) -> int:
         """Samples in ``seconds`` of scenario time (scaled by ``time_scale``), at least 1."""
@@ -206,10 +206,7 @@ def _segments(parts: Sequence[tuple[int, Sequence[float]]], m: int) -> tuple[Flo
 
 
 def _tangent(g: SynergyMap, p: FloatArray) -> FloatArray:
-    jac = g.jacobian(p)
-    if jac is None:
-        jac = forward_difference_jacobian(g, p, g(p))
-    col = np.asarray(jac, dtype=np.float64)[:, 0]
+    col = np.asarray(g.jacobian(p), dtype=np.float64)[:, 0]
     return col / np.linalg.norm(col)
 
 

@@ -56,9 +56,17 @@ class SynergyMap(abc.ABC):
     """A differentiable map ``G: R^M -> R^N`` from control space to joint space.
 
     Subclasses provide :meth:`__call__`, the dimensions, the control-space box and the joint limits.
-    They may override :meth:`jacobian` with an analytic one; the default returns ``None`` and the
-    estimator then differentiates numerically.
+    What else a map can do it says itself, and every estimator asks it rather than its class:
+
+    - :meth:`affine` returns ``(q0, W)`` when ``G(p) = q0 + W p`` everywhere (then the Jacobian is
+      the constant ``W`` and the filter's fast paths apply), else ``None``;
+    - :meth:`jacobian` is ``dG/dp``: forward differences by default (the one place they are
+      written), an analytic one where a subclass overrides it;
+    - :meth:`evaluate_batch` and :meth:`jacobian_batch` work on a leading batch axis (defaults loop).
     """
+
+    #: Relative step of the default forward-difference :meth:`jacobian`.
+    difference_step: float = 1e-6
 
     #: Names of the N joints, in the order of G's output.
     joint_names: tuple[str, ...]
@@ -87,9 +95,20 @@ class SynergyMap(abc.ABC):
     def __call__(self, p: FloatArray) -> FloatArray:
         """Evaluate ``q = G(p)``: ``p`` of shape ``(M,)`` to ``q`` of shape ``(N,)``."""
 
-    def jacobian(self, p: FloatArray) -> FloatArray | None:
-        """Analytic Jacobian ``dG/dp`` of shape ``(N, M)``, or ``None`` if the map has none."""
+    def affine(self) -> tuple[FloatArray, FloatArray] | None:
+        """``(q0, W)`` of shapes ``(N,)`` and ``(N, M)`` if ``G(p) = q0 + W p`` for every p, else None."""
         return None
+
+    def jacobian(self, p: FloatArray) -> FloatArray:
+        """``dG/dp`` at ``p`` ``(M,)``, shape ``(N, M)``: forward differences unless overridden."""
+        value = np.asarray(self(p), dtype=np.float64)
+        return forward_difference_jacobian(self, p, value, self.difference_step)
+
+    def jacobian_batch(self, p: FloatArray) -> FloatArray:
+        """``dG/dp`` at each row of ``p`` ``(B, M)``, shape ``(B, N, M)`` (the default loops)."""
+        if p.shape[0] == 0:
+            return np.empty((0, self.n_joints, self.n_controls))
+        return np.stack([np.asarray(self.jacobian(row), dtype=np.float64) for row in p])
 
     def evaluate_batch(self, p: FloatArray) -> FloatArray:
         """Evaluate G on a batch: ``p`` of shape ``(B, M)`` to ``(B, N)``.

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sshc._validate import FloatArray
-from sshc.synergy.base import SynergyMap, forward_difference_jacobian
-from sshc.synergy.linear import LinearSynergy
+from sshc.synergy.base import SynergyMap
 
 __all__ = ["least_squares_inverse"]
 
@@ -21,17 +20,17 @@ def least_squares_inverse(
 ) -> FloatArray:
     """The control-space point ``p`` (M,) whose ``G(p)`` is closest to ``q`` (N,) in least squares.
 
-    A :class:`LinearSynergy` is inverted exactly with its pseudo-inverse. Any other map is
-    inverted by Gauss-Newton from ``initial``, using the analytic Jacobian if the map has one.
+    An affine map (:meth:`~sshc.synergy.base.SynergyMap.affine`) is inverted exactly in least
+    squares. Any other map is inverted by Gauss-Newton from ``initial`` with its Jacobian.
     """
-    if isinstance(g, LinearSynergy):
-        return g.pseudo_inverse(q)
+    affine = g.affine()
+    if affine is not None:
+        sol, *_ = np.linalg.lstsq(affine[1], q - affine[0], rcond=None)
+        return np.asarray(sol, dtype=np.float64)
     p = np.array(initial, dtype=np.float64)
     for _ in range(iterations):
         g_p = np.asarray(g(p), dtype=np.float64)
-        jac = g.jacobian(p)
-        if jac is None:
-            jac = forward_difference_jacobian(g, p, g_p)
+        jac = np.asarray(g.jacobian(p), dtype=np.float64)
         delta, *_ = np.linalg.lstsq(jac, q - g_p, rcond=None)
         p = p + delta
         if float(np.max(np.abs(delta))) < tolerance:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from sshc._validate import FloatArray
-from sshc.synergy.base import Box, SynergyMap, forward_difference_jacobian
+from sshc.synergy.base import Box, SynergyMap
 
 __all__ = ["JointLimitedSynergy"]
 
@@ -67,10 +67,7 @@ class JointLimitedSynergy(SynergyMap):
         resting on its limit can still be seen leaving it.
         """
         q = np.asarray(self._base(p), dtype=np.float64)
-        jac = self._base.jacobian(p)
-        if jac is None:
-            jac = forward_difference_jacobian(self._base, p, q)
-        jac = np.array(jac, dtype=np.float64)
+        jac = np.array(self._base.jacobian(p), dtype=np.float64)
         lim = self.joint_limits
         jac[(q > lim.upper) | (q < lim.lower)] = 0.0
         return jac

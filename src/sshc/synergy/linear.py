@@ -96,8 +96,14 @@ class LinearSynergy(SynergyMap):
     def __call__(self, p: FloatArray) -> FloatArray:
         return self._origin + self._weights @ p
 
+    def affine(self) -> tuple[FloatArray, FloatArray]:
+        return self._origin, self._weights
+
     def jacobian(self, p: FloatArray) -> FloatArray:
         return self._weights
+
+    def jacobian_batch(self, p: FloatArray) -> FloatArray:
+        return np.broadcast_to(self._weights, (p.shape[0], *self._weights.shape))
 
     def evaluate_batch(self, p: FloatArray) -> FloatArray:
         return self._origin + p @ self._weights.T

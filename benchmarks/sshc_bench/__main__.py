@@ -1,0 +1,7 @@
+"""``python -m sshc_bench``."""
+
+import sys
+
+from sshc_bench.cli import main
+
+sys.exit(main())

@@ -1,0 +1,291 @@
+"""The structured kernel (numpy, the default): Eq. 10-16 using the model's structure.
+
+Two forms of the update, chosen per covariance group:
+
+* **Reduced** (an affine map whose ``W`` determines p on the group's valid joints, every command
+  row present). The feedback's likelihood in p is, up to a factor free of the state, that of its
+  generalised-least-squares estimate ``y = T p'_f - T q0`` with covariance ``R_y``
+  (:class:`~sshc.estimation.plan.FeedbackReduction`), so ``[y, command window]`` measures every
+  state coordinate once: ``H = I``, ``S = P + R'`` of size n instead of ``m = N + M L``. With
+  ``S = L L^T``, ``Y = L^-1 R'`` and ``w = L^-1 (z - x)``: ``P+ = R' - Y^T Y`` and
+  ``x+ = z - Y^T w = z - R' S^-1 (z - x)`` (equal to ``P - P S^-1 P`` and
+  ``x + P S^-1 (z - x)`` since ``P = S - R'``).
+  ``P+`` is the Schur complement of ``S`` in the joint covariance of the innovation and the
+  measurement noise: backward stable, exactly symmetric (``Y^T Y`` is one symmetric product).
+* **General** (any map, missing rows): ``H = blockdiag(J, I)`` is never formed; ``P H^T`` is
+  ``[P[:, :M] J^T, P[:, M:]]``. Missing rows are decoupled (their rows of ``S`` become unit rows,
+  their innovation and gain columns zero), which is exactly dropping them, so groups with
+  different masks stack. ``P+ = P - A^T A`` with ``A = L^-1 H P``, symmetrised.
+
+The factor memo: with one covariance group (a single controller, or Monte Carlo trials sharing
+one covariance) the covariance recursion of a fixed-noise affine model does not depend on the
+data and settles, bit for bit, on a fixed point or a short cycle of rounding. The plan's memo maps
+the previous covariance's bytes (and the step's noise factor and masks) to the predicted
+covariance and the reduced update's ``P+`` and mean map ``R' S^-1``; a hit skips forming and
+factoring ``S`` and computes the means with the same calls on the same numbers, so the result is identical
+bit for bit (tested).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.linalg.lapack import dpotrf, dtrtri
+
+from sshc._validate import FloatArray
+from sshc.estimation.kernels.base import Linearisation, Measurement, Posterior, Prior
+from sshc.estimation.layout import FilterState
+from sshc.estimation.plan import FeedbackReduction, FilterPlan
+
+__all__ = ["MEMO_SIZE", "StructuredKernel"]
+
+#: Predicted covariances kept by the factor memo (a cycle of rounding visits a few; a rest model
+#: and a moving one add a few more).
+MEMO_SIZE = 16
+
+
+def _cholesky(s: FloatArray) -> FloatArray:
+    """Lower Cholesky factor of one ``(n, n)`` matrix (its lower triangle is read)."""
+    chol, info = dpotrf(s, lower=1, clean=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"innovation covariance S is not positive definite (dpotrf info={info})")
+    return chol
+
+
+def _inverse_lower(chol: FloatArray) -> FloatArray:
+    """``L^-1`` of one lower-triangular factor. A triangular inverse and products rather than
+    triangular solves with many right-hand sides: OpenBLAS's threaded ``dtrtrs`` is slow at these
+    sizes on a busy machine, and the inverse is memoised with the factor."""
+    inv, info = dtrtri(chol, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"triangular inverse failed (dtrtri info={info})")
+    return inv
+
+
+class StructuredKernel:
+    """Eq. 10-16 with the SSHC's structure (see the module docstring); supports everything."""
+
+    name = "structured"
+    supports = frozenset(
+        {"nonlinear_map", "shared_layout", "missing_feedback", "missing_commands", "noise_scaling"}
+    )
+
+    def predict(self, plan: FilterPlan, state: FilterState, q_scale: FloatArray | None) -> Prior:
+        x = state.x @ plan.transition_t
+        f, f_t, m = plan.transition, plan.transition_t, plan.n_controls
+        if state.P.shape[0] == 1:
+            k = int(state.group_param[0])
+            scale = 1.0 if q_scale is None else float(q_scale[0])
+            key = (state.P.tobytes(), k, scale)
+            entry = plan.memo.get(key)
+            if entry is None:
+                p = f @ state.P[0] @ f_t + plan.q[k]
+                if scale != 1.0:
+                    p[:m, :m] += (scale - 1.0) * plan.q_p[k]
+                p = p[None]
+                p.flags.writeable = False
+                entry = (p, {})
+                if len(plan.memo) >= MEMO_SIZE:
+                    plan.memo.pop(next(iter(plan.memo)))
+                plan.memo[key] = entry
+            return Prior(x, entry[0], entry)
+        p = f @ state.P @ f_t
+        p += plan.q[state.group_param]
+        if q_scale is not None:
+            p[:, :m, :m] += (q_scale - 1.0)[:, None, None] * plan.q_p[state.group_param]
+        return Prior(x, p)
+
+    def condition_on(
+        self,
+        plan: FilterPlan,
+        state: FilterState,
+        prior: Prior,
+        measurement: Measurement,
+        linearisation: Linearisation | None,
+    ) -> Posterior:
+        n_groups = prior.P.shape[0]
+        reductions = [self._reduction(plan, state, measurement, g) for g in range(n_groups)]
+        if n_groups == 1 and reductions[0] is not None:
+            return self._reduced_single(plan, prior, measurement, reductions[0])
+        x_post = np.empty_like(prior.x)
+        p_post = np.empty_like(prior.P)
+        nis = np.empty(prior.x.shape[0])
+        classes: dict[Any, list[int]] = {}
+        for g, red in enumerate(reductions):
+            classes.setdefault(id(red) if red is not None else None, []).append(g)
+        for key, groups in classes.items():
+            gs = np.array(groups, dtype=np.intp)
+            members = np.flatnonzero(np.isin(state.group, gs)) if len(groups) < n_groups else None
+            red = reductions[groups[0]] if key is not None else None
+            if red is not None:
+                out = self._reduced_stack(plan, state, prior, measurement, red, gs, members)
+            else:
+                out = self._general(plan, state, prior, measurement, linearisation, gs, members)
+            rows = slice(None) if members is None else members
+            x_post[rows], nis[rows] = out[0], out[2]
+            p_post[gs] = out[1]
+        return Posterior(x_post, p_post, nis)
+
+    # -- the reduced update ----------------------------------------------------------------
+    @staticmethod
+    def _reduction(
+        plan: FilterPlan, state: FilterState, measurement: Measurement, g: int
+    ) -> FeedbackReduction | None:
+        if plan.affine is None:
+            return None
+        if measurement.window_valid is not None and not measurement.window_valid[g].all():
+            return None
+        valid = None if measurement.feedback_valid is None else measurement.feedback_valid[g]
+        if valid is not None and valid.all():
+            valid = None
+        scale = None if measurement.r_scale is None else measurement.r_scale[g]
+        return plan.reduction(int(state.group_param[g]), valid, scale)
+
+    @staticmethod
+    def _reduced_z(
+        plan: FilterPlan, measurement: Measurement, red: FeedbackReduction, members: Any
+    ) -> tuple[FloatArray, FloatArray]:
+        """``z = [y, window]`` (b, n) and the feedback's unexplained residual (b, N)."""
+        m = plan.n_controls
+        fb = measurement.feedback if members is None else measurement.feedback[members]
+        window = measurement.window if members is None else measurement.window[members]
+        screened = fb @ red.screen.T
+        z = np.empty((fb.shape[0], plan.n_state))
+        np.subtract(screened[:, :m], red.offset, out=z[:, :m])
+        z[:, m:] = window
+        assert plan.affine is not None
+        residual = screened[:, m:]
+        residual -= red.screen[m:] @ plan.affine[0]
+        return z, residual
+
+    def _reduced_single(
+        self, plan: FilterPlan, prior: Prior, measurement: Measurement, red: FeedbackReduction
+    ) -> Posterior:
+        m = plan.n_controls
+        entry = prior.token
+        factors = None if entry is None else entry[1].get(id(red))
+        if factors is None or factors[0] is not red:
+            s = prior.P[0] + red.r_state
+            chol_inv = _inverse_lower(_cholesky(s))
+            y = chol_inv @ red.r_state  # L^-1 R'
+            p_post = red.r_state - y.T @ y
+            p_post = p_post[None]
+            # x+ = z - Y^T L^-1 nu: the map Y^T L^-1 = R' S^-1, transposed for row-wise members.
+            gain_t = np.ascontiguousarray((y.T @ chol_inv).T)
+            whiten_t = np.ascontiguousarray(chol_inv[:m].T)  # first M rows of L^-1: the feedback NIS
+            for value in (p_post, gain_t, whiten_t):
+                value.flags.writeable = False
+            factors = (red, gain_t, whiten_t, p_post)
+            if entry is not None:
+                entry[1][id(red)] = factors
+        _, gain_t, whiten_t, p_post = factors
+        if not measurement.nis:  # the common case of a filter without gating: fewest calls
+            z = np.empty_like(prior.x)
+            np.subtract(measurement.feedback @ red.t_map.T, red.offset, out=z[:, :m])
+            z[:, m:] = measurement.window
+            nu = z - prior.x
+            return Posterior(z - nu @ gain_t, p_post, np.zeros(z.shape[0]))
+        z, residual = self._reduced_z(plan, measurement, red, None)
+        nu = z - prior.x
+        x_post = z - nu @ gain_t
+        w = nu @ whiten_t
+        nis = np.einsum("bi,bi->b", w, w) + np.einsum("bi,bi->b", residual, residual)
+        return Posterior(x_post, p_post, nis)
+
+    def _reduced_stack(
+        self,
+        plan: FilterPlan,
+        state: FilterState,
+        prior: Prior,
+        measurement: Measurement,
+        red: FeedbackReduction,
+        groups: Any,
+        members: Any,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        m = plan.n_controls
+        s = prior.P[groups] + red.r_state
+        chol = np.linalg.cholesky(s)
+        y = np.linalg.solve(chol, np.broadcast_to(red.r_state, s.shape))
+        p_post = red.r_state - np.swapaxes(y, 1, 2) @ y
+        z, residual = self._reduced_z(plan, measurement, red, members)
+        group = state.group if members is None else state.group[members]
+        local = np.searchsorted(groups, group)  # each member's row in this stack (groups sorted)
+        x_prior = prior.x if members is None else prior.x[members]
+        w = np.linalg.solve(chol[local], (z - x_prior)[:, :, None])[:, :, 0]
+        x_post = z - np.einsum("bij,bi->bj", y[local], w)
+        nis = np.einsum("bi,bi->b", w[:, :m], w[:, :m]) + np.einsum("bi,bi->b", residual, residual)
+        return x_post, p_post, nis
+
+    # -- the general update ----------------------------------------------------------------
+    @staticmethod
+    def _general(
+        plan: FilterPlan,
+        state: FilterState,
+        prior: Prior,
+        measurement: Measurement,
+        linearisation: Linearisation | None,
+        groups: Any,
+        members: Any,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        m, n_joints, n, n_meas = plan.n_controls, plan.n_joints, plan.n_state, plan.n_meas
+        p = prior.P[groups]
+        k = p.shape[0]
+        group = state.group if members is None else state.group[members]
+        local = np.searchsorted(groups, group)
+        x_prior = prior.x if members is None else prior.x[members]
+        b = x_prior.shape[0]
+        if linearisation is None:
+            assert plan.affine is not None
+            origin, weights = plan.affine
+            value = x_prior[:, :m] @ weights.T + origin
+            jac = np.broadcast_to(weights, (k, n_joints, m))
+        else:
+            if k != b:
+                raise ValueError("the general update of a non-affine map needs one covariance per member")
+            rows = slice(None) if members is None else members
+            value = linearisation.value[rows]
+            order = np.argsort(local)  # member of each group, in group order
+            jac = linearisation.jacobian[rows][order]
+        ph_t = np.empty((k, n, n_meas))
+        ph_t[:, :, :n_joints] = p[:, :, :m] @ np.swapaxes(jac, 1, 2)
+        ph_t[:, :, n_joints:] = p[:, :, m:]
+        s = np.empty((k, n_meas, n_meas))
+        s[:, :n_joints] = jac @ ph_t[:, :m]
+        s[:, n_joints:] = ph_t[:, m:]
+        r = plan.r[state.group_param[groups]]
+        if measurement.r_scale is not None:
+            d = np.ones((k, n_meas))
+            d[:, :n_joints] = measurement.r_scale[groups]
+            r = r * d[:, :, None] * d[:, None, :]
+        s += r
+        fb = measurement.feedback if members is None else measurement.feedback[members]
+        window = measurement.window if members is None else measurement.window[members]
+        nu = np.empty((b, n_meas))
+        np.subtract(fb, value, out=nu[:, :n_joints])
+        np.subtract(window, x_prior[:, m:], out=nu[:, n_joints:])
+        valid = np.ones((k, n_meas), dtype=bool)
+        if measurement.feedback_valid is not None:
+            valid[:, :n_joints] = measurement.feedback_valid[groups]
+        if measurement.window_valid is not None:
+            valid[:, n_joints:] = measurement.window_valid[groups]
+        if not valid.all():
+            # Decoupled rows: a unit row and column in S, no gain, no innovation = dropped rows.
+            invalid = ~valid
+            s[invalid[:, :, None] | invalid[:, None, :]] = 0.0
+            diag = s.reshape(k, -1)[:, :: n_meas + 1]
+            diag[invalid] = 1.0
+            ph_t[np.broadcast_to(invalid[:, None, :], ph_t.shape)] = 0.0
+            nu[invalid[local]] = 0.0
+        chol = np.linalg.cholesky(s)
+        a = np.linalg.solve(chol, np.swapaxes(ph_t, 1, 2))  # L^-1 H P, (k, m, n)
+        post = p - np.swapaxes(a, 1, 2) @ a
+        p_post = 0.5 * (post + np.swapaxes(post, 1, 2))
+        if k == 1:
+            u = nu @ _inverse_lower(chol[0]).T
+            x_post: FloatArray = x_prior + u @ a[0]
+        else:
+            u = np.asarray(np.linalg.solve(chol[local], nu[:, :, None])[:, :, 0], dtype=np.float64)
+            x_post = x_prior + np.einsum("bmn,bm->bn", a[local], u)
+        nis = np.einsum("bi,bi->b", u[:, :n_joints], u[:, :n_joints])
+        return x_post, p_post, nis

@@ -1,0 +1,24 @@
+"""Features of the SSHC controller: parts that compose with the one filter at fixed hooks.
+
+Fault handling (:mod:`~sshc.features.faults`, with gating in :mod:`~sshc.features.gating`), the
+stall and push restarts (:mod:`~sshc.features.stall`, :mod:`~sshc.features.push`, weighing the
+evidence of :mod:`~sshc.features.evidence`) and adaptive process noise
+(:mod:`~sshc.features.adaptive`). :mod:`~sshc.features.base` says what a feature is.
+"""
+
+from sshc.features.adaptive import AdaptiveProcessNoise
+from sshc.features.base import Feature, Step
+from sshc.features.faults import FaultHandling
+from sshc.features.gating import Gating
+from sshc.features.push import PushRestart
+from sshc.features.stall import StallRestart
+
+__all__ = [
+    "AdaptiveProcessNoise",
+    "FaultHandling",
+    "Feature",
+    "Gating",
+    "PushRestart",
+    "StallRestart",
+    "Step",
+]

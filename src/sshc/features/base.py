@@ -1,0 +1,119 @@
+"""What a feature of the SSHC is: a part that acts at fixed points of the one filter's step.
+
+A feature is an immutable settings object with :meth:`Feature.start` (its state for B members)
+and any of these hooks, which the controller (:class:`~sshc.controllers.sshc.BatchedSSHC`) calls
+in its feature order at each step:
+
+``screen(state, step)``
+    read the raw inputs and decide what the filter may use (missing and implausible feedback, bad
+    commands, the watchdog);
+``restart(state, step)``
+    move the estimate before the prediction (the stall and push restarts);
+``noise(state, step)``
+    a factor ``(B,)`` on ``Q_p`` for this prediction (adaptive noise, holds);
+``gate(state, step)``
+    look at the tentative update and ask for other feedback rows (innovation gating);
+``after(state, step)``
+    update the feature's state once the step is done (monitors, tracks, holds);
+``guard(state, step)``
+    check the joint command before it leaves (output guards).
+
+Each hook returns the feature's new state (and ``noise`` its factor, ``gate`` new rows or None).
+Hooks are optional: the controller asks a feature which it has. Features talk through the
+:class:`Step` they are handed, never through each other.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+from sshc._validate import BoolArray, FloatArray
+from sshc.estimation.filter import Predicted
+from sshc.estimation.kernels.base import Posterior
+from sshc.estimation.layout import FilterState
+from sshc.estimation.plan import FilterPlan
+from sshc.features.evidence import FeedbackPositions, feedback_evidence
+
+__all__ = ["HOOKS", "Feature", "Step"]
+
+#: The hooks, in the order the controller calls them within a step.
+HOOKS = ("screen", "restart", "noise", "gate", "after", "guard")
+
+
+class Feature(Protocol):
+    """A part of the SSHC controller (see the module docstring)."""
+
+    name: str
+
+    def start(self, plan: FilterPlan, positions: FloatArray) -> Any:
+        """The feature's state for B members at rest at ``positions`` (B, M)."""
+        ...
+
+
+class Step:
+    """One step of B members as the features see it (the controller fills it as the step goes).
+
+    Attributes
+    ----------
+    plan : FilterPlan
+    feedback : ndarray, shape (B, N)
+        The joint feedback as read (NaN: missing).
+    command : ndarray, shape (B, M)
+        The command as read; ``screen`` may replace entries (NaN: missing, 0: timed out).
+    feedback_valid : ndarray of bool, shape (B, N), or None
+        Feedback rows the filter and the restarts may use (None: all).
+    hold : ndarray of bool, shape (B,)
+        Members whose output is held this step (no command anywhere; feedback not used).
+    state : FilterState
+        The filter's state; ``restart`` may move its means and windows.
+    predicted, posterior
+        The prediction and the (tentative) update, once they exist.
+    feedback_used : ndarray of bool, shape (B, N), or None
+        The rows the update finally used (after gating), once it is done.
+    joint_command : ndarray, shape (B, N), or None
+        The output, once formed.
+    diagnostics : dict
+        Per-step records features add (``str -> ndarray of shape (B,)``).
+    """
+
+    def __init__(
+        self, plan: FilterPlan, state: FilterState, feedback: FloatArray, command: FloatArray
+    ) -> None:
+        self.plan = plan
+        self.state = state
+        self.feedback = feedback
+        self.command = command
+        self.feedback_valid: BoolArray | None = None
+        self.hold: BoolArray = np.zeros(state.size, dtype=bool)
+        self.q_scale: FloatArray | None = None
+        self.r_scale: FloatArray | None = None
+        self.feedback_used: BoolArray | None = None
+        self.predicted: Predicted | None = None
+        self.posterior: Posterior | None = None
+        self.joint_command: FloatArray | None = None
+        self.position: FloatArray | None = None
+        self.start_positions: FloatArray | None = None
+        self.diagnostics: dict[str, Any] = {}
+        self._evidence: FeedbackPositions | None = None
+
+    @property
+    def size(self) -> int:
+        return self.state.size
+
+    def usable_feedback(self) -> BoolArray:
+        """``(B, N)``: the rows the filter may use (finite, and valid by ``screen``)."""
+        finite = np.isfinite(self.feedback)
+        return finite if self.feedback_valid is None else finite & self.feedback_valid
+
+    def evidence(self) -> FeedbackPositions:
+        """Where the usable feedback puts each member's hand on the manifold (computed once)."""
+        if self._evidence is None:
+            valid = (
+                None
+                if self.feedback_valid is None and np.isfinite(self.feedback).all()
+                else self.usable_feedback()
+            )
+            self._evidence = feedback_evidence(self.plan, self.state, self.feedback, valid)
+        return self._evidence

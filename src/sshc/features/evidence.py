@@ -1,0 +1,120 @@
+"""Where the joint feedback puts the hand on the synergy manifold, for B members at once.
+
+The weighted least-squares position from an estimate ``p``: with ``J = dG/dp`` at ``p``,
+``e = p'_f - G(p)`` and the feedback covariance ``R_f`` restricted to the rows in use,
+
+    z = p + (J^T R_f^-1 J)^+ J^T R_f^-1 e,      cov(z) = (J^T R_f^-1 J)^+.
+
+For an affine map this is ``T (p'_f - q0)`` whatever ``p`` (the plan's
+:class:`~sshc.estimation.plan.FeedbackReduction`). The pseudo-inverse leaves out a coordinate
+that no used joint feels. Both restarts (:mod:`sshc.features.stall`, :mod:`sshc.features.push`)
+weigh their evidence with it, on exactly the rows the filter uses.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from sshc._validate import BoolArray, FloatArray
+from sshc.estimation.layout import FilterState
+from sshc.estimation.plan import FilterPlan
+
+__all__ = ["FeedbackPositions", "feedback_evidence", "feedback_positions"]
+
+
+class FeedbackPositions(NamedTuple):
+    """``positions`` (B, M), ``information`` ``J^T R^-1 J`` (B, M, M) and ``covariance`` its
+    pseudo-inverse (B, M, M)."""
+
+    positions: FloatArray
+    information: FloatArray
+    covariance: FloatArray
+
+
+def feedback_positions(
+    p: FloatArray, jacobian: FloatArray, residual: FloatArray, r_f: FloatArray
+) -> FeedbackPositions:
+    """The positions the feedback gives, from ``p`` (B, M), ``jacobian`` (B, N, M), the residual
+    ``p'_f - G(p)`` (B, N) and ``r_f`` (B, N, N) (rows not used: zero rows of the Jacobian and
+    residual, and a decoupled unit row of ``r_f``)."""
+    r_inv_j = np.linalg.solve(r_f, jacobian)  # R_f^-1 J, (B, N, M)
+    information = np.einsum("bnm,bnk->bmk", jacobian, r_inv_j)
+    try:
+        covariance = np.linalg.inv(information)
+    except np.linalg.LinAlgError:  # some member has a coordinate that no joint feels
+        covariance = np.linalg.pinv(information)
+    step = np.einsum("bmk,bk->bm", covariance, np.einsum("bnm,bn->bm", r_inv_j, residual))
+    return FeedbackPositions(p + step, information, covariance)
+
+
+_INFORMATION: dict[int, tuple[object, FloatArray]] = {}
+
+
+def _information(red: object, r_y: FloatArray) -> FloatArray:
+    entry = _INFORMATION.get(id(red))
+    if entry is None or entry[0] is not red:
+        if len(_INFORMATION) > 256:
+            _INFORMATION.clear()
+        entry = (red, np.linalg.inv(r_y))
+        _INFORMATION[id(red)] = entry
+    return entry[1]
+
+
+def feedback_evidence(
+    plan: FilterPlan, state: FilterState, feedback: FloatArray, valid: BoolArray | None
+) -> FeedbackPositions:
+    """:class:`FeedbackPositions` of ``feedback`` ``(B, N)`` on the rows of ``valid`` ``(B, N)``
+    (None: all), seen from the state's current estimates."""
+    b, m = state.size, plan.n_controls
+    params = state.group_param[state.group]
+    if plan.affine is not None and valid is None and plan.size == 1:
+        red = plan.reduction(0)
+        if red is not None:
+            info = _information(red, red.r_y)
+            return FeedbackPositions(
+                feedback @ red.t_map.T - red.offset,
+                np.broadcast_to(info, (b, m, m)),
+                np.broadcast_to(red.r_y, (b, m, m)),
+            )
+    if plan.affine is not None:
+        out_pos = np.empty((b, m))
+        out_info = np.empty((b, m, m))
+        out_cov = np.empty((b, m, m))
+        keys = [(int(params[i]), None if valid is None else valid[i].tobytes()) for i in range(b)]
+        for key in dict.fromkeys(keys):
+            rows = np.array([k == key for k in keys])
+            red = plan.reduction(key[0], None if valid is None else valid[rows][0])
+            if red is None:
+                return _general(plan, state, feedback, valid)
+            fb = np.where(np.isfinite(feedback[rows]), feedback[rows], 0.0)
+            out_pos[rows] = fb @ red.t_map.T - red.offset
+            out_cov[rows] = red.r_y
+            out_info[rows] = _information(red, red.r_y)
+        return FeedbackPositions(out_pos, out_info, out_cov)
+    return _general(plan, state, feedback, valid)
+
+
+def _general(
+    plan: FilterPlan, state: FilterState, feedback: FloatArray, valid: BoolArray | None
+) -> FeedbackPositions:
+    m = plan.n_controls
+    g = plan.synergy
+    p = state.x[:, :m]
+    with np.errstate(all="ignore"):
+        value = np.asarray(g.evaluate_batch(p), dtype=np.float64)
+        jac = np.array(g.jacobian_batch(p), dtype=np.float64)
+    r_f = plan.r_f[state.group_param[state.group]].copy()
+    residual = feedback - value
+    use = np.isfinite(residual) & np.isfinite(jac).all(axis=2)
+    if valid is not None:
+        use &= valid
+    if not use.all():
+        jac[~use] = 0.0
+        residual = np.where(use, residual, 0.0)
+        cut = ~use
+        r_f[cut[:, :, None] | cut[:, None, :]] = 0.0
+        diag = r_f.reshape(r_f.shape[0], -1)[:, :: plan.n_joints + 1]
+        diag[cut] = 1.0
+    return feedback_positions(p, jac, residual, r_f)

@@ -1,0 +1,333 @@
+"""Fault handling: bad sensors, bad commands, a silent decoder and bad numbers, for B members.
+
+:class:`FaultHandling` is one feature of the SSHC controller (:mod:`sshc.features.base`):
+
+* **screen**: non-finite feedback, feedback further than ``feedback_margin`` outside the joint
+  limits, joints declared dead and (optionally) stuck sensors are left out of the update and out
+  of the restarts' evidence; command components that are NaN are missing, +-inf or beyond
+  ``max_command`` are rejected, and neither is ever integrated;
+* **watchdog**: after ``watchdog_s`` without a valid value a command component is taken as zero
+  and the motion still planned ahead of the hand (its missing entries in the ``d_c + 1`` newest
+  slots) is cancelled. When every component has timed out the member holds: its estimate is moved
+  so that the output is the position commanded ``d_c + 1`` samples ago (where the servo has
+  brought the hand) with no planned motion, and feedback no longer moves it;
+* **noise**: while a member uses no feedback (a hold, a blackout, every sensor dead) its position
+  process noise is off, so its covariance stays bounded and the first feedback after the outage
+  moves the hand no more than any other sample would;
+* **jumps**: with gating on, a reading further from the joint's last accepted reading than
+  ``joint_threshold`` standard deviations of a difference of two noise samples is left out of
+  this step (the filter's update and the restarts' evidence alike), and the next reading is taken
+  whatever it is: a one-sample spike is dropped before anything weighs it, a real change (a push,
+  a contact) is taken from its second sample on;
+* **gate**: innovation gating of the feedback (:mod:`sshc.features.gating`), run only on members
+  whose feedback NIS could exceed a threshold;
+* **guard**: the joint command is always finite and inside the joint limits; if ``G`` raises or
+  returns non-finite values the last safe output is held.
+
+Counts of everything it did are kept per member (:meth:`FaultHandling.summary` of its state).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sshc._validate import BoolArray, FloatArray, as_positive
+from sshc.estimation.plan import FilterPlan
+from sshc.features.base import Step
+from sshc.features.gating import Gating, gate_feedback, passed_runs
+
+__all__ = ["COUNTERS", "FaultHandling", "FaultState"]
+
+IntArray = NDArray[np.int64]
+
+#: What :class:`FaultHandling` counts, per member.
+COUNTERS = (
+    "steps",
+    "feedback_missing",
+    "feedback_rejected",
+    "stuck_samples",
+    "jumps_rejected",
+    "joints_gated",
+    "joints_readmitted",
+    "blocks_gated",
+    "commands_missing",
+    "commands_rejected",
+    "watchdog_steps",
+    "watchdog_trips",
+    "hold_steps",
+    "output_faults",
+    "estimator_faults",
+    "model_faults",
+    "updates_skipped",
+)
+
+
+@dataclass(frozen=True)
+class FaultHandling:
+    """Settings of the fault handling (see the module docstring).
+
+    Parameters
+    ----------
+    gating : Gating or None
+        Innovation gate settings; None: no gating.
+    watchdog_s : float
+        Seconds without a valid value after which a command component is taken as zero.
+    max_command : float
+        Largest plausible command velocity magnitude, control-space units per second.
+    feedback_margin : float
+        Readings further than this outside the joint limits are discarded as impossible.
+    stuck_samples : int or None
+        A joint whose reading repeats bit for bit this many samples in a row is left out until it
+        changes (None: off; analogue noise never repeats, a quantised encoder at rest may).
+    """
+
+    gating: Gating | None = field(default_factory=Gating)
+    watchdog_s: float = 0.1
+    max_command: float = 10.0
+    feedback_margin: float = 10.0
+    stuck_samples: int | None = None
+    name = "fault_handling"
+
+    def __post_init__(self) -> None:
+        if self.gating is not None and not isinstance(self.gating, Gating):
+            raise ValueError(f"gating: expected Gating or None, got {type(self.gating).__name__}")
+        object.__setattr__(self, "watchdog_s", as_positive("watchdog_s", self.watchdog_s))
+        object.__setattr__(self, "max_command", as_positive("max_command", self.max_command))
+        object.__setattr__(self, "feedback_margin", as_positive("feedback_margin", self.feedback_margin))
+        stuck = self.stuck_samples
+        if stuck is not None and (isinstance(stuck, bool) or not isinstance(stuck, int) or stuck < 2):
+            raise ValueError(f"stuck_samples: must be an integer >= 2 or None, got {stuck!r}")
+
+    # -- state ------------------------------------------------------------------------------
+    def start(self, plan: FilterPlan, positions: FloatArray) -> FaultState:
+        """Nothing seen yet; the hand at rest at ``positions`` (B, M)."""
+        size = positions.shape[0]
+        m, n = plan.n_controls, plan.n_joints
+        limits = plan.synergy.joint_limits
+        return FaultState(
+            since_valid=np.zeros((size, m), dtype=np.int64),
+            timed_out=np.zeros((size, m), dtype=bool),
+            last_reading=np.full((size, n), np.nan),
+            repeats=np.zeros((size, n), dtype=np.int64),
+            alive=np.ones((size, n), dtype=bool),
+            joint_run=np.zeros((size, n), dtype=np.int64),
+            block_run=np.zeros(size, dtype=np.int64),
+            holding=np.zeros(size, dtype=bool),
+            recent=np.repeat(positions[:, None, :], plan.params[0].d_c + 1, axis=1),
+            last_output=np.zeros((size, n)),
+            counts={k: np.zeros(size, dtype=np.int64) for k in COUNTERS},
+            last_accepted=np.full((size, n), np.nan),
+            jump_limit=(
+                np.full((plan.size, n), np.inf)
+                if self.gating is None
+                else self.gating.joint_threshold * np.sqrt(2.0 * np.stack([np.diag(r) for r in plan.r_f]))
+            ),
+            lower=np.nan_to_num(limits.lower - self.feedback_margin, neginf=-np.inf),
+            upper=np.nan_to_num(limits.upper + self.feedback_margin, posinf=np.inf),
+            watchdog_steps=max(1, math.ceil(self.watchdog_s / plan.dt - 1e-9)),
+        )
+
+    # -- hooks -------------------------------------------------------------------------------
+    def screen(self, state: FaultState, step: Step) -> FaultState:
+        """Decide which feedback rows and command components the filter may use."""
+        counts = state.counts
+        counts["steps"] += 1
+        q_f, v_c = step.feedback, step.command
+        finite_f = np.isfinite(q_f)
+        valid = finite_f & (q_f >= state.lower) & (q_f <= state.upper)
+        if not valid.all():
+            counts["feedback_missing"] += np.count_nonzero(~finite_f, axis=1)
+            counts["feedback_rejected"] += np.count_nonzero(finite_f & ~valid, axis=1)
+        if self.gating is not None:
+            group = step.state.group_param[step.state.group]
+            limit = state.jump_limit[group]
+            # Compared only with a reading accepted the step before (NaN otherwise), so the sample
+            # after a rejected jump, a gap or a dead spell is always taken.
+            jump = valid & (np.abs(q_f - state.last_accepted) > limit)
+            if jump.any():
+                counts["jumps_rejected"] += np.count_nonzero(jump, axis=1)
+                valid = valid & ~jump
+            state = state._replace(last_accepted=np.where(valid & state.alive, q_f, np.nan))
+        if self.stuck_samples is not None:
+            repeats = np.where(finite_f & (q_f == state.last_reading), state.repeats + 1, 0)
+            state = state._replace(repeats=repeats, last_reading=np.where(valid, q_f, np.nan))
+            stuck = repeats >= self.stuck_samples - 1
+            counts["stuck_samples"] += np.count_nonzero(stuck, axis=1)
+            valid &= ~stuck
+        valid &= state.alive
+
+        command_ok = np.isfinite(v_c) & (np.abs(v_c) <= self.max_command)
+        if command_ok.all() and not state.timed_out.any():
+            hold = np.zeros(step.size, dtype=bool)
+            if not state.since_valid.any():
+                step.feedback_valid = None if valid.all() else valid
+                step.hold = hold
+                return state
+            since = np.zeros_like(state.since_valid)
+            timed_out = state.timed_out
+        else:
+            missing = np.isnan(v_c)
+            counts["commands_missing"] += np.count_nonzero(missing, axis=1)
+            counts["commands_rejected"] += np.count_nonzero(~missing & ~command_ok, axis=1)
+            since = np.where(command_ok, 0, state.since_valid + 1)
+            timed_out = since >= state.watchdog_steps
+            entering = timed_out & ~state.timed_out
+            counts["watchdog_trips"] += np.count_nonzero(entering, axis=1)
+            counts["watchdog_steps"] += timed_out.any(axis=1)
+            used = np.where(command_ok, v_c, np.nan)
+            used[timed_out] = 0.0
+            step.command = used
+            if entering.any():
+                # Cancel the motion planned ahead of the hand: the missing entries of the newest slots.
+                d_c = step.plan.params[0].d_c
+                commands = step.state.commands.copy()
+                if d_c:
+                    future = commands[:, -d_c:]
+                    cancel = np.isnan(future) & entering[:, None, :]
+                    future[cancel] = 0.0
+                step.state = step.state._replace(commands=commands)
+        hold = np.array(timed_out.all(axis=1), dtype=bool)
+        counts["hold_steps"] += hold
+        valid &= ~hold[:, None]
+        step.feedback_valid = None if valid.all() else valid
+        step.hold = hold
+        return state._replace(since_valid=since, timed_out=timed_out)
+
+    def noise(self, state: FaultState, step: Step) -> FloatArray | None:
+        """No position process noise for members that use no feedback this step."""
+        if step.feedback_valid is None and not step.hold.any():
+            return None
+        blind = step.hold | ~np.any(step.usable_feedback(), axis=1)
+        return None if not blind.any() else np.where(blind, 0.0, 1.0)
+
+    def gate(self, state: FaultState, step: Step) -> tuple[FaultState, BoolArray | None]:
+        """Gate the feedback of members whose NIS exceeds a threshold; the rows to use instead."""
+        gating = self.gating
+        if gating is None:
+            return state, None
+        assert step.posterior is not None and step.predicted is not None
+        used = step.usable_feedback()
+        nis = step.posterior.feedback_nis
+        dof = used.sum(axis=1)
+        suspect = (nis > gating.joint_threshold**2) | (state.block_run > 0)
+        if gating.block:
+            suspect |= nis > np.array([gating.nis_threshold(int(d)) if d else np.inf for d in dof])
+        suspect |= np.any(state.joint_run > 0, axis=1)
+        run, block_run = state.joint_run, state.block_run
+        if not suspect.any():
+            return state, None
+        run, block_run = run.copy(), block_run.copy()
+        accepted = used.copy()
+        plan, predicted = step.plan, step.predicted
+        m = plan.n_controls
+        x_prior = predicted.prior.x
+        for b in np.flatnonzero(suspect):
+            if predicted.linearisation is None:
+                assert plan.affine is not None
+                value = plan.affine[0] + plan.affine[1] @ x_prior[b, :m]
+                jac = plan.affine[1]
+            else:
+                value, jac = predicted.linearisation.value[b], predicted.linearisation.jacobian[b]
+            g = int(predicted.state.group[b])
+            p_pp = predicted.prior.P[g][:m, :m]
+            r_f = plan.r_f[int(predicted.state.group_param[g])]
+            s_f = jac @ p_pp @ jac.T + r_f
+            innovation = np.where(used[b], step.feedback[b] - value, 0.0)
+            result = gate_feedback(gating, innovation, s_f, used[b], run[b], int(block_run[b]))
+            accepted[b] = result.accepted
+            run[b], block_run[b] = result.joint_run, result.block_run
+            state.counts["joints_gated"][b] += len(result.gated)
+            state.counts["joints_readmitted"][b] += len(result.readmitted)
+            state.counts["blocks_gated"][b] += int(result.block_gated)
+        clear = ~suspect
+        if clear.any():
+            run[clear] = passed_runs(run[clear], used[clear], gating.readmit_after)
+            block_run[clear] = 0
+        state = state._replace(joint_run=run, block_run=block_run)
+        if np.array_equal(accepted, used):
+            return state, None
+        return state, accepted
+
+    def after(self, state: FaultState, step: Step) -> FaultState:
+        """Start a hold: move the estimate to where the servo has brought the hand."""
+        for key, counter in (("estimator_fault", "estimator_faults"), ("update_skipped", "updates_skipped")):
+            if key in step.diagnostics:
+                state.counts[counter] += step.diagnostics[key]
+        if step.predicted is not None and step.predicted.model_fault.any():
+            state.counts["model_faults"] += step.predicted.model_fault
+        entering = step.hold & ~state.holding
+        state = state._replace(holding=step.hold.copy())
+        if not entering.any():
+            return state
+        plan = step.plan
+        m, d_f, n_slots = plan.n_controls, plan.params[0].d_f, plan.n_slots
+        x = step.state.x.copy()
+        slots = x[:, m:].reshape(x.shape[0], n_slots, m)
+        target = state.recent[:, 0]
+        held = slots.copy()
+        held[:, d_f:] = 0.0
+        position = target - plan.dt * held[:, :d_f].sum(axis=1)
+        x[entering, m:] = held[entering].reshape(int(entering.sum()), -1)
+        x[entering, :m] = position[entering]
+        step.state = step.state._replace(x=x)
+        return state
+
+    def guard(self, state: FaultState, step: Step) -> FaultState:
+        """Keep the output finite and in the limits; hold the last safe one where ``G`` failed."""
+        q, position = step.joint_command, step.position
+        assert q is not None and position is not None
+        ok = np.asarray(np.isfinite(q).all(axis=1) & np.isfinite(position).all(axis=1))
+        if not ok.all():
+            state.counts["output_faults"] += ~ok
+            q = np.where(ok[:, None], q, state.last_output)
+            position = np.where(ok[:, None], position, state.recent[:, -1])
+            step.joint_command, step.position = q, position
+        recent = np.concatenate([state.recent[:, 1:], position[:, None]], axis=1)
+        return state._replace(recent=recent, last_output=q.copy())
+
+    @staticmethod
+    def with_alive(state: FaultState, joints: object, members: object, alive: bool) -> FaultState:
+        """The state with the sensors of ``joints`` (of ``members``, None: all) declared alive or dead."""
+        n = state.alive.shape[1]
+        idx = np.atleast_1d(np.asarray(joints))
+        if idx.dtype.kind not in "iu" or np.any(idx < 0) or np.any(idx >= n):
+            raise ValueError(f"joints: expected indices in 0..{n - 1}, got {idx.tolist()}")
+        mask = state.alive.copy()
+        rows = slice(None) if members is None else np.atleast_1d(np.asarray(members))
+        mask[rows, idx] = alive
+        return state._replace(alive=mask)
+
+    # -- read-outs ---------------------------------------------------------------------------
+    @staticmethod
+    def summary(state: FaultState) -> dict[str, float]:
+        """Counts since the start, summed over members, each also as ``*_rate`` per member-step."""
+        steps = float(state.counts["steps"].sum())
+        out = {k: float(v.sum()) for k, v in state.counts.items()}
+        out |= {f"{k}_rate": (v / steps if steps else 0.0) for k, v in out.items() if k != "steps"}
+        return out
+
+
+class FaultState(NamedTuple):
+    """Per-member memory of :class:`FaultHandling` (B members, N joints, M components)."""
+
+    since_valid: IntArray
+    timed_out: BoolArray
+    last_reading: FloatArray
+    repeats: IntArray
+    alive: BoolArray
+    joint_run: IntArray
+    block_run: IntArray
+    holding: BoolArray
+    recent: FloatArray
+    last_output: FloatArray
+    counts: dict[str, IntArray]
+    lower: FloatArray
+    upper: FloatArray
+    watchdog_steps: int
+    last_accepted: FloatArray
+    jump_limit: FloatArray

@@ -1,0 +1,215 @@
+"""Innovation gating of the feedback block: per-joint leave-one-out test and the block NIS test.
+
+With ``e`` the feedback innovation and ``S_f = J P_pp J^T + R_f`` its covariance:
+
+* per joint, the leave-one-out residual ``r_i = (S_f^-1 e)_i / sqrt((S_f^-1)_ii)`` is joint i's
+  innovation standardised against what the other joints predict for it. The worst joint with
+  ``|r_i| > joint_threshold`` is rejected and the test repeated on the rest (or, with
+  ``huber=True``, every such joint keeps its row with ``R`` scaled by ``|r_i| / threshold``);
+* with ``block=True``, the block's NIS ``e^T S_f^-1 e`` over the remaining joints is compared with
+  the chi-square quantile of probability ``1 - nis_false_alarm``; above it the whole block is
+  dropped.
+
+``joint_threshold = 4``: under the model ``r_i ~ N(0, 1)``, so a good joint is rejected with
+probability 6.3e-5 per sample. Since ``r_i^2 <= NIS`` for every i (Cauchy-Schwarz), a step whose
+NIS is below both thresholds gates nothing: the controller runs the test only on the others. A
+joint (or the block) rejected ``readmit_after`` samples in a row is read again, and stays read
+while it settles (its count drops by one per passed sample), so a real change (a push, a contact)
+is never locked out.
+
+The defaults gate what a gate is for, single-sample outliers: ``readmit_after = 3`` reads a
+deviation that persists for 3 samples (60 ms) again, and the block gate is off. A longer lock-out,
+or dropping the whole block, also drops the evidence of a real contact: on the 20-joint MPL hand
+it delayed the release from 0.16 s to 0.24-0.26 s while the object held several fingers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from sshc._validate import BoolArray, FloatArray, as_nonnegative_int, as_positive
+
+__all__ = ["GateResult", "Gating", "gate_feedback", "passed_runs"]
+
+
+@dataclass(frozen=True)
+class Gating:
+    """Settings of the innovation gate (see the module docstring).
+
+    Parameters
+    ----------
+    joint_threshold : float
+        Per-joint gate on the leave-one-out standardised residual, in standard deviations.
+    nis_false_alarm : float
+        False-alarm probability of the block NIS chi-square gate, in (0, 1).
+    huber : bool
+        Down-weight outlying joints instead of rejecting them.
+    readmit_after : int
+        Consecutive rejections after which a joint or the block is read again (>= 1).
+    block : bool
+        Also gate the whole feedback block on its NIS.
+    """
+
+    joint_threshold: float = 4.0
+    nis_false_alarm: float = 1e-4
+    huber: bool = False
+    readmit_after: int = 3
+    block: bool = False
+
+    def __post_init__(self) -> None:
+        as_positive("joint_threshold", self.joint_threshold)
+        if isinstance(self.nis_false_alarm, (bool, str)) or not 0.0 < float(self.nis_false_alarm) < 1.0:
+            raise ValueError(f"nis_false_alarm: must lie in (0, 1), got {self.nis_false_alarm!r}")
+        if not isinstance(self.huber, bool):
+            raise ValueError(f"huber: must be True or False, got {self.huber!r}")
+        if as_nonnegative_int("readmit_after", self.readmit_after) < 1:
+            raise ValueError("readmit_after: must be >= 1")
+        if not isinstance(self.block, bool):
+            raise ValueError(f"block: must be True or False, got {self.block!r}")
+
+    def nis_threshold(self, dof: int) -> float:
+        """The chi-square quantile with ``dof`` degrees of freedom for :attr:`nis_false_alarm`."""
+        return _chi2_quantile(1.0 - self.nis_false_alarm, dof)
+
+
+@lru_cache(maxsize=256)
+def _chi2_quantile(probability: float, dof: int) -> float:
+    return float(chi2.ppf(probability, dof))
+
+
+def passed_runs(run: NDArray[np.int64], valid: BoolArray, readmit_after: int) -> NDArray[np.int64]:
+    """The failure counts after a step in which every joint of ``valid`` passed (any shape)."""
+    readmit = run >= readmit_after
+    out = run.copy()
+    settling = valid & readmit
+    out[settling] -= 1
+    out[valid & ~(readmit & (out >= readmit_after))] = 0
+    return out
+
+
+IntArray = NDArray[np.int64]
+
+
+class GateResult(NamedTuple):
+    """Outcome of :func:`gate_feedback`; arrays are ``(N,)``."""
+
+    accepted: BoolArray
+    r_scale: FloatArray
+    nis: float
+    nis_dof: int
+    nis_threshold: float
+    block_gated: bool
+    gated: tuple[int, ...]
+    weighted: tuple[int, ...]
+    readmitted: tuple[int, ...]
+    joint_run: IntArray
+    block_run: int
+
+
+def _loo(s_sub: FloatArray, e_sub: FloatArray) -> tuple[FloatArray, float] | None:
+    """Leave-one-out standardised residuals and NIS of a block, or None if ``S`` is unusable."""
+    try:
+        info = np.linalg.inv(s_sub)
+    except np.linalg.LinAlgError:
+        return None
+    a = info @ e_sub
+    diag = np.diag(info)
+    if not (np.all(np.isfinite(a)) and np.all(diag > 0.0)):
+        return None
+    return a / np.sqrt(diag), float(e_sub @ a)
+
+
+def gate_feedback(
+    settings: Gating,
+    innovation: FloatArray,
+    s_f: FloatArray,
+    valid: BoolArray,
+    joint_run: IntArray,
+    block_run: int,
+) -> GateResult:
+    """Per-joint leave-one-out gate, then the block NIS gate, on the feedback innovation.
+
+    Parameters
+    ----------
+    settings : Gating
+    innovation : ndarray, shape (N,)
+        Feedback innovation ``p'_f - G(p)``; only ``valid`` entries are read.
+    s_f : ndarray, shape (N, N)
+        Its covariance ``J P_pp J^T + R_f``.
+    valid : ndarray of bool, shape (N,)
+    joint_run, block_run : ndarray of int64 (N,), int
+        Consecutive failures so far (see :class:`RobustState`).
+    """
+    thr = settings.joint_threshold
+    n = innovation.shape[0]
+    run = joint_run.copy()
+    readmit = run >= settings.readmit_after
+    keep = valid.copy()
+    r_scale = np.ones(n)
+    gated: list[int] = []
+    failed = np.zeros(n, dtype=bool)
+    stats = None
+    while keep.any():
+        idx = np.flatnonzero(keep)
+        stats = _loo(s_f[np.ix_(idx, idx)], innovation[idx])
+        if stats is None:
+            break
+        over = np.abs(stats[0]) > thr
+        failed[idx[over]] = True
+        if settings.huber:
+            r_scale[idx[over]] = np.abs(stats[0][over]) / thr
+            break
+        removable = over & ~readmit[idx]
+        if not removable.any():
+            break
+        worst = idx[np.flatnonzero(removable)[np.argmax(np.abs(stats[0][removable]))]]
+        keep[worst] = False
+        gated.append(int(worst))
+    # A joint read again after a persistent failure stays read while it settles: each pass takes
+    # one off its count (capped at twice ``readmit_after``), and it is gated again only once the
+    # count has dropped below ``readmit_after``. Without this hysteresis one noisy pass would make a
+    # real change (a contact) gateable again at once, and it would be locked out in bursts.
+    cap = 2 * settings.readmit_after
+    passed = valid & ~failed
+    settling = passed & readmit
+    run[failed] = np.minimum(run[failed] + 1, cap)
+    run[settling] -= 1
+    run[passed & ~(readmit & (run >= settings.readmit_after))] = 0
+    dof = int(keep.sum())
+    if stats is None or dof == 0:
+        nan = float("nan")
+        return GateResult(keep, r_scale, nan, dof, nan, False, tuple(sorted(gated)), (), (), run, block_run)
+    nis = stats[1]
+    if settings.huber and np.any(r_scale > 1.0):
+        # Huber: the test sees each down-weighted innovation clipped to the threshold's scale.
+        idx = np.flatnonzero(keep)
+        e_w = innovation[idx] / r_scale[idx]
+        nis = float(e_w @ np.linalg.solve(s_f[np.ix_(idx, idx)], e_w))
+    threshold = settings.nis_threshold(dof)
+    over_block = settings.block and nis > threshold
+    readmitted = tuple(int(i) for i in np.flatnonzero(keep & failed & readmit)) if not settings.huber else ()
+    # A joint read again after a persistent failure also opens the block gate: that change is established.
+    block_gated = bool(over_block and block_run < settings.readmit_after and not readmitted)
+    new_block_run = block_run + 1 if over_block else 0
+    weighted = tuple(int(i) for i in np.flatnonzero(r_scale > 1.0))
+    if block_gated:
+        keep = np.zeros(n, dtype=bool)
+    return GateResult(
+        keep,
+        r_scale,
+        nis,
+        dof,
+        threshold,
+        block_gated,
+        tuple(sorted(gated)),
+        weighted,
+        readmitted,
+        run,
+        new_block_run,
+    )

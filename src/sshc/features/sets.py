@@ -1,0 +1,56 @@
+"""Sets of features: the canonical order, the project's default, and a plain description of them."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+from sshc.features.adaptive import AdaptiveProcessNoise
+from sshc.features.base import Feature
+from sshc.features.faults import FaultHandling
+from sshc.features.push import PushRestart
+from sshc.features.stall import StallRestart
+
+__all__ = ["default_features", "describe_features", "feature_set"]
+
+
+def feature_set(
+    *,
+    faults: bool | FaultHandling = True,
+    stall: bool | StallRestart = True,
+    push: bool | PushRestart = True,
+    adaptive: bool | AdaptiveProcessNoise = False,
+) -> tuple[Feature, ...]:
+    """Features in their canonical order: each ``True`` (default settings), a settings object, or
+    ``False`` (left out)."""
+    out: list[Feature] = []
+    for value, kind in ((faults, FaultHandling), (stall, StallRestart), (push, PushRestart)):
+        if value is True:
+            out.append(kind())
+        elif value is not False:
+            if not isinstance(value, kind):
+                raise ValueError(f"expected True, False or {kind.__name__}, got {value!r}")
+            out.append(value)
+    if adaptive is True:
+        out.append(AdaptiveProcessNoise())
+    elif adaptive is not False:
+        if not isinstance(adaptive, AdaptiveProcessNoise):
+            raise ValueError(f"adaptive: expected True, False or AdaptiveProcessNoise, got {adaptive!r}")
+        out.append(adaptive)
+    return tuple(out)
+
+
+def describe_features(features: Sequence[Feature]) -> dict[str, dict[str, Any]]:
+    """The features' names and settings as plain data (for the outputs that say what ran)."""
+    out: dict[str, dict[str, Any]] = {}
+    for feature in features:
+        is_settings = dataclasses.is_dataclass(feature) and not isinstance(feature, type)
+        settings: dict[str, Any] = dataclasses.asdict(feature) if is_settings else {}  # type: ignore[call-overload]
+        out[feature.name] = settings
+    return out
+
+
+def default_features() -> tuple[Feature, ...]:
+    """The project's best controller: fault handling, then the stall and push restarts."""
+    return feature_set()

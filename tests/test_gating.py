@@ -1,0 +1,183 @@
+"""Innovation gating of the feedback (sshc.features.gating), alone and in the controller."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sshc.controllers.sshc import SSHController, feature_set
+from sshc.estimation.defaults import default_params
+from sshc.estimation.model import SSHCParams
+from sshc.features.faults import FaultHandling
+from sshc.features.gating import Gating, gate_feedback, passed_runs
+from sshc.synergy.linear import paper_synergy
+
+G = paper_synergy()
+
+
+def _faults_only(params: SSHCParams, gating: Gating | None = None) -> SSHController:
+    """The filter with fault handling alone (gating settings ``gating``, default ``Gating()``)."""
+    faults = FaultHandling() if gating is None else FaultHandling(gating=gating)
+    return SSHController(params, features=feature_set(faults=faults, stall=False, push=False))
+
+
+def test_gate_rejects_one_spiking_joint_only() -> None:
+    settings = Gating()
+    s_f = np.eye(3) * 0.3
+    e = np.array([0.1, 5.0, -0.2])  # +5 on joint 1: 9 sd
+    gate = gate_feedback(settings, e, s_f, np.ones(3, bool), np.zeros(3, np.int64), 0)
+    assert gate.gated == (1,) and gate.accepted.tolist() == [True, False, True]
+    assert not gate.block_gated and gate.nis_dof == 2
+    clean = gate_feedback(
+        settings, np.array([0.3, -0.4, 0.2]), s_f, np.ones(3, bool), np.zeros(3, np.int64), 0
+    )
+    assert clean.gated == () and clean.accepted.all() and clean.joint_run.tolist() == [0, 0, 0]
+
+
+def test_gate_readmits_a_persistent_change_and_huber_weights() -> None:
+    settings = Gating(readmit_after=3)
+    s_f, e, run, block = np.eye(3) * 0.3, np.array([0.0, 4.0, 0.0]), np.zeros(3, np.int64), 0
+    accepted = []
+    for _ in range(5):
+        gate = gate_feedback(settings, e, s_f, np.ones(3, bool), run, block)
+        run, block = gate.joint_run, gate.block_run
+        accepted.append(bool(gate.accepted[1]))
+    assert accepted == [False, False, False, True, True]
+    huber = gate_feedback(Gating(huber=True), e, s_f, np.ones(3, bool), np.zeros(3, np.int64), 0)
+    assert huber.accepted.all() and huber.weighted == (1,)
+    assert huber.r_scale[1] == pytest.approx(4.0 / np.sqrt(0.3) / 4.0)
+
+
+def test_a_readmitted_joint_is_not_gated_again_by_one_noisy_pass() -> None:
+    settings = Gating(readmit_after=3)
+    s_f, run = np.eye(3) * 0.3, np.zeros(3, np.int64)
+    change, calm = np.array([0.0, 4.0, 0.0]), np.zeros(3)
+    accepted = []
+    for e in [change] * 5 + [calm] + [change] * 2 + [calm] * 4 + [change]:
+        gate = gate_feedback(settings, e, s_f, np.ones(3, bool), run, 0)
+        run = gate.joint_run
+        accepted.append(bool(gate.accepted[1]))
+    # Gated three times, then read; one pass does not make it gateable again; the count is capped
+    # at 6, so four passes in a row bring it below 3 (reset to 0) and the next failure is gated.
+    assert accepted == [False, False, False] + [True] * 9 + [False]
+    assert run.tolist() == [0, 1, 0]
+
+
+def test_passed_runs_is_what_gate_feedback_does_on_a_clean_step() -> None:
+    # The controller skips the gate on steps whose NIS is below both thresholds and moves the
+    # counts on with passed_runs: it must agree with gate_feedback on such a step.
+    settings = Gating(readmit_after=3)
+    s_f, calm = np.eye(3) * 0.3, np.array([0.1, -0.1, 0.05])
+    valid = np.array([True, True, False])
+    for start in ([0, 0, 0], [1, 2, 5], [6, 3, 4], [2, 6, 6]):
+        run = np.array(start, dtype=np.int64)
+        gate = gate_feedback(settings, calm, s_f, valid, run, 0)
+        np.testing.assert_array_equal(passed_runs(run, valid, settings.readmit_after), gate.joint_run)
+        assert gate.joint_run[2] == run[2]  # a joint not read keeps its count
+
+
+def test_false_rejection_rate_matches_the_documented_threshold() -> None:
+    rng = np.random.default_rng(5)
+    settings, s_f = Gating(), np.array([[0.3, 0.05, 0.0], [0.05, 0.3, 0.02], [0.0, 0.02, 0.3]])
+    chol = np.linalg.cholesky(s_f)
+    samples = 20000
+    rejected = 0
+    for e in rng.normal(size=(samples, 3)) @ chol.T:
+        rejected += len(gate_feedback(settings, e, s_f, np.ones(3, bool), np.zeros(3, np.int64), 0).gated)
+    # 6.3e-5 per joint and sample: about 4 expected here.
+    assert rejected <= 15
+
+
+def test_settings_are_validated() -> None:
+    for kwargs, message in [
+        ({"joint_threshold": 0.0}, "joint_threshold"),
+        ({"nis_false_alarm": 1.0}, "nis_false_alarm"),
+        ({"readmit_after": 0}, "readmit_after"),
+        ({"huber": 1}, "huber"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            Gating(**kwargs)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="gating"):
+        FaultHandling(gating=1)  # type: ignore[arg-type]
+
+
+def test_the_controller_gates_a_spike_and_counts_it(paper_params: SSHCParams) -> None:
+    ctl = _faults_only(paper_params)
+    start = np.array([0.5, -0.5])
+    ctl.reset(start)
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        ctl.step(G(start) + rng.normal(0, 0.1, 3), np.zeros(2))
+    assert ctl.summary()["joints_gated"] == 0
+    spiked = G(start) + np.array([0.0, 5.0, 0.0])
+    before = ctl.position
+    ctl.step(spiked, np.zeros(2))
+    last = ctl.batch.last_step
+    assert last is not None and last.feedback_used is not None
+    assert last.feedback_used[0].tolist() == [True, False, True]
+    # A one-sample jump is left out before the gate sees it (and before the restarts weigh it).
+    assert ctl.summary()["jumps_rejected"] + ctl.summary()["joints_gated"] == 1
+    assert np.linalg.norm(ctl.position - before) < 1e-3  # the spike did not move the hand
+    # Without gating the same spike moves it.
+    ungated = SSHController(
+        paper_params, features=feature_set(faults=FaultHandling(gating=None), stall=False, push=False)
+    )
+    ungated.reset(start)
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        ungated.step(G(start) + rng.normal(0, 0.1, 3), np.zeros(2))
+    ungated.step(spiked, np.zeros(2))
+    assert np.linalg.norm(ungated.position - before) > 0.02
+    assert ungated.summary()["joints_gated"] == 0
+
+
+def test_the_controller_readmits_a_persistent_offset(paper_params: SSHCParams) -> None:
+    # A joint offset by a constant 4 (a real change, say a contact) is gated readmit_after times in
+    # a row, then read again, and the hand follows it.
+    ctl = _faults_only(paper_params, Gating(readmit_after=5))
+    start = np.array([0.5, -0.5])
+    ctl.reset(start)
+    moved = G(start) + np.array([0.0, 4.0, 0.0])
+    used = []
+    for _ in range(15):
+        ctl.step(moved, np.zeros(2))
+        last = ctl.batch.last_step
+        assert last is not None and last.feedback_used is not None
+        used.append(bool(last.feedback_used[0, 1]))
+    assert used[:5] == [False] * 5 and all(used[5:])
+    summary = ctl.summary()
+    assert summary["joints_gated"] == 5 and summary["joints_readmitted"] >= 1
+
+
+def test_a_block_far_from_the_estimate_is_gated_as_a_whole(paper_params: SSHCParams) -> None:
+    # Joints 1 and 2 each 2.8 / sqrt(2) = 2.0 away (3.6 sd) in a direction the manifold cannot
+    # explain: no joint passes the per-joint gate (4 sd), but the block's NIS (26) passes the
+    # chi-square threshold for 3 degrees of freedom at 1e-4 (21.1). The block gate is off by
+    # default (it also drops a real contact's evidence); asked for, it acts.
+    ctl = SSHController(
+        paper_params,
+        features=feature_set(faults=FaultHandling(gating=Gating(block=True)), stall=False, push=False),
+    )
+    start = np.array([0.5, -0.5])
+    ctl.reset(start)
+    ctl.step(G(start), np.zeros(2))
+    normal = np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0)  # orthogonal to both columns of W
+    assert np.allclose(G.weights.T @ normal, 0.0)
+    ctl.step(G(start) + 2.8 * normal, np.zeros(2))
+    summary = ctl.summary()
+    assert summary["blocks_gated"] == 1 and summary["joints_gated"] == 0
+    last = ctl.batch.last_step
+    assert last is not None and last.feedback_used is not None and not last.feedback_used.any()
+
+
+def test_default_params_gate_nothing_on_clean_noise() -> None:
+    params = default_params(G)
+    ctl = _faults_only(params)
+    start = np.array([0.3, -0.2])
+    ctl.reset(start)
+    rng = np.random.default_rng(7)
+    for _ in range(500):
+        ctl.step(G(start) + rng.normal(0, np.sqrt(0.3), 3), np.zeros(2))
+    summary = ctl.summary()
+    # 1500 joint samples at 6.3e-5 each: 0.1 expected rejections; the block gate at 1e-4 per step.
+    assert summary["joints_gated"] <= 2 and summary["blocks_gated"] <= 2
