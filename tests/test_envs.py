@@ -76,7 +76,7 @@ def test_equal_seeds_give_equal_episodes_and_the_horizon_truncates() -> None:
 
 def test_reward_is_minus_the_mean_squared_distance_to_the_target() -> None:
     env = HandEnv(paper_hand(noise_sd=0.0, slot_object=False), target=[0.0, 0.0, 0.0])
-    obs, info = env.reset(seed=0)
+    obs, _ = env.reset(seed=0)
     np.testing.assert_array_equal(obs, [1.0, 1.0, -1.0])
     for _ in range(10):  # the box-car servo settles within 7 samples
         _, reward, *_ = env.step(np.zeros(3))
