@@ -8,61 +8,101 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.artist import Artist
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
+from sshc.plotting.style import DOUBLE_COLUMN, PALETTE, paper_figure, paper_style
 from sshc.scenarios import paper
 from sshc.scenarios.fault_trials import FaultRun
-from sshc.scenarios.faults import Blackout, CommandStop, DeadJoint, StuckSensor
+from sshc.scenarios.faults import Blackout, CommandStop, DeadJoint, NaNRegion, StuckSensor
 
-__all__ = ["fault_family_figure", "fault_figures"]
+__all__ = ["fault_family_figure", "fault_figures", "fault_spans", "shading_note"]
 
-FINGER_COLOURS = ("#1b9e77", "#d95f02", "#7570b3")
+FINGER_COLOURS = (PALETTE[2], PALETTE[1], PALETTE[0])
+FAULT_SHADE = "#f4cccc"
 FINGERS = ("middle", "index", "thumb")
 
 
-def _span(run: FaultRun) -> tuple[float, float] | None:
+def _runs_of(mask: np.ndarray, time: np.ndarray) -> list[tuple[float, float]]:
+    """``(start, end)`` times of the runs of True in ``mask`` ``(T,)``, each sample one ``dt`` wide."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    dt = float(time[1] - time[0]) if time.shape[0] > 1 else 0.0
+    return [(float(time[a] - dt), float(time[b - 1])) for a, b in zip(starts, stops, strict=True)]
+
+
+def fault_spans(run: FaultRun) -> list[tuple[float, float]]:
+    """The time intervals during which the fault of ``run`` acts on its faulty run.
+
+    Timed faults give their interval (a stuck sensor stays stuck to the end); a NaN region of the
+    map gives the times the clean run's (or the faulty run's) control position ``p`` lies in the
+    region: where the grasp crosses the broken part of the map (a safe controller steps around the
+    region, so its own ``p`` may never be inside); faults that act at random samples throughout
+    (dropouts, spikes, command glitches) give no interval.
+    """
     fault = run.spec.fault
     if isinstance(fault, Blackout | DeadJoint | CommandStop):
-        return fault.start, fault.start + fault.duration
+        return [(fault.start, fault.start + fault.duration)]
     if isinstance(fault, StuckSensor):
-        return fault.start, float(run.faulty.time[-1])
-    return None
+        return [(fault.start, float(run.faulty.time[-1]))]
+    if isinstance(fault, NaNRegion):
+        lower, upper = np.asarray(fault.lower), np.asarray(fault.upper)
+        inside = np.zeros(run.faulty.time.shape[0], dtype=bool)
+        for traj in (run.clean, run.faulty):
+            p = traj.position[: inside.shape[0]]
+            inside[: p.shape[0]] |= np.all((p >= lower) & (p <= upper), axis=1)
+        return _runs_of(inside, run.faulty.time)
+    return []
 
 
+def shading_note(runs: Sequence[FaultRun]) -> str:
+    """The caption's account of the shading and ticks of a figure of ``runs``."""
+    notes = []
+    if any(isinstance(r.spec.fault, NaNRegion) for r in runs):
+        notes.append("shaded: the grasp crosses the region where G is NaN")
+    if any(fault_spans(r) and not isinstance(r.spec.fault, NaNRegion) for r in runs):
+        notes.append("shaded: fault active")
+    if any(not fault_spans(r) for r in runs):
+        notes.append("unshaded: faults at random samples throughout")
+    if any(not np.all(np.isfinite(r.faulty.feedback)) for r in runs):
+        notes.append("ticks: samples with missing feedback")
+    return "; ".join(notes)
+
+
+@paper_style
 def fault_family_figure(family: str, runs: Sequence[FaultRun]) -> Figure:
     """One row per fault of ``family``: actual finger positions of the safe SSHC in fig5, the
-    clean run (thin, dashed) against the faulty run (solid); the fault's interval shaded."""
-    fig = Figure(figsize=(9.0, 2.4 * len(runs) + 0.6), layout="constrained")
-    FigureCanvasAgg(fig)
+    clean run (thin, dashed) against the faulty run (solid); the fault's intervals
+    (:func:`fault_spans`) shaded. Two-column print width."""
+    fig = paper_figure(DOUBLE_COLUMN, 1.5 * len(runs) + 0.8)
     axes = fig.subplots(len(runs), 1, sharex=True, squeeze=False)[:, 0]
     for ax, run in zip(axes, runs, strict=True):
-        span = _span(run)
-        if span is not None:
-            ax.axvspan(*span, color="#f4cccc", lw=0)
+        for span in fault_spans(run):
+            ax.axvspan(*span, color=FAULT_SHADE, lw=0)
         for i, colour in enumerate(FINGER_COLOURS):
-            ax.plot(run.clean.time, run.clean.actual[:, i], color=colour, lw=0.9, ls="--", alpha=0.8)
-            ax.plot(run.faulty.time, run.faulty.actual[:, i], color=colour, lw=1.5)
-            ax.axhline(paper.OBJECT_LIMITS[i], color=colour, lw=0.7, ls=":")
+            ax.plot(run.clean.time, run.clean.actual[:, i], color=colour, lw=0.7, ls="--", alpha=0.8)
+            ax.plot(run.faulty.time, run.faulty.actual[:, i], color=colour, lw=1.2)
+            ax.axhline(paper.OBJECT_LIMITS[i], color=colour, lw=0.6, ls=":")
         bad = ~np.all(np.isfinite(run.faulty.feedback), axis=1)
         if np.any(bad):
-            ax.plot(run.faulty.time[bad], np.full(int(bad.sum()), 1.1), "|", color="0.3", ms=4)
+            ax.plot(run.faulty.time[bad], np.full(int(bad.sum()), 1.1), "|", color="0.3", ms=3)
         ax.set_ylim(-1.05, 1.2)
-        ax.set_title(run.spec.name.replace("_", " "), fontsize=9)
+        ax.set_title(run.spec.name.replace("_", " "), loc="left")
         ax.set_ylabel("finger position")
     axes[-1].set_xlabel("time (s)")
-    handles = [Line2D([], [], color=c, lw=1.5, label=f) for f, c in zip(FINGERS, FINGER_COLOURS, strict=True)]
-    handles += [
-        Line2D([], [], color="0.3", lw=1.5, label="with fault"),
-        Line2D([], [], color="0.3", lw=0.9, ls="--", label="clean, same seed"),
+    handles: list[Artist] = [
+        Line2D([], [], color=c, lw=1.2, label=f) for f, c in zip(FINGERS, FINGER_COLOURS, strict=True)
     ]
-    axes[0].legend(handles=handles, loc="lower right", fontsize=7, ncols=2, framealpha=0.9)
-    fig.suptitle(
-        f"Fault family '{family}': fault-tolerant SSHC in the fig5 grasps "
-        "(shaded: fault active; ticks: samples with missing feedback)",
-        fontsize=9,
-    )
+    handles += [
+        Line2D([], [], color="0.3", lw=1.2, label="with fault"),
+        Line2D([], [], color="0.3", lw=0.7, ls="--", label="clean, same seed"),
+        Line2D([], [], color="0.3", lw=0.6, ls=":", label="object limit"),
+        Patch(color=FAULT_SHADE, label="fault active"),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncols=4, frameon=False)
+    fig.suptitle(f"Fault family '{family}': fault-tolerant SSHC in the fig5 grasps\n({shading_note(runs)})")
     return fig
 
 

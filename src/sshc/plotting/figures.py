@@ -1,7 +1,8 @@
 """The reproduction's figures: Fig. 5 (three controllers side by side) and the frontier.
 
-Both functions build a figure from results already computed and return it; saving is the
-caller's job. The Agg canvas is used directly, so no display or pyplot state is involved.
+Both functions build a figure at its printed size (:mod:`sshc.plotting.style`) from results
+already computed and return it; saving is the caller's job. The Agg canvas is used directly,
+so no display or pyplot state is involved.
 """
 
 from __future__ import annotations
@@ -9,16 +10,20 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.artist import Artist
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from matplotlib.transforms import Bbox
 
+from sshc.plotting.style import DOUBLE_COLUMN, PALETTE, SINGLE_COLUMN, paper_figure, paper_style
 from sshc.scenarios import paper
 from sshc.scenarios.simulate import Trajectory
 
 __all__ = ["fig5_figure", "frontier_figure"]
 
-FINGER_COLOURS = {"middle": "#1b9e77", "index": "#d95f02", "thumb": "#7570b3"}
+FINGER_COLOURS = {"middle": PALETTE[2], "index": PALETTE[1], "thumb": PALETTE[0]}
 TITLES = {
     "sshc": "SSHC",
     "sshc_adaptive": "SSHC, adaptive $Q_p$",
@@ -27,79 +32,134 @@ TITLES = {
 }
 
 
-def _figure(width: float, height: float) -> Figure:
-    fig = Figure(figsize=(width, height), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
+def _overlap(box: Bbox, others: list[Bbox]) -> float:
+    """Total area of ``box`` shared with ``others``, display units squared."""
+    total = 0.0
+    for other in others:
+        w = min(box.x1, other.x1) - max(box.x0, other.x0)
+        h = min(box.y1, other.y1) - max(box.y0, other.y0)
+        total += max(w, 0.0) * max(h, 0.0)
+    return total
 
 
+def _place_labels(fig: Figure, ax: Axes, points: list[tuple[float, float, str, str]]) -> None:
+    """Annotate each ``(x, y, text, colour)`` at the offset around its point whose box overlaps the
+    labels already placed and the markers least and stays inside the axes (greedy, nearest offsets
+    first; a free one ends the search). The layout is frozen first, so the points stay put."""
+    fig.canvas.draw()
+    fig.set_layout_engine("none")
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    pad = 3.0 * fig.dpi / 72.0
+    taken = [
+        Bbox.from_extents(mx - pad, my - pad, mx + pad, my + pad)
+        for mx, my in (ax.transData.transform((x, y)) for x, y, _, _ in points)
+    ]
+    directions = ((1, 0.5), (1, -1.5), (-1, 0.5), (-1, -1.5), (0, 1.2), (0, -2.2), (1, 1.5), (-1, 1.5))
+    offsets = [(r * dx, r * dy) for r in (4.0, 10.0) for dx, dy in directions]
+    for x, y, text, colour in points:
+        best: tuple[float, float, float] | None = None
+        for dx, dy in offsets:
+            label = ax.annotate(
+                text,
+                (x, y),
+                xytext=(dx, dy),
+                textcoords="offset points",
+                ha="left" if dx > 0 else "right" if dx < 0 else "center",
+                color=colour,
+            )
+            box = label.get_window_extent(renderer)
+            inside = _overlap(box, [ax.bbox])
+            cost = _overlap(box, taken) + 10.0 * (box.width * box.height - inside)
+            label.remove()
+            if best is None or cost < best[0]:
+                best = (cost, dx, dy)
+            if cost == 0.0:
+                break
+        assert best is not None
+        _, dx, dy = best
+        label = ax.annotate(
+            text,
+            (x, y),
+            xytext=(dx, dy),
+            textcoords="offset points",
+            ha="left" if dx > 0 else "right" if dx < 0 else "center",
+            color=colour,
+        )
+        taken.append(label.get_window_extent(renderer))
+
+
+@paper_style
 def fig5_figure(trajectories: Mapping[str, Trajectory], noise_sd: float) -> Figure:
     """Finger positions against their object limits, and the two command velocities, 0-12 s.
 
-    One column per controller (``trajectories`` maps controller name to its fig5 run).
+    One column per controller (``trajectories`` maps controller name to its fig5 run); two-column
+    print width.
     """
-    fig = _figure(4.2 * len(trajectories), 5.4)
+    fig = paper_figure(DOUBLE_COLUMN, 4.0)
     axes = fig.subplots(
         2, len(trajectories), sharex=True, sharey="row", height_ratios=(3, 1.4), squeeze=False
     )
     for col, (name, traj) in enumerate(trajectories.items()):
         top, bottom = axes[0, col], axes[1, col]
         for span in (paper.PINCH_HOLD, paper.FULL_HOLD):
-            top.axvspan(*span, color="0.92", lw=0)
+            top.axvspan(*span, color="0.9", lw=0)
         for end in paper.TRIAL_ENDS[:-1]:
             for ax in (top, bottom):
-                ax.axvline(end, color="0.6", lw=0.8, ls=":")
+                ax.axvline(end, color="0.6", lw=0.6, ls=":")
         for i, (_finger, colour) in enumerate(FINGER_COLOURS.items()):
-            top.plot(traj.time, traj.actual[:, i], color=colour, lw=1.6)
-            top.plot(traj.time, traj.joint_command[:, i], color=colour, lw=0.7, alpha=0.7, ls="--")
-            top.axhline(paper.OBJECT_LIMITS[i], color=colour, lw=0.9, ls=":")
+            top.plot(traj.time, traj.actual[:, i], color=colour, lw=1.2)
+            top.plot(traj.time, traj.joint_command[:, i], color=colour, lw=0.6, alpha=0.7, ls="--")
+            top.axhline(paper.OBJECT_LIMITS[i], color=colour, lw=0.7, ls=":")
         top.set_title(TITLES.get(name, name))
-        top.set_ylim(-1.05, 1.18)
-        bottom.plot(traj.time, traj.commands[:, 0], color="k", lw=1.2, label=r"$v_{c1}$ (close all)")
-        bottom.plot(traj.time, traj.commands[:, 1], color="0.5", lw=1.2, label=r"$v_{c2}$ (middle)")
+        top.set_ylim(-1.05, 1.22)
+        bottom.plot(traj.time, traj.commands[:, 0], color="k", lw=1.0)
+        bottom.plot(traj.time, traj.commands[:, 1], color="0.55", lw=1.0)
         bottom.set_xlabel("time (s)")
-        top.text(3.5, 1.07, "pinch", ha="center", va="bottom", fontsize=8, color="0.4")
-        top.text(9.5, 1.07, "full grasp", ha="center", va="bottom", fontsize=8, color="0.4")
+        top.text(float(np.mean(paper.PINCH_HOLD)), 1.08, "pinch", ha="center", va="bottom", color="0.35")
+        top.text(float(np.mean(paper.FULL_HOLD)), 1.08, "full", ha="center", va="bottom", color="0.35")
     axes[0, 0].set_ylabel("finger position (normalised)")
-    axes[1, 0].set_ylabel("command velocity\n(control units/s)")
-    handles = [Line2D([], [], color=c, lw=1.6, label=f) for f, c in FINGER_COLOURS.items()]
+    axes[1, 0].set_ylabel("command (units/s)")
+    handles: list[Artist] = [Line2D([], [], color=c, lw=1.2, label=f) for f, c in FINGER_COLOURS.items()]
     handles += [
-        Line2D([], [], color="0.3", lw=0.8, ls="--", label="joint command"),
-        Line2D([], [], color="0.3", lw=0.9, ls=":", label="object limit"),
+        Line2D([], [], color="0.3", lw=0.6, ls="--", label="joint command"),
+        Line2D([], [], color="0.3", lw=0.7, ls=":", label="object limit"),
+        Line2D([], [], color="k", lw=1.0, label=r"$v_{c1}$ (close all)"),
+        Line2D([], [], color="0.55", lw=1.0, label=r"$v_{c2}$ (middle)"),
+        Patch(color="0.9", label="hold window"),
     ]
-    axes[0, -1].legend(handles=handles, loc="center right", fontsize=7, framealpha=0.9)
-    axes[1, -1].legend(loc="lower right", fontsize=7)
-    fig.suptitle(
-        f"Slot-object grasps (cf. Fig. 5); feedback noise sd {noise_sd:.3g}; grey: hold windows", fontsize=10
-    )
+    fig.legend(handles=handles, loc="outside lower center", ncols=4, frameon=False)
+    fig.suptitle(f"Slot-object grasps (cf. Fig. 5); feedback noise sd {noise_sd:.3g}")
     return fig
 
 
+@paper_style
 def frontier_figure(frontier: Mapping[str, Mapping[str, object]], noise_sd: float) -> Figure:
-    """``drift_rms`` (hold under noise) against ``retained_fraction`` (push along the manifold)."""
-    fig = _figure(5.6, 4.0)
+    """``drift_rms`` (hold under noise) against ``retained_fraction`` (push along the manifold),
+    one-column print width; each point labelled with its knob, placed where labels do not collide."""
+    fig = paper_figure(SINGLE_COLUMN, 3.3)
     ax = fig.subplots()
     styles = {
-        "sshc": ("o-", "C0", "q_p_scale", "{:g}"),
-        "sshc_adaptive": ("^-", "C2", "q_p_scale", "{:g}"),
-        "inverse_feedback": ("s--", "C3", "cutoff_hz", "{:g} Hz"),
+        "sshc": ("o-", PALETTE[0], "q_p_scale", "{:g}"),
+        "sshc_adaptive": ("^-", PALETTE[2], "q_p_scale", "{:g}"),
+        "inverse_feedback": ("s--", PALETTE[1], "cutoff_hz", "{:g} Hz"),
     }
+    points: list[tuple[float, float, str, str]] = []
     for name, (marker, colour, knob, fmt) in styles.items():
         if name not in frontier:
             continue
         data = frontier[name]
         x = np.asarray(data["retained_fraction"], dtype=float)
         y = np.asarray(data["drift_rms"], dtype=float)
-        ax.plot(x, y, marker, color=colour, label=TITLES[name])
-        for xi, yi, k in zip(x, y, data[knob], strict=True):  # type: ignore[call-overload]
-            ax.annotate(fmt.format(k), (xi, yi), fontsize=6, xytext=(3, 3), textcoords="offset points")
+        ax.plot(x, y, marker, color=colour, ms=3.5, label=TITLES[name])
+        points += [
+            (float(xi), float(yi), fmt.format(k), colour)
+            for xi, yi, k in zip(x, y, data[knob], strict=True)  # type: ignore[call-overload]
+        ]
     ax.set_xlabel("retained fraction of a push along the manifold")
-    ax.set_ylabel("drift RMS under feedback noise (normalised)")
-    ax.set_title(
-        f"Compliance against drift (feedback noise sd {noise_sd:.3g});\n"
-        "labels: $Q_p$ scale or low-pass cutoff",
-        fontsize=9,
-    )
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.set_ylabel("drift RMS under noise (normalised)")
+    ax.set_title(f"Compliance against drift (noise sd {noise_sd:.3g})")
+    ax.grid(alpha=0.3, lw=0.5)
+    ax.margins(0.12)
+    fig.legend(loc="outside lower center", ncols=2, frameon=False, title="labels: $Q_p$ scale or cutoff")
+    _place_labels(fig, ax, points)
     return fig

@@ -9,13 +9,16 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from sshc.plotting.style import DOUBLE_COLUMN, paper_figure, paper_style
 from sshc.sim.experiments import GraspRun
 from sshc.sim.plant import PARTS
 
 __all__ = ["contact_intervals", "joint_trajectory_figure"]
+
+#: Legends sit right of their panels, clear of the data.
+OUTSIDE: dict[str, object] = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "frameon": False}
 
 TITLES = {"sshc": "SSHC", "integrator": "Integrator", "inverse_feedback": "Inverse feedback"}
 
@@ -28,6 +31,15 @@ def contact_intervals(touching: np.ndarray, time: np.ndarray) -> list[tuple[floa
     return [(float(time[a] - dt), float(time[b - 1])) for a, b in zip(starts, stops, strict=True)]
 
 
+def _short(name: str, finger: str) -> str:
+    """A joint's name without the model prefix and the finger (``INDEX_MCP`` -> ``MCP``)."""
+    bare = name.removeprefix("robot0:")
+    for prefix in (finger.upper() + "_", finger.lower() + "_"):
+        bare = bare.removeprefix(prefix)
+    return bare
+
+
+@paper_style
 def joint_trajectory_figure(
     run: GraspRun,
     finger_joints: Mapping[str, Sequence[int]],
@@ -35,17 +47,17 @@ def joint_trajectory_figure(
     fingers: Sequence[str] = ("index", "middle", "thumb"),
 ) -> Figure:
     """Control-space position, then per finger commanded (dashed) and actual (solid) joint angles
-    with the periods the finger touches the object shaded, then contact forces per finger."""
+    with the periods the finger touches the object shaded, then contact forces per finger.
+    Two-column print width."""
     rows = 2 + len(fingers)
-    fig = Figure(figsize=(8.0, 1.7 * rows + 0.6), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = paper_figure(DOUBLE_COLUMN, 1.35 * rows + 0.5)
     axes = fig.subplots(rows, 1, sharex=True)
     t = run.time
     ax = axes[0]
     for i in range(run.position.shape[1]):
         ax.plot(t, run.position[:, i], label=f"p{i + 1}")
     ax.set_ylabel("control p")
-    ax.legend(loc="upper left", fontsize=7, ncol=3)
+    ax.legend(**OUTSIDE)
     touching = run.touching()
     for ax, finger in zip(axes[1:-1], fingers, strict=True):
         col = PARTS.index(finger)
@@ -53,12 +65,10 @@ def joint_trajectory_figure(
             ax.axvspan(a, b, color="tab:orange", alpha=0.2, lw=0)
         for k, j in enumerate(finger_joints[finger]):
             color = f"C{k}"
-            ax.plot(
-                t, run.actual[:, j], color=color, lw=1.2, label=str(joint_names[j]).removeprefix("robot0:")
-            )
+            ax.plot(t, run.actual[:, j], color=color, lw=1.2, label=_short(str(joint_names[j]), finger))
             ax.plot(t, run.joint_command[:, j], color=color, lw=0.9, ls="--")
         ax.set_ylabel(f"{finger} (rad)")
-        ax.legend(loc="upper left", fontsize=6, ncol=4)
+        ax.legend(**OUTSIDE)
     ax = axes[-1]
     for i, part in enumerate(PARTS):
         if run.contact_force[:, i].max() > 0:
@@ -66,12 +76,16 @@ def joint_trajectory_figure(
     ax.set_ylabel("contact force (N)")
     ax.set_xlabel("time (s)")
     if ax.get_lines():
-        ax.legend(loc="upper left", fontsize=7, ncol=6)
+        ax.legend(**OUTSIDE)
+    else:
+        ax.text(0.5, 0.5, "no contact", transform=ax.transAxes, ha="center", va="center", color="0.4")
     for name, (a, b) in run.phases.items():
         for axis in axes:
             axis.axvline(t[min(a, t.shape[0] - 1)], color="grey", lw=0.5, ls=":")
-        axes[0].text(t[min(a, t.shape[0] - 1)], axes[0].get_ylim()[1], name, fontsize=7, va="top")
+        axes[0].text(
+            t[min(a, t.shape[0] - 1)], 1.02, name, transform=axes[0].get_xaxis_transform(), va="bottom"
+        )
         del b
     title = TITLES.get(run.controller, run.controller)
-    fig.suptitle(f"{run.hand} hand, {run.scenario}: {title} (shaded: finger touches the object)", fontsize=10)
+    fig.suptitle(f"{run.hand} hand, {run.scenario}: {title} (shaded: finger touches the object)")
     return fig
