@@ -1,4 +1,5 @@
-"""The fault study in small: the fault-tolerant SSHC against the plain SSHC on the paper's hand
+"""The fault study in small: the default SSHC (fault handling and both restarts) against the filter
+alone on the paper's hand
 under a few sensor, command and map faults, with one figure per fault family.
 
 Run::
@@ -27,8 +28,8 @@ QUICK = ("blackout_200ms", "command_stop_1s", "g_nan_region")
 
 
 def build_config(trials: int, seed: int, faults: tuple[str, ...]) -> FaultConfig:
-    """The one place the study's controllers are chosen: the safe SSHC and the plain SSHC, with the
-    study's own safety settings, at the paper's feedback noise (variance 0.3)."""
+    """The one place the study's controllers are chosen: the default SSHC and the filter alone, with
+    the study's own settings (stuck-sensor detection on), at the paper's feedback noise (variance 0.3)."""
     return FaultConfig(seed=seed, trials=trials, noise_sd=math.sqrt(0.3), faults=faults)
 
 

@@ -54,6 +54,7 @@ def test_every_public_subpackage_has_a_page() -> None:
         "sim",
         "plotting",
         "envs",
+        "features",
     ):
         assert (DOCS / f"{page}.rst").is_file() and f"   {page}\n" in index
     for module in sorted((ROOT / "src" / "sshc" / "plants").glob("[!_]*.py")):

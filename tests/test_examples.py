@@ -92,5 +92,5 @@ def test_fault_study_runs_small_and_writes_one_figure_per_family(tmp_path: Path)
     run("fault_study.py", "--faults", "blackout_200ms,g_nan_region", "--out", str(tmp_path))
     table = json.loads((tmp_path / "faults.json").read_text())
     assert set(table) == {"blackout_200ms", "g_nan_region"}
-    assert table["g_nan_region"]["sshc_safe"]["crashed"] == 0.0
+    assert table["g_nan_region"]["sshc"]["crashed"] == 0.0
     assert is_png(tmp_path / "faults_dropouts.png") and is_png(tmp_path / "faults_map.png")
