@@ -12,7 +12,7 @@ from synthetic_maps import TanhSynergy
 
 @pytest.fixture
 def paper_params() -> SSHCParams:
-    return default_params(paper_synergy())
+    return default_params(paper_synergy(), feedback_variance=0.3)
 
 
 @pytest.fixture

@@ -161,7 +161,7 @@ def test_unknown_controllers_and_plants_fall_back_to_the_loop() -> None:
     limited = JointLimitedSynergy(g)
     assert batched_controller(IntegratorController(limited), 2) is None
     assert batched_controller(InverseFeedbackController(limited), 2) is None
-    assert batched_controller(SSHController(default_params(limited)), 2) is None
+    assert batched_controller(SSHController(default_params(limited, feedback_variance=0.3)), 2) is None
     ctl = batched_controller(make_controllers(ReproduceConfig())["integrator"], 3)
     assert ctl is not None
     with pytest.raises(ValueError, match="seeds"):

@@ -245,7 +245,7 @@ def test_joseph_update_reduces_uncertainty(paper_params: SSHCParams) -> None:
     ],
 )
 def test_parameters_are_validated_when_built(change: dict, message: str) -> None:
-    base = default_params(paper_synergy())
+    base = default_params(paper_synergy(), feedback_variance=0.3)
     kwargs = {k: getattr(base, k) for k in ("q_p", "q_v", "r_f", "r_c", "dt", "d_f", "d_c", "transition")}
     kwargs |= change
     with pytest.raises(ValueError, match=message):

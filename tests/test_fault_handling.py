@@ -85,7 +85,7 @@ def test_meets_the_controller_protocol_and_matches_the_plain_filter_on_clean_dat
 @pytest.mark.parametrize("adaptive", [None, AdaptiveProcessNoise()])
 def test_clean_inputs_reproduce_the_plain_step(adaptive: AdaptiveProcessNoise | None) -> None:
     q_p_scale = DEFAULT_Q_P_SCALE if adaptive is None else DEFAULT_ADAPTIVE_Q_P_SCALE
-    params = default_params(paper_synergy(), q_p_scale=q_p_scale)
+    params = default_params(paper_synergy(), feedback_variance=0.3, q_p_scale=q_p_scale)
     rest: tuple[Feature, ...] = () if adaptive is None else (adaptive,)
     plain = SSHController(params, features=rest)
     safe = SSHController(params, features=feature_set(stall=False, push=False, adaptive=adaptive or False))
@@ -189,7 +189,7 @@ def test_watchdog_stops_the_hand_and_a_valid_command_resumes(paper_params: SSHCP
 
 def test_output_is_held_when_g_fails() -> None:
     g = NaNRegionSynergy(G, NaNRegion((0.35, -np.inf), (0.45, np.inf)))
-    ctl = _faults_only(default_params(g))
+    ctl = _faults_only(default_params(g, feedback_variance=0.3))
     outputs = [ctl.step(G(ctl.position), [1.0, 0.0]) for _ in range(60)]
     assert all(_in_limits(q) for q in outputs)
     summary = ctl.summary()
@@ -234,7 +234,7 @@ def test_a_stuck_sensor_is_detected_when_enabled(paper_params: SSHCParams) -> No
 def test_the_default_controller_has_fault_handling_first() -> None:
     names = tuple(f.name for f in default_features())
     assert names == ("fault_handling", "stall_restart", "push_restart")
-    ctl = SSHController(default_params(G))
+    ctl = SSHController(default_params(G, feedback_variance=0.3))
     assert ctl.feature_names == names
     out = ctl.step([np.nan, 1.0, -1.0], None)
     assert _in_limits(out) and _unused(ctl) == (0,)
@@ -431,7 +431,7 @@ _CMD = st.one_of(
 def test_property_any_input_gives_a_clear_error_or_a_safe_command(restarts: bool, steps: list) -> None:
     # Fault handling alone, and the default controller (with both restarts).
     features = default_features() if restarts else feature_set(stall=False, push=False)
-    ctl = SSHController(default_params(G), features=features)
+    ctl = SSHController(default_params(G, feedback_variance=0.3), features=features)
     for feedback, command in steps:
         try:
             out = ctl.step(feedback, command)
@@ -482,10 +482,10 @@ def _long_run_settings() -> list[SSHCParams]:
     SSHC at its largest Q_p (nominal 3e-5 times max_scale 1e3)."""
     g = paper_synergy()
     return [
-        default_params(g),
-        default_params(g, transition="paper"),
-        default_params(g, q_p_scale=1e-5),
-        default_params(g, q_p_scale=3e-5 * 1e3),
+        default_params(g, feedback_variance=0.3),
+        default_params(g, feedback_variance=0.3, transition="paper"),
+        default_params(g, feedback_variance=0.3, q_p_scale=1e-5),
+        default_params(g, feedback_variance=0.3, q_p_scale=3e-5 * 1e3),
     ]
 
 

@@ -171,7 +171,7 @@ def test_a_block_far_from_the_estimate_is_gated_as_a_whole(paper_params: SSHCPar
 
 
 def test_default_params_gate_nothing_on_clean_noise() -> None:
-    params = default_params(G)
+    params = default_params(G, feedback_variance=0.3)
     ctl = _faults_only(params)
     start = np.array([0.3, -0.2])
     ctl.reset(start)

@@ -131,7 +131,7 @@ def test_release_latency_meets_the_target_over_twenty_trials(default: bool) -> N
 
 
 def test_restarted_state_moves_only_the_chosen_coordinates_and_stops_their_motion() -> None:
-    params = default_params(paper_synergy())
+    params = default_params(paper_synergy(), feedback_variance=0.3)
     plan = filter_plan(params)
     rng = np.random.default_rng(0)
     x = rng.normal(size=(2, plan.n_state))

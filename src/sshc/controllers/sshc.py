@@ -113,6 +113,8 @@ class BatchedSSHC:
             for hook in HOOKS
         }
         self._screens = bool(self._hooks["screen"])
+        fused = getattr(self.kernel, "fused_step", None)
+        self._fused = fused if callable(fused) and not self.features else None
         self.reset()
 
     @property
@@ -211,6 +213,14 @@ class BatchedSSHC:
         """
         fb, cmd = self._inputs(feedback, command)
         plan, kernel, hooks = self.plan, self.kernel, self._hooks
+        if self._fused is not None:  # the filter alone: the kernel's whole step where it applies
+            done = self._fused(plan, self._state, fb, cmd)
+            if done is not None:
+                new, position, q = done
+                # Its covariance is the memo's, from a step that passed this check in full.
+                self._state = new if math.isfinite(new.x.sum()) else self._finite(new, None)
+                self._position = position
+                return q
         states = list(self._feature_states)
         step = Step(plan, self._state, fb, cmd)
         for i, hook in hooks["screen"]:
@@ -271,7 +281,7 @@ class BatchedSSHC:
         step.diagnostics["update_skipped"] = np.ones(self.size, dtype=bool)
         return finish_step(self.plan, predicted, posterior)
 
-    def _finite(self, new: FilterState, step: Step) -> FilterState:
+    def _finite(self, new: FilterState, step: Step | None) -> FilterState:
         """Members whose new state is not finite keep their old mean and covariance."""
         # A sum is finite only if every entry is (or, rarely, huge entries overflow: checked below).
         if math.isfinite(new.x.sum()) and math.isfinite(new.P.sum()):
@@ -281,7 +291,7 @@ class BatchedSSHC:
         bad: np.ndarray = bad_x | bad_p[new.group]
         if not bad.any():
             return new
-        if not self._screens:
+        if not self._screens or step is None:
             raise ValueError("step: the inputs made the estimate non-finite; the state is left as it was")
         step.diagnostics["estimator_fault"] = bad
         old = self._state

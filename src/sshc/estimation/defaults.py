@@ -7,6 +7,7 @@ import numpy as np
 from sshc._validate import FloatArray, as_positive
 from sshc.estimation.model import SSHCParams, Transition
 from sshc.synergy.base import SynergyMap
+from sshc.synergy.limited import JointLimitedSynergy
 
 __all__ = [
     "DEFAULT_ADAPTIVE_Q_P_SCALE",
@@ -50,7 +51,7 @@ def joint_isotropic_position_noise(synergy: SynergyMap, scale: float) -> FloatAr
 def default_params(
     synergy: SynergyMap,
     *,
-    feedback_variance: float = 0.3,
+    feedback_variance: float,
     q_p_scale: float | None = None,
     q_v: float = DEFAULT_Q_V,
     r_c: float = DEFAULT_R_C,
@@ -58,8 +59,20 @@ def default_params(
     dt: float = 0.02,
     d_f: int = 1,
     d_c: int = 3,
+    respect_joint_limits: bool | None = None,
 ) -> SSHCParams:
     """The project's default SSHC for ``synergy``: ``R_f`` is the feedback noise variance times I.
+
+    ``feedback_variance`` is required: the variance of the joint feedback noise, in the squared
+    units of ``G``'s output (rad^2 on a real hand, e.g. ``0.05**2`` for encoders of sd 0.05 rad;
+    the paper's normalised three-finger hand uses 0.3). A map that can leave its joint limits
+    inside its control box is used as the hand shows it,
+    :class:`~sshc.synergy.limited.JointLimitedSynergy`, where ``respect_joint_limits`` says so: a
+    joint at its limit then stops carrying information instead of reading as an object that winds
+    the estimate up. ``None`` (the default) does so for maps that are not affine (ROC tables,
+    learned maps: the MPL hand's trap) and keeps affine maps as they are (the paper's filter, whose
+    fast paths need the affine map); ``True`` wraps every map that can leave its limits, ``False``
+    none.
 
     ``q_p_scale`` is given relative to the paper's noise variance 0.3 and scaled with
     ``feedback_variance``, so that the compliance time constant (set by ``Q_p / R_f``) is the
@@ -70,6 +83,11 @@ def default_params(
     if q_p_scale is None:
         q_p_scale = DEFAULT_Q_P_SCALE
     as_positive("feedback_variance", feedback_variance)
+    if respect_joint_limits is not None and not isinstance(respect_joint_limits, bool):
+        raise ValueError(f"respect_joint_limits: must be True, False or None, got {respect_joint_limits!r}")
+    wrap = synergy.affine() is None if respect_joint_limits is None else respect_joint_limits
+    if wrap and not synergy.stays_within_limits():
+        synergy = JointLimitedSynergy(synergy)
     m, n = synergy.n_controls, synergy.n_joints
     return SSHCParams(
         synergy,

@@ -66,6 +66,8 @@ class Step:
         Feedback rows the filter and the restarts may use (None: all).
     hold : ndarray of bool, shape (B,)
         Members whose output is held this step (no command anywhere; feedback not used).
+    initial_state : FilterState
+        The filter's state when the step began.
     state : FilterState
         The filter's state; ``restart`` may move its means and windows.
     predicted, posterior
@@ -82,6 +84,7 @@ class Step:
         self, plan: FilterPlan, state: FilterState, feedback: FloatArray, command: FloatArray
     ) -> None:
         self.plan = plan
+        self.initial_state = state
         self.state = state
         self.feedback = feedback
         self.command = command

@@ -12,8 +12,8 @@
   so that the output is the position commanded ``d_c + 1`` samples ago (where the servo has
   brought the hand) with no planned motion, and feedback no longer moves it;
 * **noise**: while a member uses no feedback (a hold, a blackout, every sensor dead) its position
-  process noise is off, so its covariance stays bounded and the first feedback after the outage
-  moves the hand no more than any other sample would;
+  process noise is off and its covariance is kept as it was, so the first feedback after an
+  outage of any length moves the hand no more than any other sample would;
 * **jumps**: with gating on, a reading further from the joint's last accepted reading than
   ``joint_threshold`` standard deviations of a difference of two noise samples is left out of
   this step (the filter's update and the restarts' evidence alike), and the next reading is taken
@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray, as_positive
+from sshc.estimation.layout import FilterState, expand
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step
 from sshc.features.gating import Gating, gate_feedback, passed_runs
@@ -203,7 +204,10 @@ class FaultHandling:
         if step.feedback_valid is None and not step.hold.any():
             return None
         blind = step.hold | ~np.any(step.usable_feedback(), axis=1)
-        return None if not blind.any() else np.where(blind, 0.0, 1.0)
+        if not blind.any():
+            return None
+        step.diagnostics["blind"] = blind
+        return np.where(blind, 0.0, 1.0)
 
     def gate(self, state: FaultState, step: Step) -> tuple[FaultState, BoolArray | None]:
         """Gate the feedback of members whose NIS exceeds a threshold; the rows to use instead."""
@@ -260,6 +264,8 @@ class FaultHandling:
                 state.counts[counter] += step.diagnostics[key]
         if step.predicted is not None and step.predicted.model_fault.any():
             state.counts["model_faults"] += step.predicted.model_fault
+        if "blind" in step.diagnostics:
+            step.state = _frozen_covariance(step.state, step.initial_state, step.diagnostics["blind"])
         entering = step.hold & ~state.holding
         state = state._replace(holding=step.hold.copy())
         if not entering.any():
@@ -310,6 +316,17 @@ class FaultHandling:
         out = {k: float(v.sum()) for k, v in state.counts.items()}
         out |= {f"{k}_rate": (v / steps if steps else 0.0) for k, v in out.items() if k != "steps"}
         return out
+
+
+def _frozen_covariance(new: FilterState, old: FilterState, blind: BoolArray) -> FilterState:
+    """``new`` with the covariance of each blind member as it was before the step: while no
+    feedback is used the hand is held by its servo, so its uncertainty does not grow, and the
+    first samples after an outage weigh no more than any other (the mean still moves)."""
+    if new.P.shape[0] == 1 and old.P.shape[0] == 1 and blind.all():
+        return FilterState(new.x, old.P, new.commands, new.group, new.group_param)
+    new_e, old_e = expand(new), expand(old)
+    p = np.where(blind[:, None, None], old_e.P, new_e.P)
+    return new_e._replace(P=p)
 
 
 class FaultState(NamedTuple):

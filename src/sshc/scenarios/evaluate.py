@@ -120,13 +120,16 @@ class EvaluateConfig:
         return out
 
 
-def _sshc_params(g: SynergyMap, config: EvaluateConfig, *, adaptive: bool = False) -> SSHCParams:
+def _sshc_params(
+    g: SynergyMap, config: EvaluateConfig, *, adaptive: bool = False, raw: bool = False
+) -> SSHCParams:
     return default_params(
         g,
         feedback_variance=config.noise_sd**2,
         q_p_scale=config.adaptive_q_p_scale if adaptive else config.q_p_scale,
         q_v=config.q_v,
         r_c=config.r_c,
+        respect_joint_limits=not raw,
     )
 
 
@@ -261,7 +264,7 @@ def limit_variants(task: HandTask, config: EvaluateConfig) -> dict[str, dict[str
     as an object); ``sshc_unconstrained``: ``constrain_to_box=False`` (the estimate may leave the
     control box). Both run without the stall restart, so that they show the filter's own handling.
     """
-    raw = _sshc_params(task.synergy, config)
+    raw = _sshc_params(task.synergy, config, raw=True)
     free = replace(_sshc_params(JointLimitedSynergy(task.synergy), config), constrain_to_box=False)
     plant = task.plant(noise_sd=config.noise_sd)
     metric = partial(limit_metrics, task=task)

@@ -99,6 +99,26 @@ class SynergyMap(abc.ABC):
         """``(q0, W)`` of shapes ``(N,)`` and ``(N, M)`` if ``G(p) = q0 + W p`` for every p, else None."""
         return None
 
+    def stays_within_limits(self) -> bool:
+        """True if ``G`` maps the whole control box inside the joint limits.
+
+        An affine map is checked at the corners of its (finite) box, which bound it there; any
+        other map cannot tell and says False unless it overrides this.
+        """
+        affine = self.affine()
+        box = self.control_box
+        if affine is None or not (np.all(np.isfinite(box.lower)) and np.all(np.isfinite(box.upper))):
+            return False
+        m = self.n_controls
+        if m > 16:  # 2^M corners; a box of this many dimensions is not checked corner by corner
+            return False
+        corners = np.array(
+            [[box.upper[i] if (c >> i) & 1 else box.lower[i] for i in range(m)] for c in range(2**m)]
+        )
+        q = corners @ affine[1].T + affine[0]
+        limits = self.joint_limits
+        return bool(np.all(q >= limits.lower - 1e-12) and np.all(q <= limits.upper + 1e-12))
+
     def jacobian(self, p: FloatArray) -> FloatArray:
         """``dG/dp`` at ``p`` ``(M,)``, shape ``(N, M)``: forward differences unless overridden."""
         value = np.asarray(self(p), dtype=np.float64)

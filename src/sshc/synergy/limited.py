@@ -33,6 +33,9 @@ class JointLimitedSynergy(SynergyMap):
         self._base = base
         self.joint_names = tuple(base.joint_names)
 
+    def stays_within_limits(self) -> bool:
+        return True
+
     @property
     def base(self) -> SynergyMap:
         """The raw map."""

@@ -28,6 +28,7 @@ bit for bit (tested).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -126,6 +127,50 @@ class StructuredKernel:
             x_post[rows], nis[rows] = out[0], out[2]
             p_post[gs] = out[1]
         return Posterior(x_post, p_post, nis)
+
+    def fused_step(
+        self, plan: FilterPlan, state: FilterState, feedback: FloatArray, command: FloatArray
+    ) -> tuple[FilterState, FloatArray, FloatArray] | None:
+        """The whole step of the filter alone (Eq. 8-19) for the case that dominates a running
+        controller, or None where it does not apply: an affine map, one covariance group, finite
+        windows, every row used, and the memo holding this covariance's factors. The same
+        operations in the same order as :func:`~sshc.estimation.filter.filter_step` (so the same
+        bits, tested), without the per-stage bookkeeping, which at the paper's size costs more
+        than the arithmetic. Returns the new state, the positions and the joint commands."""
+        if state.P.shape[0] != 1 or plan.affine is None:
+            return None
+        entry = plan.memo.get((state.P.tobytes(), int(state.group_param[0]), 1.0))
+        red = plan.reduction(int(state.group_param[0]))
+        factors = None if entry is None or red is None else entry[1].get(id(red))
+        if factors is None or factors[0] is not red:
+            return None
+        windows = np.concatenate((state.commands[:, 1:], command[:, None]), axis=1)
+        b, m = windows.shape[0], plan.n_controls
+        window = windows.reshape(b, -1)
+        if not math.isfinite(window.sum()):
+            return None
+        x_prior = state.x @ plan.transition_t
+        _, gain_t, _, p_post = factors
+        z = np.empty_like(x_prior)
+        np.subtract(feedback @ red.t_map.T, red.offset, out=z[:, :m])
+        z[:, m:] = window
+        nu = z - x_prior
+        x = z - nu @ gain_t
+        if plan.box is not None:
+            p = x[:, :m]
+            np.maximum(p, plan.box[0], out=p)
+            np.minimum(p, plan.box[1], out=p)
+        new = FilterState(x, p_post, windows, state.group, state.group_param)
+        position = x @ plan.output.T
+        if plan.box is not None:
+            np.maximum(position, plan.box[0], out=position)
+            np.minimum(position, plan.box[1], out=position)
+        q = position @ plan.affine[1].T
+        q += plan.affine[0]
+        if plan.limits is not None:
+            np.maximum(q, plan.limits[0], out=q)
+            np.minimum(q, plan.limits[1], out=q)
+        return new, position, q
 
     # -- the reduced update ----------------------------------------------------------------
     @staticmethod
