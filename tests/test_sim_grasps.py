@@ -122,7 +122,7 @@ def test_release_latency_is_measured(hand: HandSetup) -> None:
     integ = run_one(hand, "release", "integrator", config)[1]
     assert sshc["hold_contact_index"] > 0.9
     assert 0.0 < sshc["release_latency_s"] <= 0.6
-    assert integ["release_latency_s"] == -1.0 or integ["release_latency_s"] >= sshc["release_latency_s"]
+    assert np.isnan(integ["release_latency_s"]) or integ["release_latency_s"] >= sshc["release_latency_s"]
 
 
 def test_run_all_has_the_project_json_shape_and_is_seeded(hand: HandSetup) -> None:

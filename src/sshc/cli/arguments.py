@@ -7,7 +7,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["positive_float", "whole_number"]
+__all__ = ["GLOSSARY_EPILOG", "positive_float", "whole_number"]
+
+#: The pointer to the metrics glossary, shown at the end of each command's ``--help``.
+GLOSSARY_EPILOG = (
+    "Every metric in the outputs (name, unit, meaning) is listed in docs/metrics.md; a value that "
+    "never happened is null in JSON and 'never' or '-' in printed tables."
+)
 
 
 def whole_number(minimum: int) -> Callable[[str], int]:

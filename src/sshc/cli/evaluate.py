@@ -1,70 +1,64 @@
-"""``sshc evaluate``: the 20-joint scenarios for the SSHC and both baselines on a real synergy space.
+"""``sshc evaluate``: the 20-joint scenarios for the SSHC and both baselines on a synergy space.
 
-``--hand mpl --synergy 'roc:Power Grasp,Tip Grasp'`` reads ROC tables (default
-``DATA/mpl_gen3_roc.xml``); ``--hand human20 --synergy eigen:M`` reads eigengrasps (default
-``DATA/graspit_human_eigen_cgdb.xml``); ``--file`` overrides the file and ``--data`` the folder
-(``../shared/data``). Writes ``DIR/metrics.json`` (``{"config": ..., "scenarios": {SCENARIO:
-{CONTROLLER: {METRIC: value}}}}``) and ``DIR/grasp.png``.
+With no arguments: the MPL hand in ``roc:Power Grasp,Tip Grasp``, read from
+``DATA/mpl_gen3_roc.xml`` (MiniVIE's ROC tables; ``DATA`` is ``--data``, else ``$SSHC_DATA``, else
+``../shared/data``) or, when that file is not there, from the project's built-in MPL space
+(``--file builtin``, see sshc.synergy.builtin). ``--hand human20 --synergy eigen:M`` reads
+GraspIt!'s eigengrasps (``DATA/graspit_human_eigen_cgdb.xml``); ``--file`` names the file.
+Writes ``DIR/metrics.json`` (``{"provenance": ..., "config": ..., "scenarios": {SCENARIO:
+{CONTROLLER: {METRIC: value}}}}``) and ``DIR/grasp.png``. Takes several minutes with the default
+5 trials (about 7 min on a loaded 2-core machine; about a minute with --trials 1).
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from sshc.cli.arguments import positive_float, whole_number
+from sshc.cli.arguments import GLOSSARY_EPILOG, positive_float, whole_number
+from sshc.cli.data import DEFAULT_FILES, add_data_arguments, load_hand_task
+from sshc.cli.progress import add_quiet_argument, progress_bar
 
 __all__ = ["DEFAULT_FILES", "add_parser"]
 
 _PROG = "sshc evaluate"
-#: Default synergy file per hand, inside the data folder.
-DEFAULT_FILES = {"mpl": "mpl_gen3_roc.xml", "human20": "graspit_human_eigen_cgdb.xml"}
-_KIND_FOR_HAND = {"mpl": "roc", "human20": "eigen"}
+#: Synergy space per hand when ``--synergy`` is not given.
+DEFAULT_SYNERGY = {"mpl": "roc:Power Grasp,Tip Grasp", "human20": "eigen:2"}
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sshc.cli.output import format_metrics_table, save_figure_atomic, write_json_atomic
+    from sshc.cli.output import OutputSet, format_metrics_table
     from sshc.plotting.hands import grasp_figure
     from sshc.scenarios.evaluate import EvaluateConfig, grasp_trajectories, run_evaluation
-    from sshc.scenarios.tasks import load_task, parse_synergy_spec
 
     out: Path = args.out
-    try:
-        spec = parse_synergy_spec(args.synergy)
-        if spec.kind != _KIND_FOR_HAND[args.hand]:
-            raise ValueError(
-                f"--synergy {args.synergy!r}: the {args.hand} hand takes '{_KIND_FOR_HAND[args.hand]}:' specs"
-            )
-        if out.exists() and not out.is_dir():
-            raise ValueError(f"--out {out} exists and is not a folder")
-        path = args.file if args.file is not None else args.data / DEFAULT_FILES[args.hand]
-        task = load_task(path, spec, args.interpolation)
-    except ValueError as exc:
-        print(f"{_PROG}: {exc}", file=sys.stderr)
-        return 2
+    text = DEFAULT_SYNERGY[args.hand] if args.synergy is None else args.synergy
+    task, source = load_hand_task(args, args.hand, text, _PROG, args.interpolation)
     config = EvaluateConfig(seed=args.seed, trials=args.trials, noise_sd=args.noise_sd)
-    start = time.perf_counter()
-    scenarios = run_evaluation(task, config)
-    trajectories = grasp_trajectories(task, config)
-    elapsed = time.perf_counter() - start
-    header: dict[str, Any] = {
-        "hand": args.hand,
-        "synergy": args.synergy,
-        "file": str(path),
-        "interpolation": args.interpolation,
-        "task": task.name,
-        "n_joints": task.synergy.n_joints,
-        "n_controls": task.synergy.n_controls,
-        "stopped_joints": [task.synergy.joint_names[j] for j in task.stopped_joints],
-        "open_position": task.open_position.tolist(),
-        "closed_position": task.closed_position.tolist(),
-        "hold_position": task.hold_position.tolist(),
-    }
-    save_figure_atomic(out / "grasp.png", grasp_figure(trajectories, task, config.noise_sd))
-    write_json_atomic(out / "metrics.json", {"config": header | config.as_dict(), "scenarios": scenarios})
+    with OutputSet(out, "evaluate") as outputs:
+        start = time.perf_counter()
+        with progress_bar("evaluate", args.quiet) as progress:
+            scenarios = run_evaluation(task, config, progress=progress)
+        trajectories = grasp_trajectories(task, config)
+        elapsed = time.perf_counter() - start
+        header: dict[str, Any] = {
+            "hand": args.hand,
+            "synergy": text,
+            "file": source,
+            "interpolation": args.interpolation,
+            "task": task.name,
+            "n_joints": task.synergy.n_joints,
+            "n_controls": task.synergy.n_controls,
+            "stopped_joints": [task.synergy.joint_names[j] for j in task.stopped_joints],
+            "open_position": task.open_position.tolist(),
+            "closed_position": task.closed_position.tolist(),
+            "hold_position": task.hold_position.tolist(),
+        }
+        outputs.save_figure("grasp.png", grasp_figure(trajectories, task, config.noise_sd))
+        outputs.write_json("metrics.json", {"config": header | config.as_dict(), "scenarios": scenarios})
+        outputs.commit()
     print(format_metrics_table(scenarios))
     print(f"wrote {out / 'grasp.png'}, {out / 'metrics.json'} ({elapsed:.1f} s)")
     return 0
@@ -74,22 +68,18 @@ def add_parser(subparsers: Any) -> None:
     """Register ``sshc evaluate``."""
     parser = subparsers.add_parser(
         "evaluate",
-        help="run the 20-joint scenarios on an MPL ROC space or human-hand eigengrasps",
+        help="run the 20-joint scenarios on an MPL ROC space or human-hand eigengrasps (minutes)",
         description=__doc__,
+        epilog=GLOSSARY_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--hand", choices=tuple(DEFAULT_FILES), required=True)
+    parser.add_argument("--hand", choices=tuple(DEFAULT_FILES), default="mpl", help="(mpl)")
     parser.add_argument(
-        "--synergy", required=True, metavar="SPEC", help="'roc:NAME[,NAME...]' (mpl) or 'eigen:M' (human20)"
+        "--synergy",
+        metavar="SPEC",
+        help="'roc:NAME[,NAME...]' (mpl; 'roc:Power Grasp,Tip Grasp') or 'eigen:M' (human20; 'eigen:2')",
     )
-    parser.add_argument("--file", type=Path, metavar="PATH", help="synergy file (default: from --data)")
-    parser.add_argument(
-        "--data",
-        type=Path,
-        default=Path("../shared/data"),
-        metavar="DIR",
-        help="data folder (../shared/data)",
-    )
+    add_data_arguments(parser)
     parser.add_argument("--interpolation", choices=("linear", "pchip"), default="linear", help="ROC (linear)")
     parser.add_argument(
         "--out", type=Path, default=Path("sshc-evaluate"), metavar="DIR", help="(./sshc-evaluate)"
@@ -99,4 +89,5 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument(
         "--noise-sd", type=positive_float, default=0.05, metavar="RAD", help="feedback noise (0.05)"
     )
+    add_quiet_argument(parser)
     parser.set_defaults(func=_run)

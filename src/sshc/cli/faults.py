@@ -3,7 +3,9 @@
 ``--hand paper`` (the default) runs it on the paper's three-finger hand; ``--hand mpl`` (``--synergy
 'roc:NAME[,NAME...]'``, default ``'roc:Power Grasp,Tip Grasp'``) and ``--hand human20``
 (``--synergy eigen:M``, default ``eigen:2``) on a 20-joint hand, reading the synergy file from
-``--file`` or ``--data`` as ``sshc evaluate`` does.
+``--file`` or ``--data`` as ``sshc evaluate`` does (the MPL hand falls back to the built-in space
+when no data is found). Takes about 75 s on the paper's hand with the default 3 trials, a few
+minutes on a 20-joint hand; ``--trials 1`` is about three times faster.
 """
 
 from __future__ import annotations
@@ -87,25 +89,25 @@ def _run(args: argparse.Namespace) -> int:
     if args.synergy is not None or args.file is not None:
         print("sshc faults: --synergy and --file need --hand mpl or --hand human20", file=sys.stderr)
         return 2
-    from sshc.cli.output import save_figure_atomic, write_json_atomic
+    from sshc.cli.output import OutputSet
+    from sshc.cli.progress import progress_bar
     from sshc.plotting.faults import fault_figures
     from sshc.scenarios.fault_trials import FaultConfig, run_faults
 
     out: Path = args.out
-    if out.exists() and not out.is_dir():
-        print(f"sshc faults: --out {out} exists and is not a folder", file=sys.stderr)
-        return 2
     noise_sd = float(np.sqrt(0.3)) if args.noise_sd is None else args.noise_sd
     config = FaultConfig(seed=args.seed, trials=args.trials, noise_sd=noise_sd)
-    start = time.perf_counter()
-    table, runs = run_faults(config)
-    elapsed = time.perf_counter() - start
-    written = []
-    for family, fig in fault_figures(runs).items():
-        path = out / f"faults_{family}.png"
-        save_figure_atomic(path, fig)
-        written.append(path.name)
-    write_json_atomic(out / "faults.json", {"config": config_meta(config), "faults": table})
+    with OutputSet(out, "faults") as outputs:
+        start = time.perf_counter()
+        with progress_bar("faults", args.quiet) as progress:
+            table, runs = run_faults(config, progress=progress)
+        elapsed = time.perf_counter() - start
+        written = []
+        for family, fig in fault_figures(runs).items():
+            outputs.save_figure(f"faults_{family}.png", fig)
+            written.append(f"faults_{family}.png")
+        outputs.write_json("faults.json", {"config": config_meta(config), "faults": table})
+        outputs.commit()
     print(format_fault_table(table))
     print(f"wrote {out / 'faults.json'}, {', '.join(written)} in {out} ({elapsed:.1f} s)")
     return 0
@@ -130,14 +132,19 @@ def config_meta(config: Any) -> dict[str, Any]:
 def add_parser(subparsers: Any) -> None:
     """Register ``sshc faults [--hand H] [--synergy SPEC] [--file PATH] [--data DIR] [--out DIR]
     [--trials N] [--seed S] [--noise-sd X]``."""
-    from sshc.cli.arguments import positive_float, whole_number
+    from sshc.cli.arguments import GLOSSARY_EPILOG, positive_float, whole_number
+    from sshc.cli.data import add_data_arguments
+    from sshc.cli.progress import add_quiet_argument
 
     parser = subparsers.add_parser(
         "faults",
-        help="fault-injection study of the fault-tolerant SSHC",
+        help="fault-injection study of the fault-tolerant SSHC (about 75 s)",
         description="Run every fault scenario (dropouts, spikes, stuck sensor, bad and missing commands, "
         "a partly undefined G) against the clean run of the same seed, on the paper's hand or a "
-        "20-joint hand; write DIR/faults.json and one figure per fault family.",
+        "20-joint hand; write DIR/faults.json and one figure per fault family. Takes about 75 s on "
+        "the paper's hand with 3 trials (a few minutes on a 20-joint hand; --trials 1 is about three "
+        "times faster). The MPL hand uses the built-in space when no ROC file is found.",
+        epilog=GLOSSARY_EPILOG,
     )
     parser.add_argument(
         "--out", type=Path, default=Path("sshc-out"), metavar="DIR", help="output folder (./sshc-out)"
@@ -160,12 +167,6 @@ def add_parser(subparsers: Any) -> None:
         help="20-joint hands: 'roc:NAME[,NAME...]' (mpl; 'roc:Power Grasp,Tip Grasp') or 'eigen:M' "
         "(human20; 'eigen:2')",
     )
-    parser.add_argument("--file", type=Path, metavar="PATH", help="synergy file (default: from --data)")
-    parser.add_argument(
-        "--data",
-        type=Path,
-        default=Path("../shared/data"),
-        metavar="DIR",
-        help="data folder (../shared/data)",
-    )
+    add_data_arguments(parser)
+    add_quiet_argument(parser)
     parser.set_defaults(func=_run)

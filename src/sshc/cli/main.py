@@ -1,10 +1,17 @@
 """``sshc`` command line: ``sshc reproduce`` runs the paper's experiment; other subcommands come
-from the modules in ``_SUBCOMMAND_MODULES``."""
+from the modules in ``_SUBCOMMAND_MODULES``.
+
+:func:`main` is the one place where failures become the command line's promise: a bad argument,
+an unreadable input or an unwritable output is one line on stderr and exit status 2; a closed
+output pipe (``sshc ... | head``) ends quietly; Ctrl-C is one line and exit status 130. Set
+``SSHC_DEBUG=1`` to see the traceback instead.
+"""
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -13,10 +20,16 @@ from typing import Any
 
 import numpy as np
 
-from sshc.cli.arguments import positive_float, whole_number
+from sshc.cli.arguments import GLOSSARY_EPILOG, positive_float, whole_number
+from sshc.cli.progress import add_quiet_argument, progress_bar
 from sshc.estimation.model import TRANSITIONS
 
-__all__ = ["build_parser", "main"]
+__all__ = ["EXIT_BROKEN_PIPE", "EXIT_INTERRUPTED", "EXIT_USAGE", "build_parser", "main"]
+
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+#: 128 + SIGPIPE, what a shell reports for a command stopped by a closed pipe.
+EXIT_BROKEN_PIPE = 141
 
 #: Modules that each add one subcommand: ``add_parser(subparsers)`` registers it and sets
 #: ``func`` (a callable taking the parsed arguments and returning the exit status).
@@ -30,13 +43,20 @@ _SUBCOMMAND_MODULES: tuple[str, ...] = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sshc", description="State-Space Hand Controller toolkit.")
+    from sshc import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="sshc", description="State-Space Hand Controller toolkit.", epilog=GLOSSARY_EPILOG
+    )
+    parser.add_argument("--version", action="version", version=f"sshc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     rep = sub.add_parser(
         "reproduce",
-        help="run the paper's experiment (Fig. 5) with both baselines",
+        help="run the paper's experiment (Fig. 5) with both baselines (about 20 s)",
         description="Run every scenario of the paper's experiment for the SSHC, the integrator and "
-        "inverse feedback; write DIR/fig5.png, DIR/frontier.png and DIR/metrics.json.",
+        "inverse feedback; write DIR/fig5.png, DIR/frontier.png and DIR/metrics.json. Takes about "
+        "20 s with the default 5 trials (about 5 s with --trials 1) on one core.",
+        epilog=GLOSSARY_EPILOG,
     )
     rep.add_argument(
         "--out", type=Path, default=Path("sshc-out"), metavar="DIR", help="output folder (./sshc-out)"
@@ -53,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="feedback noise standard deviation (sqrt(0.3) = 0.548: the paper's N(0, 0.3) as a variance)",
     )
     rep.add_argument("--transition", choices=TRANSITIONS, default="shift", help="velocity-slot model (shift)")
+    add_quiet_argument(rep)
     rep.set_defaults(func=_reproduce)
     for module in _SUBCOMMAND_MODULES:
         importlib.import_module(module).add_parser(sub)
@@ -61,26 +82,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _reproduce(args: argparse.Namespace) -> int:
     # Imported here so that `sshc --help` stays fast.
-    from sshc.cli.output import format_metrics_table, save_figure_atomic, write_json_atomic
+    from sshc.cli.output import OutputSet, format_metrics_table
     from sshc.plotting.figures import fig5_figure, frontier_figure
     from sshc.scenarios.reproduce import ReproduceConfig, fig5_trajectories, run_frontier, run_scenarios
 
     out: Path = args.out
-    if out.exists() and not out.is_dir():
-        print(f"sshc reproduce: --out {out} exists and is not a folder", file=sys.stderr)
-        return 2
     config = ReproduceConfig(
         seed=args.seed, trials=args.trials, noise_sd=args.noise_sd, transition=args.transition
     )
-    start = time.perf_counter()
-    scenarios = run_scenarios(config)
-    frontier = run_frontier(config)
-    trajectories = fig5_trajectories(config)
-    elapsed = time.perf_counter() - start
-    metrics = {"config": config.as_dict(), "scenarios": {**scenarios, "frontier": frontier}}
-    save_figure_atomic(out / "fig5.png", fig5_figure(trajectories, config.noise_sd))
-    save_figure_atomic(out / "frontier.png", frontier_figure(frontier, config.noise_sd))
-    write_json_atomic(out / "metrics.json", metrics)
+    with OutputSet(out, "reproduce") as outputs:
+        start = time.perf_counter()
+        with progress_bar("scenarios", args.quiet) as progress:
+            scenarios = run_scenarios(config, progress=progress)
+        with progress_bar("frontier", args.quiet) as progress:
+            frontier = run_frontier(config, progress=progress)
+        trajectories = fig5_trajectories(config)
+        elapsed = time.perf_counter() - start
+        metrics = {"config": config.as_dict(), "scenarios": {**scenarios, "frontier": frontier}}
+        outputs.save_figure("fig5.png", fig5_figure(trajectories, config.noise_sd))
+        outputs.save_figure("frontier.png", frontier_figure(frontier, config.noise_sd))
+        outputs.write_json("metrics.json", metrics)
+        outputs.commit()
     print(format_metrics_table(scenarios))
     comparison: dict[str, Any] = dict(frontier["comparison"])
     ratios = ", ".join(f"{r:.2f}" for r in comparison["drift_ratio_at_equal_retained"])
@@ -99,10 +121,48 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _command_name(args: argparse.Namespace | None) -> str:
+    if args is None:
+        return "sshc"
+    parts = ["sshc", getattr(args, "command", None), getattr(args, "action", None)]
+    return " ".join(p for p in parts if p)
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror:
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        return f"{where}{exc.strerror}"
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``sshc`` command; returns the exit status."""
-    args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    """Entry point of the ``sshc`` command; returns the exit status.
+
+    Exit status 0 on success, 2 for a bad argument or file (one line on stderr), 130 after Ctrl-C,
+    141 when the reader of the output went away (``| head``).
+    """
+    args: argparse.Namespace | None = None
+    try:
+        args = build_parser().parse_args(argv)
+        status = int(args.func(args))
+        sys.stdout.flush()
+        return status
+    except KeyboardInterrupt:
+        print(f"{_command_name(args)}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # The reader closed the pipe: send whatever is still buffered nowhere, and stop quietly.
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return EXIT_BROKEN_PIPE
+    except (OSError, ValueError, MemoryError) as exc:
+        if os.environ.get("SSHC_DEBUG"):
+            raise
+        print(f"{_command_name(args)}: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

@@ -8,8 +8,11 @@ snapshots at key moments ``DIR/SCENARIO_CONTROLLER_MOMENT.png``; ``--video`` add
 ``DIR/SCENARIO_CONTROLLER.gif``. Snapshots need an OpenGL backend (``MUJOCO_GL=egl`` or
 ``osmesa`` headless; chosen automatically and reported); without one they are skipped with a
 message. The MPL-like hand reads its ROC tables from ``--roc`` (default
-``DATA/mpl_gen3_roc.xml``, ``--data`` ``../shared/data``); the Shadow hand needs
-``pip install 'sshc[shadow]'``.
+``DATA/mpl_gen3_roc.xml``; ``DATA`` is ``--data``, else ``$SSHC_DATA``, else ``../shared/data``)
+and uses the project's built-in MPL space (``--roc builtin``) when no file is found; the Shadow
+hand needs ``pip install 'sshc[shadow]'``. The closed loop runs at tens of times real time: all
+five scenarios for the three controllers take about a minute without snapshots; snapshots add a
+few seconds per run, and ``--video`` about a minute per run.
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sshc.cli.arguments import positive_float, whole_number
+from sshc.cli.arguments import GLOSSARY_EPILOG, positive_float, whole_number
+from sshc.cli.data import add_data_arguments, resolve_synergy_file
+from sshc.cli.progress import add_quiet_argument, progress_bar
 
 __all__ = ["MOMENTS", "add_parser", "key_moments"]
 
@@ -47,15 +52,6 @@ def key_moments(scenario: str, phases: dict[str, tuple[int, int]]) -> list[tuple
     return out
 
 
-def _progress(done: int, total: int, label: str) -> None:
-    width = 30
-    filled = round(width * done / max(total, 1))
-    sys.stderr.write(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
-    if done >= total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
-
-
 def _camera(hand: str, plant: Any) -> dict[str, Any]:
     if hand == "mpl":
         return {"lookat": (0.02, 0.09, 0.33), "distance": 0.3, "azimuth": 300.0, "elevation": -25.0}
@@ -64,8 +60,8 @@ def _camera(hand: str, plant: Any) -> dict[str, Any]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sshc.cli.output import format_metrics_table, save_figure_atomic, write_json_atomic
-    from sshc.sim.experiments import SimConfig, mpl_setup, run_all
+    from sshc.cli.output import OutputSet, format_metrics_table
+    from sshc.sim.experiments import SimConfig, run_all
 
     out: Path = args.out
     scenarios = _SCENARIOS if args.scenario == "all" else (args.scenario,)
@@ -75,40 +71,33 @@ def _run(args: argparse.Namespace) -> int:
     except ImportError:
         print(f"{_PROG}: needs MuJoCo: pip install 'sshc[mujoco]'", file=sys.stderr)
         return 2
-    try:
-        if out.exists() and not out.is_dir():
-            raise ValueError(f"--out {out} exists and is not a folder")
-        if args.hand == "mpl":
-            roc = args.roc if args.roc is not None else args.data / "mpl_gen3_roc.xml"
-            if not Path(roc).is_file():
-                raise ValueError(f"ROC table file {roc} not found (--roc FILE or --data DIR)")
-            hand = mpl_setup(roc)
-        else:
-            from sshc.sim.shadow import shadow_available, shadow_setup
+    if args.hand == "mpl":
+        hand = _mpl_hand(args)
+    else:
+        from sshc.sim.shadow import shadow_available, shadow_setup
 
-            if not shadow_available():
-                raise ValueError("the Shadow hand's model files are missing: pip install 'sshc[shadow]'")
-            hand = shadow_setup(args.dims)
-    except (ValueError, KeyError) as exc:
-        print(f"{_PROG}: {exc}", file=sys.stderr)
-        return 2
+        if not shadow_available():
+            raise ValueError("the Shadow hand's model files are missing: pip install 'sshc[shadow]'")
+        hand = shadow_setup(args.dims)
     config = SimConfig(seed=args.seed, noise_sd=args.noise_sd, time_scale=args.time_scale)
-    start = time.perf_counter()
-    metrics, runs = run_all(hand, config, scenarios, controllers, keep_runs=True)
-    elapsed = time.perf_counter() - start
-    simulated = sum(float(r.time[-1]) for r in runs.values())
-    rtf = simulated / elapsed if elapsed > 0 else float("inf")
-    metrics["config"]["real_time_factor"] = rtf
-    from sshc.plotting.sim import joint_trajectory_figure
+    with OutputSet(out, "sim") as outputs:
+        start = time.perf_counter()
+        with progress_bar("sim", args.quiet) as progress:
+            metrics, runs = run_all(hand, config, scenarios, controllers, keep_runs=True, progress=progress)
+        elapsed = time.perf_counter() - start
+        simulated = sum(float(r.time[-1]) for r in runs.values())
+        rtf = simulated / elapsed if elapsed > 0 else float("inf")
+        metrics["config"]["real_time_factor"] = rtf
+        from sshc.plotting.sim import joint_trajectory_figure
 
-    written = [out / "metrics.json"]
-    joint_names = hand.synergy.joint_names
-    for (scenario, ctrl), run in runs.items():
-        path = out / f"{scenario}_{ctrl}_joints.png"
-        save_figure_atomic(path, joint_trajectory_figure(run, hand.finger_joints, joint_names), dpi=120)
-        written.append(path)
-    metrics["config"]["gl_backend"] = _pictures(args, hand, runs, out, written)
-    write_json_atomic(out / "metrics.json", metrics)
+        joint_names = hand.synergy.joint_names
+        outputs.path("metrics.json")
+        for (scenario, ctrl), run in runs.items():
+            figure = joint_trajectory_figure(run, hand.finger_joints, joint_names)
+            outputs.save_figure(f"{scenario}_{ctrl}_joints.png", figure, dpi=120)
+        metrics["config"]["gl_backend"] = _pictures(args, hand, runs, outputs)
+        outputs.write_json("metrics.json", metrics)
+        written = outputs.commit()
     print(format_metrics_table(metrics["scenarios"]))
     print(
         f"simulated {simulated:.1f} s in {elapsed:.1f} s: {rtf:.1f} x real time (closed loop, figures aside)"
@@ -117,13 +106,37 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mpl_hand(args: argparse.Namespace) -> Any:
+    """The MPL-like hand on the ROC file found for it, or on the built-in space."""
+    from sshc.sim import experiments
+    from sshc.sim.experiments import mpl_setup
+    from sshc.sim.synergies import mpl_pinch_synergy
+    from sshc.synergy.builtin import BUILTIN_NAME, builtin_roc_tables
+
+    roc = resolve_synergy_file(args, "mpl", _PROG)
+    if roc is not None:
+        return mpl_setup(roc)
+    # The hand of mpl_setup, on the built-in tables instead of a file's.
+    g = mpl_pinch_synergy(builtin_roc_tables())
+    return experiments.HandSetup(
+        name="mpl",
+        synergy=g,
+        make_plant=experiments._mpl_plant,
+        objects={"slot": experiments.slot_object(), "cylinder": experiments.mpl_cylinder()},
+        pull_direction=(0.0, 1.0, 0.0),
+        finger_joints={f: tuple(range(4 * i, 4 * i + 4)) for i, f in enumerate(experiments.FINGERS)},
+        info={"synergy": repr(g), "roc_file": BUILTIN_NAME},
+    )
+
+
 def _pictures(
-    args: argparse.Namespace, hand: Any, runs: dict[tuple[str, str], Any], out: Path, written: list[Path]
+    args: argparse.Namespace, hand: Any, runs: dict[tuple[str, str], Any], outputs: Any
 ) -> str | None:
-    """Snapshots (and with ``--video`` a GIF) of every run; returns the GL backend used."""
+    """Snapshots (and with ``--video`` a GIF) of every run into ``outputs``; returns the GL backend."""
     if args.no_render:
         return None
-    from sshc.sim.render import Renderer, save_gif, save_png, select_gl_backend
+    from sshc.cli.output import save_rgb_gif, save_rgb_png
+    from sshc.sim.render import Renderer, select_gl_backend
 
     backend = select_gl_backend()
     if backend is None:
@@ -141,23 +154,22 @@ def _pictures(
         frames_at = list(range(0, run.qpos.shape[0], step)) if args.video else []
         total = len(moments) + len(frames_at)
         label = f"{scenario}/{ctrl}"
-        with Renderer(plant.model, backend, camera=_camera(hand.name, plant)) as r:
+        with (
+            Renderer(plant.model, backend, camera=_camera(hand.name, plant)) as r,
+            progress_bar(f"render {label}", args.quiet) as progress,
+        ):
             done = 0
             for name, k in moments:
-                path = out / f"{scenario}_{ctrl}_{name}.png"
-                save_png(path, r.frame(run.qpos[k]))
-                written.append(path)
+                save_rgb_png(outputs.path(f"{scenario}_{ctrl}_{name}.png"), r.frame(run.qpos[k]))
                 done += 1
-                _progress(done, total, label)
+                progress(done, total, name)
             frames = []
             for k in frames_at:
                 frames.append(r.frame(run.qpos[k]))
                 done += 1
-                _progress(done, total, label)
+                progress(done, total, "video")
             if frames:
-                path = out / f"{scenario}_{ctrl}.gif"
-                save_gif(path, frames, fps=25.0)
-                written.append(path)
+                save_rgb_gif(outputs.path(f"{scenario}_{ctrl}.gif"), frames, fps=25.0)
     return backend
 
 
@@ -167,24 +179,16 @@ def add_parser(subparsers: Any) -> None:
         "sim",
         help="grasp scenarios on a MuJoCo hand (MPL-like or Shadow): metrics, figures, snapshots",
         description=__doc__,
+        epilog=GLOSSARY_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--hand", choices=("mpl", "shadow"), required=True)
-    parser.add_argument("--scenario", choices=(*_SCENARIOS, "all"), required=True)
+    parser.add_argument("--scenario", choices=(*_SCENARIOS, "all"), default="all", help="(all)")
     parser.add_argument("--controller", choices=_CONTROLLERS, help="one controller (default: all three)")
     parser.add_argument("--out", type=Path, default=Path("sshc-sim"), metavar="DIR", help="(./sshc-sim)")
     parser.add_argument("--video", action="store_true", help="also write an animated GIF per run")
     parser.add_argument("--no-render", action="store_true", help="no snapshots (metrics and figures only)")
-    parser.add_argument(
-        "--roc", type=Path, metavar="FILE", help="MPL ROC tables (default: DATA/mpl_gen3_roc.xml)"
-    )
-    parser.add_argument(
-        "--data",
-        type=Path,
-        default=Path("../shared/data"),
-        metavar="DIR",
-        help="data folder (../shared/data)",
-    )
+    add_data_arguments(parser, file_option="--roc")
     parser.add_argument("--dims", type=int, choices=(2, 3), default=3, help="Shadow control dimensions (3)")
     parser.add_argument("--seed", type=whole_number(0), default=0, metavar="S", help="(0)")
     parser.add_argument(
@@ -193,4 +197,5 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument(
         "--time-scale", type=positive_float, default=1.0, metavar="X", help="stretch every phase by X (1)"
     )
+    add_quiet_argument(parser)
     parser.set_defaults(func=_run)

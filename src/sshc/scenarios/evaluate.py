@@ -16,11 +16,13 @@ control-space units per second, as in the paper.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from functools import partial
 
 import numpy as np
 
+from sshc._progress import ProgressFn, ticker
 from sshc._validate import as_nonnegative_int, as_positive
 from sshc.controllers.base import Controller
 from sshc.controllers.integrator import IntegratorController
@@ -169,10 +171,13 @@ def _latency(traj: Trajectory, task: HandTask, hold_s: float) -> dict[str, float
 
 
 def _controller_metrics(
-    task: HandTask, config: EvaluateConfig, controller: Controller
+    task: HandTask,
+    config: EvaluateConfig,
+    controller: Controller,
+    tick: Callable[[str], None] = lambda label: None,
 ) -> dict[str, dict[str, float]]:
+    out = _Ticking(tick, type(controller).__name__)
     plant = task.plant(noise_sd=config.noise_sd)
-    out: dict[str, dict[str, float]] = {}
     grasp_metric = partial(hands.grasp_metrics, task=task)
     out["grasp"] = summarise(
         run_trials(controller, plant, hands.grasp(task), grasp_metric, _seeds(config, "grasp"))
@@ -205,7 +210,19 @@ def _controller_metrics(
     limit = limit_push(task)
     limit_metric = partial(limit_metrics, task=task)
     out["limits"] = summarise(run_trials(controller, plant, limit, limit_metric, _seeds(config, "limits")))
-    return out
+    return dict(out)
+
+
+class _Ticking(dict[str, dict[str, float]]):
+    """A result dictionary that reports each scenario stored in it to ``tick``."""
+
+    def __init__(self, tick: Callable[[str], None], who: str) -> None:
+        super().__init__()
+        self._tick, self._who = tick, who
+
+    def __setitem__(self, key: str, value: dict[str, float]) -> None:
+        super().__setitem__(key, value)
+        self._tick(f"{self._who} {key}")
 
 
 def _with_worst_latency(release: dict[str, float], config: EvaluateConfig) -> dict[str, float]:
@@ -229,17 +246,24 @@ def oracle_release(task: HandTask, config: EvaluateConfig) -> dict[str, float]:
     return _with_worst_latency(release, config)
 
 
-def run_evaluation(task: HandTask, config: EvaluateConfig) -> dict[str, dict[str, dict[str, float]]]:
+def run_evaluation(
+    task: HandTask, config: EvaluateConfig, progress: ProgressFn | None = None
+) -> dict[str, dict[str, dict[str, float]]]:
     """``{SCENARIO: {CONTROLLER: {METRIC: value}}}``, mean and ``_sd`` over ``config.trials`` trials.
 
     Scenarios: ``grasp`` (object stops the stopped joints early), ``release``, ``along`` and
     ``off`` (paired push trials), ``hold_noise`` and ``limits`` (:mod:`sshc.scenarios.limits`).
     ``release`` also lists ``contact_oracle`` (:func:`oracle_release`), the reference latency.
+    ``progress(done, total, label)`` is called after each controller's scenario (none by default).
     """
-    per = {name: _controller_metrics(task, config, c) for name, c in make_controllers(task, config).items()}
+    controllers = make_controllers(task, config)
+    tick = ticker(progress, len(controllers) * len(SCENARIOS) + 2)
+    per = {name: _controller_metrics(task, config, c, tick) for name, c in controllers.items()}
     out = {s: {name: per[name][s] for name in per} for s in SCENARIOS}
     out["limits"] |= limit_variants(task, config)
+    tick("limit variants")
     out["release"]["contact_oracle"] = oracle_release(task, config)
+    tick("contact_oracle")
     return out
 
 

@@ -21,6 +21,7 @@ from functools import partial
 
 import numpy as np
 
+from sshc._progress import ProgressFn, ticker
 from sshc.controllers.base import Controller
 from sshc.controllers.safe import SafeSettings, SafeSSHController
 from sshc.controllers.sshc import SSHController
@@ -243,9 +244,10 @@ def _fault_row(
 Rows = dict[str, dict[str, list[dict[str, float]]]]
 
 
-def run_fault_rows(config: FaultConfig) -> tuple[Rows, list[FaultRun]]:
+def run_fault_rows(config: FaultConfig, progress: ProgressFn | None = None) -> tuple[Rows, list[FaultRun]]:
     """``{FAULT: {CONTROLLER: [per-trial metrics]}}`` and the first trial's fig5 runs of the
-    safe SSHC for each fault."""
+    safe SSHC for each fault; ``progress(done, total, label)`` after each controller's trial."""
+    tick = ticker(progress, len(config.controllers) * config.trials)
     g = paper_synergy()
     specs = [f for f in FAULTS if f.name in config.faults]
     rows: Rows = {s.name: {c: [] for c in config.controllers} for s in specs}
@@ -264,11 +266,14 @@ def run_fault_rows(config: FaultConfig) -> tuple[Rows, list[FaultRun]]:
                 rows[spec.name][name].append(row)
                 if name == "sshc_safe" and trial == 0 and fig5_traj is not None:
                     runs.append(FaultRun(spec, clean["fig5"], fig5_traj))
+            tick(f"{name} trial {trial + 1}")
     return rows, runs
 
 
-def run_faults(config: FaultConfig) -> tuple[dict[str, dict[str, dict[str, float]]], list[FaultRun]]:
+def run_faults(
+    config: FaultConfig, progress: ProgressFn | None = None
+) -> tuple[dict[str, dict[str, dict[str, float]]], list[FaultRun]]:
     """``{FAULT: {CONTROLLER: {METRIC: value}}}`` (mean and ``_sd`` over trials), and the runs of
-    :func:`run_fault_rows`."""
-    rows, runs = run_fault_rows(config)
+    :func:`run_fault_rows` (``progress`` as there)."""
+    rows, runs = run_fault_rows(config, progress)
     return {fault: {c: summarise(r) for c, r in per.items()} for fault, per in rows.items()}, runs

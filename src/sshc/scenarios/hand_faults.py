@@ -30,6 +30,7 @@ from functools import partial
 
 import numpy as np
 
+from sshc._progress import ProgressFn, ticker
 from sshc._validate import as_nonnegative_int, as_positive
 from sshc.controllers.base import Controller
 from sshc.controllers.safe import SafeSettings, SafeSSHController
@@ -231,9 +232,13 @@ def _fault_row(
     return finish_row(row, checks, counts, name, spec.fault), grasp_traj
 
 
-def run_hand_fault_rows(task: HandTask, config: HandFaultConfig) -> tuple[Rows, list[FaultRun]]:
+def run_hand_fault_rows(
+    task: HandTask, config: HandFaultConfig, progress: ProgressFn | None = None
+) -> tuple[Rows, list[FaultRun]]:
     """``{FAULT: {CONTROLLER: [per-trial metrics]}}`` on ``task``'s hand, and the first trial's
-    grasp runs (clean and faulty) of the safe SSHC for each fault."""
+    grasp runs (clean and faulty) of the safe SSHC for each fault; ``progress(done, total, label)``
+    after each controller's trial."""
+    tick = ticker(progress, len(config.controllers) * config.trials)
     specs = [s for s in hand_fault_specs(task) if s.name in config.faults]
     rows: Rows = {s.name: {c: [] for c in config.controllers} for s in specs}
     runs: list[FaultRun] = []
@@ -251,13 +256,14 @@ def run_hand_fault_rows(task: HandTask, config: HandFaultConfig) -> tuple[Rows, 
                 rows[spec.name][name].append(row)
                 if name == "sshc_safe" and trial == 0 and grasp_traj is not None:
                     runs.append(FaultRun(spec, clean["grasp"], grasp_traj))
+            tick(f"{name} trial {trial + 1}")
     return rows, runs
 
 
 def run_hand_faults(
-    task: HandTask, config: HandFaultConfig
+    task: HandTask, config: HandFaultConfig, progress: ProgressFn | None = None
 ) -> tuple[dict[str, dict[str, dict[str, float]]], list[FaultRun]]:
     """``{FAULT: {CONTROLLER: {METRIC: value}}}`` (mean and ``_sd`` over trials), and the runs of
-    :func:`run_hand_fault_rows`."""
-    rows, runs = run_hand_fault_rows(task, config)
+    :func:`run_hand_fault_rows` (``progress`` as there)."""
+    rows, runs = run_hand_fault_rows(task, config, progress)
     return {fault: {c: summarise(r) for c, r in per.items()} for fault, per in rows.items()}, runs

@@ -10,6 +10,7 @@ from functools import partial
 
 import numpy as np
 
+from sshc._progress import ProgressFn, ticker
 from sshc._validate import as_nonnegative_int, as_positive
 from sshc.controllers.base import Controller
 from sshc.controllers.integrator import IntegratorController
@@ -207,13 +208,24 @@ def _scenario_metrics(config: ReproduceConfig, controller: Controller) -> dict[s
     return out
 
 
-def run_scenarios(config: ReproduceConfig) -> dict[str, dict[str, dict[str, float]]]:
-    """``{SCENARIO: {CONTROLLER: {METRIC: value}}}`` for scenarios 1-6, mean and ``_sd`` over trials."""
-    per_controller = {name: _scenario_metrics(config, ctl) for name, ctl in make_controllers(config).items()}
+def run_scenarios(
+    config: ReproduceConfig, progress: ProgressFn | None = None
+) -> dict[str, dict[str, dict[str, float]]]:
+    """``{SCENARIO: {CONTROLLER: {METRIC: value}}}`` for scenarios 1-6, mean and ``_sd`` over trials.
+
+    ``progress(done, total, label)`` is called after each controller and reference (none by default).
+    """
+    tick = ticker(progress, len(CONTROLLERS) + 2)
+    per_controller = {}
+    for name, ctl in make_controllers(config).items():
+        per_controller[name] = _scenario_metrics(config, ctl)
+        tick(name)
     scenarios = next(iter(per_controller.values())).keys()
     out = {s: {name: per_controller[name][s] for name in per_controller} for s in scenarios}
     out["release"]["contact_oracle"] = oracle_release(config)
+    tick("contact_oracle")
     out["release"]["bayes_observer"] = observer_release(config)
+    tick("bayes_observer")
     return out
 
 
@@ -312,7 +324,7 @@ def _curve(knob: str, values: tuple[float, ...], points: list[tuple[float, float
     }
 
 
-def run_frontier(config: ReproduceConfig) -> dict[str, dict[str, object]]:
+def run_frontier(config: ReproduceConfig, progress: ProgressFn | None = None) -> dict[str, dict[str, object]]:
     """Scenario 7: ``drift_rms`` against ``retained_fraction`` while sweeping the SSHC's position
     process noise (fixed and adaptive ``Q_p``) and the inverse-feedback cutoff.
 
@@ -322,17 +334,25 @@ def run_frontier(config: ReproduceConfig) -> dict[str, dict[str, object]]:
     dominates when every such ratio is below 1 (the comparison at equal retained fraction).
     ``*_beats_every_point`` is the stricter test that also covers inverse feedback's front points
     outside the SSHC front's range, each beaten outright by one of its points
-    (:func:`_beats_every_point`).
+    (:func:`_beats_every_point`). ``progress(done, total, label)`` is called after each point.
     """
+    n_points = len(FRONTIER_Q_P_SCALES) + len(FRONTIER_ADAPTIVE_Q_P_SCALES) + len(FRONTIER_CUTOFFS_HZ)
+    tick = ticker(progress, n_points)
+
+    def point(controller: Controller, label: str) -> tuple[float, float]:
+        value = _frontier_point(config, controller)
+        tick(label)
+        return value
+
     sshc_pts = [
-        _frontier_point(config, make_controllers(config, q_p_scale=s)["sshc"]) for s in FRONTIER_Q_P_SCALES
+        point(make_controllers(config, q_p_scale=s)["sshc"], f"sshc q_p x{s:g}") for s in FRONTIER_Q_P_SCALES
     ]
     adaptive_pts = [
-        _frontier_point(config, make_controllers(config, adaptive_q_p_scale=s)["sshc_adaptive"])
+        point(make_controllers(config, adaptive_q_p_scale=s)["sshc_adaptive"], f"adaptive x{s:g}")
         for s in FRONTIER_ADAPTIVE_Q_P_SCALES
     ]
     if_pts = [
-        _frontier_point(config, make_controllers(config, cutoff_hz=c)["inverse_feedback"])
+        point(make_controllers(config, cutoff_hz=c)["inverse_feedback"], f"inverse {c:g} Hz")
         for c in FRONTIER_CUTOFFS_HZ
     ]
     fixed_ratios = _drift_ratios(sshc_pts, if_pts)

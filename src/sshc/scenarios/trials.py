@@ -74,7 +74,8 @@ def summarise(rows: list[dict[str, float]]) -> dict[str, float]:
     """Mean and sample standard deviation of each metric over trials.
 
     NaN marks an event that never happened in a trial (a finger that never left the object):
-    such trials are left out of the mean and counted in ``METRIC_missing``.
+    such trials are left out of the mean and counted in ``METRIC_missing``, which every metric has
+    (0 when every trial had its event). A metric that no trial had is NaN (``null`` in JSON).
     """
     out: dict[str, float] = {}
     for key in rows[0]:
@@ -82,8 +83,7 @@ def summarise(rows: list[dict[str, float]]) -> dict[str, float]:
         finite = values[np.isfinite(values)]
         out[key] = float(finite.mean()) if finite.size else float("nan")
         out[f"{key}_sd"] = float(finite.std(ddof=1)) if finite.size > 1 else 0.0
-        if finite.size < values.size:
-            out[f"{key}_missing"] = float(values.size - finite.size)
+        out[f"{key}_missing"] = float(values.size - finite.size)
     return out
 
 
@@ -92,6 +92,6 @@ def worst_of(summary: dict[str, float], keys: list[str]) -> float:
     missed its event (``KEY_missing``, or no finite trial at all): a latency averaged over the
     trials that did release must not stand for a run in which one never did."""
     values = [summary[k] for k in keys]
-    if any(f"{k}_missing" in summary for k in keys) or not all(np.isfinite(values)):
+    if any(summary.get(f"{k}_missing", 0.0) > 0 for k in keys) or not all(np.isfinite(values)):
         return float("nan")
     return float(max(values))

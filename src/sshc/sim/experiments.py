@@ -22,7 +22,9 @@ Shadow hand. Scenarios (all from the open hand at ``p = 0``, velocity commands o
     Full grasp of the slot object, hold while still squeezing (``v_c1 > 0``) for ``squeeze_s``,
     then open: the release latency is the time until no long finger touches the object (the
     thumb's own latency is reported apart: on the mounted slot object it can catch on the far
-    face while opening); -1 means not released within the phase.
+    face while opening); NaN (``null`` in JSON) means not released within the phase.
+
+Every time that never happened (a first contact, a return, a release) is NaN, never a sentinel.
 
 Metrics are plain floats keyed by name; :func:`run_all` returns the project's JSON shape
 ``{"config": {...}, "scenarios": {SCENARIO: {CONTROLLER: {METRIC: value}}}}``.
@@ -37,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from sshc._progress import ProgressFn, ticker
 from sshc._validate import FloatArray
 from sshc.controllers.base import Controller
 from sshc.controllers.integrator import IntegratorController
@@ -364,7 +367,9 @@ def _phase(run: GraspRun, hand: HandSetup, name: str) -> dict[str, float]:
 def _first_contacts(run: GraspRun) -> dict[str, float]:
     touching = run.touching()
     return {
-        f"first_contact_s_{p}": (float(run.time[np.argmax(touching[:, i])]) if touching[:, i].any() else -1.0)
+        f"first_contact_s_{p}": (
+            float(run.time[np.argmax(touching[:, i])]) if touching[:, i].any() else np.nan
+        )
         for i, p in enumerate(PARTS)
     }
 
@@ -401,7 +406,7 @@ def scenario_metrics(
         return {
             key: frac,
             "pushed_displacement_rad": pushed,
-            "return_time_s": float(settle[0] * (run.time[1] - run.time[0])) if settle.size else -1.0,
+            "return_time_s": float(settle[0] * (run.time[1] - run.time[0])) if settle.size else np.nan,
         }
     if name == "release":
         out = _phase(run, hand, "hold")
@@ -412,7 +417,7 @@ def scenario_metrics(
         thumb = [PARTS.index("thumb")]
         for key, cols in (("release_latency_s", long_fingers), ("thumb_release_latency_s", thumb)):
             free = np.flatnonzero(~touching[:, cols].any(axis=1))
-            out[key] = float((free[0] + 1) * dt) if free.size else -1.0
+            out[key] = float((free[0] + 1) * dt) if free.size else np.nan
         return out
     raise ValueError(f"scenario: expected one of {SCENARIOS}, got {name!r}")
 
@@ -435,8 +440,11 @@ def run_all(
     scenarios: Sequence[str] = SCENARIOS,
     controllers: Sequence[str] = CONTROLLERS,
     keep_runs: bool = False,
+    progress: ProgressFn | None = None,
 ) -> tuple[dict[str, Any], dict[tuple[str, str], GraspRun]]:
-    """Every scenario for every controller: (JSON-shaped metrics, runs by (scenario, controller))."""
+    """Every scenario for every controller: (JSON-shaped metrics, runs by (scenario, controller));
+    ``progress(done, total, label)`` after each run (none by default)."""
+    tick = ticker(progress, len(scenarios) * len(controllers))
     out: dict[str, dict[str, dict[str, float]]] = {}
     runs: dict[tuple[str, str], GraspRun] = {}
     for name in scenarios:
@@ -446,6 +454,7 @@ def run_all(
             out[name][ctrl] = met
             if keep_runs:
                 runs[(name, ctrl)] = run
+            tick(f"{name}/{ctrl}")
     header = {"hand": hand.name, **config.as_dict(), **dict(hand.info)}
     return {"config": header, "scenarios": out}, runs
 
