@@ -1,7 +1,9 @@
 """``sshc synergy show|plot|fit``: inspect a synergy file, plot it, fit one from postures.
 
 Every error (bad arguments, unreadable or malformed files) is one line on stderr naming the place,
-with exit status 2 and nothing written.
+with exit status 2 and nothing written. ``fit`` chooses the output format by the suffix of
+``--out`` (``.xml``: GraspIt! eigengrasps, PCA only; ``.npz``: the nonlinear map) and writes
+nothing that its own readers would refuse.
 """
 
 from __future__ import annotations
@@ -9,19 +11,23 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from sshc._validate import FloatArray
-from sshc.cli.arguments import whole_number
-from sshc.cli.output import write_text_atomic
+from sshc.cli.arguments import GLOSSARY_EPILOG, whole_number
+from sshc.cli.output import check_output_file, provenance, write_bytes_atomic, write_text_atomic
+from sshc.synergy.parsing import parse_float
 
-__all__ = ["add_parser", "parse_position", "read_postures_csv"]
+__all__ = ["FIT_SUFFIXES", "add_parser", "parse_position", "read_postures_csv"]
+
+#: The output format of ``synergy fit`` per suffix of ``--out``, and the methods it can hold.
+FIT_SUFFIXES = {".xml": ("pca",), ".npz": ("nonlinear",)}
+#: The longest CSV cell read (a number is far shorter).
+MAX_CELL = 1000
 
 _PROG = "sshc synergy"
 
@@ -31,7 +37,7 @@ def parse_position(text: str) -> FloatArray:
     values = []
     for i, token in enumerate(text.split(",")):
         try:
-            value = float(token)
+            value = parse_float(token)
         except ValueError:
             raise ValueError(f"--position: entry {i + 1} {token.strip()!r} is not a number") from None
         if not np.isfinite(value):
@@ -43,19 +49,35 @@ def parse_position(text: str) -> FloatArray:
 def read_postures_csv(path: Path) -> tuple[FloatArray, tuple[str, ...] | None]:
     """Postures ``(S, N)`` from a CSV of numbers, with an optional header row of joint names.
 
+    The first row is a header only when none of its cells is a number; a first row with some
+    numbers is data (and a non-number in it an error). Numbers are plain decimal text; UTF-8 with or
+    without a byte-order mark.
+
     Raises
     ------
     ValueError
-        Naming the file, line and column of a non-numeric or non-finite value or a short row.
+        Naming the file, line and column of a non-numeric or non-finite value, a short row, an
+        over-long cell or text that is not UTF-8.
+    OSError
+        The file cannot be read.
     """
-    with open(path, encoding="utf-8", newline="") as fh:
-        rows = [(i, r) for i, r in enumerate(csv.reader(fh), start=1) if any(c.strip() for c in r)]
+    with open(path, encoding="utf-8-sig", newline="") as fh:
+        reader = csv.reader(fh)
+        rows = []
+        try:
+            for i, r in enumerate(reader, start=1):
+                if any(len(c) > MAX_CELL for c in r):
+                    raise ValueError(f"{path}, line {i}: a cell longer than {MAX_CELL} characters")
+                if any(c.strip() for c in r):
+                    rows.append((i, r))
+        except csv.Error as exc:
+            raise ValueError(f"{path}, line {reader.line_num}: not a CSV table ({exc})") from None
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path}: not UTF-8 text (byte offset {exc.start})") from None
     if not rows:
         raise ValueError(f"{path}: empty posture table")
     names: tuple[str, ...] | None = None
-    try:
-        [float(c) for c in rows[0][1]]
-    except ValueError:
+    if not any(_is_number(c) for c in rows[0][1]):
         names = tuple(c.strip() for c in rows[0][1])
         rows = rows[1:]
     width = len(names) if names is not None else len(rows[0][1]) if rows else 0
@@ -66,7 +88,7 @@ def read_postures_csv(path: Path) -> tuple[FloatArray, tuple[str, ...] | None]:
         values = []
         for col, cell in enumerate(row, start=1):
             try:
-                value = float(cell)
+                value = parse_float(cell)
             except ValueError:
                 raise ValueError(
                     f"{path}, line {line}, column {col}: {cell.strip()!r} is not a number"
@@ -78,6 +100,14 @@ def read_postures_csv(path: Path) -> tuple[FloatArray, tuple[str, ...] | None]:
     if len(data) < 2:
         raise ValueError(f"{path}: needs at least 2 postures, found {len(data)}")
     return np.array(data), names
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        parse_float(cell)
+    except ValueError:
+        return False
+    return True
 
 
 def _load(args: argparse.Namespace) -> Any:
@@ -126,6 +156,7 @@ def _plot(args: argparse.Namespace) -> int:
     from sshc.cli.output import save_figure_atomic
     from sshc.plotting.hands import roc_curves_figure, synergy_ends_figure
 
+    check_output_file(args.out)
     g = _load(args)
     title = f"{Path(args.file).name}" + (f": {args.table}" if args.table else "")
     fig = roc_curves_figure(g, title) if g.n_controls == 1 and args.table else synergy_ends_figure(g, title)
@@ -135,38 +166,47 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _fit(args: argparse.Namespace) -> int:
-    from sshc.synergy.eigengrasp import write_eigengrasps
+    from sshc.synergy.autoencoder_file import autoencoder_bytes, read_autoencoder
+    from sshc.synergy.eigengrasp import read_eigengrasps, write_eigengrasps
     from sshc.synergy.fit import fit_nonlinear, fit_pca
 
+    suffix = args.out.suffix.lower()
+    if suffix not in FIT_SUFFIXES:
+        raise ValueError(f"--out {args.out}: unknown suffix {suffix!r}; use .xml (pca) or .npz (nonlinear)")
+    if args.method not in FIT_SUFFIXES[suffix]:
+        wanted = next(s for s, methods in FIT_SUFFIXES.items() if args.method in methods)
+        raise ValueError(f"--out {args.out}: a {args.method} fit is written as {wanted}, not {suffix}")
+    check_output_file(args.out)
     postures, names = read_postures_csv(args.postures)
     if args.dims > min(postures.shape):
         raise ValueError(f"--dims: {args.dims} exceeds min(postures, joints) = {min(postures.shape)}")
+    info = json.dumps(provenance())
     if args.method == "pca":
-        fit = fit_pca(postures, args.dims)
-        write_text_atomic(args.out, write_eigengrasps(fit.to_eigengrasps()))
+        with np.errstate(all="ignore"):
+            fit = fit_pca(postures, args.dims)
+        eg = fit.to_eigengrasps()
+        if not (np.all(np.isfinite(eg.eigenvalues)) and np.all(np.isfinite(fit.explained_variance_ratio))):
+            raise ValueError(
+                f"{args.postures}: the postures' variance overflows (values too large): not written"
+            )
+        text = write_eigengrasps(eg).replace("?>\n", f"?>\n<!-- sshc {info.replace('--', '- -')} -->\n", 1)
+        read_eigengrasps(text)  # what is written must read back
+        write_text_atomic(args.out, text)
         ratios = ", ".join(f"{r:.3f}" for r in np.cumsum(fit.explained_variance_ratio))
         print(f"wrote {args.out}: {args.dims} eigengrasps, cumulative explained variance {ratios}")
         return 0
-    net = fit_nonlinear(postures, args.dims, seed=args.seed, joint_names=names)
-    decoded = net.evaluate_batch(net.encode(postures))
-    rmse = float(np.sqrt(np.mean((decoded - postures) ** 2)))
-    # The decoder's weights (G(z) = mean + scale * (tanh(z w3 + b3) w4 + b4)) and the encoder's.
-    arrays = {name: getattr(net, f"_{name}") for name in ("w1", "b1", "w2", "b2", "w3", "b3", "w4", "b4")}
-    arrays |= {
-        "mean": net._mean,
-        "scale": np.array(net._scale),
-        "box_lower": net.control_box.lower,
-        "box_upper": net.control_box.upper,
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=args.out.parent, prefix=f".{args.out.name}.", suffix=".tmp")
+    with np.errstate(all="ignore"):
+        net = fit_nonlinear(postures, args.dims, seed=args.seed, joint_names=names)
+        decoded = net.evaluate_batch(net.encode(postures))
+        rmse = float(np.sqrt(np.mean((decoded - postures) ** 2)))
+    if not np.isfinite(rmse):
+        raise ValueError(f"{args.postures}: the fit is not finite (values too large?): not written")
     try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, args.out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        data = autoencoder_bytes(net, info)
+    except ValueError as exc:
+        raise ValueError(f"{args.postures}: {exc}") from None
+    write_bytes_atomic(args.out, data)
+    read_autoencoder(args.out)  # what is written must read back
     print(f"wrote {args.out}: autoencoder decoder M={args.dims}, training RMSE {rmse:.4f} (encoder codes)")
     return 0
 
@@ -175,6 +215,12 @@ def _run(args: argparse.Namespace) -> int:
     handler = {"show": _show, "plot": _plot, "fit": _fit}[args.action]
     try:
         return handler(args)
+    except OSError as exc:
+        if isinstance(exc, BrokenPipeError):
+            raise
+        name = exc.filename if exc.filename is not None else "output"
+        print(f"{_PROG} {args.action}: {name}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     except ValueError as exc:
         print(f"{_PROG} {args.action}: {exc}", file=sys.stderr)
         return 2
@@ -183,11 +229,16 @@ def _run(args: argparse.Namespace) -> int:
 def add_parser(subparsers: Any) -> None:
     """Register ``sshc synergy`` with its three actions."""
     parser = subparsers.add_parser(
-        "synergy", help="show, plot or fit a synergy map", description="Inspect, plot or fit synergy maps."
+        "synergy",
+        help="show, plot or fit a synergy map",
+        description="Inspect, plot or fit synergy maps.",
+        epilog=GLOSSARY_EPILOG,
     )
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     show = actions.add_parser("show", help="joint angles of a map at a control-space point")
-    show.add_argument("file", type=Path, metavar="FILE", help="ROC tables or GraspIt! eigengrasps")
+    show.add_argument(
+        "file", type=Path, metavar="FILE", help="ROC tables, GraspIt! eigengrasps or a fitted .npz map"
+    )
     which = show.add_mutually_exclusive_group()
     which.add_argument("--table", metavar="NAME", help="ROC table (a comma list superposes several)")
     which.add_argument("--dims", type=whole_number(1), metavar="M", help="eigengrasps to use (all)")
@@ -202,5 +253,11 @@ def add_parser(subparsers: Any) -> None:
     fit.add_argument("--dims", type=whole_number(1), required=True, metavar="M")
     fit.add_argument("--method", choices=("pca", "nonlinear"), default="pca", help="(pca)")
     fit.add_argument("--seed", type=int, default=0, metavar="S", help="nonlinear fit seed (0)")
-    fit.add_argument("--out", type=Path, required=True, metavar="FILE", help="GraspIt! XML (pca) or .npz")
+    fit.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        metavar="FILE",
+        help="FILE.xml (GraspIt! eigengrasps, pca) or FILE.npz (nonlinear)",
+    )
     parser.set_defaults(func=_run)

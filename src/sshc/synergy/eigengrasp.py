@@ -20,7 +20,8 @@ import numpy as np
 from sshc._validate import FloatArray, as_vector
 from sshc.synergy.base import Box
 from sshc.synergy.linear import LinearSynergy
-from sshc.synergy.xmlsource import parse_root
+from sshc.synergy.parsing import parse_float, parse_int
+from sshc.synergy.xmlsource import XmlSource, parse_root
 
 __all__ = [
     "HUMAN_HAND_JOINT_NAMES",
@@ -88,7 +89,8 @@ HUMAN_HAND_RANGES_RAD: tuple[tuple[float, float], ...] = tuple(
     (math.radians(lo), math.radians(hi)) for lo, hi in HUMAN_HAND_RANGES_DEG
 )
 
-_DIM_ATTR = re.compile(r"d(\d+)")
+#: ``d0``, ``d1``, ...: no leading zeros, so that ``d00`` cannot stand for ``d0``.
+_DIM_ATTR = re.compile(r"d(0|[1-9][0-9]*)")
 
 
 class EigenGraspFormatError(ValueError):
@@ -164,7 +166,7 @@ def _number(elem: ET.Element, attr: str, where: str) -> float | None:
     if raw is None:
         return None
     try:
-        value = float(raw.strip())
+        value = parse_float(raw)
     except ValueError:
         raise EigenGraspFormatError(f"{where}: {attr}={raw!r} is not a number") from None
     if not math.isfinite(value):
@@ -180,9 +182,16 @@ def _one(elem: ET.Element, tag: str, where: str) -> ET.Element | None:
 
 
 def _dim_vals(elem: ET.Element, n: int, where: str) -> FloatArray:
+    if len(elem.attrib) < n:
+        # Checked before allocating: a file cannot make the reader allocate more than it holds.
+        given = set(elem.attrib)
+        first = next(i for i in range(len(given) + 1) if f"d{i}" not in given)
+        raise EigenGraspFormatError(
+            f"{where} <DimVals>: missing d{first} ({n - len(given)} missing of dimensions={n})"
+        )
     values = np.full(n, np.nan)
     for attr in elem.attrib:
-        match = _DIM_ATTR.fullmatch(attr.strip())
+        match = _DIM_ATTR.fullmatch(attr)
         if match is None or int(match.group(1)) >= n:
             raise EigenGraspFormatError(f"{where} <DimVals>: unexpected attribute {attr!r} (dimensions={n})")
         value = _number(elem, attr, f"{where} <DimVals>")
@@ -193,14 +202,18 @@ def _dim_vals(elem: ET.Element, n: int, where: str) -> FloatArray:
     return values
 
 
-def read_eigengrasps(source: str | bytes | os.PathLike[str]) -> EigenGraspSet:
+def read_eigengrasps(source: XmlSource) -> EigenGraspSet:
     """Read a GraspIt! ``<EigenGrasps>`` document.
 
     Parameters
     ----------
-    source : str, bytes or path-like
-        A file path, or the XML text itself (a string starting with ``<`` after whitespace, or bytes).
-        Attribute values may carry stray whitespace. ``<Limits>`` and ``<EigenValue>`` are optional;
+    source : str, bytes, path-like or xml.etree.ElementTree.Element
+        A file path, the XML text itself (a string starting with ``<`` after whitespace, or bytes;
+        the encoding from a byte-order mark or the XML declaration, else UTF-8), or a parsed root.
+        Attribute values may carry stray whitespace; numbers are plain decimal text (``1_4`` is
+        refused) and the dimension attributes are ``d0``, ``d1``, ... exactly (``d00`` is refused).
+        ``dimensions`` is checked against the values present before anything is allocated.
+        ``<Limits>`` and ``<EigenValue>`` are optional;
         a missing or empty ``<ORIGIN>`` (or one without ``<DimVals>``) means the origin is all zeros.
 
     Returns
@@ -217,7 +230,7 @@ def read_eigengrasps(source: str | bytes | os.PathLike[str]) -> EigenGraspSet:
     root = parse_root(source, "EigenGrasps", EigenGraspFormatError, "eigengrasps")
     raw = root.get("dimensions")
     try:
-        n = int((raw or "").strip())
+        n = parse_int(raw or "")
     except ValueError:
         raise EigenGraspFormatError(f"<EigenGrasps>: dimensions={raw!r} is not an integer") from None
     if n < 1:

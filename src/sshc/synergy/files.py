@@ -1,14 +1,17 @@
-"""Load a synergy map from a MiniVIE ROC file or a GraspIt! eigengrasp file, by its root element."""
+"""Load a synergy map from a MiniVIE ROC file, a GraspIt! eigengrasp file (by the XML root element)
+or a fitted autoencoder map (an ``.npz`` archive from ``sshc synergy fit --method nonlinear``)."""
 
 from __future__ import annotations
 
 import os
-import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 
 from sshc.synergy.base import SynergyMap
 from sshc.synergy.eigengrasp import eigengrasp_synergy, read_eigengrasps
 from sshc.synergy.roc import CombinedRocSynergy, Interpolation, RocSynergy, read_roc_tables
+from sshc.synergy.xmlsource import read_xml
+
+_ZIP_MAGIC = b"PK\x03\x04"
 
 __all__ = ["load_synergy"]
 
@@ -25,7 +28,8 @@ def load_synergy(
     Parameters
     ----------
     path : str or path-like
-        A ``<roc_tables>`` or ``<EigenGrasps>`` document.
+        A ``<roc_tables>`` or ``<EigenGrasps>`` document (read and parsed once; its encoding from a
+        byte-order mark or the XML declaration), or an autoencoder ``.npz`` archive.
     table : str or sequence of str, optional
         ROC files only, required there: one table name gives a :class:`RocSynergy`, a sequence of
         names a :class:`CombinedRocSynergy` with one control dimension per table.
@@ -44,12 +48,16 @@ def load_synergy(
         For an unknown root element, a missing or unknown table name, or an option that does not
         apply to the file's kind; the readers' format errors pass through.
     """
-    with open(path, encoding="utf-8") as fh:
-        text = fh.read()
-    try:
-        tag = ET.fromstring(text).tag
-    except ET.ParseError as exc:
-        raise ValueError(f"{os.fspath(path)}: not well-formed XML ({exc})") from None
+    with open(path, "rb") as fh:
+        is_zip = fh.read(4) == _ZIP_MAGIC
+    if is_zip:
+        from sshc.synergy.autoencoder_file import read_autoencoder
+
+        if table is not None or dims is not None:
+            raise ValueError(f"{os.fspath(path)}: table and dims do not apply to a fitted autoencoder map")
+        return read_autoencoder(path)
+    text = read_xml(path, os.fspath(path))
+    tag = text.tag
     if tag == "roc_tables":
         if dims is not None:
             raise ValueError(f"{os.fspath(path)}: dims applies to eigengrasp files, not ROC tables")

@@ -8,7 +8,6 @@ repeats a waypoint's angles is flat on that interval.
 
 from __future__ import annotations
 
-import os
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -26,7 +25,8 @@ from sshc.synergy.mpl import (
     joints_outside_limits,
     mpl_hand_limits_box,
 )
-from sshc.synergy.xmlsource import parse_root
+from sshc.synergy.parsing import parse_float, parse_int
+from sshc.synergy.xmlsource import XmlSource, parse_root
 
 __all__ = [
     "CombinedRocSynergy",
@@ -130,7 +130,7 @@ def _child_text(elem: ET.Element, tag: str, where: str) -> str:
 
 def _parse_float(raw: str, what: str, where: str) -> float:
     try:
-        value = float(raw)
+        value = parse_float(raw)
     except ValueError:
         raise RocFormatError(f"{where}: {what} {_short(raw)} is not a number") from None
     if not np.isfinite(value):
@@ -144,13 +144,13 @@ def _parse_table(elem: ET.Element, position: int) -> RocTable:
     where = f"table {name!r}"
     id_text = _child_text(elem, "id", where)
     try:
-        table_id = int(id_text)
+        table_id = parse_int(id_text)
     except ValueError:
         raise RocFormatError(f"{where}: <id> {_short(id_text)} is not an integer") from None
     joint_ids = []
     for token in _child_text(elem, "joints", where).split(","):
         try:
-            joint_ids.append(int(token))
+            joint_ids.append(parse_int(token))
         except ValueError:
             raise RocFormatError(f"{where}: joint id {_short(token)} in <joints> is not an integer") from None
     _check_joint_ids(joint_ids, where)
@@ -182,13 +182,15 @@ def _parse_table(elem: ET.Element, position: int) -> RocTable:
     return RocTable(table_id, name, tuple(joint_ids), np.array(waypoints), np.array(rows))
 
 
-def read_roc_tables(source: str | bytes | os.PathLike[str]) -> dict[str, RocTable]:
+def read_roc_tables(source: XmlSource) -> dict[str, RocTable]:
     """Read a MiniVIE ``<roc_tables>`` document.
 
     Parameters
     ----------
-    source : str, bytes or path-like
-        A file path, or the XML text itself (a string starting with ``<`` after whitespace, or bytes).
+    source : str, bytes, path-like or xml.etree.ElementTree.Element
+        A file path, the XML text itself (a string starting with ``<`` after whitespace, or bytes;
+        the encoding from a byte-order mark or the XML declaration, else UTF-8), or a parsed root.
+        Numbers are plain decimal text (``1_4`` is refused).
         Only ``<id>``, ``<name>``, ``<joints>`` and each waypoint's ``index`` and ``<angles>`` are read;
         ``<impedance>`` is unused by MiniVIE and ignored.
 
