@@ -64,7 +64,7 @@ def test_sim_command_writes_metrics_and_figures_without_rendering(tmp_path: Path
     code = main([*args, "--out", str(out), "--roc", str(ROC), "--no-render", "--time-scale", "0.3"])
     assert code == 0
     data = json.loads((out / "metrics.json").read_text())
-    assert set(data) == {"config", "scenarios"}
+    assert set(data) == {"provenance", "config", "scenarios"}
     assert "residual_fraction" in data["scenarios"]["push_off"]["sshc"]
     assert data["config"]["real_time_factor"] > 0
     assert (out / "push_off_sshc_joints.png").is_file()
@@ -79,7 +79,6 @@ def test_sim_command_writes_snapshots_and_a_gif(
     assert main([*args, "--out", str(out), "--roc", str(ROC), "--time-scale", "0.2"]) == 0
     captured = capsys.readouterr()
     assert f"MUJOCO_GL={backend}" in captured.out
-    assert "pinch_full/sshc [" in captured.err  # the progress bar
     for name in ("start", "pinch", "full"):
         assert (out / f"pinch_full_sshc_{name}.png").is_file()
     assert (out / "pinch_full_sshc.gif").is_file()

@@ -151,12 +151,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{_command_name(args)}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:
-        # The reader closed the pipe: send whatever is still buffered nowhere, and stop quietly.
-        try:
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-        except (OSError, ValueError):
-            pass
+        # The reader closed the pipe: send what is still buffered nowhere (so that the flush at
+        # exit does not fail again), and stop quietly.
+        if sys.stdout is sys.__stdout__ and sys.stdout is not None:
+            try:
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, sys.stdout.fileno())
+            except (OSError, ValueError):
+                pass
         return EXIT_BROKEN_PIPE
     except (OSError, ValueError, MemoryError) as exc:
         if os.environ.get("SSHC_DEBUG"):
