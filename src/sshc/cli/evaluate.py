@@ -6,8 +6,8 @@ With no arguments: the MPL hand in ``roc:Power Grasp,Tip Grasp``, read from
 (``--file builtin``, see sshc.synergy.builtin). ``--hand human20 --synergy eigen:M`` reads
 GraspIt!'s eigengrasps (``DATA/graspit_human_eigen_cgdb.xml``); ``--file`` names the file.
 Writes ``DIR/metrics.json`` (``{"provenance": ..., "config": ..., "scenarios": {SCENARIO:
-{CONTROLLER: {METRIC: value}}}}``) and ``DIR/grasp.png``. Takes several minutes with the default
-5 trials (about 7 min on a loaded 2-core machine; about a minute with --trials 1).
+{CONTROLLER: {METRIC: value}}}}``) and ``DIR/grasp.png``. Takes minutes: over 7 min with the
+default 5 trials on a loaded 2-core machine, about 30 s with ``--trials 1``.
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@
 'roc:NAME[,NAME...]'``, default ``'roc:Power Grasp,Tip Grasp'``) and ``--hand human20``
 (``--synergy eigen:M``, default ``eigen:2``) on a 20-joint hand, reading the synergy file from
 ``--file`` or ``--data`` as ``sshc evaluate`` does (the MPL hand falls back to the built-in space
-when no data is found). Takes about 75 s on the paper's hand with the default 3 trials, a few
-minutes on a 20-joint hand; ``--trials 1`` is about three times faster.
+when no data is found). Takes about 75 s on the paper's hand with the default 3 trials (longer on
+a loaded machine: 49 s measured for ``--trials 1``), a few minutes on a 20-joint hand.
 """
 
 from __future__ import annotations
@@ -142,8 +142,8 @@ def add_parser(subparsers: Any) -> None:
         description="Run every fault scenario (dropouts, spikes, stuck sensor, bad and missing commands, "
         "a partly undefined G) against the clean run of the same seed, on the paper's hand or a "
         "20-joint hand; write DIR/faults.json and one figure per fault family. Takes about 75 s on "
-        "the paper's hand with 3 trials (a few minutes on a 20-joint hand; --trials 1 is about three "
-        "times faster). The MPL hand uses the built-in space when no ROC file is found.",
+        "the paper's hand with 3 trials (longer on a loaded machine), a few minutes on a 20-joint "
+        "hand. The MPL hand uses the built-in space when no ROC file is found.",
         epilog=GLOSSARY_EPILOG,
     )
     parser.add_argument(

@@ -55,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the paper's experiment (Fig. 5) with both baselines (about 20 s)",
         description="Run every scenario of the paper's experiment for the SSHC, the integrator and "
         "inverse feedback; write DIR/fig5.png, DIR/frontier.png and DIR/metrics.json. Takes about "
-        "20 s with the default 5 trials (about 5 s with --trials 1) on one core.",
+        "20 s on a 2-core machine (16-21 s measured; the trials run batched, so --trials 1 is "
+        "hardly faster).",
         epilog=GLOSSARY_EPILOG,
     )
     rep.add_argument(

@@ -10,9 +10,9 @@ snapshots at key moments ``DIR/SCENARIO_CONTROLLER_MOMENT.png``; ``--video`` add
 message. The MPL-like hand reads its ROC tables from ``--roc`` (default
 ``DATA/mpl_gen3_roc.xml``; ``DATA`` is ``--data``, else ``$SSHC_DATA``, else ``../shared/data``)
 and uses the project's built-in MPL space (``--roc builtin``) when no file is found; the Shadow
-hand needs ``pip install 'sshc[shadow]'``. The closed loop runs at tens of times real time: all
-five scenarios for the three controllers take about a minute without snapshots; snapshots add a
-few seconds per run, and ``--video`` about a minute per run.
+hand needs ``pip install 'sshc[shadow]'``. All five scenarios for the three controllers simulate
+about 60 s of hand time and take about a minute on a 2-core machine with ``--no-render``
+(``--time-scale 0.3``: about 15 s); snapshots add a few seconds per run, ``--video`` more.
 """
 
 from __future__ import annotations

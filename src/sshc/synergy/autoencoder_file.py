@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import os
 import zipfile
+from typing import Any
 
 import numpy as np
 
@@ -38,27 +39,28 @@ def autoencoder_bytes(net: AutoencoderSynergy, provenance: str = "") -> bytes:
         If any weight, the mean, the scale or the control box is not finite: such a map is not
         written.
     """
-    arrays = {name: np.asarray(getattr(net, f"_{name}"), dtype=np.float64) for name in _WEIGHTS}
+    arrays: dict[str, Any] = {
+        name: np.asarray(getattr(net, f"_{name}"), dtype=np.float64) for name in _WEIGHTS
+    }
     arrays |= {
         "mean": np.asarray(net._mean, dtype=np.float64),
         "scale": np.array(float(net._scale)),
-        "box_lower": net.control_box.lower,
-        "box_upper": net.control_box.upper,
+        "box_lower": np.asarray(net.control_box.lower, dtype=np.float64),
+        "box_upper": np.asarray(net.control_box.upper, dtype=np.float64),
     }
     bad = [name for name, a in arrays.items() if not np.all(np.isfinite(a))]
     if bad or not float(net._scale) > 0:
         raise ValueError(f"the fitted map has non-finite values in {bad or ['scale']}: not written")
     limits = net.joint_limits
+    arrays |= {
+        "format": np.array(AUTOENCODER_FORMAT),
+        "limits_lower": limits.lower,
+        "limits_upper": limits.upper,
+        "joint_names": np.array(list(net.joint_names), dtype=str),
+        "provenance": np.array(provenance),
+    }
     buffer = io.BytesIO()
-    np.savez(
-        buffer,
-        format=np.array(AUTOENCODER_FORMAT),
-        limits_lower=limits.lower,
-        limits_upper=limits.upper,
-        joint_names=np.array(list(net.joint_names), dtype=str),
-        provenance=np.array(provenance),
-        **arrays,
-    )
+    np.savez(buffer, **arrays)
     return buffer.getvalue()
 
 
