@@ -84,14 +84,15 @@ def build_parser() -> argparse.ArgumentParser:
 def _reproduce(args: argparse.Namespace) -> int:
     # Imported here so that `sshc --help` stays fast.
     from sshc.cli.output import OutputSet, format_metrics_table
-    from sshc.plotting.figures import fig5_figure, frontier_figure
-    from sshc.scenarios.reproduce import ReproduceConfig, fig5_trajectories, run_frontier, run_scenarios
 
     out: Path = args.out
-    config = ReproduceConfig(
-        seed=args.seed, trials=args.trials, noise_sd=args.noise_sd, transition=args.transition
-    )
-    with OutputSet(out, "reproduce") as outputs:
+    with OutputSet(out, "reproduce") as outputs:  # checked before the (slower) imports and the work
+        from sshc.plotting.figures import fig5_figure, frontier_figure
+        from sshc.scenarios.reproduce import ReproduceConfig, fig5_trajectories, run_frontier, run_scenarios
+
+        config = ReproduceConfig(
+            seed=args.seed, trials=args.trials, noise_sd=args.noise_sd, transition=args.transition
+        )
         start = time.perf_counter()
         with progress_bar("scenarios", args.quiet) as progress:
             scenarios = run_scenarios(config, progress=progress)

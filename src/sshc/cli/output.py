@@ -141,6 +141,9 @@ def _parent_folder(path: Path) -> Path:
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
+        blocker = next((p for p in (parent, *parent.parents) if p.exists()), None)
+        if blocker is not None and not blocker.is_dir():
+            raise OutputError(f"{path}: {blocker} is a file, not a folder") from None
         raise OutputError(f"{path}: cannot create the folder {parent} ({exc.strerror or exc})") from None
     return parent
 
