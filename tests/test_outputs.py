@@ -34,7 +34,8 @@ def test_every_file_of_a_reproduce_run_carries_provenance(tmp_path: Path) -> Non
     names = sorted(p.name for p in out.iterdir())
     assert names == ["fig5.png", "frontier.png", "metrics.json", "reproduce.manifest.json"]
     for name in ("metrics.json", "reproduce.manifest.json"):
-        assert set(json.loads((out / name).read_text())["provenance"]) == KEYS
+        info = json.loads((out / name).read_text())["provenance"]
+        assert set(info) == KEYS and info["command"] == f"sshc reproduce --trials 1 --out {out} --quiet"
     for name in ("fig5.png", "frontier.png"):
         with Image.open(out / name) as image:
             assert set(json.loads(image.info["Description"])) == KEYS

@@ -143,7 +143,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     Exit status 0 on success, 2 for a bad argument or file (one line on stderr), 130 after Ctrl-C,
     141 when the reader of the output went away (``| head``).
     """
+    from sshc.cli.output import record_command
+
     args: argparse.Namespace | None = None
+    record_command(list(sys.argv[1:] if argv is None else argv))
     try:
         args = build_parser().parse_args(argv)
         status = int(args.func(args))

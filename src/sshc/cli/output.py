@@ -42,6 +42,7 @@ __all__ = [
     "format_value",
     "jsonable",
     "provenance",
+    "record_command",
     "save_figure_atomic",
     "write_bytes_atomic",
     "write_json_atomic",
@@ -54,6 +55,15 @@ _LEGACY_TMP = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")
 
 class OutputError(ValueError):
     """An output path cannot be written; the message names it and says why."""
+
+
+_COMMAND: list[str] = []
+
+
+def record_command(argv: list[str]) -> None:
+    """Remember the command line (without the program name) that :func:`provenance` reports;
+    :func:`sshc.cli.main.main` calls it, otherwise ``sys.argv`` is used."""
+    _COMMAND[:] = ["sshc", *argv]
 
 
 @functools.cache
@@ -85,7 +95,7 @@ def provenance() -> dict[str, Any]:
         "package": "sshc",
         "version": __version__,
         "git_commit": git_commit(),
-        "command": shlex.join(["sshc", *sys.argv[1:]]),
+        "command": shlex.join(_COMMAND or ["sshc", *sys.argv[1:]]),
         "utc_time": datetime.now(UTC).isoformat(timespec="seconds"),
         "python": platform.python_version(),
         "numpy": np.__version__,
