@@ -59,7 +59,8 @@ def test_distal_joints_follow_the_coupled_middle_joints() -> None:
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_every_scenario_runs_end_to_end_on_the_shadow_hand(hand: HandSetup, scenario: str) -> None:
     met = run_one(hand, scenario, "sshc", SimConfig(time_scale=0.4))[1]
-    assert met and all(np.isfinite(v) for v in met.values())
+    # Every metric is finite, except a time that never happened (a part that never touched): NaN.
+    assert met and all(np.isfinite(v) or (np.isnan(v) and "_s" in k) for k, v in met.items())
 
 
 def test_pinch_then_full_grasp_on_the_shadow_hand(hand: HandSetup) -> None:
