@@ -26,6 +26,9 @@ _SUBCOMMAND_MODULES: tuple[str, ...] = (
     "sshc.cli.evaluate",
     "sshc.cli.faults",
     "sshc.cli.sim",
+    "sshc.cli.run",
+    "sshc.cli.vmpl_sim",
+    "sshc.cli.replay",
 )
 
 

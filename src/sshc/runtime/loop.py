@@ -1,0 +1,289 @@
+"""The fixed-rate loop: read the newest command and feedback, step the controller, send.
+
+:class:`Runtime` holds one session: :meth:`Runtime.tick` is one controller step (callable on its
+own, e.g. by tests), :meth:`Runtime.run` schedules ticks on absolute deadlines
+``t_0 + k / rate`` of ``time.perf_counter`` (monotonic), sleeping only until the next deadline.
+Nothing in a tick waits for a peer: sources and links return what has arrived, NaN if nothing
+fresh. An exception from a device or the controller is counted and never leaves the loop; the
+joint command sent is always finite and within the joint limits (the last safe one if need be).
+:meth:`Runtime.shutdown` sends the last safe posture with zero velocity (the command the
+controller last produced, repeated) and closes the recording.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from sshc._validate import FloatArray
+from sshc.runtime.protocols import CommandSource, HandLink
+from sshc.runtime.recording import Recorder
+from sshc.runtime.timing import TickStats, TimingSummary, next_deadline
+
+__all__ = ["Runtime", "TickRecord", "format_summary", "status_line"]
+
+#: How many times the final posture is sent at shutdown (datagrams can be lost).
+SHUTDOWN_REPEATS = 3
+
+
+class TickRecord(NamedTuple):
+    """What one tick read, sent and saw."""
+
+    command: FloatArray
+    feedback: FloatArray
+    output: FloatArray
+    position: FloatArray
+    latency: float
+    watchdog: bool
+    hold: bool
+
+
+class Runtime:
+    """One session of the loop.
+
+    Parameters
+    ----------
+    controller
+        Has ``reset()``, ``step(feedback (N,), command (M,)) -> (N,)``, ``position`` (M,),
+        ``synergy`` and ``summary()``; it is reset here.
+    source : CommandSource
+    link : HandLink
+    rate_hz : float
+    recorder : Recorder, optional
+    outlet : object with ``push(command, position, latency, watchdog)``, optional
+    """
+
+    def __init__(
+        self,
+        controller: Any,
+        source: CommandSource,
+        link: HandLink,
+        *,
+        rate_hz: float,
+        recorder: Recorder | None = None,
+        outlet: Any = None,
+        stats_capacity: int = 1 << 17,
+    ) -> None:
+        g = controller.synergy
+        if source.n_controls != g.n_controls:
+            raise ValueError(
+                f"source: gives {source.n_controls} velocities, the synergy space has M={g.n_controls}"
+            )
+        if link.n_joints != g.n_joints:
+            raise ValueError(f"link: has {link.n_joints} joints, the synergy map has N={g.n_joints}")
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"rate_hz: must be finite and > 0, got {rate_hz}")
+        self.controller, self.source, self.link = controller, source, link
+        self.period = 1.0 / rate_hz
+        self.recorder, self.outlet = recorder, outlet
+        self.stats = TickStats(stats_capacity)
+        self.errors: Counter[str] = Counter()
+        self.lower, self.upper = g.joint_limits.lower, g.joint_limits.upper
+        controller.reset()
+        self.last_safe = np.clip(np.asarray(g(controller.position), dtype=np.float64), self.lower, self.upper)
+        self._counts = controller.summary()
+        self.watchdog_active = False
+        self.watchdog_trips = 0
+        self.stopped = False
+        self.started = time.perf_counter()
+        self._last_tick: TickRecord | None = None
+
+    # -- one step ----------------------------------------------------------------------------
+    def _read(self, device: CommandSource | HandLink, now: float, size: int, key: str) -> FloatArray:
+        try:
+            value = np.asarray(device.read(now), dtype=np.float64)
+            if value.shape != (size,):
+                raise ValueError(f"{key} returned shape {value.shape}")
+            return value
+        except Exception:
+            self.errors[key] += 1
+            return np.full(size, math.nan)
+
+    def tick(self, *, jitter: float = 0.0, overrun_check: float | None = None) -> TickRecord:
+        """One controller step now; the joint command sent is finite and within the limits."""
+        g = self.controller.synergy
+        t0 = time.perf_counter()
+        command = self._read(self.source, t0, g.n_controls, "source")
+        feedback = self._read(self.link, t0, g.n_joints, "link")
+        try:
+            out = np.asarray(self.controller.step(feedback, command), dtype=np.float64)
+            if out.shape != (g.n_joints,) or not np.all(np.isfinite(out)):
+                raise FloatingPointError("controller output not finite")
+            out = np.clip(out, self.lower, self.upper)
+            self.last_safe = out
+        except Exception:
+            self.errors["controller"] += 1
+            out = self.last_safe
+        try:
+            self.link.send(out)
+        except Exception:
+            self.errors["send"] += 1
+        t1 = time.perf_counter()
+        latency = t1 - t0
+        advance = getattr(self.link, "advance", None)
+        if advance is not None:  # an in-process plant steps here, outside the latency
+            try:
+                advance()
+            except Exception:
+                self.errors["plant"] += 1
+        counts = self.controller.summary()
+        watchdog = counts.get("watchdog_steps", 0) > self._counts.get("watchdog_steps", 0)
+        hold = counts.get("hold_steps", 0) > self._counts.get("hold_steps", 0)
+        if watchdog and not self.watchdog_active:
+            self.watchdog_trips += 1
+        self.watchdog_active = watchdog
+        position = np.asarray(self.controller.position, dtype=np.float64)
+        record = TickRecord(command, feedback, out, position, latency, watchdog, hold)
+        overrun = overrun_check is not None and t1 > overrun_check
+        if self.recorder is not None:
+            diag = [
+                float(watchdog),
+                float(hold),
+                counts.get("feedback_missing", 0) - self._counts.get("feedback_missing", 0),
+                counts.get("commands_missing", 0) - self._counts.get("commands_missing", 0),
+                float(self.source.counts.n_dropped),
+                float(self.link.counts.n_dropped),
+            ]
+            try:
+                self.recorder.write(
+                    [float(self.stats.ticks), t0 - self.started, jitter, latency, float(overrun)],
+                    command,
+                    feedback,
+                    out,
+                    position,
+                    diag,
+                )
+            except Exception:
+                self.errors["recording"] += 1
+        if self.outlet is not None:
+            try:
+                self.outlet.push(out, position, latency, watchdog)
+            except Exception:
+                self.errors["outlet"] += 1
+        self._counts = counts
+        self._last_tick = record
+        return record
+
+    # -- the schedule ------------------------------------------------------------------------
+    def run(
+        self,
+        *,
+        duration_s: float = 0.0,
+        max_ticks: int = 0,
+        stop: threading.Event | None = None,
+        until: Callable[[], bool] | None = None,
+        status: Callable[[str], None] | None = None,
+        status_interval_s: float = 1.0,
+    ) -> TimingSummary:
+        """Tick on deadlines until ``stop`` is set, ``until()`` is true, ``duration_s`` (if > 0)
+        has passed or ``max_ticks`` (if > 0) ticks ran; return the timing so far."""
+        stop = threading.Event() if stop is None else stop
+        period = self.period
+        t0 = time.perf_counter()
+        self.started = t0
+        k, deadline = 0, t0
+        next_status = t0 + status_interval_s
+        end = t0 + duration_s if duration_s > 0 else math.inf
+        while not stop.is_set() and not self.stopped:
+            now = time.perf_counter()
+            if deadline > now:
+                time.sleep(deadline - now)
+                now = time.perf_counter()
+            if now >= end or (until is not None and until()):
+                break
+            start, jitter = now, now - deadline
+            next_due = t0 + (k + 1) * period
+            record = self.tick(jitter=jitter, overrun_check=next_due)
+            done = time.perf_counter()
+            j, deadline = next_deadline(t0, period, k, done)
+            self.stats.add(start, record.latency, jitter, overrun=done > next_due, missed=j - k - 1)
+            k = j
+            if max_ticks and self.stats.ticks >= max_ticks:
+                break
+            if status is not None and done >= next_status:
+                status(status_line(self))
+                next_status = done + status_interval_s
+        return self.stats.summary(period)
+
+    def shutdown(self, summary: dict[str, Any] | None = None) -> None:
+        """Zero velocity: send the last safe posture (repeated); close the recording and devices."""
+        if self.stopped:
+            return
+        self.stopped = True
+        for _ in range(SHUTDOWN_REPEATS):
+            try:
+                self.link.send(self.last_safe)
+            except Exception:
+                self.errors["send"] += 1
+        if self.recorder is not None:
+            self.recorder.close(summary if summary is not None else self.summary())
+        for device in (self.source, self.link, self.outlet):
+            close = getattr(device, "close", None)
+            if close is not None:
+                try:
+                    close()
+                except Exception:
+                    self.errors["close"] += 1
+
+    # -- reports -----------------------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        """Timing, controller counts, packet counts and errors of the session so far."""
+        ctrl = self.controller.summary()
+        keep = (
+            "steps",
+            "feedback_missing",
+            "feedback_rejected",
+            "commands_missing",
+            "commands_rejected",
+            "watchdog_steps",
+            "watchdog_trips",
+            "hold_steps",
+            "output_faults",
+            "estimator_faults",
+        )
+        return {
+            "timing": self.stats.summary(self.period).as_dict(),
+            "controller": {k: ctrl[k] for k in keep if k in ctrl},
+            "source": self.source.counts.as_dict(),
+            "link": self.link.counts.as_dict(),
+            "watchdog_trips": self.watchdog_trips,
+            "errors": dict(self.errors),
+        }
+
+
+def status_line(rt: Runtime) -> str:
+    """``rate | latency p99 | overruns | dropped | watchdog`` of the session so far."""
+    s = rt.stats.summary(rt.period)
+    dropped = rt.source.counts.n_dropped + rt.link.counts.n_dropped
+    state = (
+        "HOLD"
+        if rt._last_tick is not None and rt._last_tick.hold
+        else ("ACTIVE" if rt.watchdog_active else "ok")
+    )
+    return (
+        f"{s.rate_hz:7.1f} Hz | latency p99 {s.latency_p99 * 1e3:6.3f} ms | overruns {s.overruns}"
+        f" | dropped {dropped} | stale cmd {rt.source.counts.stale_ticks} fb {rt.link.counts.stale_ticks}"
+        f" | watchdog {state}"
+    )
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The end-of-session summary as a few lines of text."""
+    t = summary["timing"]
+    lines = [
+        f"ticks {int(t['ticks'])} at {t['rate_hz']:.1f} Hz; latency p50 {t['latency_p50'] * 1e3:.3f}"
+        f" p99 {t['latency_p99'] * 1e3:.3f} max {t['latency_max'] * 1e3:.3f} ms; jitter p99"
+        f" {t['jitter_p99'] * 1e3:.3f} max {t['jitter_max'] * 1e3:.3f} ms; overruns {int(t['overruns'])},"
+        f" missed ticks {int(t['missed'])}",
+        "source: " + ", ".join(f"{k} {v}" for k, v in summary["source"].items()),
+        "link:   " + ", ".join(f"{k} {v}" for k, v in summary["link"].items()),
+        "controller: " + ", ".join(f"{k} {int(v)}" for k, v in summary["controller"].items()),
+        f"watchdog trips {summary['watchdog_trips']}; errors {summary['errors'] or 'none'}",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,168 @@
+"""One self-describing CSV file per session, written as it runs.
+
+Line 1 is ``# sshc-recording {json}`` (the format version, the configuration, the joint and
+column names); line 2 the column names; then one row per tick, floats written with ``repr`` so
+that they read back bit for bit (``nan`` for a missing input). The file is flushed at least every
+``flush_s`` seconds, so a crash loses at most that much; a clean close adds ``# end {json}``
+with the session's summary. ``numpy.loadtxt(path, delimiter=",", skiprows=2)`` and
+``pandas.read_csv(path, comment="#")`` both read it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, NamedTuple, TextIO
+
+import numpy as np
+
+from sshc._validate import FloatArray
+
+__all__ = ["FORMAT", "Recorder", "Recording", "column_names", "read_recording"]
+
+FORMAT = "sshc-recording"
+VERSION = 1
+#: Per-tick scalars before the vectors.
+SCALARS = ("tick", "t_s", "jitter_s", "latency_s", "late_send")
+#: Per-tick diagnostics after the vectors.
+DIAGNOSTICS = ("watchdog", "hold", "feedback_missing", "commands_missing", "source_dropped", "link_dropped")
+
+
+def column_names(n_controls: int, n_joints: int) -> list[str]:
+    """Columns: scalars, ``cmd_m`` (the command the controller got), ``fb_j`` (its feedback),
+    ``out_j`` (the joint command sent), ``pos_m`` (its control-space estimate), diagnostics."""
+    return [
+        *SCALARS,
+        *(f"cmd_{m}" for m in range(n_controls)),
+        *(f"fb_{j}" for j in range(n_joints)),
+        *(f"out_{j}" for j in range(n_joints)),
+        *(f"pos_{m}" for m in range(n_controls)),
+        *DIAGNOSTICS,
+    ]
+
+
+class Recorder:
+    """Writes a recording; ``path`` must not exist (a session is never overwritten)."""
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        metadata: dict[str, Any],
+        n_controls: int,
+        n_joints: int,
+        *,
+        flush_s: float = 1.0,
+    ) -> None:
+        self.path = Path(path)
+        self.columns = column_names(n_controls, n_joints)
+        self.n_controls, self.n_joints = n_controls, n_joints
+        head = {"format": FORMAT, "version": VERSION, **metadata, "columns": self.columns}
+        try:
+            self._fh: TextIO | None = open(self.path, "x", encoding="utf-8", newline="\n")  # noqa: SIM115
+        except FileExistsError:
+            raise ValueError(f"recording.path: {self.path} exists; a session is never overwritten") from None
+        except OSError as exc:
+            raise ValueError(f"recording.path: cannot create {self.path} ({exc.strerror})") from None
+        self._fh.write(f"# {FORMAT} {json.dumps(head, allow_nan=True)}\n")
+        self._fh.write(",".join(self.columns) + "\n")
+        self._fh.flush()
+        self.flush_s = float(flush_s)
+        self._flushed = time.monotonic()
+        self.rows = 0
+
+    def write(
+        self,
+        scalars: list[float],
+        cmd: FloatArray,
+        fb: FloatArray,
+        out: FloatArray,
+        pos: FloatArray,
+        diagnostics: list[float],
+    ) -> None:
+        """Append one tick (vectors of lengths M, N, N, M)."""
+        if self._fh is None:
+            return
+        values = [*scalars, *cmd.tolist(), *fb.tolist(), *out.tolist(), *pos.tolist(), *diagnostics]
+        self._fh.write(",".join(map(repr, values)) + "\n")
+        self.rows += 1
+        now = time.monotonic()
+        if now - self._flushed >= self.flush_s:
+            self._fh.flush()
+            self._flushed = now
+
+    def close(self, summary: dict[str, Any] | None = None) -> None:
+        """Write the end line (when given a summary) and close; safe to call twice."""
+        if self._fh is None:
+            return
+        if summary is not None:
+            self._fh.write(f"# end {json.dumps(summary, allow_nan=True, default=float)}\n")
+        self._fh.close()
+        self._fh = None
+
+
+class Recording(NamedTuple):
+    """A recording read back: ``metadata`` (line 1), ``data`` ``(T, C)`` float64, ``columns``
+    (C names), ``end`` (the end summary, None if the session did not close cleanly)."""
+
+    metadata: dict[str, Any]
+    columns: list[str]
+    data: FloatArray
+    end: dict[str, Any] | None
+
+    def column(self, name: str) -> FloatArray:
+        return self.data[:, self.columns.index(name)]
+
+    def block(self, prefix: str) -> FloatArray:
+        """The columns ``prefix_0, prefix_1, ...`` as ``(T, k)``."""
+        idx = [
+            i
+            for i, c in enumerate(self.columns)
+            if c.rsplit("_", 1)[0] == prefix and c[len(prefix) + 1 :].isdigit()
+        ]
+        return self.data[:, idx]
+
+
+def read_recording(path: str | os.PathLike[str]) -> Recording:
+    """Read a recording; ``ValueError`` naming the file and line for anything malformed.
+
+    A last row cut short by a crash is left out.
+    """
+    where = os.fspath(path)
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{where}: cannot read ({exc})") from None
+    prefix = f"# {FORMAT} "
+    if not lines or not lines[0].startswith(prefix):
+        raise ValueError(f"{where}, line 1: not an sshc recording (expected '{prefix}{{json}}')")
+    try:
+        metadata = json.loads(lines[0][len(prefix) :])
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{where}, line 1: bad metadata ({exc})") from None
+    if len(lines) < 2:
+        raise ValueError(f"{where}: no column header")
+    columns = lines[1].split(",")
+    if columns != metadata.get("columns"):
+        raise ValueError(f"{where}, line 2: the column header differs from the metadata's columns")
+    rows: list[list[float]] = []
+    end = None
+    body = lines[2:]
+    for i, line in enumerate(body, start=3):
+        if line.startswith("# end "):
+            end = json.loads(line[6:])
+            continue
+        cells = line.split(",")
+        if len(cells) != len(columns):
+            if i == len(body) + 2:  # a last row cut short
+                break
+            raise ValueError(f"{where}, line {i}: {len(cells)} fields, expected {len(columns)}")
+        try:
+            rows.append([float(c) for c in cells])
+        except ValueError:
+            if i == len(body) + 2:
+                break
+            raise ValueError(f"{where}, line {i}: a field is not a number") from None
+    data = np.array(rows, dtype=np.float64).reshape(len(rows), len(columns))
+    return Recording(metadata, columns, data, end)
