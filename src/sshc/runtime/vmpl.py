@@ -96,7 +96,8 @@ def decode_command(data: bytes | memoryview) -> FloatArray:
     """The 27 angles ``(27,)`` of a command datagram; DecodeError ``size`` or ``nonfinite``."""
     if len(data) != COMMAND_BYTES:
         raise DecodeError("size", f"command: {len(data)} bytes, expected {COMMAND_BYTES}")
-    q = np.frombuffer(data, dtype=_F32).astype(np.float64)
+    with np.errstate(invalid="ignore"):  # a signalling NaN warns on the cast
+        q = np.frombuffer(data, dtype=_F32).astype(np.float64)
     if not np.all(np.isfinite(q)):
         raise DecodeError("nonfinite", "command: non-finite angle")
     return q
@@ -152,17 +153,16 @@ def decode_percepts(data: bytes | memoryview) -> Percepts:
     n = len(data)
     if n not in PERCEPT_BYTES:
         raise DecodeError("size", f"percepts: {n} bytes, expected one of {PERCEPT_BYTES}")
-    joints = (
-        np.frombuffer(data, dtype=_F32, count=3 * N_MPL_JOINTS).astype(np.float64).reshape(N_MPL_JOINTS, 3)
-    )
-    joints[~np.isfinite(joints)] = math.nan
-    contacts = fingertips = None
-    if n > _BASE:
-        contacts = np.frombuffer(data, dtype=_U16, count=N_CONTACTS, offset=_BASE).astype(np.float64)
-    if n > _BASE + 2 * N_CONTACTS:
-        extra = (n - _BASE - 2 * N_CONTACTS) // 4
-        fingertips = np.frombuffer(data, dtype=_F32, count=extra, offset=_BASE + 2 * N_CONTACTS).astype(
-            np.float64
-        )
-        fingertips[~np.isfinite(fingertips)] = math.nan
+    with np.errstate(invalid="ignore"):  # a signalling NaN warns on the cast
+        joints = np.frombuffer(data, dtype=_F32, count=3 * N_MPL_JOINTS).astype(np.float64)
+        joints = joints.reshape(N_MPL_JOINTS, 3)
+        joints[~np.isfinite(joints)] = math.nan
+        contacts = fingertips = None
+        if n > _BASE:
+            contacts = np.frombuffer(data, dtype=_U16, count=N_CONTACTS, offset=_BASE).astype(np.float64)
+        if n > _BASE + 2 * N_CONTACTS:
+            extra = (n - _BASE - 2 * N_CONTACTS) // 4
+            tips = np.frombuffer(data, dtype=_F32, count=extra, offset=_BASE + 2 * N_CONTACTS)
+            fingertips = tips.astype(np.float64)
+            fingertips[~np.isfinite(fingertips)] = math.nan
     return Percepts(joints[:, 0].copy(), joints[:, 1].copy(), joints[:, 2].copy(), contacts, fingertips)
