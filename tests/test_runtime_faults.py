@@ -1,0 +1,78 @@
+"""Faults on the wire (loopback UDP): a silent decoder, a silent hand, a flood of 10^5 packets.
+
+No timing is asserted: what the loop did is read from its recording and counters (the
+benchmark, benchmarks/runtime_latency.py --faults, prints the rates and latencies).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from runtime_helpers import config
+from sshc.runtime.wire_faults import run_wire_fault
+
+CFG = config()
+DT = 0.02
+#: Ticks from the decoder's last packet until the watchdog must act: the source's hold, the
+#: controller's watchdog, and two ticks for the 50 Hz sender's phase and rounding.
+WATCHDOG_TICKS = math.ceil((CFG.source.hold_s + CFG.controller.watchdog_s) / DT) + 2
+
+
+def _sent_is_safe(result) -> None:
+    out = result.recording.block("out")
+    assert np.all(np.isfinite(out))
+    assert result.sim_out_of_limits == 0 and result.sim_commands["dropped"] == 0
+    assert not result.errors
+    for counts in (result.source, result.link):
+        assert counts["received"] == counts["accepted"] + counts["superseded"] + counts["dropped"]
+
+
+def test_a_silent_decoder_trips_the_watchdog_and_the_hand_holds(tmp_path) -> None:
+    r = run_wire_fault(CFG, "decoder-silent", workdir=tmp_path)
+    _sent_is_safe(r)
+    start, end = r.fault_ticks
+    assert start < r.watchdog_first_tick <= start + WATCHDOG_TICKS
+    rec = r.recording
+    holding = np.flatnonzero(rec.column("hold") > 0)
+    assert holding.size > 0.6 * (end - start)
+    # while held, nothing moves the hand: the command stays where it was
+    out = rec.block("out")[holding]
+    assert np.abs(np.diff(out, axis=0)).max() < 1e-9
+    # the decoder comes back: the watchdog lets go and the hand follows the command again
+    assert rec.column("watchdog")[-1] == 0 and rec.column("hold")[-1] == 0
+    assert r.source["stale_ticks"] >= 0.8 * (end - start)
+
+
+def test_a_silent_hand_is_missing_feedback_not_a_stop(tmp_path) -> None:
+    r = run_wire_fault(CFG, "hand-silent", workdir=tmp_path)
+    _sent_is_safe(r)
+    start, end = r.fault_ticks
+    fb = r.recording.block("fb")
+    missing = np.flatnonzero(np.all(np.isnan(fb), axis=1))
+    stale_ticks = math.ceil(CFG.link.stale_s / DT)
+    assert missing.size >= (end - start) - stale_ticks - 3
+    assert missing.min() >= start and missing.max() <= end + 3
+    assert np.all(np.isfinite(fb[-5:]))  # the percepts came back
+    # the decoder never stopped, so the watchdog never acted
+    assert r.watchdog_first_tick == -1
+    # the hand kept closing on the command through the gap
+    pos = r.recording.block("pos")[:, 0]
+    assert pos[end] > pos[start]
+
+
+def test_a_flood_is_counted_dropped_and_neither_stalls_nor_grows(tmp_path) -> None:
+    r = run_wire_fault(CFG, "flood", workdir=tmp_path, flood_packets=100_000)
+    _sent_is_safe(r)
+    assert r.flood_sent == 100_000
+    assert r.source["dropped"] > 0 and r.link["dropped"] > 0
+    assert r.recording.data.shape[0] >= 100  # the loop kept ticking through it
+    assert r.rss_growth < 8 * 2**20
+
+
+@pytest.mark.parametrize("fault", ["nonsense"])
+def test_unknown_fault_is_refused(fault: str) -> None:
+    with pytest.raises(ValueError, match="fault"):
+        run_wire_fault(CFG, fault)
