@@ -67,7 +67,9 @@ class Sink:
 
     def commands(self) -> np.ndarray:
         """The collected vMPL commands as ``(K, 27)`` float64."""
-        return np.array([np.frombuffer(p, dtype="<f4") for p in self.collect()], dtype=np.float64).reshape(-1, 27)
+        return np.array([np.frombuffer(p, dtype="<f4") for p in self.collect()], dtype=np.float64).reshape(
+            -1, 27
+        )
 
     def close(self) -> None:
         self.sock.close()

@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from runtime_helpers import DATA, ROC, config
-from sshc.runtime.config import build_controller, build_synergy, config_from_dict, default_config, load_config, to_toml
+from sshc.runtime.config import (
+    build_controller,
+    build_synergy,
+    config_from_dict,
+    default_config,
+    load_config,
+    to_toml,
+)
 from sshc.runtime.libemg import parse_libemg
 from sshc.runtime.mapping import CommandMap
 from sshc.runtime.sources import grasp_open_profile, key_velocity, read_profile_csv
@@ -30,7 +37,7 @@ from sshc.synergy.mpl import read_joint_limits_csv
 
 def test_joint_order_and_limits_match_the_mpl_table() -> None:
     table = read_joint_limits_csv(DATA / "mpl_joints.csv")
-    assert JOINT_NAMES == table.names
+    assert table.names == JOINT_NAMES
     lower, upper = mpl_limits_rad()
     np.testing.assert_allclose(lower, table.lower_rad)
     np.testing.assert_allclose(upper, table.upper_rad)
@@ -213,7 +220,7 @@ def test_the_controller_is_built_from_the_config() -> None:
     assert (g.n_controls, g.n_joints) == (2, 20)
     out = ctl.step(np.full(20, np.nan), np.array([np.nan, 0.1]))
     assert out.shape == (20,) and np.all(np.isfinite(out)) and ctl.summary()["steps"] == 1
-    with pytest.raises(ValueError, match="synergy.map"):
+    with pytest.raises(ValueError, match=r"synergy\.map"):
         build_synergy(config(synergy__map="roc:Nope"))
-    with pytest.raises(ValueError, match="synergy.file"):
+    with pytest.raises(ValueError, match=r"synergy\.file"):
         build_synergy(config(synergy__file=str(ROC) + ".missing"))

@@ -71,7 +71,9 @@ _G = build_synergy(_CFG)
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     commands=st.lists(texts, min_size=1, max_size=6),
-    percepts=st.lists(st.one_of(percept_bytes, st.just(encode_percepts(np.full(27, 0.2)))), min_size=1, max_size=6),
+    percepts=st.lists(
+        st.one_of(percept_bytes, st.just(encode_percepts(np.full(27, 0.2)))), min_size=1, max_size=6
+    ),
 )
 def test_fuzzed_wire_never_breaks_the_loop(commands: list[bytes], percepts: list[bytes]) -> None:
     sink = Sink()
@@ -88,8 +90,14 @@ def test_fuzzed_wire_never_breaks_the_loop(commands: list[bytes], percepts: list
                 rt.tick()
         expected_cmd = sum(1 for d in commands if 0 < len(d) <= 4096)
         expected_fb = sum(1 for d in percepts if 0 < len(d) <= 4096)
-        wait_for(lambda: rt.tick() is not None and source.counts.received >= expected_cmd
-                 and link.counts.received >= expected_fb, timeout=1.0)
+        wait_for(
+            lambda: (
+                rt.tick() is not None
+                and source.counts.received >= expected_cmd
+                and link.counts.received >= expected_fb
+            ),
+            timeout=1.0,
+        )
         for dev, n in ((source, expected_cmd), (link, expected_fb)):
             c = dev.counts
             assert c.received == n
@@ -98,7 +106,9 @@ def test_fuzzed_wire_never_breaks_the_loop(commands: list[bytes], percepts: list
         out = sink.commands()
         assert out.shape[0] == link.sent
         assert np.all(np.isfinite(out))
-        assert np.all(out >= link.lower.astype(np.float32) - 1e-6) and np.all(out <= link.upper.astype(np.float32) + 1e-6)
+        assert np.all(out >= link.lower.astype(np.float32) - 1e-6) and np.all(
+            out <= link.upper.astype(np.float32) + 1e-6
+        )
     finally:
         tx.close()
         source.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -114,9 +115,25 @@ def test_sigterm_stops_gracefully_and_closes_the_recording(tmp_path) -> None:
     path = tmp_path / "s.csv"
     env = {**os.environ, "PYTHONPATH": str(SRC)}
     proc = subprocess.Popen(
-        [sys.executable, "-c", "from sshc.cli.main import main; raise SystemExit(main())", "run", "--quiet",
-         "--link", "kinematic", "--duration", "30", "--record", str(path), "--set", f"synergy.file='{ROC}'"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        [
+            sys.executable,
+            "-c",
+            "from sshc.cli.main import main; raise SystemExit(main())",
+            "run",
+            "--quiet",
+            "--link",
+            "kinematic",
+            "--duration",
+            "30",
+            "--record",
+            str(path),
+            "--set",
+            f"synergy.file='{ROC}'",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
     )
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline and (not path.exists() or path.stat().st_size < 5000):
@@ -144,6 +161,13 @@ def test_cli_writes_config_and_refuses_bad_input(tmp_path, capsys) -> None:
     assert "source.kind" in capsys.readouterr().err
     assert main(["replay", str(bad)]) == 2
     assert "not an sshc recording" in capsys.readouterr().err
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        port = busy.getsockname()[1]
+        args = ["--set", f"link.percepts_on='127.0.0.1:{port}'", "--set", f"synergy.file='{ROC}'"]
+        assert main(["run", "--quiet", *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("sshc run: link.percepts_on: cannot listen") and "\n" not in err
 
 
 def test_cli_replay_reports_and_plots(tmp_path, capsys) -> None:

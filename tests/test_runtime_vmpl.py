@@ -26,7 +26,9 @@ def _in_process(seed: int) -> dict[str, float]:
     c = config(synergy__map=MAP)
     g = build_synergy(c)
     task = mpl_grasp_task(g)
-    scenario = Scenario("grasp-open", grasp_open_profile(1, 0.02), task.open_position.copy(), contact=task.contact)
+    scenario = Scenario(
+        "grasp-open", grasp_open_profile(1, 0.02), task.open_position.copy(), contact=task.contact
+    )
     traj = simulate(build_controller(c, g), task.plant(noise_sd=NOISE), scenario, seed)
     return grasp_metrics(traj, task)
 
@@ -37,20 +39,39 @@ def test_run_against_vmpl_sim_grasps_and_opens_like_the_simulation(tmp_path) -> 
     task = mpl_grasp_task(g)
     plant, first = make_plant(g, physics=False, obj="grasp", noise_sd=NOISE, seed=7, dt=0.02)
     percept_port = free_port()
-    sim = VmplSimulator(plant, first, listen=("127.0.0.1", 0), send_to=("127.0.0.1", percept_port),
-                        lockstep=True, history=1000)
+    sim = VmplSimulator(
+        plant,
+        first,
+        listen=("127.0.0.1", 0),
+        send_to=("127.0.0.1", percept_port),
+        lockstep=True,
+        history=1000,
+    )
     stop = threading.Event()
     worker = threading.Thread(target=sim.run, args=(stop,), daemon=True)
     worker.start()
     record = tmp_path / "session.csv"
     try:
-        status = main([
-            "run", "--quiet", "--rate", "250", "--record", str(record),
-            "--set", "controller.dt_s=0.02",
-            "--set", f"synergy.map='{MAP}'", "--set", f"synergy.file='{ROC}'",
-            "--set", f"link.command_to='127.0.0.1:{sim.address[1]}'",
-            "--set", f"link.percepts_on='127.0.0.1:{percept_port}'",
-        ])
+        status = main(
+            [
+                "run",
+                "--quiet",
+                "--rate",
+                "250",
+                "--record",
+                str(record),
+                "--set",
+                "controller.dt_s=0.02",
+                "--set",
+                f"synergy.map='{MAP}'",
+                "--set",
+                f"synergy.file='{ROC}'",
+                "--set",
+                f"link.command_to='127.0.0.1:{sim.address[1]}'",
+                "--set",
+                f"link.percepts_on='127.0.0.1:{percept_port}'",
+            ]
+        )
     finally:
         stop.set()
         worker.join(2.0)

@@ -94,7 +94,7 @@ class LibEmgSource:
     ) -> None:
         self.mapping = mapping
         self.n_controls = mapping.n_controls
-        self.endpoint = UdpEndpoint(bind, max_packets=max_packets)
+        self.endpoint = UdpEndpoint(bind, max_packets=max_packets, where="source.listen")
         self.hold_s = float(hold_s)
         self.counts = PacketCounts()
         self.timestamp = math.nan

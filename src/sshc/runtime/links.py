@@ -57,7 +57,9 @@ class VmplLink:
         stale_s: float = 0.1,
         max_packets: int = 256,
     ) -> None:
-        self.endpoint = UdpEndpoint(percepts_on, command_to, max_packets=max_packets)
+        self.endpoint = UdpEndpoint(
+            percepts_on, command_to, max_packets=max_packets, where="link.percepts_on"
+        )
         self.lower, self.upper = mpl_limits_rad()
         arm = np.zeros(MPL_N_ARM_JOINTS) if arm_posture is None else np.asarray(arm_posture, dtype=np.float64)
         if arm.shape != (MPL_N_ARM_JOINTS,) or not np.all(np.isfinite(arm)):

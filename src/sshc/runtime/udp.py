@@ -58,6 +58,8 @@ class UdpEndpoint:
         Most datagrams read per :meth:`drain`.
     rcvbuf : int
         Kernel receive buffer, bytes (the kernel may round it).
+    where : str
+        The configuration key named if binding fails (a ``ValueError``).
     """
 
     def __init__(
@@ -67,6 +69,7 @@ class UdpEndpoint:
         *,
         max_packets: int = 256,
         rcvbuf: int = 1 << 16,
+        where: str = "bind",
     ) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -74,9 +77,10 @@ class UdpEndpoint:
             if bind is not None:
                 self.sock.bind(bind)
             self.sock.setblocking(False)
-        except OSError:
+        except OSError as exc:
             self.sock.close()
-            raise
+            place = f"{bind[0]}:{bind[1]}" if bind is not None else "a socket"
+            raise ValueError(f"{where}: cannot listen on {place} ({exc.strerror})") from None
         self.peer = peer
         self.max_packets = int(max_packets)
         self._buffers = [bytearray(MAX_DATAGRAM + 1) for _ in range(self.max_packets)]

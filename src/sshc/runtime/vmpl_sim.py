@@ -61,7 +61,7 @@ class VmplSimulator:
         max_packets: int = 256,
     ) -> None:
         self.plant = plant
-        self.endpoint = UdpEndpoint(listen, send_to, max_packets=max_packets)
+        self.endpoint = UdpEndpoint(listen, send_to, max_packets=max_packets, where="--listen")
         self.rate_hz = float(rate_hz)
         self.lockstep = lockstep
         self.lower, self.upper = mpl_limits_rad()

@@ -28,7 +28,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sshc.runtime.config import RuntimeConfig, build_controller, build_synergy
+from sshc.runtime.config import RuntimeConfig, build_controller, build_synergy, override
 from sshc.runtime.libemg import LibEmgSource
 from sshc.runtime.links import VmplLink
 from sshc.runtime.loop import Runtime
@@ -44,10 +44,12 @@ FAULTS = ("none", "decoder-silent", "hand-silent", "flood")
 
 _FLOOD = r"""
 import socket, struct, sys, time
-host, cmd_port, fb_port, n, seconds = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
+host = sys.argv[1]
+cmd_port, fb_port, n, seconds = int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 bad = [b"[ 0.1 0.2 ", b"\xff\xfe", b"[ nan ] 1.0\n", b"[ 1e308 ] 1.0\n", b"hello", b"[ 0.2 ] inf\n",
-       struct.pack("<81f", *([float("nan")] * 81)), struct.pack("<81f", *([3e38] * 81)), b"\x00" * 323, b"\x01" * 700]
+       struct.pack("<81f", *([float("nan")] * 81)), struct.pack("<81f", *([3e38] * 81)),
+       b"\x00" * 323, b"\x01" * 700]
 burst, sent, t0 = 500, 0, time.perf_counter()
 while sent < n:
     for i in range(min(burst, n - sent)):
@@ -92,7 +94,9 @@ class WireFaultResult(NamedTuple):
     recording: Recording
 
 
-def _sender(address: tuple[str, int], stop: threading.Event, quiet: tuple[float, float], value: float) -> None:
+def _sender(
+    address: tuple[str, int], stop: threading.Event, quiet: tuple[float, float], value: float
+) -> None:
     import socket
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -121,6 +125,7 @@ def run_wire_fault(
     """Run the chain for ``total_s`` with ``fault`` from ``fault_start_s`` for ``fault_s``."""
     if fault not in FAULTS:
         raise ValueError(f"fault: expected one of {FAULTS}, got {fault!r}")
+    config = override(config, {"loop.rate_hz": rate_hz})
     g = build_synergy(config)
     plant, first = make_plant(g, physics=False, obj="none", noise_sd=0.05, seed=1, dt=0.02)
     source = LibEmgSource(CommandMap.identity(g.n_controls), ("127.0.0.1", 0), hold_s=config.source.hold_s)
@@ -131,8 +136,13 @@ def run_wire_fault(
     path = Path(workdir if workdir is not None else tmp.name) / f"fault-{fault}-{rate_hz:g}hz.csv"  # type: ignore[union-attr]
     path.unlink(missing_ok=True)
     meta: dict[str, Any] = {"config": config.as_dict(), "fault": fault}
-    rt = Runtime(build_controller(config, g), source, link, rate_hz=rate_hz,
-                 recorder=Recorder(path, meta, g.n_controls, g.n_joints))
+    rt = Runtime(
+        build_controller(config, g),
+        source,
+        link,
+        rate_hz=rate_hz,
+        recorder=Recorder(path, meta, g.n_controls, g.n_joints),
+    )
     stop = threading.Event()
     quiet = (fault_start_s, fault_start_s + fault_s) if fault == "decoder-silent" else (math.inf, math.inf)
     threads = [
@@ -154,8 +164,19 @@ def run_wire_fault(
             (sim.silent.set if fault_start_s <= t < fault_start_s + fault_s else sim.silent.clear)()
         if fault == "flood" and flood is None and t >= fault_start_s:
             flood = subprocess.Popen(
-                [sys.executable, "-c", _FLOOD, "127.0.0.1", str(source.address[1]), str(link.address[1]),
-                 str(flood_packets), str(fault_s)], stdout=subprocess.PIPE, text=True)
+                [
+                    sys.executable,
+                    "-c",
+                    _FLOOD,
+                    "127.0.0.1",
+                    str(source.address[1]),
+                    str(link.address[1]),
+                    str(flood_packets),
+                    str(fault_s),
+                ],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
         return False
 
     try:
@@ -176,13 +197,13 @@ def run_wire_fault(
     if tmp is not None:
         tmp.cleanup()
     tick_t = rec.column("t_s")
-    in_fault = (tick_t >= fault_start_s) & (tick_t < fault_start_s + fault_s)
+    in_fault = np.asarray((tick_t >= fault_start_s) & (tick_t < fault_start_s + fault_s), dtype=bool)
     after = np.flatnonzero((rec.column("watchdog") > 0) & (tick_t >= fault_start_s))
-    first = np.flatnonzero(in_fault)
+    fault_idx = np.flatnonzero(in_fault)
     return WireFaultResult(
         fault=fault,
         timing=timing,
-        fault_ticks=(int(first[0]), int(first[-1])) if first.size else (-1, -1),
+        fault_ticks=(int(fault_idx[0]), int(fault_idx[-1])) if fault_idx.size else (-1, -1),
         watchdog_first_tick=int(after[0]) if after.size else -1,
         hold_ticks_in_fault=int(np.count_nonzero(rec.column("hold")[in_fault] > 0)),
         stale_feedback_ticks=int(np.count_nonzero(np.all(np.isnan(rec.block("fb")), axis=1))),
