@@ -121,7 +121,15 @@ def _free_port() -> int:
 
 
 def step_costs(n: int = 3000) -> list[tuple[str, np.ndarray]]:
-    """Per-step time of the runtime's controller and of the filter alone, s."""
+    """Per-step time of the runtime's controller and of the filter alone, s (BLAS on one thread,
+    as in the loop)."""
+    from sshc.runtime.loop import one_blas_thread
+
+    with one_blas_thread():
+        return _step_costs(n)
+
+
+def _step_costs(n: int) -> list[tuple[str, np.ndarray]]:
     from sshc import SSHController, default_params
     from sshc.runtime.config import build_controller, build_synergy
     from sshc.synergy.limited import JointLimitedSynergy

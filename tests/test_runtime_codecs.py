@@ -200,6 +200,7 @@ def test_config_round_trips_through_toml(tmp_path) -> None:
         ("[link]\ncommand_to = 'localhost'\n", "link.command_to"),
         ("[source]\nlisten = '127.0.0.1:99999'\n", "source.listen"),
         ("[source]\ngain = ['a']\n", "source.gain"),
+        ("[source]\noutputs = [0.5]\n", "source.outputs"),
         ("[recording]\nflush_s = true\n", "recording.flush_s"),
         ("[loop\n", "TOML"),
     ],

@@ -28,6 +28,7 @@ def _sent_is_safe(result) -> None:
     assert not result.errors
     for counts in (result.source, result.link):
         assert counts["received"] == counts["accepted"] + counts["superseded"] + counts["dropped"]
+        assert counts.get("kernel_dropped", 0) >= 0
 
 
 def test_a_silent_decoder_trips_the_watchdog_and_the_hand_holds(tmp_path) -> None:
@@ -67,6 +68,9 @@ def test_a_flood_is_counted_dropped_and_neither_stalls_nor_grows(tmp_path) -> No
     r = run_wire_fault(CFG, "flood", workdir=tmp_path, flood_packets=100_000)
     _sent_is_safe(r)
     assert r.flood_sent == 100_000
+    if "kernel_dropped" in r.source:  # what the kernel dropped (full buffer) plus what the loop read
+        seen = sum(r.source[k] + r.link[k] for k in ("received", "kernel_dropped"))
+        assert seen >= 100_000
     assert r.source["dropped"] > 0 and r.link["dropped"] > 0
     assert r.recording.data.shape[0] >= 100  # the loop kept ticking through it
     assert r.rss_growth < 8 * 2**20

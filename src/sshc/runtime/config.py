@@ -190,6 +190,9 @@ def _section(cls: type, name: str, data: Any) -> Any:
             raise ValueError(f"config: unknown key {name}.{key} (known: {', '.join(sorted(known))})")
     values = {k: _coerce(f"{name}.{k}", v, getattr(defaults, k)) for k, v in data.items()}
     if cls is SourceSection and "outputs" in values:
+        if any(v != int(v) or v < 0 for v in values["outputs"]):
+            got = data["outputs"]
+            raise ValueError(f"config: {name}.outputs: expected indices (whole numbers >= 0), got {got!r}")
         values["outputs"] = [int(v) for v in values["outputs"]]
     return cls(**values)
 

@@ -12,6 +12,7 @@ controller last produced, repeated) and closes the recording.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -26,10 +27,23 @@ from sshc.runtime.protocols import CommandSource, HandLink
 from sshc.runtime.recording import Recorder
 from sshc.runtime.timing import TickStats, TimingSummary, next_deadline
 
-__all__ = ["Runtime", "TickRecord", "format_summary", "status_line"]
+__all__ = ["Runtime", "TickRecord", "format_summary", "one_blas_thread", "status_line"]
 
 #: How many times the final posture is sent at shutdown (datagrams can be lost).
 SHUTDOWN_REPEATS = 3
+
+
+def one_blas_thread() -> contextlib.AbstractContextManager[object]:
+    """Limit BLAS to one thread while the loop runs (with ``threadpoolctl``, if installed).
+
+    A multi-threaded BLAS on a busy machine makes each small matrix product wait for its
+    threads: on a loaded 2-core machine the filter's step went from 0.4 ms to 12 ms.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1)
 
 
 class TickRecord(NamedTuple):
@@ -93,6 +107,7 @@ class Runtime:
         self.stopped = False
         self.started = time.perf_counter()
         self._last_tick: TickRecord | None = None
+        self.n_ticks = 0
 
     # -- one step ----------------------------------------------------------------------------
     def _read(self, device: CommandSource | HandLink, now: float, size: int, key: str) -> FloatArray:
@@ -152,7 +167,7 @@ class Runtime:
             ]
             try:
                 self.recorder.write(
-                    [float(self.stats.ticks), t0 - self.started, jitter, latency, float(overrun)],
+                    [float(self.n_ticks), t0 - self.started, jitter, latency, float(overrun)],
                     command,
                     feedback,
                     out,
@@ -168,6 +183,7 @@ class Runtime:
                 self.errors["outlet"] += 1
         self._counts = counts
         self._last_tick = record
+        self.n_ticks += 1
         return record
 
     # -- the schedule ------------------------------------------------------------------------
@@ -182,7 +198,20 @@ class Runtime:
         status_interval_s: float = 1.0,
     ) -> TimingSummary:
         """Tick on deadlines until ``stop`` is set, ``until()`` is true, ``duration_s`` (if > 0)
-        has passed or ``max_ticks`` (if > 0) ticks ran; return the timing so far."""
+        has passed or ``max_ticks`` (if > 0) ticks ran; return the timing so far. BLAS runs
+        on one thread meanwhile (:func:`one_blas_thread`)."""
+        with one_blas_thread():
+            return self._run(duration_s, max_ticks, stop, until, status, status_interval_s)
+
+    def _run(
+        self,
+        duration_s: float,
+        max_ticks: int,
+        stop: threading.Event | None,
+        until: Callable[[], bool] | None,
+        status: Callable[[str], None] | None,
+        status_interval_s: float,
+    ) -> TimingSummary:
         stop = threading.Event() if stop is None else stop
         period = self.period
         t0 = time.perf_counter()
@@ -247,11 +276,18 @@ class Runtime:
             "output_faults",
             "estimator_faults",
         )
+        devices = {}
+        for key, device in (("source", self.source), ("link", self.link)):
+            counts: dict[str, int] = device.counts.as_dict()
+            endpoint = getattr(device, "endpoint", None)
+            drops = endpoint.kernel_drops() if endpoint is not None and not self.stopped else None
+            if drops is not None:
+                counts["kernel_dropped"] = drops
+            devices[key] = counts
         return {
             "timing": self.stats.summary(self.period).as_dict(),
             "controller": {k: ctrl[k] for k in keep if k in ctrl},
-            "source": self.source.counts.as_dict(),
-            "link": self.link.counts.as_dict(),
+            **devices,
             "watchdog_trips": self.watchdog_trips,
             "errors": dict(self.errors),
         }

@@ -113,6 +113,21 @@ class UdpEndpoint:
             sizes.append(n)
         return [self._views[i][: sizes[i]] for i in range(len(sizes) - 1, -1, -1)]
 
+    def kernel_drops(self) -> int | None:
+        """Datagrams the kernel dropped for this socket (its receive buffer was full), from
+        ``/proc/net/udp``; None where that is not available."""
+        try:
+            port = self.address[1]
+            with open("/proc/net/udp", encoding="ascii") as fh:
+                rows = fh.read().splitlines()[1:]
+        except (OSError, ValueError):
+            return None
+        for row in rows:
+            fields = row.split()
+            if len(fields) > 12 and int(fields[1].rsplit(":", 1)[1], 16) == port:
+                return int(fields[-1])
+        return None
+
     def send(self, payload: bytes, peer: tuple[str, int] | None = None) -> bool:
         """Send without blocking; False (and counted) if the kernel refused it."""
         target = peer if peer is not None else self.peer

@@ -80,7 +80,7 @@ class WireFaultResult(NamedTuple):
 
     fault: str
     timing: TimingSummary
-    fault_ticks: tuple[int, int]
+    fault_ticks: tuple[int, int]  # first and last tick inside the fault
     watchdog_first_tick: int
     hold_ticks_in_fault: int
     stale_feedback_ticks: int
@@ -189,7 +189,8 @@ def run_wire_fault(
         if flood is not None:
             out, _ = flood.communicate(timeout=30)
             sent = int(out.split()[0]) if out.strip() else 0
-        rt.shutdown()
+        summary = rt.summary()
+        rt.shutdown(summary)
         for t in threads:
             t.join(2.0)
         sim.close()
@@ -207,8 +208,8 @@ def run_wire_fault(
         watchdog_first_tick=int(after[0]) if after.size else -1,
         hold_ticks_in_fault=int(np.count_nonzero(rec.column("hold")[in_fault] > 0)),
         stale_feedback_ticks=int(np.count_nonzero(np.all(np.isnan(rec.block("fb")), axis=1))),
-        source=source.counts.as_dict(),
-        link=link.counts.as_dict(),
+        source=summary["source"],
+        link=summary["link"],
         sim_commands=sim.counts.as_dict(),
         sim_out_of_limits=sim.out_of_limits,
         flood_sent=sent,
