@@ -141,7 +141,7 @@ def _step_costs(n: int) -> list[tuple[str, np.ndarray]]:
     cmd = 0.2 * np.sin(np.arange(n) / 50.0)[:, None]
     out = []
     for name, ctl in (
-        ("runtime controller (SafeSSHController)", build_controller(c, g)),
+        ("runtime controller (the default SSHController)", build_controller(c, g)),
         (
             "filter alone (SSHController)",
             SSHController(default_params(JointLimitedSynergy(g), feedback_variance=0.05**2)),

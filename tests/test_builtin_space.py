@@ -79,7 +79,7 @@ def test_faults_on_the_mpl_hand_runs_without_data(fresh: Path, monkeypatch: pyte
     import sshc.scenarios.hand_faults as hand_faults
 
     small = partial(
-        hand_faults.HandFaultConfig, faults=("spikes_1pct",), hold_duration=1.0, controllers=("sshc_safe",)
+        hand_faults.HandFaultConfig, faults=("spikes_1pct",), hold_duration=1.0, controllers=("sshc",)
     )
     monkeypatch.setattr(hand_faults, "HandFaultConfig", small)
     assert main(["faults", "--hand", "mpl", "--trials", "1", "--out", "f"]) == 0

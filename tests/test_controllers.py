@@ -17,7 +17,11 @@ from synthetic_maps import TanhSynergy
 
 def test_all_controllers_meet_the_contract() -> None:
     g = paper_synergy()
-    for ctl in (SSHController(default_params(g, feedback_variance=0.3)), IntegratorController(g), InverseFeedbackController(g)):
+    for ctl in (
+        SSHController(default_params(g, feedback_variance=0.3)),
+        IntegratorController(g),
+        InverseFeedbackController(g),
+    ):
         assert isinstance(ctl, Controller)
         ctl.reset(np.array([0.5, 0.0]))
         out = ctl.step(g(np.array([0.5, 0.0])), np.zeros(2))

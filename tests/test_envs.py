@@ -103,7 +103,9 @@ def test_reset_options_start_at_a_posture_and_bad_input_is_refused() -> None:
 @pytest.mark.parametrize("kind", ["sshc", "integrator"])
 def test_control_space_env_passes_check_env_and_moves_along_the_map(kind: str) -> None:
     g = paper_synergy()
-    controller = SSHController(default_params(g, feedback_variance=0.3)) if kind == "sshc" else IntegratorController(g)
+    controller = (
+        SSHController(default_params(g, feedback_variance=0.3)) if kind == "sshc" else IntegratorController(g)
+    )
     env = ControlSpaceEnv(paper_hand(slot_object=False), controller, max_speed=1.0, horizon=50)
     checked(env)
     assert env.action_space.shape == (2,) and env.observation_space.shape == (5,)

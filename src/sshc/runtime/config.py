@@ -326,15 +326,18 @@ def build_synergy(config: RuntimeConfig) -> SynergyMap:
 def build_controller(config: RuntimeConfig, synergy: SynergyMap) -> Any:
     """The controller the runtime runs: the one place to change it.
 
-    It is used only through ``reset``, ``step(feedback, command)``, ``position``, ``synergy`` and
-    ``summary()``; NaN inputs are missing (the controller's watchdog and gating handle them).
+    It is the project's default controller with every safeguard on (fault handling, gating, the
+    command watchdog, output guards, and both restarts), used only through ``reset``,
+    ``step(feedback, command)``, ``position``, ``synergy`` and ``summary()``; NaN inputs are missing.
     """
-    from sshc import SafeSettings, SafeSSHController, default_params
+    from sshc import FaultHandling, SSHController, default_params
+    from sshc.controllers.sshc import feature_set
     from sshc.synergy.limited import JointLimitedSynergy
 
     c = config.controller
     params = default_params(JointLimitedSynergy(synergy), feedback_variance=c.feedback_sd**2, dt=config.dt)
-    return SafeSSHController(params, SafeSettings(watchdog_s=c.watchdog_s, max_command=c.max_command))
+    faults = FaultHandling(watchdog_s=c.watchdog_s, max_command=c.max_command)
+    return SSHController(params, features=feature_set(faults=faults))
 
 
 def arm_posture_rad(config: RuntimeConfig) -> np.ndarray:
