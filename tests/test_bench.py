@@ -65,7 +65,7 @@ def test_quick_run_writes_the_json_it_prints(tmp_path: Path, capsys: pytest.Capt
     assert status == 0
     printed = capsys.readouterr().out
     result = json.loads(target.read_text())
-    assert set(result) == {"machine", "config", "sizes", "growth", "batched"}
+    assert set(result) == {"machine", "config", "sizes", "growth", "batched", "provenance"}
     assert result["config"]["quick"] is True
     assert result["machine"]["blas"] and all(lib["num_threads"] == 1 for lib in result["machine"]["blas"])
     assert list(result["sizes"]) == ["paper", "delay_dc10"]

@@ -26,6 +26,7 @@ TABLE_METRICS = (
     "jitter_rms",
 )
 TABLE_COUNTS = (
+    "compared",
     "nonfinite_outputs",
     "limit_violations",
     "motion_after_command_loss",

@@ -54,6 +54,7 @@ __all__ = [
     "record_run",
     "run_fault_rows",
     "run_faults",
+    "summarise_study",
 ]
 
 FAULT_CONTROLLERS = ("sshc", "filter_alone")
@@ -178,12 +179,15 @@ def record_run(
 ) -> bool:
     """Add one faulty run's metrics, their clean values and changes to ``row``, its output checks to
     ``checks`` and the safe controller's fault counts to ``counts``; False if the run crashed
-    (``traj`` is None), in which case its metrics are NaN."""
+    (``traj`` is None), in which case its metrics and their clean values are NaN: the means over
+    trials then compare the faulty and the clean runs on the same trials (``compared`` of them)."""
     if traj is None:
         row["crashed"] = 1.0
-        row |= dict.fromkeys(core_clean, float("nan")) | {f"{k}_clean": v for k, v in core_clean.items()}
+        row["compared"] = 0.0
+        row |= dict.fromkeys(core_clean, float("nan")) | {f"{k}_clean": float("nan") for k in core_clean}
         row |= {f"{k}_change": float("nan") for k in core_clean}
         return False
+    row.setdefault("compared", 1.0)
     core = core_of(traj)
     row |= core | {f"{k}_clean": core_clean[k] for k in core}
     row |= {f"{k}_change": core[k] - core_clean[k] for k in core}
@@ -246,6 +250,16 @@ def _fault_row(
 Rows = dict[str, dict[str, list[dict[str, float]]]]
 
 
+def summarise_study(rows: list[dict[str, float]]) -> dict[str, float]:
+    """:func:`~sshc.scenarios.trials.summarise` of a controller's trials, with ``compared`` the
+    number of trials (those that did not crash) that both the faulty and the clean means are over."""
+    out = summarise(rows)
+    out["compared"] = float(sum(r.get("compared", 0.0) for r in rows))
+    out.pop("compared_sd", None)
+    out.pop("compared_missing", None)
+    return out
+
+
 def run_fault_rows(config: FaultConfig, progress: ProgressFn | None = None) -> tuple[Rows, list[FaultRun]]:
     """``{FAULT: {CONTROLLER: [per-trial metrics]}}`` and the first trial's fig5 runs of the
     safe SSHC for each fault; ``progress(done, total, label)`` after each controller's trial."""
@@ -278,4 +292,4 @@ def run_faults(
     """``{FAULT: {CONTROLLER: {METRIC: value}}}`` (mean and ``_sd`` over trials), and the runs of
     :func:`run_fault_rows` (``progress`` as there)."""
     rows, runs = run_fault_rows(config, progress)
-    return {fault: {c: summarise(r) for c, r in per.items()} for fault, per in rows.items()}, runs
+    return {fault: {c: summarise_study(r) for c, r in per.items()} for fault, per in rows.items()}, runs

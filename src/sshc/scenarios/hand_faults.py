@@ -48,6 +48,7 @@ from sshc.scenarios.fault_trials import (
     finish_row,
     motion_after_loss,
     record_run,
+    summarise_study,
 )
 from sshc.scenarios.faults import (
     FAULTS,
@@ -67,7 +68,7 @@ from sshc.scenarios.faults import (
 )
 from sshc.scenarios.hands import HandTask
 from sshc.scenarios.simulate import Scenario, ScenarioPlant, Trajectory, simulate
-from sshc.scenarios.trials import summarise, trial_seeds
+from sshc.scenarios.trials import trial_seeds
 from sshc.synergy.base import SynergyMap
 from sshc.synergy.limited import JointLimitedSynergy
 
@@ -266,4 +267,4 @@ def run_hand_faults(
     """``{FAULT: {CONTROLLER: {METRIC: value}}}`` (mean and ``_sd`` over trials), and the runs of
     :func:`run_hand_fault_rows` (``progress`` as there)."""
     rows, runs = run_hand_fault_rows(task, config, progress)
-    return {fault: {c: summarise(r) for c, r in per.items()} for fault, per in rows.items()}, runs
+    return {fault: {c: summarise_study(r) for c, r in per.items()} for fault, per in rows.items()}, runs
