@@ -17,10 +17,11 @@ joint (or the block) rejected ``readmit_after`` samples in a row is read again, 
 while it settles (its count drops by one per passed sample), so a real change (a push, a contact)
 is never locked out.
 
-The defaults gate what a gate is for, single-sample outliers: ``readmit_after = 3`` reads a
-deviation that persists for 3 samples (60 ms) again, and the block gate is off. A longer lock-out,
-or dropping the whole block, also drops the evidence of a real contact: on the 20-joint MPL hand
-it delayed the release from 0.16 s to 0.24-0.26 s while the object held several fingers.
+The defaults gate what a gate is for, single-sample outliers: ``readmit_after = 1`` reads a
+deviation again from its second sample on, and the block gate is off. A longer lock-out, or
+dropping the whole block, also drops the evidence of a real contact: on the 20-joint MPL hand a
+lock-out of 25 samples delayed the release from 0.16 s to 0.24-0.26 s, and one of 3 samples to
+0.22 s after a 4 s hold, while the object held several fingers.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ class Gating:
     joint_threshold: float = 4.0
     nis_false_alarm: float = 1e-4
     huber: bool = False
-    readmit_after: int = 3
+    readmit_after: int = 1
     block: bool = False
 
     def __post_init__(self) -> None:
