@@ -7,7 +7,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["GLOSSARY_EPILOG", "positive_float", "whole_number"]
+__all__ = [
+    "GLOSSARY_EPILOG",
+    "add_config_argument",
+    "controller_config_file",
+    "positive_float",
+    "whole_number",
+]
 
 #: The pointer to the metrics glossary, shown at the end of each command's ``--help``.
 GLOSSARY_EPILOG = (
@@ -40,3 +46,23 @@ def positive_float(text: str) -> float:
     if not np.isfinite(value) or value <= 0:
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
     return value
+
+
+def controller_config_file(text: str) -> object:
+    """An argparse type: a controller configuration file (:mod:`sshc.config`), read and checked."""
+    from sshc.config import read_controller_config
+
+    try:
+        return read_controller_config(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_config_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--config FILE``: the SSHC's tuning and features from a TOML file (``what`` it sets here)."""
+    parser.add_argument(
+        "--config",
+        type=controller_config_file,
+        metavar="FILE",
+        help=f"controller configuration (TOML, sshc.config; write one with sshc config --write FILE): {what}",
+    )

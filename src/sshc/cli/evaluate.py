@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sshc.cli.arguments import GLOSSARY_EPILOG, positive_float, whole_number
+from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, positive_float, whole_number
 from sshc.cli.data import DEFAULT_FILES, add_data_arguments, load_hand_task
 from sshc.cli.progress import add_quiet_argument, progress_bar
 
@@ -36,7 +36,11 @@ def _run(args: argparse.Namespace) -> int:
     out: Path = args.out
     text = DEFAULT_SYNERGY[args.hand] if args.synergy is None else args.synergy
     task, source = load_hand_task(args, args.hand, text, _PROG, args.interpolation)
-    config = EvaluateConfig(seed=args.seed, trials=args.trials, noise_sd=args.noise_sd)
+    settings: dict[str, Any] = {}
+    if args.config is not None:
+        args.config.check_delays(1, 3, "the 20-joint hands")
+        settings = args.config.study_settings()
+    config = EvaluateConfig(seed=args.seed, trials=args.trials, noise_sd=args.noise_sd, **settings)
     with OutputSet(out, "evaluate") as outputs:
         start = time.perf_counter()
         with progress_bar("evaluate", args.quiet) as progress:
@@ -90,4 +94,5 @@ def add_parser(subparsers: Any) -> None:
         "--noise-sd", type=positive_float, default=0.05, metavar="RAD", help="feedback noise (0.05)"
     )
     add_quiet_argument(parser)
+    add_config_argument(parser, "the SSHCs' tuning (q_p_scale, q_v, r_c) and features")
     parser.set_defaults(func=_run)

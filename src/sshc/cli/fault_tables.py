@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TABLE_COUNTS", "TABLE_METRICS", "config_meta", "format_fault_table"]
+__all__ = ["TABLE_COUNTS", "TABLE_METRICS", "config_meta", "fault_settings", "format_fault_table"]
 
 #: Metrics shown in the printed table (every metric is in faults.json).
 TABLE_METRICS = (
@@ -89,3 +89,12 @@ def config_meta(config: Any) -> dict[str, Any]:
         "readmit_after": None if gating is None else gating.readmit_after,
         "features": {"sshc": describe_features(feature_set(faults=settings)), "filter_alone": {}},
     }
+
+
+def fault_settings(args: Any) -> dict[str, Any]:
+    """The study's fault-handling settings from ``--config`` (the rest of the file does not apply)."""
+    if args.config is None:
+        return {}
+    if args.config.fault_handling is None:
+        raise ValueError("--config: fault_handling.enabled is false, but the fault study needs it")
+    return {"safe": args.config.fault_handling}

@@ -29,7 +29,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.synergy is not None or args.file is not None:
         print("sshc faults: --synergy and --file need --hand mpl or --hand human20", file=sys.stderr)
         return 2
-    from sshc.cli.fault_tables import config_meta, format_fault_table
+    from sshc.cli.fault_tables import config_meta, fault_settings, format_fault_table
     from sshc.cli.output import OutputSet
     from sshc.cli.progress import progress_bar
     from sshc.plotting.faults import fault_figures
@@ -37,7 +37,7 @@ def _run(args: argparse.Namespace) -> int:
 
     out: Path = args.out
     noise_sd = float(np.sqrt(0.3)) if args.noise_sd is None else args.noise_sd
-    config = FaultConfig(seed=args.seed, trials=args.trials, noise_sd=noise_sd)
+    config = FaultConfig(seed=args.seed, trials=args.trials, noise_sd=noise_sd, **fault_settings(args))
     with OutputSet(out, "faults") as outputs:
         start = time.perf_counter()
         with progress_bar("faults", args.quiet) as progress:
@@ -57,7 +57,7 @@ def _run(args: argparse.Namespace) -> int:
 def add_parser(subparsers: Any) -> None:
     """Register ``sshc faults [--hand H] [--synergy SPEC] [--file PATH] [--data DIR] [--out DIR]
     [--trials N] [--seed S] [--noise-sd X]``."""
-    from sshc.cli.arguments import GLOSSARY_EPILOG, positive_float, whole_number
+    from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, positive_float, whole_number
     from sshc.cli.data import add_data_arguments
     from sshc.cli.progress import add_quiet_argument
 
@@ -94,4 +94,5 @@ def add_parser(subparsers: Any) -> None:
     )
     add_data_arguments(parser)
     add_quiet_argument(parser)
+    add_config_argument(parser, "the default SSHC's fault handling settings")
     parser.set_defaults(func=_run)

@@ -18,7 +18,7 @@ DEFAULT_SYNERGY = {"mpl": "roc:Power Grasp,Tip Grasp", "human20": "eigen:2"}
 def run_hand(args: argparse.Namespace) -> int:
     """Run the study on ``args.hand`` in ``args.synergy`` and write ``faults.json`` and figures."""
     from sshc.cli.data import load_hand_task
-    from sshc.cli.fault_tables import config_meta, format_fault_table
+    from sshc.cli.fault_tables import config_meta, fault_settings, format_fault_table
     from sshc.cli.output import OutputSet
     from sshc.plants.hands import DEFAULT_NOISE_SD
     from sshc.plotting.hand_faults import hand_fault_figures
@@ -28,7 +28,7 @@ def run_hand(args: argparse.Namespace) -> int:
     text = DEFAULT_SYNERGY[args.hand] if args.synergy is None else args.synergy
     task, source = load_hand_task(args, args.hand, text, _PROG)
     noise_sd = DEFAULT_NOISE_SD if args.noise_sd is None else args.noise_sd
-    config = HandFaultConfig(seed=args.seed, trials=args.trials, noise_sd=noise_sd)
+    config = HandFaultConfig(seed=args.seed, trials=args.trials, noise_sd=noise_sd, **fault_settings(args))
     with OutputSet(out, "faults") as outputs:
         start = time.perf_counter()
         with progress_bar("faults", args.quiet) as progress:

@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from sshc.cli.arguments import GLOSSARY_EPILOG, positive_float, whole_number
+from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, positive_float, whole_number
 from sshc.cli.progress import add_quiet_argument, progress_bar
-from sshc.estimation.model import TRANSITIONS
+from sshc.estimation.model import TRANSITIONS, Transition
 
 __all__ = ["EXIT_BROKEN_PIPE", "EXIT_INTERRUPTED", "EXIT_USAGE", "build_parser", "main"]
 
@@ -35,6 +35,7 @@ EXIT_BROKEN_PIPE = 141
 #: Modules that each add one subcommand: ``add_parser(subparsers)`` registers it and sets
 #: ``func`` (a callable taking the parsed arguments and returning the exit status).
 _SUBCOMMAND_MODULES: tuple[str, ...] = (
+    "sshc.cli.config",
     "sshc.cli.synergy",
     "sshc.cli.evaluate",
     "sshc.cli.faults",
@@ -76,7 +77,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="X",
         help="feedback noise standard deviation (sqrt(0.3) = 0.548: the paper's N(0, 0.3) as a variance)",
     )
-    rep.add_argument("--transition", choices=TRANSITIONS, default="shift", help="velocity-slot model (shift)")
+    rep.add_argument(
+        "--transition",
+        choices=TRANSITIONS,
+        default=None,
+        help="velocity-slot model (shift, or the --config file's)",
+    )
+    add_config_argument(rep, "the SSHCs' tuning (q_p_scale, q_v, r_c, transition) and features")
     add_quiet_argument(rep)
     rep.set_defaults(func=_reproduce)
     for module in _SUBCOMMAND_MODULES:
@@ -93,12 +100,22 @@ def _reproduce(args: argparse.Namespace) -> int:
     from sshc.cli.output import OutputSet, format_metrics_table
 
     out: Path = args.out
+    settings: dict[str, Any] = {}
+    transition: Transition = "shift"
+    if args.config is not None:  # checked before anything is written
+        args.config.check_delays(1, 3, "the paper's hand")
+        settings = args.config.study_settings()
+        transition = args.config.filter.transition  # checked when the file was read
     with OutputSet(out, "reproduce") as outputs:  # checked before the (slower) imports and the work
         from sshc.plotting.figures import fig5_figure, frontier_figure
         from sshc.scenarios.reproduce import ReproduceConfig, fig5_trajectories, run_frontier, run_scenarios
 
         config = ReproduceConfig(
-            seed=args.seed, trials=args.trials, noise_sd=args.noise_sd, transition=args.transition
+            seed=args.seed,
+            trials=args.trials,
+            noise_sd=args.noise_sd,
+            transition=transition if args.transition is None else args.transition,
+            **settings,
         )
         start = time.perf_counter()
         with progress_bar("scenarios", args.quiet) as progress:

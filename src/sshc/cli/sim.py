@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sshc.cli.arguments import GLOSSARY_EPILOG, positive_float, whole_number
+from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, positive_float, whole_number
 from sshc.cli.data import add_data_arguments, resolve_synergy_file
 from sshc.cli.progress import add_quiet_argument, progress_bar
 
@@ -79,7 +79,8 @@ def _run(args: argparse.Namespace) -> int:
         if not shadow_available():
             raise ValueError("the Shadow hand's model files are missing: pip install 'sshc[shadow]'")
         hand = shadow_setup(args.dims)
-    config = SimConfig(seed=args.seed, noise_sd=args.noise_sd, time_scale=args.time_scale)
+    tuning = {} if args.config is None else {"q_p_scale": args.config.filter.q_p_scale}
+    config = SimConfig(seed=args.seed, noise_sd=args.noise_sd, time_scale=args.time_scale, **tuning)
     with OutputSet(out, "sim") as outputs:
         start = time.perf_counter()
         with progress_bar("sim", args.quiet) as progress:
@@ -198,4 +199,5 @@ def add_parser(subparsers: Any) -> None:
         "--time-scale", type=positive_float, default=1.0, metavar="X", help="stretch every phase by X (1)"
     )
     add_quiet_argument(parser)
+    add_config_argument(parser, "the SSHC's q_p_scale")
     parser.set_defaults(func=_run)

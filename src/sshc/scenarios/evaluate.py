@@ -30,6 +30,7 @@ from sshc.controllers.inverse_feedback import InverseFeedbackController
 from sshc.controllers.sshc import SSHController, describe_features, feature_set
 from sshc.estimation.defaults import DEFAULT_Q_V, DEFAULT_R_C, default_params
 from sshc.estimation.model import SSHCParams
+from sshc.features import FaultHandling, PushRestart, StallRestart
 from sshc.features.base import Feature
 from sshc.plants.hands import DEFAULT_NOISE_SD
 from sshc.scenarios import hands
@@ -85,9 +86,9 @@ class EvaluateConfig:
     q_v: float = DEFAULT_Q_V
     r_c: float = DEFAULT_R_C
     inverse_cutoff_hz: float = 1.0
-    fault_handling: bool = True
-    stall_restart: bool = True
-    push_restart: bool = True
+    fault_handling: bool | FaultHandling = True
+    stall_restart: bool | StallRestart = True
+    push_restart: bool | PushRestart = True
     release_hold_times: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
     hold_duration: float = 10.0
 
@@ -105,9 +106,14 @@ class EvaluateConfig:
             "hold_duration",
         ):
             as_positive(name, getattr(self, name))
-        for name in ("fault_handling", "stall_restart", "push_restart"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name}: must be True or False, got {getattr(self, name)!r}")
+        for name, kind in (
+            ("fault_handling", FaultHandling),
+            ("stall_restart", StallRestart),
+            ("push_restart", PushRestart),
+        ):
+            value = getattr(self, name)
+            if not isinstance(value, (bool, kind)):
+                raise ValueError(f"{name}: must be True, False or {kind.__name__} settings, got {value!r}")
         if not self.release_hold_times or any(t <= 0 for t in self.release_hold_times):
             raise ValueError("release_hold_times: needs at least one positive duration")
 

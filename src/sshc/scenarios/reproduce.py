@@ -24,6 +24,7 @@ from sshc.estimation.defaults import (
     default_params,
 )
 from sshc.estimation.model import TRANSITIONS, Transition
+from sshc.features import FaultHandling, PushRestart, StallRestart
 from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.scenarios import paper
 from sshc.scenarios.bayes_observer import BayesContactObserver
@@ -69,9 +70,9 @@ class ReproduceConfig:
     q_v: float = DEFAULT_Q_V
     r_c: float = DEFAULT_R_C
     inverse_cutoff_hz: float = 1.0
-    fault_handling: bool = True
-    stall_restart: bool = True
-    push_restart: bool = True
+    fault_handling: bool | FaultHandling = True
+    stall_restart: bool | StallRestart = True
+    push_restart: bool | PushRestart = True
 
     def __post_init__(self) -> None:
         as_nonnegative_int("seed", self.seed)
@@ -83,9 +84,14 @@ class ReproduceConfig:
             raise ValueError(f"transition: must be one of {TRANSITIONS}, got {self.transition!r}")
         for name in ("q_p_scale", "adaptive_q_p_scale", "q_v", "r_c", "inverse_cutoff_hz"):
             as_positive(name, getattr(self, name))
-        for name in ("fault_handling", "stall_restart", "push_restart"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name}: must be True or False, got {getattr(self, name)!r}")
+        for name, kind in (
+            ("fault_handling", FaultHandling),
+            ("stall_restart", StallRestart),
+            ("push_restart", PushRestart),
+        ):
+            value = getattr(self, name)
+            if not isinstance(value, (bool, kind)):
+                raise ValueError(f"{name}: must be True, False or {kind.__name__} settings, got {value!r}")
 
     def as_dict(self) -> dict[str, object]:
         """The settings, and the features each SSHC ran with (names and settings)."""

@@ -1,0 +1,73 @@
+"""The controller configuration file: round trip, one-line errors naming the key, every command."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from sshc.cli.main import main
+from sshc.config import ControllerConfig, read_controller_config, write_controller_config
+from sshc.features import FaultHandling, Gating, PushRestart
+from sshc.scenarios.reproduce import ReproduceConfig, make_controllers
+
+
+def test_a_written_configuration_reads_back_equal(tmp_path: Path) -> None:
+    default = ControllerConfig()
+    changed = ControllerConfig(
+        fault_handling=FaultHandling(gating=Gating(readmit_after=5, block=True), stuck_samples=25),
+        push_restart=PushRestart(threshold=14.0),
+        stall_restart=None,
+    )
+    for config in (default, changed):
+        path = tmp_path / "c.toml"
+        write_controller_config(config, path)
+        assert read_controller_config(path) == config
+    assert [f.name for f in changed.features()] == ["fault_handling", "push_restart"]
+    assert [f.name for f in default.features()] == ["fault_handling", "stall_restart", "push_restart"]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[filter]\nq_p = 1\n", "filter.q_p: unknown key"),
+        ("[filter]\nq_v = 'a'\n", "filter.q_v: expected float"),
+        ("[filter]\ntransition = 'sideways'\n", "filter: transition"),
+        ("[push_restart]\nthreshold = -1.0\n", "push_restart: threshold"),
+        ("[fault_handling]\nenabled = 1\n", "fault_handling.enabled"),
+        ("[fault_handling.gating]\nreadmit_after = 0\n", "fault_handling.gating: readmit_after"),
+        ("[surprise]\n", "unknown table \\[surprise\\]"),
+        ("[filter\n", "not valid TOML"),
+    ],
+)
+def test_every_mistake_is_one_line_naming_the_key(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=message) as err:
+        read_controller_config(path)
+    assert "\n" not in str(err.value) and str(path) in str(err.value)
+
+
+def test_the_study_runs_the_configured_controller(tmp_path: Path) -> None:
+    config = ControllerConfig(push_restart=PushRestart(threshold=14.0), stall_restart=None)
+    study = ReproduceConfig(trials=1, **config.study_settings())
+    sshc = make_controllers(study)["sshc"]
+    assert [f.name for f in sshc.features] == ["fault_handling", "push_restart"]  # type: ignore[attr-defined]
+    assert study.as_dict()["features"]["sshc"]["push_restart"]["threshold"] == 14.0
+
+
+def test_commands_take_the_file_and_refuse_a_bad_one_before_any_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "c.toml"
+    assert main(["config", "--write", str(path)]) == 0
+    assert main(["config", "--check", str(path)]) == 0
+    assert "fault_handling, stall_restart, push_restart" in capsys.readouterr().out
+    path.write_text("[filter]\nd_c = 5\n")
+    out = tmp_path / "out"
+    assert main(["reproduce", "--config", str(path), "--out", str(out), "--trials", "1", "--quiet"]) == 2
+    assert "d_c" in capsys.readouterr().err and not out.exists()
+    for command in ("reproduce", "evaluate", "faults", "sim"):
+        with pytest.raises(SystemExit) as exc:
+            main([command, "--config", str(tmp_path / "missing.toml")])
+        assert exc.value.code == 2
