@@ -12,7 +12,7 @@ from sshc.features.faults import FaultHandling
 from sshc.features.push import PushRestart
 from sshc.features.stall import StallRestart
 
-__all__ = ["default_features", "describe_features", "feature_set"]
+__all__ = ["check_feature_switches", "default_features", "describe_features", "feature_set"]
 
 
 def feature_set(
@@ -54,3 +54,16 @@ def describe_features(features: Sequence[Feature]) -> dict[str, dict[str, Any]]:
 def default_features() -> tuple[Feature, ...]:
     """The project's best controller: fault handling, then the stall and push restarts."""
     return feature_set()
+
+
+def check_feature_switches(config: object) -> None:
+    """Check a study config's ``fault_handling``, ``stall_restart`` and ``push_restart`` fields:
+    each True, False or that feature's settings (what :func:`feature_set` takes)."""
+    for name, kind in (
+        ("fault_handling", FaultHandling),
+        ("stall_restart", StallRestart),
+        ("push_restart", PushRestart),
+    ):
+        value = getattr(config, name)
+        if not isinstance(value, (bool, kind)):
+            raise ValueError(f"{name}: must be True, False or {kind.__name__} settings, got {value!r}")

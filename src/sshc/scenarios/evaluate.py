@@ -32,6 +32,7 @@ from sshc.estimation.defaults import DEFAULT_Q_V, DEFAULT_R_C, default_params
 from sshc.estimation.model import SSHCParams
 from sshc.features import FaultHandling, PushRestart, StallRestart
 from sshc.features.base import Feature
+from sshc.features.sets import check_feature_switches
 from sshc.plants.hands import DEFAULT_NOISE_SD
 from sshc.scenarios import hands
 from sshc.scenarios.hands import HandTask
@@ -106,14 +107,7 @@ class EvaluateConfig:
             "hold_duration",
         ):
             as_positive(name, getattr(self, name))
-        for name, kind in (
-            ("fault_handling", FaultHandling),
-            ("stall_restart", StallRestart),
-            ("push_restart", PushRestart),
-        ):
-            value = getattr(self, name)
-            if not isinstance(value, (bool, kind)):
-                raise ValueError(f"{name}: must be True, False or {kind.__name__} settings, got {value!r}")
+        check_feature_switches(self)
         if not self.release_hold_times or any(t <= 0 for t in self.release_hold_times):
             raise ValueError("release_hold_times: needs at least one positive duration")
 

@@ -25,6 +25,7 @@ from sshc.estimation.defaults import (
 )
 from sshc.estimation.model import TRANSITIONS, Transition
 from sshc.features import FaultHandling, PushRestart, StallRestart
+from sshc.features.sets import check_feature_switches
 from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.scenarios import paper
 from sshc.scenarios.bayes_observer import BayesContactObserver
@@ -84,14 +85,7 @@ class ReproduceConfig:
             raise ValueError(f"transition: must be one of {TRANSITIONS}, got {self.transition!r}")
         for name in ("q_p_scale", "adaptive_q_p_scale", "q_v", "r_c", "inverse_cutoff_hz"):
             as_positive(name, getattr(self, name))
-        for name, kind in (
-            ("fault_handling", FaultHandling),
-            ("stall_restart", StallRestart),
-            ("push_restart", PushRestart),
-        ):
-            value = getattr(self, name)
-            if not isinstance(value, (bool, kind)):
-                raise ValueError(f"{name}: must be True, False or {kind.__name__} settings, got {value!r}")
+        check_feature_switches(self)
 
     def as_dict(self) -> dict[str, object]:
         """The settings, and the features each SSHC ran with (names and settings)."""
