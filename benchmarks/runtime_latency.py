@@ -143,8 +143,8 @@ def _step_costs(n: int) -> list[tuple[str, np.ndarray]]:
     for name, ctl in (
         ("runtime controller (the default SSHController)", build_controller(c, g)),
         (
-            "filter alone (SSHController)",
-            SSHController(default_params(JointLimitedSynergy(g), feedback_variance=0.05**2)),
+            "filter alone (SSHController, features=())",
+            SSHController(default_params(JointLimitedSynergy(g), feedback_variance=0.05**2), features=()),
         ),
     ):
         ctl.reset()
