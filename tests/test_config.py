@@ -71,3 +71,17 @@ def test_commands_take_the_file_and_refuse_a_bad_one_before_any_work(
         with pytest.raises(SystemExit) as exc:
             main([command, "--config", str(tmp_path / "missing.toml")])
         assert exc.value.code == 2
+
+
+def test_the_runtime_builds_the_configured_controller(tmp_path: Path) -> None:
+    import dataclasses
+
+    from sshc.runtime.config import ControllerSection, RuntimeConfig, build_controller
+    from sshc.synergy.linear import paper_synergy
+
+    path = tmp_path / "c.toml"
+    write_controller_config(ControllerConfig(push_restart=None), path)
+    runtime = dataclasses.replace(RuntimeConfig(), controller=ControllerSection(config=str(path), watchdog_s=0.2))
+    ctl = build_controller(runtime, paper_synergy())
+    assert [f.name for f in ctl.features] == ["fault_handling", "stall_restart"]
+    assert ctl.features[0].watchdog_s == 0.2  # the runtime's own watchdog

@@ -59,6 +59,8 @@ class ControllerSection:
     feedback_sd: float = 0.05
     watchdog_s: float = 0.1
     max_command: float = 10.0
+    #: A controller configuration file (``sshc.config``: tuning and features); "" for the defaults.
+    config: str = ""
 
 
 @dataclass(frozen=True)
@@ -216,6 +218,13 @@ def _check(config: RuntimeConfig) -> RuntimeConfig:
     need(c.dt_s >= 0, "controller.dt_s", f"must be >= 0 (0: one loop period), got {c.dt_s}")
     for key in ("feedback_sd", "watchdog_s", "max_command"):
         need(getattr(c, key) > 0, f"controller.{key}", f"must be > 0, got {getattr(c, key)}")
+    if c.config:
+        from sshc.config import read_controller_config
+
+        try:
+            read_controller_config(c.config)
+        except ValueError as exc:
+            need(False, "controller.config", str(exc))
     need(s.interpolation in ("linear", "pchip"), "synergy.interpolation", "must be 'linear' or 'pchip'")
     need(ln.kind in LINKS, "link.kind", f"must be one of {LINKS}, got {ln.kind!r}")
     need(ln.arm in ("right", "left"), "link.arm", f"must be 'right' or 'left', got {ln.arm!r}")
@@ -335,9 +344,25 @@ def build_controller(config: RuntimeConfig, synergy: SynergyMap) -> Any:
     from sshc.synergy.limited import JointLimitedSynergy
 
     c = config.controller
-    params = default_params(JointLimitedSynergy(synergy), feedback_variance=c.feedback_sd**2, dt=config.dt)
-    faults = FaultHandling(watchdog_s=c.watchdog_s, max_command=c.max_command)
-    return SSHController(params, features=feature_set(faults=faults))
+    g = JointLimitedSynergy(synergy)
+    if not c.config:
+        params = default_params(g, feedback_variance=c.feedback_sd**2, dt=config.dt)
+        faults = FaultHandling(watchdog_s=c.watchdog_s, max_command=c.max_command)
+        return SSHController(params, features=feature_set(faults=faults))
+    # The file's tuning and features; the watchdog and the command bound are the runtime's own.
+    import dataclasses
+
+    from sshc.config import read_controller_config
+
+    file = read_controller_config(c.config)
+    params = file.params(g, feedback_variance=c.feedback_sd**2, dt=config.dt)
+    features = tuple(
+        dataclasses.replace(f, watchdog_s=c.watchdog_s, max_command=c.max_command)
+        if isinstance(f, FaultHandling)
+        else f
+        for f in file.features()
+    )
+    return SSHController(params, features=features)
 
 
 def arm_posture_rad(config: RuntimeConfig) -> np.ndarray:
