@@ -126,3 +126,23 @@ def test_the_factor_memo_changes_no_bit(m: int, n: int, d_c: int) -> None:
         assert np.array_equal(out_used, out_fresh), k
         assert np.array_equal(used.x, fresh.x) and np.array_equal(used.P, fresh.P), k
     assert hits > 100, f"the covariance recursion should settle well within 600 steps ({hits} hits)"
+
+
+def test_the_fused_step_of_the_filter_alone_is_the_composed_step_bit_for_bit() -> None:
+    """Once its covariance has settled the filter alone takes the kernel's fused step: the same
+    operations in the same order as the composed one, so the same bits."""
+    g = paper_synergy()
+    shell = SSHController(default_params(g, feedback_variance=0.3), features=())
+    plan = filter_plan(default_params(g, feedback_variance=0.3))  # its own plan and memo
+    kernel = StructuredKernel()
+    state = initial_filter_state(plan, np.zeros((1, 2)))
+    feedback, commands = _inputs(1, 3, 2, 1500, seed=21)
+    fused = 0
+    for k in range(1500):
+        before = len(shell.batch.plan.memo)
+        out = shell.step(feedback[k, 0], commands[k, 0])
+        fused += k > 900 and len(shell.batch.plan.memo) == before
+        state, expected = filter_step(kernel, plan, state, feedback[k], commands[k])
+        assert np.array_equal(out, expected[0]), k
+        assert np.array_equal(shell.state.x, state.x) and np.array_equal(shell.state.P, state.P), k
+    assert fused > 500, "the settled steps should take the fused path"
