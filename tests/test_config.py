@@ -81,7 +81,9 @@ def test_the_runtime_builds_the_configured_controller(tmp_path: Path) -> None:
 
     path = tmp_path / "c.toml"
     write_controller_config(ControllerConfig(push_restart=None), path)
-    runtime = dataclasses.replace(RuntimeConfig(), controller=ControllerSection(config=str(path), watchdog_s=0.2))
+    runtime = dataclasses.replace(
+        RuntimeConfig(), controller=ControllerSection(config=str(path), watchdog_s=0.2)
+    )
     ctl = build_controller(runtime, paper_synergy())
     assert [f.name for f in ctl.features] == ["fault_handling", "stall_restart"]
     assert ctl.features[0].watchdog_s == 0.2  # the runtime's own watchdog
