@@ -28,7 +28,6 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from scipy.stats import chi2
 
 from sshc._validate import FloatArray, as_positive
 from sshc.estimation.plan import FilterPlan
@@ -113,6 +112,8 @@ class AdaptiveProcessNoise:
 
 @lru_cache(maxsize=64)
 def _chi2_quantile(probability: float, dof: int) -> float:
+    from scipy.stats import chi2  # imported when first needed: scipy.stats takes a second to import
+
     return float(chi2.ppf(probability, dof))
 
 

@@ -32,7 +32,6 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from sshc._validate import BoolArray, FloatArray, as_nonnegative_int, as_positive
 
@@ -81,6 +80,8 @@ class Gating:
 
 @lru_cache(maxsize=256)
 def _chi2_quantile(probability: float, dof: int) -> float:
+    from scipy.stats import chi2  # imported when first needed: scipy.stats takes a second to import
+
     return float(chi2.ppf(probability, dof))
 
 
