@@ -20,7 +20,8 @@ import sys
 from pathlib import Path
 
 from sshc.plotting.faults import fault_figures
-from sshc.scenarios.fault_trials import FaultConfig, run_faults
+from sshc.scenarios.fault_study import FaultConfig, run_faults
+from sshc.scenarios.fault_tasks import paper_fault_task
 from sshc.scenarios.faults import FAULTS
 
 #: A quick selection: one timed sensor fault, one command fault, the map fault.
@@ -46,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"--faults: unknown {unknown}")
 
-    table, runs = run_faults(build_config(args.trials, args.seed, chosen))
+    table, runs = run_faults(paper_fault_task(), build_config(args.trials, args.seed, chosen))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "faults.json").write_text(json.dumps(table, indent=2) + "\n")
     for family, fig in fault_figures(runs).items():

@@ -76,12 +76,12 @@ def test_evaluate_with_no_arguments_runs_without_data(fresh: Path, monkeypatch: 
 
 
 def test_faults_on_the_mpl_hand_runs_without_data(fresh: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import sshc.scenarios.hand_faults as hand_faults
+    import sshc.scenarios.fault_study as fault_study
 
     small = partial(
-        hand_faults.HandFaultConfig, faults=("spikes_1pct",), hold_duration=1.0, controllers=("sshc",)
+        fault_study.FaultConfig, faults=("spikes_1pct",), hold_duration=1.0, controllers=("sshc",)
     )
-    monkeypatch.setattr(hand_faults, "HandFaultConfig", small)
+    monkeypatch.setattr(fault_study, "FaultConfig", small)
     assert main(["faults", "--hand", "mpl", "--trials", "1", "--out", "f"]) == 0
     assert json.loads((fresh / "f" / "faults.json").read_text())["config"]["file"] == "builtin"
 

@@ -24,8 +24,8 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 RUNNERS = {
     "reproduce": ("sshc.scenarios.reproduce", "run_scenarios"),
     "evaluate": ("sshc.scenarios.evaluate", "run_evaluation"),
-    "faults": ("sshc.scenarios.fault_trials", "run_faults"),
-    "faults-mpl": ("sshc.scenarios.hand_faults", "run_hand_faults"),
+    "faults": ("sshc.scenarios.fault_study", "run_faults"),
+    "faults-mpl": ("sshc.scenarios.fault_study", "run_faults"),
     "sim": ("sshc.sim.experiments", "run_all"),
 }
 

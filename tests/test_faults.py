@@ -14,8 +14,9 @@ import pytest
 
 from sshc.cli.main import main
 from sshc.plants.kinematic import paper_hand
-from sshc.scenarios import fault_trials, paper
-from sshc.scenarios.fault_trials import FaultConfig, run_fault_rows
+from sshc.scenarios import fault_study, paper
+from sshc.scenarios.fault_study import FaultConfig, run_fault_rows
+from sshc.scenarios.fault_tasks import paper_fault_task
 from sshc.scenarios.faults import (
     FAULTS,
     CommandGlitches,
@@ -44,7 +45,7 @@ GRASP = (
 
 @pytest.fixture(scope="module")
 def rows() -> dict:
-    return run_fault_rows(FaultConfig(seed=0, trials=3, controllers=("sshc",)))[0]
+    return run_fault_rows(paper_fault_task(), FaultConfig(seed=0, trials=3, controllers=("sshc",)))[0]
 
 
 def test_no_nonfinite_or_out_of_limit_output_under_any_fault(rows: dict) -> None:
@@ -119,7 +120,7 @@ def test_cli_writes_faults_json_and_figures(
     small = partial(
         FaultConfig, faults=("spikes_1pct", "command_stop_1s"), controllers=("sshc", "filter_alone")
     )
-    monkeypatch.setattr(fault_trials, "FaultConfig", small)
+    monkeypatch.setattr(fault_study, "FaultConfig", small)
     assert main(["faults", "--out", str(tmp_path), "--trials", "1", "--seed", "2"]) == 0
     data = json.loads((tmp_path / "faults.json").read_text())
     assert set(data["faults"]) == {"spikes_1pct", "command_stop_1s"}

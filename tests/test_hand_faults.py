@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from sshc.cli.main import main
-from sshc.scenarios import hand_faults
+from sshc.scenarios import fault_study
+from sshc.scenarios.fault_study import FaultConfig, run_fault_rows
+from sshc.scenarios.fault_tasks import HAND_SPIKE_RAD, hand_fault_specs, hand_fault_task
 from sshc.scenarios.faults import FAULTS, DeadJoint, NaNRegion, Spikes, StuckSensor
-from sshc.scenarios.hand_faults import HAND_SPIKE_RAD, HandFaultConfig, hand_fault_specs, run_hand_fault_rows
 from sshc.scenarios.tasks import HandTask, load_task, parse_synergy_spec
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -33,8 +34,8 @@ def _task(spec: str = SPEC) -> HandTask:
 
 @pytest.fixture(scope="module")
 def rows() -> dict:
-    config = HandFaultConfig(seed=0, trials=3, hold_duration=4.0, controllers=("sshc",))
-    return run_hand_fault_rows(_task(), config)[0]
+    config = FaultConfig(seed=0, trials=3, hold_duration=4.0, controllers=("sshc",))
+    return run_fault_rows(hand_fault_task(_task()), config)[0]
 
 
 def test_specs_adapt_every_fault_to_the_hand() -> None:
@@ -89,14 +90,14 @@ def test_g_faults_and_stuck_sensors_are_reported(rows: dict) -> None:
 
 def test_human20_hand_never_emits_a_bad_command() -> None:
     task = _task("eigen:2")
-    config = HandFaultConfig(
+    config = FaultConfig(
         seed=1,
         trials=1,
         hold_duration=2.0,
         controllers=("sshc",),
         faults=("spikes_1pct", "g_nan_region"),
     )
-    rows = run_hand_fault_rows(task, config)[0]
+    rows = run_fault_rows(hand_fault_task(task), config)[0]
     for fault, per in rows.items():
         row = per["sshc"][0]
         assert row["crashed"] == 0 and row["nonfinite_outputs"] == 0 and row["limit_violations"] == 0, fault
@@ -107,12 +108,12 @@ def test_cli_writes_hand_faults_json_and_figures(
 ) -> None:
     _task()
     small = partial(
-        HandFaultConfig,
+        FaultConfig,
         faults=("spikes_1pct", "command_stop_1s"),
         hold_duration=1.0,
         controllers=("sshc", "filter_alone"),
     )
-    monkeypatch.setattr(hand_faults, "HandFaultConfig", small)
+    monkeypatch.setattr(fault_study, "FaultConfig", small)
     args = ["faults", "--hand", "mpl", "--data", str(DATA), "--out", str(tmp_path), "--trials", "1"]
     assert main(args) == 0
     data = json.loads((tmp_path / "faults.json").read_text())

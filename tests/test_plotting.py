@@ -11,7 +11,7 @@ from sshc.plotting.faults import fault_family_figure, fault_spans, shading_note
 from sshc.plotting.figures import fig5_figure, frontier_figure
 from sshc.plotting.hands import roc_curves_figure, synergy_ends_figure
 from sshc.plotting.style import DOUBLE_COLUMN, MIN_FONT_PT, SINGLE_COLUMN, min_font_size
-from sshc.scenarios.fault_trials import FaultRun
+from sshc.scenarios.fault_study import FaultRun
 from sshc.scenarios.faults import Blackout, FaultSpec, NaNRegion, Spikes
 from sshc.scenarios.reproduce import ReproduceConfig, fig5_trajectories
 from sshc.scenarios.simulate import Trajectory

@@ -11,17 +11,8 @@ import numpy as np
 import pytest
 
 from sshc.plants.contract import check_plant
-from sshc.sim.experiments import (
-    CONTROLLERS,
-    GraspRun,
-    HandSetup,
-    SimConfig,
-    benchmark_real_time_factor,
-    build_scenario,
-    mpl_setup,
-    run_scenario,
-    scenario_metrics,
-)
+from sshc.sim.experiments import benchmark_real_time_factor
+from sshc.sim.metrics import scenario_metrics
 from sshc.sim.mpl_model import (
     DEFAULT_FORCE_LIMIT,
     DEFAULT_KP,
@@ -33,6 +24,9 @@ from sshc.sim.mpl_model import (
     slot_object,
 )
 from sshc.sim.plant import PARTS, MujocoHand
+from sshc.sim.runs import CONTROLLERS, GraspRun, run_scenario
+from sshc.sim.scenarios import build_scenario
+from sshc.sim.setups import HandSetup, SimConfig, mpl_setup
 from sshc.sim.synergies import MPL_SEPARATION_GAIN
 from sshc.synergy.mpl import MPL_HAND_JOINT_NAMES, MPL_HAND_LIMITS_RAD
 

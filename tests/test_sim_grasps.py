@@ -7,18 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sshc.sim.experiments import (
-    CONTROLLERS,
-    SCENARIOS,
-    GraspRun,
-    HandSetup,
-    SimConfig,
-    SimScenario,
-    build_scenario,
-    mpl_setup,
-    run_all,
-    run_one,
-)
+from sshc.sim.experiments import run_all, run_one
+from sshc.sim.runs import CONTROLLERS, GraspRun
+from sshc.sim.scenarios import SCENARIOS, SimScenario, build_scenario
+from sshc.sim.setups import HandSetup, SimConfig, mpl_setup
 from sshc.sim.synergies import SeparatedRocSynergy, mpl_pinch_synergy
 from sshc.synergy.roc import RocSynergy, read_roc_tables
 

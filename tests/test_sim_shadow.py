@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from sshc.plants.contract import check_plant
-from sshc.sim.experiments import SCENARIOS, HandSetup, SimConfig, run_one
+from sshc.sim.experiments import run_one
+from sshc.sim.scenarios import SCENARIOS
+from sshc.sim.setups import HandSetup, SimConfig
 from sshc.sim.shadow import ShadowHand, shadow_available, shadow_setup
 
 mujoco = pytest.importorskip("mujoco")

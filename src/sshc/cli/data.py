@@ -23,6 +23,7 @@ __all__ = [
     "DATA_ENV",
     "DEFAULT_DATA",
     "DEFAULT_FILES",
+    "DEFAULT_SYNERGY",
     "add_data_arguments",
     "data_folder",
     "resolve_synergy_file",
@@ -34,6 +35,8 @@ DATA_ENV = "SSHC_DATA"
 DEFAULT_DATA = Path("../shared/data")
 #: Default synergy file per hand, inside the data folder.
 DEFAULT_FILES = {"mpl": "mpl_gen3_roc.xml", "human20": "graspit_human_eigen_cgdb.xml"}
+#: Synergy space per hand when ``--synergy`` is not given.
+DEFAULT_SYNERGY = {"mpl": "roc:Power Grasp,Tip Grasp", "human20": "eigen:2"}
 _WHAT = {
     "mpl": "the MPL hand's ROC tables (MiniVIE's mpl_gen3_roc.xml, the <roc_tables> XML of the "
     "Johns Hopkins APL MiniVIE project)",

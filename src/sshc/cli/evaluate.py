@@ -18,14 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, positive_float, whole_number
-from sshc.cli.data import DEFAULT_FILES, add_data_arguments, load_hand_task
+from sshc.cli.data import DEFAULT_FILES, DEFAULT_SYNERGY, add_data_arguments, load_hand_task
 from sshc.cli.progress import add_quiet_argument, progress_bar
 
 __all__ = ["DEFAULT_FILES", "add_parser"]
 
 _PROG = "sshc evaluate"
-#: Synergy space per hand when ``--synergy`` is not given.
-DEFAULT_SYNERGY = {"mpl": "roc:Power Grasp,Tip Grasp", "human20": "eigen:2"}
 
 
 def _run(args: argparse.Namespace) -> int:

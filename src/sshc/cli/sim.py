@@ -61,7 +61,8 @@ def _camera(hand: str, plant: Any) -> dict[str, Any]:
 
 def _run(args: argparse.Namespace) -> int:
     from sshc.cli.output import OutputSet, format_metrics_table
-    from sshc.sim.experiments import SimConfig, run_all
+    from sshc.sim.experiments import run_all
+    from sshc.sim.setups import SimConfig
 
     out: Path = args.out
     scenarios = _SCENARIOS if args.scenario == "all" else (args.scenario,)
@@ -109,25 +110,9 @@ def _run(args: argparse.Namespace) -> int:
 
 def _mpl_hand(args: argparse.Namespace) -> Any:
     """The MPL-like hand on the ROC file found for it, or on the built-in space."""
-    from sshc.sim import experiments
-    from sshc.sim.experiments import mpl_setup
-    from sshc.sim.synergies import mpl_pinch_synergy
-    from sshc.synergy.builtin import BUILTIN_NAME, builtin_roc_tables
+    from sshc.sim.setups import mpl_setup
 
-    roc = resolve_synergy_file(args, "mpl", _PROG)
-    if roc is not None:
-        return mpl_setup(roc)
-    # The hand of mpl_setup, on the built-in tables instead of a file's.
-    g = mpl_pinch_synergy(builtin_roc_tables())
-    return experiments.HandSetup(
-        name="mpl",
-        synergy=g,
-        make_plant=experiments._mpl_plant,
-        objects={"slot": experiments.slot_object(), "cylinder": experiments.mpl_cylinder()},
-        pull_direction=(0.0, 1.0, 0.0),
-        finger_joints={f: tuple(range(4 * i, 4 * i + 4)) for i, f in enumerate(experiments.FINGERS)},
-        info={"synergy": repr(g), "roc_file": BUILTIN_NAME},
-    )
+    return mpl_setup(resolve_synergy_file(args, "mpl", _PROG))
 
 
 def _pictures(

@@ -1,4 +1,4 @@
-"""Figures of the fault study: one figure per fault family, clean and faulty fig5 runs overlaid.
+"""Figures of the fault study on any hand: one figure per fault family, clean and faulty runs overlaid.
 
 Pure functions from computed runs to matplotlib figures; saving is the caller's job.
 """
@@ -14,15 +14,14 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from sshc.plotting.style import DOUBLE_COLUMN, PALETTE, paper_figure, paper_style
-from sshc.scenarios import paper
-from sshc.scenarios.fault_trials import FaultRun
+from sshc.scenarios.fault_study import FaultRun, FaultTask
+from sshc.scenarios.fault_tasks import paper_fault_task
 from sshc.scenarios.faults import Blackout, CommandStop, DeadJoint, NaNRegion, StuckSensor
 
 __all__ = ["fault_family_figure", "fault_figures", "fault_spans", "shading_note"]
 
-FINGER_COLOURS = (PALETTE[2], PALETTE[1], PALETTE[0])
+COLOURS = (PALETTE[2], PALETTE[1], PALETTE[0])
 FAULT_SHADE = "#f4cccc"
-FINGERS = ("middle", "index", "thumb")
 
 
 def _runs_of(mask: np.ndarray, time: np.ndarray) -> list[tuple[float, float]]:
@@ -72,43 +71,53 @@ def shading_note(runs: Sequence[FaultRun]) -> str:
 
 
 @paper_style
-def fault_family_figure(family: str, runs: Sequence[FaultRun]) -> Figure:
-    """One row per fault of ``family``: actual finger positions of the safe SSHC in fig5, the
-    clean run (thin, dashed) against the faulty run (solid); the fault's intervals
-    (:func:`fault_spans`) shaded. Two-column print width."""
+def fault_family_figure(family: str, runs: Sequence[FaultRun], task: FaultTask | None = None) -> Figure:
+    """One row per fault of ``family``: the actual positions of the joints ``task.view`` shows (the
+    paper's hand by default: its three fingers) of the safe SSHC in the task's first base scenario,
+    the clean run (thin, dashed) against the faulty run (solid), each joint's reference (the object)
+    dotted; the fault's intervals (:func:`fault_spans`) shaded, samples with missing feedback
+    ticked. Two-column print width."""
+    view = (paper_fault_task() if task is None else task).view
     fig = paper_figure(DOUBLE_COLUMN, 1.5 * len(runs) + 0.8)
     axes = fig.subplots(len(runs), 1, sharex=True, squeeze=False)[:, 0]
+    joints = list(view.joints)
     for ax, run in zip(axes, runs, strict=True):
         for span in fault_spans(run):
             ax.axvspan(*span, color=FAULT_SHADE, lw=0)
-        for i, colour in enumerate(FINGER_COLOURS):
-            ax.plot(run.clean.time, run.clean.actual[:, i], color=colour, lw=0.7, ls="--", alpha=0.8)
-            ax.plot(run.faulty.time, run.faulty.actual[:, i], color=colour, lw=1.2)
-            ax.axhline(paper.OBJECT_LIMITS[i], color=colour, lw=0.6, ls=":")
+        for j, colour in zip(joints, COLOURS, strict=True):
+            ax.plot(run.clean.time, run.clean.actual[:, j], color=colour, lw=0.7, ls="--", alpha=0.8)
+            ax.plot(run.faulty.time, run.faulty.actual[:, j], color=colour, lw=1.2)
+            if np.isfinite(view.references[j]):
+                ax.axhline(view.references[j], color=colour, lw=0.6, ls=":")
         bad = ~np.all(np.isfinite(run.faulty.feedback), axis=1)
+        if view.ylim is not None:
+            ax.set_ylim(*view.ylim)
+            top = view.ylim[1] - 0.1
+        else:
+            top = float(np.nanmax(run.clean.actual[:, joints])) + 0.1
         if np.any(bad):
-            ax.plot(run.faulty.time[bad], np.full(int(bad.sum()), 1.1), "|", color="0.3", ms=3)
-        ax.set_ylim(-1.05, 1.2)
+            ax.plot(run.faulty.time[bad], np.full(int(bad.sum()), top), "|", color="0.3", ms=3)
         ax.set_title(run.spec.name.replace("_", " "), loc="left")
-        ax.set_ylabel("finger position")
+        ax.set_ylabel(view.ylabel)
     axes[-1].set_xlabel("time (s)")
     handles: list[Artist] = [
-        Line2D([], [], color=c, lw=1.2, label=f) for f, c in zip(FINGERS, FINGER_COLOURS, strict=True)
+        Line2D([], [], color=c, lw=1.2, label=n) for n, c in zip(view.labels, COLOURS, strict=True)
     ]
     handles += [
         Line2D([], [], color="0.3", lw=1.2, label="with fault"),
         Line2D([], [], color="0.3", lw=0.7, ls="--", label="clean, same seed"),
-        Line2D([], [], color="0.3", lw=0.6, ls=":", label="object limit"),
+        Line2D([], [], color="0.3", lw=0.6, ls=":", label=view.reference_label),
         Patch(color=FAULT_SHADE, label="fault active"),
     ]
     fig.legend(handles=handles, loc="outside lower center", ncols=4, frameon=False)
-    fig.suptitle(f"Fault family '{family}': fault-tolerant SSHC in the fig5 grasps\n({shading_note(runs)})")
+    fig.suptitle(f"Fault family '{family}': fault-tolerant SSHC {view.title}\n({shading_note(runs)})")
     return fig
 
 
-def fault_figures(runs: Sequence[FaultRun]) -> dict[str, Figure]:
-    """``{family: figure}`` for every family present in ``runs``, in order of appearance."""
+def fault_figures(runs: Sequence[FaultRun], task: FaultTask | None = None) -> dict[str, Figure]:
+    """``{family: figure}`` for every family present in ``runs``, in order of appearance (``task``
+    as in :func:`fault_family_figure`)."""
     families: dict[str, list[FaultRun]] = {}
     for run in runs:
         families.setdefault(run.spec.family, []).append(run)
-    return {family: fault_family_figure(family, members) for family, members in families.items()}
+    return {family: fault_family_figure(family, members, task) for family, members in families.items()}

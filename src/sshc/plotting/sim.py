@@ -1,6 +1,6 @@
 """Figures of the physics-simulated grasps: joint trajectories with contact periods shaded.
 
-Pure functions from recorded runs (:class:`sshc.sim.experiments.GraspRun`) to figures; nothing
+Pure functions from recorded runs (:class:`sshc.sim.runs.GraspRun`) to figures; nothing
 here simulates or writes files.
 """
 
@@ -12,8 +12,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from sshc.plotting.style import DOUBLE_COLUMN, paper_figure, paper_style
-from sshc.sim.experiments import GraspRun
 from sshc.sim.plant import PARTS
+from sshc.sim.runs import GraspRun
 
 __all__ = ["contact_intervals", "joint_trajectory_figure"]
 

@@ -53,8 +53,8 @@ def make_plant(
     task = mpl_grasp_task(g)
     start = task.synergy.joint_limits.clip(np.asarray(g(task.open_position), dtype=np.float64))
     if physics:
-        from sshc.sim.experiments import mpl_cylinder
         from sshc.sim.plant import MujocoHand
+        from sshc.sim.setups import mpl_cylinder
 
         objects = () if obj == "none" else (mpl_cylinder(),)
         hand = MujocoHand(objects=objects, noise_sd=noise_sd, dt=dt, open_posture=start)

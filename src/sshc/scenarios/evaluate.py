@@ -25,8 +25,6 @@ import numpy as np
 from sshc._progress import ProgressFn, ticker
 from sshc._validate import as_nonnegative_int, as_positive
 from sshc.controllers.base import Controller
-from sshc.controllers.integrator import IntegratorController
-from sshc.controllers.inverse_feedback import InverseFeedbackController
 from sshc.controllers.sshc import SSHController, describe_features, feature_set
 from sshc.estimation.defaults import DEFAULT_Q_V, DEFAULT_R_C, default_params
 from sshc.estimation.model import SSHCParams
@@ -35,18 +33,24 @@ from sshc.features.base import Feature
 from sshc.features.sets import check_feature_switches
 from sshc.plants.hands import DEFAULT_NOISE_SD
 from sshc.scenarios import hands
-from sshc.scenarios.hands import HandTask
+from sshc.scenarios.hands import HAND_ADAPTIVE_Q_P_SCALE, HAND_Q_P_SCALE, HandTask
 from sshc.scenarios.limits import limit_metrics, limit_push
 from sshc.scenarios.oracle import ContactOracle
-from sshc.scenarios.simulate import Trajectory, simulate
-from sshc.scenarios.trials import run_paired_push_trials, run_trials, summarise, trial_seeds, worst_of
+from sshc.scenarios.simulate import ScenarioPlant, Trajectory, simulate
+from sshc.scenarios.study import (
+    CONTROLLERS,
+    make_controller,
+    metrics_table,
+    push_trial_set,
+    release_trial_set,
+    trial_set,
+)
+from sshc.scenarios.trials import trial_seeds
 from sshc.synergy.base import SynergyMap
 from sshc.synergy.limited import JointLimitedSynergy
 
 __all__ = [
     "CONTROLLERS",
-    "HAND_ADAPTIVE_Q_P_SCALE",
-    "HAND_Q_P_SCALE",
     "SCENARIOS",
     "EvaluateConfig",
     "grasp_trajectories",
@@ -56,13 +60,8 @@ __all__ = [
     "run_evaluation",
 ]
 
-CONTROLLERS = ("sshc", "sshc_adaptive", "integrator", "inverse_feedback")
 SCENARIOS = ("grasp", "release", "along", "off", "hold_noise", "limits")
 _SCENARIO_IDS = {name: 11 + i for i, name in enumerate(SCENARIOS)}
-#: ``q_p_scale`` of the 20-joint evaluation (relative to noise variance 0.3; see the module notes).
-HAND_Q_P_SCALE = 3e-4
-#: Nominal ``q_p_scale`` of the adaptive SSHC (:mod:`sshc.features.adaptive`) on the 20-joint hands.
-HAND_ADAPTIVE_Q_P_SCALE = 1e-4
 
 
 @dataclass(frozen=True)
@@ -150,31 +149,21 @@ def make_controllers(task: HandTask, config: EvaluateConfig) -> dict[str, Contro
     Inverse feedback is the box-clipped variant
     (:class:`~sshc.controllers.inverse_feedback.InverseFeedbackController` with ``clip_to_box``)."""
     g = JointLimitedSynergy(task.synergy)
-
-    def features(adaptive: bool) -> tuple[Feature, ...]:
-        return _features(config, adaptive)
-
     return {
-        "sshc": SSHController(_sshc_params(g, config), features=features(False)),
-        "sshc_adaptive": SSHController(_sshc_params(g, config, adaptive=True), features=features(True)),
-        "integrator": IntegratorController(g),
-        "inverse_feedback": InverseFeedbackController(
-            g, cutoff_hz=config.inverse_cutoff_hz, clip_to_box=True
-        ),
+        name: make_controller(
+            name,
+            g,
+            params=lambda adaptive: _sshc_params(g, config, adaptive=adaptive),
+            features=lambda adaptive: _features(config, adaptive),
+            cutoff_hz=config.inverse_cutoff_hz,
+            clip_to_box=True,
+        )
+        for name in CONTROLLERS
     }
 
 
 def _seeds(config: EvaluateConfig, scenario: str, variant: int = 0) -> list[list[int]]:
     return trial_seeds(config.seed, _SCENARIO_IDS[scenario], config.trials, variant)
-
-
-def _renamed(summary: dict[str, float], old: str, new: str) -> dict[str, float]:
-    keep = {"return_time_s", "return_time_s_sd", "return_time_s_missing"}
-    out = {k: v for k, v in summary.items() if k in keep}
-    for suffix in ("", "_sd", "_missing"):
-        if old + suffix in summary:
-            out[new + suffix] = summary[old + suffix]
-    return out
 
 
 def _latency(traj: Trajectory, task: HandTask, hold_s: float) -> dict[str, float]:
@@ -193,37 +182,22 @@ def _controller_metrics(
     out = _Ticking(tick, type(controller).__name__)
     plant = task.plant(noise_sd=config.noise_sd)
     grasp_metric = partial(hands.grasp_metrics, task=task)
-    out["grasp"] = summarise(
-        run_trials(controller, plant, hands.grasp(task), grasp_metric, _seeds(config, "grasp"))
-    )
-    release: dict[str, float] = {}
-    for i, hold in enumerate(config.release_hold_times):
-        metric = partial(_latency, task=task, hold_s=hold)
-        scenario = hands.release(task, hold)
-        release |= summarise(run_trials(controller, plant, scenario, metric, _seeds(config, "release", i)))
-    out["release"] = _with_worst_latency(release, config)
+    out["grasp"] = trial_set(controller, plant, hands.grasp(task), grasp_metric, _seeds(config, "grasp"))
+    out["release"] = _release(task, config, controller, plant)
     along = hands.along(task)
     d_along = hands.along_direction(task)
-    out["along"] = _renamed(
-        summarise(run_paired_push_trials(controller, plant, along, d_along, _seeds(config, "along"))),
-        "fraction",
-        "retained_fraction",
-    )
+    names = {"return_time_s": "return_time_s", "fraction": "retained_fraction"}
+    out["along"] = push_trial_set(controller, plant, along, d_along, _seeds(config, "along"), names)
     off = hands.off(task)
     normal = hands.interior_normal(task.synergy, task.hold_position)
-    out["off"] = _renamed(
-        summarise(run_paired_push_trials(controller, plant, off, normal, _seeds(config, "off"))),
-        "fraction",
-        "residual_fraction",
-    )
+    names = {"return_time_s": "return_time_s", "fraction": "residual_fraction"}
+    out["off"] = push_trial_set(controller, plant, off, normal, _seeds(config, "off"), names)
     hold_metric = partial(hands.hold_noise_metrics, task=task)
     still = hands.hold_noise(task, config.hold_duration)
-    out["hold_noise"] = summarise(
-        run_trials(controller, plant, still, hold_metric, _seeds(config, "hold_noise"))
-    )
+    out["hold_noise"] = trial_set(controller, plant, still, hold_metric, _seeds(config, "hold_noise"))
     limit = limit_push(task)
     limit_metric = partial(limit_metrics, task=task)
-    out["limits"] = summarise(run_trials(controller, plant, limit, limit_metric, _seeds(config, "limits")))
+    out["limits"] = trial_set(controller, plant, limit, limit_metric, _seeds(config, "limits"))
     return dict(out)
 
 
@@ -239,10 +213,18 @@ class _Ticking(dict[str, dict[str, float]]):
         self._tick(f"{self._who} {key}")
 
 
-def _with_worst_latency(release: dict[str, float], config: EvaluateConfig) -> dict[str, float]:
-    for name in ("latency_s", "joint_latency_s"):
-        release[name] = worst_of(release, [f"{name}_T{h:g}" for h in config.release_hold_times])
-    return release
+def _release(
+    task: HandTask, config: EvaluateConfig, controller: Controller, plant: ScenarioPlant
+) -> dict[str, float]:
+    return release_trial_set(
+        controller,
+        plant,
+        config.release_hold_times,
+        partial(hands.release, task),
+        lambda traj, hold: _latency(traj, task, hold),
+        lambda i: _seeds(config, "release", i),
+        worst=("latency_s", "joint_latency_s"),
+    )
 
 
 def oracle_release(task: HandTask, config: EvaluateConfig) -> dict[str, float]:
@@ -251,13 +233,7 @@ def oracle_release(task: HandTask, config: EvaluateConfig) -> dict[str, float]:
     oracle = ContactOracle(
         JointLimitedSynergy(task.synergy), task.open_position, task.path_velocity, task.release_fraction
     )
-    plant = task.plant(noise_sd=config.noise_sd)
-    release: dict[str, float] = {}
-    for i, hold in enumerate(config.release_hold_times):
-        metric = partial(_latency, task=task, hold_s=hold)
-        scenario = hands.release(task, hold)
-        release |= summarise(run_trials(oracle, plant, scenario, metric, _seeds(config, "release", i)))
-    return _with_worst_latency(release, config)
+    return _release(task, config, oracle, task.plant(noise_sd=config.noise_sd))
 
 
 def run_evaluation(
@@ -273,7 +249,7 @@ def run_evaluation(
     controllers = make_controllers(task, config)
     tick = ticker(progress, len(controllers) * len(SCENARIOS) + 2)
     per = {name: _controller_metrics(task, config, c, tick) for name, c in controllers.items()}
-    out = {s: {name: per[name][s] for name in per} for s in SCENARIOS}
+    out = metrics_table(per)
     out["limits"] |= limit_variants(task, config)
     tick("limit variants")
     out["release"]["contact_oracle"] = oracle_release(task, config)
@@ -294,9 +270,7 @@ def limit_variants(task: HandTask, config: EvaluateConfig) -> dict[str, dict[str
     metric = partial(limit_metrics, task=task)
     scenario = limit_push(task)
     return {
-        name: summarise(
-            run_trials(SSHController(params, features=()), plant, scenario, metric, _seeds(config, "limits"))
-        )
+        name: trial_set(SSHController(params, features=()), plant, scenario, metric, _seeds(config, "limits"))
         for name, params in (("sshc_raw_model", raw), ("sshc_unconstrained", free))
     }
 

@@ -32,6 +32,8 @@ __all__ = [
     "CLOSING_RATE",
     "GRASP_HOLD",
     "GRIP_RATE",
+    "HAND_ADAPTIVE_Q_P_SCALE",
+    "HAND_Q_P_SCALE",
     "PUSH_SIZE",
     "RELEASE_PATH_FRACTION",
     "HandKind",
@@ -52,6 +54,11 @@ __all__ = [
 
 HandKind = Literal["mpl", "human20"]
 DT = 0.02
+#: ``q_p_scale`` of the SSHC on the 20-joint hands (relative to noise variance 0.3; see
+#: :mod:`sshc.scenarios.evaluate`).
+HAND_Q_P_SCALE = 3e-4
+#: Nominal ``q_p_scale`` of the adaptive SSHC (:mod:`sshc.features.adaptive`) on the 20-joint hands.
+HAND_ADAPTIVE_Q_P_SCALE = 1e-4
 #: Closing speed along the path, path fractions per second (the whole path in 2 s).
 CLOSING_RATE = 0.5
 #: The light closing command kept up while holding, path fractions per second.

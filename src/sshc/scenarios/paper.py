@@ -142,9 +142,9 @@ def off(g: SynergyMap) -> Scenario:
     return push_scenario("off", manifold_normal(g, HALF_CLOSED), PUSH_SIZE, HALF_CLOSED, dt=DT)
 
 
-def hold_noise() -> Scenario:
-    """Zero command for 10 s, hand half closed, no object: only feedback noise moves it."""
-    return Scenario("hold_noise", np.zeros((_steps(10.0), 2)), HALF_CLOSED.copy(), dt=DT)
+def hold_noise(duration: float = 10.0) -> Scenario:
+    """Zero command for ``duration`` s, hand half closed, no object: only feedback noise moves it."""
+    return Scenario("hold_noise", np.zeros((_steps(duration), 2)), HALF_CLOSED.copy(), dt=DT)
 
 
 def hold_noise_metrics(traj: Trajectory, g: SynergyMap) -> dict[str, float]:

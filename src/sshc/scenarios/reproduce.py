@@ -13,9 +13,7 @@ import numpy as np
 from sshc._progress import ProgressFn, ticker
 from sshc._validate import as_nonnegative_int, as_positive
 from sshc.controllers.base import Controller
-from sshc.controllers.integrator import IntegratorController
-from sshc.controllers.inverse_feedback import InverseFeedbackController
-from sshc.controllers.sshc import SSHController, describe_features, feature_set
+from sshc.controllers.sshc import describe_features, feature_set
 from sshc.estimation.defaults import (
     DEFAULT_ADAPTIVE_Q_P_SCALE,
     DEFAULT_Q_P_SCALE,
@@ -23,8 +21,9 @@ from sshc.estimation.defaults import (
     DEFAULT_R_C,
     default_params,
 )
-from sshc.estimation.model import TRANSITIONS, Transition
+from sshc.estimation.model import TRANSITIONS, SSHCParams, Transition
 from sshc.features import FaultHandling, PushRestart, StallRestart
+from sshc.features.base import Feature
 from sshc.features.sets import check_feature_switches
 from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.scenarios import paper
@@ -32,7 +31,8 @@ from sshc.scenarios.bayes_observer import BayesContactObserver
 from sshc.scenarios.oracle import ContactOracle
 from sshc.scenarios.pushes import manifold_normal
 from sshc.scenarios.simulate import Trajectory, simulate
-from sshc.scenarios.trials import run_paired_push_trials, run_trials, summarise, trial_seeds, worst_of
+from sshc.scenarios.study import CONTROLLERS, make_controller, metrics_table, release_trial_set, renamed
+from sshc.scenarios.trials import run_paired_push_trials, run_trials, summarise, trial_seeds
 from sshc.synergy.linear import LinearSynergy, paper_synergy
 
 __all__ = [
@@ -47,7 +47,6 @@ __all__ = [
     "run_scenarios",
 ]
 
-CONTROLLERS = ("sshc", "sshc_adaptive", "integrator", "inverse_feedback")
 SCENARIO_IDS = {"fig5": 1, "release": 2, "along": 3, "off": 4, "hold_noise": 5, "free": 6, "frontier": 7}
 
 
@@ -110,33 +109,33 @@ def make_controllers(
     push restarts unless ``config.stall_restart`` / ``config.push_restart`` is False) and both
     baselines for ``synergy`` (the paper's map by default), in the order of :data:`CONTROLLERS`."""
     g = synergy if synergy is not None else paper_synergy()
+    scales = {
+        False: config.q_p_scale if q_p_scale is None else q_p_scale,
+        True: config.adaptive_q_p_scale if adaptive_q_p_scale is None else adaptive_q_p_scale,
+    }
 
-    def sshc(scale: float, adaptive: bool) -> SSHController:
-        params = default_params(
+    def params(adaptive: bool) -> SSHCParams:
+        return default_params(
             g,
             feedback_variance=config.noise_sd**2,
-            q_p_scale=scale,
+            q_p_scale=scales[adaptive],
             q_v=config.q_v,
             r_c=config.r_c,
             transition=config.transition,
         )
-        features = feature_set(
+
+    def features(adaptive: bool) -> tuple[Feature, ...]:
+        return feature_set(
             faults=config.fault_handling,
             stall=config.stall_restart,
             push=config.push_restart,
             adaptive=adaptive,
         )
-        return SSHController(params, features=features)
 
+    cutoff = config.inverse_cutoff_hz if cutoff_hz is None else cutoff_hz
     return {
-        "sshc": sshc(config.q_p_scale if q_p_scale is None else q_p_scale, False),
-        "sshc_adaptive": sshc(
-            config.adaptive_q_p_scale if adaptive_q_p_scale is None else adaptive_q_p_scale, True
-        ),
-        "integrator": IntegratorController(g),
-        "inverse_feedback": InverseFeedbackController(
-            g, cutoff_hz=config.inverse_cutoff_hz if cutoff_hz is None else cutoff_hz
-        ),
+        name: make_controller(name, g, params=params, features=features, cutoff_hz=cutoff)
+        for name in CONTROLLERS
     }
 
 
@@ -159,24 +158,14 @@ def _release_metrics(
     worst (NaN if a trial never released: :func:`~sshc.scenarios.trials.worst_of`);
     ``off_object_T{T}``, the fraction of trials whose index finger had left the object before the
     reversal (:func:`~sshc.scenarios.paper.released_before_reversal`)."""
-    release: dict[str, float] = {}
-    for i, hold in enumerate(paper.RELEASE_HOLD_TIMES):
-        metric = partial(_latency_metric, hold_s=hold)
-        release |= summarise(
-            run_trials(controller, plant, paper.release(hold), metric, _seeds(config, "release", i))
-        )
-    release["latency_s"] = worst_of(release, [f"latency_s_T{h:g}" for h in paper.RELEASE_HOLD_TIMES])
-    return release
-
-
-def _renamed(summary: dict[str, float], names: dict[str, str]) -> dict[str, float]:
-    """Keep the metrics in ``names`` (and their ``_sd`` / ``_missing``) under their new names."""
-    out = {}
-    for old, new in names.items():
-        for suffix in ("", "_sd", "_missing"):
-            if old + suffix in summary:
-                out[new + suffix] = summary[old + suffix]
-    return out
+    return release_trial_set(
+        controller,
+        plant,
+        paper.RELEASE_HOLD_TIMES,
+        paper.release,
+        _latency_metric,
+        lambda i: _seeds(config, "release", i),
+    )
 
 
 def _scenario_metrics(config: ReproduceConfig, controller: Controller) -> dict[str, dict[str, float]]:
@@ -196,11 +185,11 @@ def _scenario_metrics(config: ReproduceConfig, controller: Controller) -> dict[s
     clean = summarise(
         run_paired_push_trials(controller, quiet, along, d_along, _seeds(config, "along", 1)[:1])
     )
-    out["along"] = _renamed(noisy, {"fraction": "retained_fraction"}) | {
+    out["along"] = renamed(noisy, {"fraction": "retained_fraction"}) | {
         "retained_fraction_noise_free": clean["fraction"]
     }
     off, normal = paper.off(g), manifold_normal(g, paper.HALF_CLOSED)
-    out["off"] = _renamed(
+    out["off"] = renamed(
         summarise(run_paired_push_trials(controller, plant, off, normal, _seeds(config, "off"))),
         {"fraction": "residual_fraction", "return_time_s": "return_time_s"},
     )
@@ -225,8 +214,7 @@ def run_scenarios(
     for name, ctl in make_controllers(config).items():
         per_controller[name] = _scenario_metrics(config, ctl)
         tick(name)
-    scenarios = next(iter(per_controller.values())).keys()
-    out = {s: {name: per_controller[name][s] for name in per_controller} for s in scenarios}
+    out = metrics_table(per_controller)
     out["release"]["contact_oracle"] = oracle_release(config)
     tick("contact_oracle")
     out["release"]["bayes_observer"] = observer_release(config)

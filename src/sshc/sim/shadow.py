@@ -31,7 +31,7 @@ from sshc.sim.mpl_model import HandParams, ObjectSpec, _object
 from sshc.sim.plant import MujocoHand
 
 if TYPE_CHECKING:
-    from sshc.sim.experiments import HandSetup
+    from sshc.sim.setups import HandSetup
 
 __all__ = [
     "SHADOW_FINGERS",
@@ -244,7 +244,7 @@ def shadow_cylinder() -> ObjectSpec:
 
 def shadow_setup(dims: int = 3) -> HandSetup:
     """The Shadow hand with the eigengrasp-style space of :func:`~sshc.sim.synergies.shadow_synergy`."""
-    from sshc.sim.experiments import HandSetup
+    from sshc.sim.setups import HandSetup
     from sshc.sim.synergies import shadow_synergy
 
     probe = ShadowHand()

@@ -1,34 +1,34 @@
-"""The fault scenarios on the paper's hand: each fault against the clean run of the same seed.
+"""The fault study, for any hand: each fault against the clean run of the same seed.
 
-Every fault of :data:`~sshc.scenarios.faults.FAULTS` is run on two base scenarios of the paper,
-``fig5`` (grasp metrics) and ``hold_noise`` (``drift_rms``, ``jitter_rms``), with the same plant
-noise seed as the clean run, for the project's default SSHC (``sshc``: fault handling and both
-restarts) and the filter alone (``filter_alone``, which stops with ``ValueError`` on non-finite
-inputs: such runs count as ``crashed``).
+A :class:`FaultTask` says what the study needs of a hand (its model map, plant factory, base
+scenarios with their metrics, the fault scenarios adapted to it and what its figures show);
+:mod:`sshc.scenarios.fault_tasks` builds the task of the paper's hand and of the 20-joint hands.
+Every fault is run on each base scenario with the same plant noise seed as the clean run, for the
+project's default SSHC (``sshc``: fault handling and both restarts) and the filter alone
+(``filter_alone``, which stops with ``ValueError`` on non-finite inputs: such runs count as
+``crashed``).
 
-Metrics per fault and controller (mean and ``_sd`` over trials): each core metric under the
+Metrics per fault and controller (mean and ``_sd`` over trials): each base metric under the
 fault, ``METRIC_clean`` and ``METRIC_change`` (faulty minus clean, per trial), then
-``nonfinite_outputs`` and ``limit_violations`` (joint-command entries over both runs),
+``nonfinite_outputs`` and ``limit_violations`` (joint-command entries over every base run),
 ``motion_after_command_loss`` (command-stop fault only: the largest distance, in control-space
 units, of the hand's actual position from where it was at the watchdog time, while the stream is
-dead), ``injected`` (corrupted values) and the controller's fault counts.
+dead), ``injected`` (corrupted values), ``compared`` and the safe controller's fault counts.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
 
 import numpy as np
 
 from sshc._progress import ProgressFn, ticker
+from sshc._validate import FloatArray, as_nonnegative_int, as_positive
 from sshc.controllers.base import Controller
 from sshc.controllers.sshc import SSHController, feature_set
 from sshc.estimation.defaults import default_params
 from sshc.features.faults import FaultHandling
-from sshc.plants.kinematic import paper_hand
-from sshc.scenarios import paper
 from sshc.scenarios.faults import (
     FAULTS,
     CommandGlitches,
@@ -43,23 +43,24 @@ from sshc.scenarios.simulate import Scenario, ScenarioPlant, Trajectory, simulat
 from sshc.scenarios.trials import summarise, trial_seeds
 from sshc.synergy.base import SynergyMap
 from sshc.synergy.inverse import least_squares_inverse
-from sshc.synergy.linear import paper_synergy
 
 __all__ = [
     "FAULT_CONTROLLERS",
     "STUDY_SETTINGS",
+    "SUMMARY_COUNTS",
+    "FaultBase",
     "FaultConfig",
     "FaultRun",
-    "finish_row",
-    "record_run",
+    "FaultTask",
+    "FaultView",
+    "Rows",
+    "motion_after_loss",
     "run_fault_rows",
     "run_faults",
     "summarise_study",
 ]
 
 FAULT_CONTROLLERS = ("sshc", "filter_alone")
-#: Plant-noise scenario ids shared with :mod:`sshc.scenarios.reproduce` (fig5 1, hold_noise 5).
-_BASE_IDS = {"fig5": 1, "hold_noise": 5}
 SUMMARY_COUNTS = (
     "jumps_rejected",
     "joints_gated",
@@ -78,28 +79,90 @@ SUMMARY_COUNTS = (
     "jitter_events",
 )
 
-
-#: Safety settings of the study: the defaults, plus stuck-sensor detection (the paper's plant
-#: has analogue noise, so a reading repeated bit for bit for 0.5 s means a stuck sensor).
+#: Safety settings of the study: the defaults, plus stuck-sensor detection (the plants have
+#: analogue noise, so a reading repeated bit for bit for 0.5 s means a stuck sensor).
 STUDY_SETTINGS = FaultHandling(stuck_samples=25)
 
 
 @dataclass(frozen=True)
+class FaultBase:
+    """A base scenario of the study: the clean and every faulty run of it are measured by
+    ``metrics``; ``seed_id`` is the scenario id of its plant-noise seeds (shared with the hand's
+    scenario study, so that the clean runs see that study's noise)."""
+
+    name: str
+    scenario: Scenario
+    metrics: Callable[[Trajectory], dict[str, float]]
+    seed_id: int
+
+
+@dataclass(frozen=True)
+class FaultView:
+    """What a fault figure of a hand shows: ``joints`` (labelled ``labels``) with a reference line
+    each (``references`` (N,), NaN for none, named ``reference_label``), the axis label, limits and
+    the title's words for the hand."""
+
+    joints: tuple[int, ...]
+    labels: tuple[str, ...]
+    references: FloatArray
+    reference_label: str
+    ylabel: str
+    title: str
+    ylim: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class FaultTask:
+    """A hand as the fault study runs it.
+
+    Attributes
+    ----------
+    name : str
+    synergy : SynergyMap
+        The controllers' model of the hand (also what the output checks and the command-loss motion
+        are measured with).
+    plant : callable
+        ``plant(noise_sd)``: a fresh scenario plant.
+    bases : callable
+        ``bases(hold_duration)``: the base scenarios; the first is the one the figures show.
+    specs : tuple of FaultSpec
+        The fault scenarios adapted to the hand (names, families and ids of :data:`FAULTS`).
+    noise_sd, q_p_scale : float
+        The hand's default feedback noise sd and the SSHC's ``q_p_scale``.
+    view : FaultView
+    """
+
+    name: str
+    synergy: SynergyMap
+    plant: Callable[[float], ScenarioPlant]
+    bases: Callable[[float], tuple[FaultBase, ...]]
+    specs: tuple[FaultSpec, ...]
+    noise_sd: float
+    q_p_scale: float
+    view: FaultView
+
+
+@dataclass(frozen=True)
 class FaultConfig:
-    """Settings of a fault study; the SSHC uses the project's defaults for ``noise_sd``."""
+    """Settings of a fault study; ``noise_sd`` and ``q_p_scale`` None take the task's
+    (:meth:`resolved`), ``hold_duration`` is the length of the ``hold_noise`` base scenario, s."""
 
     seed: int = 0
     trials: int = 3
-    noise_sd: float = float(np.sqrt(0.3))
+    noise_sd: float | None = None
+    q_p_scale: float | None = None
+    hold_duration: float = 10.0
     safe: FaultHandling = STUDY_SETTINGS
     controllers: tuple[str, ...] = FAULT_CONTROLLERS
     faults: tuple[str, ...] = tuple(f.name for f in FAULTS)
 
     def __post_init__(self) -> None:
-        if self.trials < 1:
+        as_nonnegative_int("seed", self.seed)
+        if as_nonnegative_int("trials", self.trials) < 1:
             raise ValueError(f"trials: must be >= 1, got {self.trials}")
-        if not np.isfinite(self.noise_sd) or self.noise_sd <= 0:
-            raise ValueError(f"noise_sd: must be a finite number > 0, got {self.noise_sd!r}")
+        for name in ("noise_sd", "q_p_scale", "hold_duration"):
+            if getattr(self, name) is not None:
+                as_positive(name, getattr(self, name))
         unknown = set(self.controllers) - set(FAULT_CONTROLLERS)
         if unknown:
             raise ValueError(f"controllers: unknown {sorted(unknown)}; choose from {FAULT_CONTROLLERS}")
@@ -109,23 +172,28 @@ class FaultConfig:
                 f"faults: unknown {sorted(set(self.faults) - names)}; choose from {sorted(names)}"
             )
 
+    def resolved(self, task: FaultTask) -> tuple[float, float]:
+        """``(noise_sd, q_p_scale)``: this config's, or the task's where None."""
+        noise_sd = task.noise_sd if self.noise_sd is None else self.noise_sd
+        return noise_sd, task.q_p_scale if self.q_p_scale is None else self.q_p_scale
+
 
 @dataclass(frozen=True)
 class FaultRun:
-    """The first trial's fig5 runs of the safe SSHC (clean and faulty), for the figures."""
+    """The first trial's runs of the safe SSHC (clean and faulty) in the first base scenario."""
 
     spec: FaultSpec
     clean: Trajectory
     faulty: Trajectory
 
 
-def _controller(name: str, g: SynergyMap, config: FaultConfig) -> Controller:
-    params = default_params(g, feedback_variance=config.noise_sd**2)
+Rows = dict[str, dict[str, list[dict[str, float]]]]
+
+
+def _controller(name: str, g: SynergyMap, config: FaultConfig, task: FaultTask) -> Controller:
+    noise_sd, q_p_scale = config.resolved(task)
+    params = default_params(g, feedback_variance=noise_sd**2, q_p_scale=q_p_scale)
     return SSHController(params, features=feature_set(faults=config.safe) if name == "sshc" else ())
-
-
-def _core(base: str, traj: Trajectory, g: SynergyMap) -> dict[str, float]:
-    return paper.fig5_metrics(traj) if base == "fig5" else paper.hold_noise_metrics(traj, g)
 
 
 def _output_checks(traj: Trajectory, g: SynergyMap) -> dict[str, float]:
@@ -167,14 +235,14 @@ def _run(
         return None
 
 
-def record_run(
+def _record_run(
     row: dict[str, float],
     checks: dict[str, float],
     counts: dict[str, float],
     controller: Controller,
     traj: Trajectory | None,
-    core_clean: dict[str, float],
-    core_of: Callable[[Trajectory], dict[str, float]],
+    base_clean: dict[str, float],
+    metrics: Callable[[Trajectory], dict[str, float]],
     g: SynergyMap,
 ) -> bool:
     """Add one faulty run's metrics, their clean values and changes to ``row``, its output checks to
@@ -184,13 +252,13 @@ def record_run(
     if traj is None:
         row["crashed"] = 1.0
         row["compared"] = 0.0
-        row |= dict.fromkeys(core_clean, float("nan")) | {f"{k}_clean": float("nan") for k in core_clean}
-        row |= {f"{k}_change": float("nan") for k in core_clean}
+        row |= dict.fromkeys(base_clean, float("nan")) | {f"{k}_clean": float("nan") for k in base_clean}
+        row |= {f"{k}_change": float("nan") for k in base_clean}
         return False
     row.setdefault("compared", 1.0)
-    core = core_of(traj)
-    row |= core | {f"{k}_clean": core_clean[k] for k in core}
-    row |= {f"{k}_change": core[k] - core_clean[k] for k in core}
+    values = metrics(traj)
+    row |= values | {f"{k}_clean": base_clean[k] for k in values}
+    row |= {f"{k}_change": values[k] - base_clean[k] for k in values}
     for key, value in _output_checks(traj, g).items():
         checks[key] += value
     report = getattr(controller, "summary", None)
@@ -200,7 +268,7 @@ def record_run(
     return True
 
 
-def finish_row(
+def _finish_row(
     row: dict[str, float], checks: dict[str, float], counts: dict[str, float], name: str, fault: object
 ) -> dict[str, float]:
     """Close a controller's row: the command-loss motion (NaN where not measured), the output
@@ -214,40 +282,42 @@ def finish_row(
 
 
 def _fault_row(
-    spec: FaultSpec, name: str, config: FaultConfig, trial: int, clean: dict[str, Trajectory]
+    task: FaultTask,
+    spec: FaultSpec,
+    name: str,
+    config: FaultConfig,
+    trial: int,
+    clean: dict[str, Trajectory],
 ) -> tuple[dict[str, float], Trajectory | None]:
-    g = paper_synergy()
+    g = task.synergy
     g_ctl: SynergyMap = NaNRegionSynergy(g, spec.fault) if isinstance(spec.fault, NaNRegion) else g
-    controller = _controller(name, g_ctl, config)
+    controller = _controller(name, g_ctl, config, task)
+    noise_sd, _ = config.resolved(task)
     row: dict[str, float] = {"crashed": 0.0, "injected": 0.0}
     checks = {"nonfinite_outputs": 0.0, "limit_violations": 0.0}
     counts = dict.fromkeys(SUMMARY_COUNTS, 0.0)
-    fig5_traj = None
-    for base, scenario in (("fig5", paper.fig5()), ("hold_noise", paper.hold_noise())):
-        plant_seed = trial_seeds(config.seed, _BASE_IDS[base], config.trials)[trial]
-        fault_seed = [config.seed, 100 + spec.fault_id, _BASE_IDS[base], trial]
-        scen, plant, injected = _faulty_inputs(
-            spec, scenario, paper_hand(noise_sd=config.noise_sd), fault_seed
+    shown = None
+    for i, base in enumerate(task.bases(config.hold_duration)):
+        fault_seed = [config.seed, 100 + spec.fault_id, base.seed_id, trial]
+        scen, plant, injected = _faulty_inputs(spec, base.scenario, task.plant(noise_sd), fault_seed)
+        traj = _run(controller, plant, scen, _plant_seed(config, base, trial))
+        row["injected"] += injected + getattr(plant, "injected", 0)
+        recorded = _record_run(
+            row, checks, counts, controller, traj, base.metrics(clean[base.name]), base.metrics, g
         )
-        traj = _run(controller, plant, scen, plant_seed)
-        injected += getattr(plant, "injected", 0)
-        row["injected"] += injected
-        core_of = partial(_core, base, g=g)
-        if (
-            not record_run(row, checks, counts, controller, traj, core_of(clean[base]), core_of, g)
-            or traj is None
-        ):
+        if not recorded or traj is None:
             continue
-        if base == "fig5":
-            fig5_traj = traj
+        if i == 0:
+            shown = traj
             if isinstance(spec.fault, CommandStop):
                 row["motion_after_command_loss"] = motion_after_loss(
                     traj, g, spec.fault, config.safe.watchdog_s
                 )
-    return finish_row(row, checks, counts, name, spec.fault), fig5_traj
+    return _finish_row(row, checks, counts, name, spec.fault), shown
 
 
-Rows = dict[str, dict[str, list[dict[str, float]]]]
+def _plant_seed(config: FaultConfig, base: FaultBase, trial: int) -> list[int]:
+    return trial_seeds(config.seed, base.seed_id, config.trials)[trial]
 
 
 def summarise_study(rows: list[dict[str, float]]) -> dict[str, float]:
@@ -260,36 +330,38 @@ def summarise_study(rows: list[dict[str, float]]) -> dict[str, float]:
     return out
 
 
-def run_fault_rows(config: FaultConfig, progress: ProgressFn | None = None) -> tuple[Rows, list[FaultRun]]:
-    """``{FAULT: {CONTROLLER: [per-trial metrics]}}`` and the first trial's fig5 runs of the
-    safe SSHC for each fault; ``progress(done, total, label)`` after each controller's trial."""
+def run_fault_rows(
+    task: FaultTask, config: FaultConfig, progress: ProgressFn | None = None
+) -> tuple[Rows, list[FaultRun]]:
+    """``{FAULT: {CONTROLLER: [per-trial metrics]}}`` on ``task``'s hand, and the first trial's runs
+    (clean and faulty) of the safe SSHC in the first base scenario for each fault;
+    ``progress(done, total, label)`` after each controller's trial."""
     tick = ticker(progress, len(config.controllers) * config.trials)
-    g = paper_synergy()
-    specs = [f for f in FAULTS if f.name in config.faults]
+    specs = [s for s in task.specs if s.name in config.faults]
     rows: Rows = {s.name: {c: [] for c in config.controllers} for s in specs}
     runs: list[FaultRun] = []
+    noise_sd, _ = config.resolved(task)
+    bases = task.bases(config.hold_duration)
     for name in config.controllers:
         for trial in range(config.trials):
             clean: dict[str, Trajectory] = {}
-            for base, scenario in (("fig5", paper.fig5()), ("hold_noise", paper.hold_noise())):
-                seed = trial_seeds(config.seed, _BASE_IDS[base], config.trials)[trial]
-                plant = paper_hand(noise_sd=config.noise_sd)
-                clean[base] = simulate(
-                    _controller(name, g, config), plant, scenario, np.random.default_rng(seed)
-                )
+            for base in bases:
+                seed = np.random.default_rng(_plant_seed(config, base, trial))
+                controller = _controller(name, task.synergy, config, task)
+                clean[base.name] = simulate(controller, task.plant(noise_sd), base.scenario, seed)
             for spec in specs:
-                row, fig5_traj = _fault_row(spec, name, config, trial, clean)
+                row, shown = _fault_row(task, spec, name, config, trial, clean)
                 rows[spec.name][name].append(row)
-                if name == "sshc" and trial == 0 and fig5_traj is not None:
-                    runs.append(FaultRun(spec, clean["fig5"], fig5_traj))
+                if name == "sshc" and trial == 0 and shown is not None:
+                    runs.append(FaultRun(spec, clean[bases[0].name], shown))
             tick(f"{name} trial {trial + 1}")
     return rows, runs
 
 
 def run_faults(
-    config: FaultConfig, progress: ProgressFn | None = None
+    task: FaultTask, config: FaultConfig, progress: ProgressFn | None = None
 ) -> tuple[dict[str, dict[str, dict[str, float]]], list[FaultRun]]:
     """``{FAULT: {CONTROLLER: {METRIC: value}}}`` (mean and ``_sd`` over trials), and the runs of
     :func:`run_fault_rows` (``progress`` as there)."""
-    rows, runs = run_fault_rows(config, progress)
+    rows, runs = run_fault_rows(task, config, progress)
     return {fault: {c: summarise_study(r) for c, r in per.items()} for fault, per in rows.items()}, runs
