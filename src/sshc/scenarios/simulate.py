@@ -1,11 +1,15 @@
 """Closed-loop simulation of one controller on one plant through one scenario.
 
+:func:`closed_loop` is the loop itself, shared with the physics-simulated hands
+(:func:`sshc.sim.runs.run_scenario`); :func:`simulate` runs it through a :class:`Scenario`.
+
 This is the reference; :func:`sshc.scenarios.batched.simulate_batched` runs many seeded trials of
 one scenario at once and agrees with it to rounding.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
@@ -16,7 +20,7 @@ from sshc._validate import FloatArray
 from sshc.controllers.base import Controller
 from sshc.plants.contract import Plant
 
-__all__ = ["Push", "Scenario", "ScenarioPlant", "Trajectory", "simulate"]
+__all__ = ["PosedPlant", "Push", "Scenario", "ScenarioPlant", "Trajectory", "closed_loop", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -63,12 +67,16 @@ class Scenario:
         return np.arange(self.n_steps) * self.dt
 
 
-class ScenarioPlant(Plant, Protocol):
-    """A plant a scenario can place objects on and push."""
+class PosedPlant(Plant, Protocol):
+    """A plant that can start at rest at a given posture (what :func:`closed_loop` needs)."""
 
     def reset(
         self, *, seed: int | np.random.Generator | None = None, posture: ArrayLike | None = None
     ) -> FloatArray: ...
+
+
+class ScenarioPlant(PosedPlant, Protocol):
+    """A plant a scenario can place objects on and push."""
 
     def set_object(self, contact: ArrayLike | None) -> None: ...
 
@@ -94,29 +102,68 @@ class Trajectory(NamedTuple):
     position: FloatArray
 
 
+def closed_loop(
+    controller: Controller,
+    plant: PosedPlant,
+    commands: FloatArray,
+    start_position: FloatArray,
+    seed: int | np.random.Generator,
+    *,
+    on_reset: Callable[[], None] | None = None,
+    before_step: Callable[[int], None] | None = None,
+    after_step: Callable[[int], None] | None = None,
+) -> dict[str, FloatArray]:
+    """The loop every study runs: ``plant`` reset at ``G(start_position)`` with noise from ``seed``
+    (then ``on_reset()``), ``controller`` reset at ``start_position``, then for each command row
+    ``k`` of ``commands`` ``(T, M)``: ``before_step(k)`` (the scenario's events), one controller
+    step on the feedback, one plant step on its joint command, ``after_step(k)`` (extra recordings).
+
+    Returns ``joint_command``, ``actual``, ``feedback`` ``(T, N)`` and ``position`` ``(T, M)``,
+    time-major as :class:`Trajectory` has them.
+    """
+    g = controller.synergy
+    n_steps, n = commands.shape[0], g.n_joints
+    feedback = plant.reset(seed=seed, posture=g(start_position))
+    if on_reset is not None:
+        on_reset()
+    controller.reset(start_position)
+    out: dict[str, FloatArray] = {k: np.empty((n_steps, n)) for k in ("joint_command", "actual", "feedback")}
+    out["position"] = np.empty((n_steps, g.n_controls))
+    for k in range(n_steps):
+        if before_step is not None:
+            before_step(k)
+        out["feedback"][k] = feedback
+        command = controller.step(feedback, commands[k])
+        feedback = plant.step(command)
+        out["joint_command"][k] = command
+        out["actual"][k] = plant.actual
+        out["position"][k] = controller.position
+        if after_step is not None:
+            after_step(k)
+    return out
+
+
 def simulate(
     controller: Controller, plant: ScenarioPlant, scenario: Scenario, seed: int | np.random.Generator
 ) -> Trajectory:
     """Run ``controller`` on ``plant`` through ``scenario``; the plant's noise comes from ``seed``."""
-    g = controller.synergy
-    n_steps, n = scenario.n_steps, g.n_joints
-    feedback = plant.reset(seed=seed, posture=g(scenario.start_position))
-    plant.set_object(scenario.contact)
-    controller.reset(scenario.start_position)
-    out = {k: np.empty((n_steps, n)) for k in ("joint_command", "actual", "feedback")}
-    position = np.empty((n_steps, g.n_controls))
     starts = {round(p.start / scenario.dt): p for p in scenario.pushes}
     stops = {round(p.stop / scenario.dt) for p in scenario.pushes}
-    for k in range(n_steps):
+
+    def events(k: int) -> None:
         if k in stops:
             plant.release()
         if k in starts:
             push = starts[k]
             plant.hold(push.joints, plant.actual[list(push.joints)] + np.asarray(push.offsets))
-        out["feedback"][k] = feedback
-        command = controller.step(feedback, scenario.commands[k])
-        feedback = plant.step(command)
-        out["joint_command"][k] = command
-        out["actual"][k] = plant.actual
-        position[k] = controller.position
-    return Trajectory(scenario.time, scenario.commands, position=position, **out)
+
+    out = closed_loop(
+        controller,
+        plant,
+        scenario.commands,
+        scenario.start_position,
+        seed,
+        on_reset=lambda: plant.set_object(scenario.contact),
+        before_step=events,
+    )
+    return Trajectory(scenario.time, scenario.commands, **out)

@@ -19,6 +19,7 @@ What it is not: the scenario definitions themselves (:mod:`sshc.scenarios.paper`
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from functools import partial
 
 from sshc._validate import FloatArray
 from sshc.controllers.base import Controller
@@ -123,10 +124,16 @@ def release_trial_set(
     :func:`~sshc.scenarios.trials.worst_of`)."""
     out: dict[str, float] = {}
     for i, hold in enumerate(hold_times):
-        out |= trial_set(controller, plant, scenario(hold), lambda t, h=hold: metric(t, h), seeds(i))
+        out |= trial_set(controller, plant, scenario(hold), partial(_at, metric, hold), seeds(i))
     for name in worst:
         out[name] = worst_of(out, [f"{name}_T{h:g}" for h in hold_times])
     return out
+
+
+def _at(
+    metric: Callable[[Trajectory, float], dict[str, float]], hold: float, traj: Trajectory
+) -> dict[str, float]:
+    return metric(traj, hold)
 
 
 def metrics_table(

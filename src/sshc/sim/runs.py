@@ -17,6 +17,7 @@ from sshc.controllers.base import Controller
 from sshc.estimation.defaults import default_params
 from sshc.estimation.model import SSHCParams
 from sshc.scenarios import study
+from sshc.scenarios.simulate import closed_loop
 from sshc.sim.plant import PARTS, MujocoHand
 from sshc.sim.scenarios import SimScenario
 from sshc.sim.setups import HandSetup, SimConfig
@@ -94,44 +95,42 @@ def run_scenario(
             scenario.objects, noise_sd=config.noise_sd, feedback_delay=config.feedback_delay, dt=config.dt
         )
     ctrl = make_controller(controller, g, config)
-    n_steps, n, m = scenario.commands.shape[0], g.n_joints, g.n_controls
-    feedback = plant.reset(seed=config.seed, posture=g(scenario.start_position))
-    ctrl.reset(scenario.start_position)
-    rec = {k: np.empty((n_steps, n)) for k in ("joint_command", "actual", "feedback", "actuator_force")}
-    position, contact = np.empty((n_steps, m)), np.empty((n_steps, len(PARTS)))
-    object_pos = np.full((n_steps, 3), np.nan)
-    qpos = np.empty((n_steps, plant.model.nq))
-    for k in range(n_steps):
-        if apply_events:
-            if scenario.let_go_at is not None and k == scenario.let_go_at:
-                plant.let_go()
-            if scenario.force is not None and k == scenario.force[0]:
-                plant.apply_force(scenario.force[2], scenario.force[3], scenario.force[1])
-            if scenario.torque is not None and k == scenario.torque[0]:
-                plant.apply_torque(scenario.torque[2], scenario.torque[1])
-        elif scenario.let_go_at is not None and k == scenario.let_go_at:
-            plant.let_go()
-        rec["feedback"][k] = feedback
-        command = ctrl.step(feedback, scenario.commands[k])
-        feedback = plant.step(command)
-        rec["joint_command"][k], rec["actual"][k] = command, plant.actual
-        rec["actuator_force"][k] = plant.actuator_forces
-        forces = plant.contact_forces()
-        contact[k] = [forces[p] for p in PARTS]
-        if plant.objects:
-            object_pos[k] = plant.object_position()
-        position[k] = ctrl.position
-        qpos[k] = plant.data.qpos
+    n_steps = scenario.commands.shape[0]
+    rec = {
+        "actuator_force": np.empty((n_steps, g.n_joints)),
+        "contact_force": np.empty((n_steps, len(PARTS))),
+        "object_pos": np.full((n_steps, 3), np.nan),
+    }
+    rec["qpos"] = np.empty((n_steps, plant.model.nq))
+    sim = plant
+
+    def events(k: int) -> None:
+        if scenario.let_go_at is not None and k == scenario.let_go_at:
+            sim.let_go()
+        if not apply_events:
+            return
+        if scenario.force is not None and k == scenario.force[0]:
+            sim.apply_force(scenario.force[2], scenario.force[3], scenario.force[1])
+        if scenario.torque is not None and k == scenario.torque[0]:
+            sim.apply_torque(scenario.torque[2], scenario.torque[1])
+
+    def record(k: int) -> None:
+        rec["actuator_force"][k] = sim.actuator_forces
+        forces = sim.contact_forces()
+        rec["contact_force"][k] = [forces[p] for p in PARTS]
+        if sim.objects:
+            rec["object_pos"][k] = sim.object_position()
+        rec["qpos"][k] = sim.data.qpos
+
+    cmds, start = scenario.commands, scenario.start_position
+    out = closed_loop(ctrl, plant, cmds, start, config.seed, before_step=events, after_step=record)
     return GraspRun(
         hand.name,
         scenario.name,
         controller,
         np.arange(1, n_steps + 1) * config.dt,
         scenario.commands,
-        position=position,
-        contact_force=contact,
-        object_pos=object_pos,
-        qpos=qpos,
         phases=dict(scenario.phases),
+        **out,
         **rec,
     )
