@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
 __all__ = [
     "GLOSSARY_EPILOG",
     "add_config_argument",
+    "add_study_arguments",
     "controller_config_file",
     "positive_float",
     "whole_number",
@@ -65,4 +67,27 @@ def add_config_argument(parser: argparse.ArgumentParser, what: str) -> None:
         type=controller_config_file,
         metavar="FILE",
         help=f"controller configuration (TOML, sshc.config; write one with sshc config --write FILE): {what}",
+    )
+
+
+def add_study_arguments(
+    parser: argparse.ArgumentParser,
+    *,
+    out: str,
+    trials: int | None,
+    noise_sd: float | None,
+    noise_help: str,
+    noise_metavar: str = "X",
+) -> None:
+    """The options every study command has, worded the same way: ``--out DIR`` (default ``out``),
+    ``--trials N`` (default ``trials``; left out when None), ``--seed S`` and ``--noise-sd``
+    (default ``noise_sd``, None for the hand's own, described by ``noise_help``)."""
+    parser.add_argument("--out", type=Path, default=Path(out), metavar="DIR", help=f"output folder (./{out})")
+    if trials is not None:
+        parser.add_argument(
+            "--trials", type=whole_number(1), default=trials, metavar="N", help=f"seeded trials ({trials})"
+        )
+    parser.add_argument("--seed", type=whole_number(0), default=0, metavar="S", help="random seed (0)")
+    parser.add_argument(
+        "--noise-sd", type=positive_float, default=noise_sd, metavar=noise_metavar, help=noise_help
     )

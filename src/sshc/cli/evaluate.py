@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, positive_float, whole_number
+from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, add_study_arguments
 from sshc.cli.data import DEFAULT_FILES, DEFAULT_SYNERGY, add_data_arguments, load_hand_task
 from sshc.cli.progress import add_quiet_argument, progress_bar
 
@@ -83,13 +83,13 @@ def add_parser(subparsers: Any) -> None:
     )
     add_data_arguments(parser)
     parser.add_argument("--interpolation", choices=("linear", "pchip"), default="linear", help="ROC (linear)")
-    parser.add_argument(
-        "--out", type=Path, default=Path("sshc-evaluate"), metavar="DIR", help="(./sshc-evaluate)"
-    )
-    parser.add_argument("--trials", type=whole_number(1), default=5, metavar="N", help="(5)")
-    parser.add_argument("--seed", type=whole_number(0), default=0, metavar="S", help="(0)")
-    parser.add_argument(
-        "--noise-sd", type=positive_float, default=0.05, metavar="RAD", help="feedback noise (0.05)"
+    add_study_arguments(
+        parser,
+        out="sshc-evaluate",
+        trials=5,
+        noise_sd=0.05,
+        noise_help="feedback noise (0.05)",
+        noise_metavar="RAD",
     )
     add_quiet_argument(parser)
     add_config_argument(parser, "the SSHCs' tuning (q_p_scale, q_v, r_c) and features")

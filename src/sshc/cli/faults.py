@@ -168,7 +168,7 @@ def _run(args: argparse.Namespace) -> int:
 def add_parser(subparsers: Any) -> None:
     """Register ``sshc faults [--hand H] [--synergy SPEC] [--file PATH] [--data DIR] [--out DIR]
     [--trials N] [--seed S] [--noise-sd X]``."""
-    from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, positive_float, whole_number
+    from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, add_study_arguments
     from sshc.cli.data import add_data_arguments
     from sshc.cli.progress import add_quiet_argument
 
@@ -182,17 +182,13 @@ def add_parser(subparsers: Any) -> None:
         "hand. The MPL hand uses the built-in space when no ROC file is found.",
         epilog=GLOSSARY_EPILOG,
     )
-    parser.add_argument(
-        "--out", type=Path, default=Path("sshc-out"), metavar="DIR", help="output folder (./sshc-out)"
-    )
-    parser.add_argument("--trials", type=whole_number(1), default=3, metavar="N", help="seeded trials (3)")
-    parser.add_argument("--seed", type=whole_number(0), default=0, metavar="S", help="random seed (0)")
-    parser.add_argument(
-        "--noise-sd",
-        type=positive_float,
-        default=None,
-        metavar="X",
-        help="feedback noise standard deviation (paper: sqrt(0.3), the paper's; 20-joint hands: 0.05 rad)",
+    add_study_arguments(
+        parser,
+        out="sshc-out",
+        trials=3,
+        noise_sd=None,
+        noise_help="feedback noise standard deviation (paper: sqrt(0.3), the paper's; "
+        "20-joint hands: 0.05 rad)",
     )
     parser.add_argument(
         "--hand", choices=("paper", "mpl", "human20"), default="paper", help="the plant (paper)"

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, positive_float, whole_number
+from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, add_study_arguments
 from sshc.cli.progress import add_quiet_argument, progress_bar
 from sshc.estimation.model import TRANSITIONS, Transition
 
@@ -63,19 +63,13 @@ def build_parser() -> argparse.ArgumentParser:
         "hardly faster).",
         epilog=GLOSSARY_EPILOG,
     )
-    rep.add_argument(
-        "--out", type=Path, default=Path("sshc-out"), metavar="DIR", help="output folder (./sshc-out)"
-    )
-    rep.add_argument("--seed", type=whole_number(0), default=0, metavar="S", help="random seed (0)")
-    rep.add_argument(
-        "--trials", type=whole_number(1), default=5, metavar="N", help="seeded trials per scenario (5)"
-    )
-    rep.add_argument(
-        "--noise-sd",
-        type=positive_float,
-        default=float(np.sqrt(0.3)),
-        metavar="X",
-        help="feedback noise standard deviation (sqrt(0.3) = 0.548: the paper's N(0, 0.3) as a variance)",
+    add_study_arguments(
+        rep,
+        out="sshc-out",
+        trials=5,
+        noise_sd=float(np.sqrt(0.3)),
+        noise_help="feedback noise standard deviation (sqrt(0.3) = 0.548: the paper's N(0, 0.3) "
+        "as a variance)",
     )
     rep.add_argument(
         "--transition",

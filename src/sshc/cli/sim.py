@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, positive_float, whole_number
+from sshc.cli.arguments import GLOSSARY_EPILOG, add_config_argument, add_study_arguments, positive_float
 from sshc.cli.data import add_data_arguments, resolve_synergy_file
 from sshc.cli.progress import add_quiet_argument, progress_bar
 
@@ -171,14 +171,17 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--hand", choices=("mpl", "shadow"), required=True)
     parser.add_argument("--scenario", choices=(*_SCENARIOS, "all"), default="all", help="(all)")
     parser.add_argument("--controller", choices=_CONTROLLERS, help="one controller (default: all three)")
-    parser.add_argument("--out", type=Path, default=Path("sshc-sim"), metavar="DIR", help="(./sshc-sim)")
     parser.add_argument("--video", action="store_true", help="also write an animated GIF per run")
     parser.add_argument("--no-render", action="store_true", help="no snapshots (metrics and figures only)")
     add_data_arguments(parser, file_option="--roc")
     parser.add_argument("--dims", type=int, choices=(2, 3), default=3, help="Shadow control dimensions (3)")
-    parser.add_argument("--seed", type=whole_number(0), default=0, metavar="S", help="(0)")
-    parser.add_argument(
-        "--noise-sd", type=positive_float, default=0.05, metavar="RAD", help="feedback noise (0.05)"
+    add_study_arguments(
+        parser,
+        out="sshc-sim",
+        trials=None,
+        noise_sd=0.05,
+        noise_help="feedback noise (0.05)",
+        noise_metavar="RAD",
     )
     parser.add_argument(
         "--time-scale", type=positive_float, default=1.0, metavar="X", help="stretch every phase by X (1)"
