@@ -43,6 +43,7 @@ _SUBCOMMAND_MODULES: tuple[str, ...] = (
     "sshc.cli.run",
     "sshc.cli.vmpl_sim",
     "sshc.cli.replay",
+    "sshc.cli.bound",
 )
 
 
@@ -123,8 +124,14 @@ def _reproduce(args: argparse.Namespace) -> int:
         with progress_bar("frontier", args.quiet) as progress:
             frontier = run_frontier(config, progress=progress)
         trajectories = fig5_trajectories(config)
+        from sshc.scenarios.bound_study import bound_summary
+        from sshc.scenarios.tails import run_tails
+
+        tails: dict[str, object] = dict(run_tails(config))
+        bound: dict[str, object] = bound_summary(config)
         elapsed = time.perf_counter() - start
         metrics = {"config": config.as_dict(), "scenarios": {**scenarios, "frontier": frontier}}
+        metrics |= {"tails": tails, "bound": bound}
         outputs.save_figure("fig5.png", fig5_figure(trajectories, config.noise_sd))
         outputs.save_figure("frontier.png", frontier_figure(frontier, config.noise_sd))
         outputs.write_json("metrics.json", metrics)
@@ -143,6 +150,10 @@ def _reproduce(args: argparse.Namespace) -> int:
         f"[frontier] adaptive SSHC dominates: {comparison['sshc_adaptive_dominates']}"
         f" (beats every point: {comparison['sshc_adaptive_beats_every_point']})"
     )
+    from sshc.cli.bound import format_bound, format_tails
+
+    print(f"[tails] per trial ({config.trials} trials)\n{format_tails(tails)}")
+    print(format_bound(bound))
     print(f"wrote {out / 'fig5.png'}, {out / 'frontier.png'}, {out / 'metrics.json'} ({elapsed:.1f} s)")
     return 0
 

@@ -1,0 +1,232 @@
+"""The SSHC against the best achievable: its push test on the ROC bound, and the frontier's bound.
+
+- :func:`run_roc`: the analytic detection bound and the Bayes detector
+  (:mod:`sshc.scenarios.push_bound`) for the ``along`` push, and the SSHC's push test
+  (:mod:`sshc.scenarios.push_roc`) at its own threshold and over a sweep of it;
+- :func:`bound_summary`: the SSHC's operating point alone, with the bound and the Bayes
+  detector's retained fraction at its false-alarm rate (what ``sshc reproduce`` reports);
+- :func:`run_bound_frontier`: the drift-against-compliance frontier for the default SSHC, the
+  paper's filter and inverse feedback over several seeds, and the Bayes detector's curve.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from sshc._progress import ProgressFn, ticker
+from sshc.controllers.sshc import SSHController
+from sshc.scenarios import paper
+from sshc.scenarios.push_bound import at_false_alarm_rate, bayes_push_observer, detection_bound, push_snr
+from sshc.scenarios.push_roc import along_detections, rest_false_alarms, with_threshold
+from sshc.scenarios.reproduce import ReproduceConfig, make_controllers, run_frontier
+from sshc.synergy.linear import paper_synergy
+
+__all__ = [
+    "BAYES_THRESHOLDS",
+    "SSHC_THRESHOLDS",
+    "bayes_curve",
+    "bound_summary",
+    "run_bound_frontier",
+    "run_roc",
+    "sshc_point",
+]
+
+#: CUSUM thresholds (nats) of the Bayes detector's curve.
+BAYES_THRESHOLDS = tuple(float(x) for x in np.round(np.geomspace(2.5, 16.0, 15), 3))
+#: Push-test thresholds (nats) of the SSHC's own curve.
+SSHC_THRESHOLDS = (6.0, 9.0, 12.0, 16.0, 20.0, 25.0)
+_PUSH_START, _PUSH_STOP, _ALONG_STEPS = 50, 100, 200  # the along push, samples (1-2 s of 4 s)
+_RETAIN = (_PUSH_STOP + 45, _PUSH_STOP + 55)  # 0.9-1.1 s after the release
+
+
+def _along_geometry(noise_sd: float) -> tuple[float, int]:
+    snr = push_snr(
+        paper_synergy(), paper.push_direction_along(), paper.PUSH_SIZE, noise_sd, paper.HALF_CLOSED
+    )
+    return snr, _PUSH_STOP - _PUSH_START
+
+
+def bayes_curve(
+    noise_sd: float,
+    *,
+    trials: int = 2000,
+    rest_minutes: float = 200.0,
+    seed: int = 0,
+    thresholds: Sequence[float] = BAYES_THRESHOLDS,
+) -> dict[str, Any]:
+    """The Bayes detector on the ``along`` push: per threshold, false alarms per minute (over
+    ``rest_minutes`` of rest in 20 s runs), detection probability and mean retained fraction
+    (``trials`` pushes) and the drift RMS of a 10 s hold (joint space, the paper's three fingers)."""
+    snr, n = _along_geometry(noise_sd)
+    # Rests of 20 s each, as many as make up ``rest_minutes``.
+    runs = max(round(rest_minutes * 3.0), 1)
+    rng = np.random.default_rng([seed, 30])
+    rest = bayes_push_observer(
+        snr, thresholds, trials=runs, n_steps=round(20.0 / paper.DT), push=None, seed=rng
+    )
+    pushes = bayes_push_observer(
+        snr,
+        thresholds,
+        trials=trials,
+        n_steps=_ALONG_STEPS,
+        push=(_PUSH_START, _PUSH_STOP),
+        seed=rng,
+        retain_window=_RETAIN,
+    )
+    hold = bayes_push_observer(snr, thresholds, trials=max(trials // 4, 1), n_steps=500, push=None, seed=rng)
+    fa = rest.false_alarms.sum(axis=1) / (runs / 3.0)
+    # The push moves one finger: the RMS over the hand's three fingers is sqrt(1/3) of its own.
+    drift = hold.drift_rms.mean(axis=1) * paper.PUSH_SIZE / np.sqrt(3.0)
+    return {
+        "snr_per_sample": snr,
+        "samples": n,
+        "d_prime": snr * np.sqrt(n),
+        "threshold": list(thresholds),
+        "false_alarms_per_min": fa.tolist(),
+        "detection": pushes.detected.mean(axis=1).tolist(),
+        "retained_fraction": pushes.retained.mean(axis=1).tolist(),
+        "drift_rms": drift.tolist(),
+        "trials": trials,
+        "rest_minutes": runs / 3.0,
+    }
+
+
+def sshc_point(
+    controller: SSHController, noise_sd: float, *, trials: int, seed: int, rest_s: float = 60.0
+) -> dict[str, Any]:
+    """The controller's push test: false alarms per minute over ``trials`` rests of ``rest_s``, and
+    over ``trials`` along pushes its detection probability and per-trial retained fractions."""
+    counts = rest_false_alarms(controller, noise_sd, trials=trials, seed=seed, duration_s=rest_s)
+    along = along_detections(controller, noise_sd, trials=trials, seed=seed)
+    minutes = trials * rest_s / 60.0
+    return {
+        "false_alarms_per_min": float(counts.sum() / minutes),
+        "false_alarms_per_min_trial_max": float(counts.max() * 60.0 / rest_s),
+        "rest_minutes": minutes,
+        "detection": float(along.detected.mean()),
+        "retained_fraction": float(along.retained.mean()),
+        "retained_fraction_sd": float(along.retained.std(ddof=1)) if trials > 1 else 0.0,
+        "trials": trials,
+    }
+
+
+def _against_bound(point: dict[str, Any], curve: dict[str, Any], snr: float, n: int) -> dict[str, Any]:
+    rate = point["false_alarms_per_min"]
+    bayes_retained = at_false_alarm_rate(curve["false_alarms_per_min"], curve["retained_fraction"], rate)
+    return point | {
+        "bound_detection": float(detection_bound(snr, n, rate, paper.DT)),
+        "bayes_detection": at_false_alarm_rate(curve["false_alarms_per_min"], curve["detection"], rate),
+        "bayes_retained_fraction": bayes_retained,
+        "retained_ratio_to_bayes": point["retained_fraction"] / bayes_retained
+        if np.isfinite(bayes_retained) and bayes_retained > 0
+        else float("nan"),
+    }
+
+
+def bound_summary(
+    config: ReproduceConfig, *, bayes_trials: int = 1000, rest_s: float = 10.0
+) -> dict[str, Any]:
+    """The default SSHC's operating point (``config.trials`` pushes and rests of ``rest_s``)
+    against the bound and the Bayes detector."""
+    controller = make_controllers(config)["sshc"]
+    if not isinstance(controller, SSHController):
+        raise ValueError("bound_summary: the reproduction's 'sshc' is not an SSHController")
+    curve = bayes_curve(
+        config.noise_sd,
+        trials=bayes_trials,
+        rest_minutes=50.0,
+        seed=config.seed,
+        thresholds=BAYES_THRESHOLDS[::2],
+    )
+    snr, n = curve["snr_per_sample"], curve["samples"]
+    point = sshc_point(controller, config.noise_sd, trials=config.trials, seed=config.seed, rest_s=rest_s)
+    return {"sshc": _against_bound(point, curve, snr, n), "bayes": curve}
+
+
+def run_roc(
+    config: ReproduceConfig,
+    *,
+    thresholds: Sequence[float] = SSHC_THRESHOLDS,
+    bayes_trials: int = 4000,
+    progress: ProgressFn | None = None,
+) -> dict[str, Any]:
+    """The bound, the Bayes detector and the default SSHC's push test at its own threshold and at
+    ``thresholds`` (``config.trials`` trials per point)."""
+    controller = make_controllers(config)["sshc"]
+    if not isinstance(controller, SSHController):
+        raise ValueError("run_roc: the reproduction's 'sshc' is not an SSHController")
+    tick = ticker(progress, len(thresholds) + 2)
+    curve = bayes_curve(config.noise_sd, trials=bayes_trials, seed=config.seed)
+    tick("bayes detector")
+    snr, n = curve["snr_per_sample"], curve["samples"]
+    own = _against_bound(
+        sshc_point(controller, config.noise_sd, trials=config.trials, seed=config.seed), curve, snr, n
+    )
+    own["threshold"] = [
+        getattr(f, "threshold", None) for f in controller.features if f.name == "push_restart"
+    ]
+    tick("sshc")
+    sweep = []
+    for h in thresholds:
+        ctl = with_threshold(controller, h)
+        point = sshc_point(ctl, config.noise_sd, trials=config.trials, seed=config.seed)
+        sweep.append({"threshold": float(h)} | _against_bound(point, curve, snr, n))
+        tick(f"sshc threshold {h:g}")
+    rates = np.geomspace(0.01, 20.0, 40)
+    return {
+        "bound": {
+            "false_alarms_per_min": rates.tolist(),
+            "detection": detection_bound(snr, n, rates, paper.DT).tolist(),
+        },
+        "bayes": curve,
+        "sshc": own,
+        "sshc_sweep": sweep,
+        "config": {"seed": config.seed, "trials": config.trials, "noise_sd": config.noise_sd},
+    }
+
+
+def _paper_filter(config: ReproduceConfig) -> ReproduceConfig:
+    return dataclasses.replace(config, fault_handling=False, stall_restart=False, push_restart=False)
+
+
+def run_bound_frontier(
+    config: ReproduceConfig,
+    seeds: Sequence[int] = (0, 1, 2),
+    *,
+    bayes_trials: int = 2000,
+    progress: ProgressFn | None = None,
+) -> dict[str, Any]:
+    """The frontier (:func:`~sshc.scenarios.reproduce.run_frontier`, ``config.trials`` trials per
+    point) at each of ``seeds`` for the default SSHC and the paper's filter (``features=()``), with
+    inverse feedback, and the Bayes detector's curve (retained fraction against drift)."""
+    tick = ticker(progress, 2 * len(seeds) + 1)
+    runs: dict[str, list[dict[str, Any]]] = {"sshc": [], "paper_filter": [], "inverse_feedback": []}
+    for seed in seeds:
+        base = dataclasses.replace(config, seed=seed)
+        default = run_frontier(base)
+        runs["sshc"].append(default["sshc"])
+        runs["inverse_feedback"].append(default["inverse_feedback"])
+        tick(f"default seed {seed}")
+        runs["paper_filter"].append(run_frontier(_paper_filter(base))["sshc"])
+        tick(f"paper filter seed {seed}")
+    out: dict[str, Any] = {}
+    for name, curves in runs.items():
+        ret = np.array([c["retained_fraction"] for c in curves])
+        drift = np.array([c["drift_rms"] for c in curves])
+        knob = "cutoff_hz" if name == "inverse_feedback" else "q_p_scale"
+        out[name] = {
+            knob: curves[0][knob],
+            "retained_fraction": ret.mean(axis=0).tolist(),
+            "retained_fraction_range": [ret.min(axis=0).tolist(), ret.max(axis=0).tolist()],
+            "drift_rms": drift.mean(axis=0).tolist(),
+            "drift_rms_range": [drift.min(axis=0).tolist(), drift.max(axis=0).tolist()],
+            "per_seed": curves,
+        }
+    out["bayes"] = bayes_curve(config.noise_sd, trials=bayes_trials, seed=config.seed)
+    tick("bayes detector")
+    out["config"] = {"seeds": list(seeds), "trials": config.trials, "noise_sd": config.noise_sd}
+    return out
