@@ -100,7 +100,8 @@ class ObserverRuns(NamedTuple):
     """Per (threshold, trial) results of :func:`bayes_push_observer`, arrays of shape (H, B).
 
     ``detected``: an alarm during the push; ``false_alarms``: alarms outside it; ``retained``: the
-    commanded displacement over the push's, averaged over ``retain_window``; ``drift_rms``: RMS
+    commanded displacement from where the push found the hand over the push's, averaged over
+    ``retain_window``; ``drift_rms``: RMS
     over the run of the commanded displacement, in units of the push (multiply by the push's size
     for the joint-space distance along its direction).
     """
@@ -122,8 +123,8 @@ def bayes_push_observer(
     retain_window: tuple[int, int] | None = None,
 ) -> ObserverRuns:
     """Run the CUSUM detector-then-estimator for each threshold (H,) over ``trials`` runs of
-    ``n_steps`` samples; the push holds the hand displaced by ``snr`` over samples
-    ``push = (start, stop)`` (None: no push). All thresholds see the same noise.
+    ``n_steps`` samples; the push holds the hand displaced by ``snr`` from where it found it over
+    samples ``push = (start, stop)`` (None: no push). All thresholds see the same noise.
 
     ``retain_window = (start, stop)`` samples (default the last 10) is where ``retained`` is read.
     """
@@ -152,9 +153,12 @@ def bayes_push_observer(
     square_sum, retain_sum = np.zeros(shape), np.zeros(shape)
     sign = np.array([1.0, -1.0]).reshape(2, 1, 1)
     half = 0.5 * snr * snr
+    base = np.zeros(shape)  # where the push found the hand
     for k in range(n_steps):
         pushed = push is not None and push[0] <= k < push[1]
-        y = (snr if pushed else r) + noise[k]
+        if push is not None and k == push[0]:
+            base = r.copy()
+        y = (base + snr if pushed else r) + noise[k]
         s = s + sign * (snr * (y - r)) - half
         quiet = s <= 0.0
         s = np.where(quiet, 0.0, s)
@@ -183,7 +187,7 @@ def bayes_push_observer(
     return ObserverRuns(
         detected=detected,
         false_alarms=false_alarms,
-        retained=retain_sum / (hi - lo) / snr,
+        retained=(retain_sum / (hi - lo) - base) / snr,
         drift_rms=np.sqrt(square_sum / n_steps) / snr,
     )
 

@@ -5,8 +5,8 @@ Batched closed-loop runs on the paper's hand (:func:`~sshc.scenarios.batched.sim
 - at rest (:func:`rest_scenario`: zero command at the push posture, no push), the test's events
   per minute: its false alarms;
 - in the ``along`` scenario (paired with the same seeds' runs without the push), whether an event
-  came while the push held the hand (the feedback shows it one sample late, so the window runs to
-  the release's sample inclusive): its detections; and the retained fraction of every trial.
+  came while the feedback showed the push (one sample late: from the sample after it began to the
+  release's, inclusive): its detections; and the retained fraction of every trial.
 
 An event is the diagnostic a feature records in the controller's step (``push_restarts`` for
 :class:`~sshc.features.push.PushRestart`); :func:`with_threshold` rebuilds a controller with its
@@ -172,7 +172,8 @@ def along_detections(
     history, traj = _run(controller, noise_sd, scenario, [*seeds, *seeds], mask, event)
     push = scenario.pushes[0]
     start, stop = round(push.start / scenario.dt), round(push.stop / scenario.dt)
-    detected = np.asarray(history[start : stop + 1, :trials].any(axis=0))
+    # The feedback shows the push from the sample after it starts to the release's, inclusive.
+    detected = np.asarray(history[start + 1 : stop + 1, :trials].any(axis=0))
     retained = np.array(
         [retained_metrics(traj[i], scenario, direction, traj[trials + i])["fraction"] for i in range(trials)]
     )
