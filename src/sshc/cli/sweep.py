@@ -27,10 +27,15 @@ def add_driver_arguments(parser: Any) -> None:
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--serial", action="store_true", help="run the cells in this process, without Dask")
     group.add_argument(
-        "--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786 (default: local)"
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://host:8786 (default: local)",
     )
     parser.add_argument(
-        "--workers", type=whole_number(1), metavar="N", help="workers of the local cluster (default: the cores)"
+        "--workers",
+        type=whole_number(1),
+        metavar="N",
+        help="workers of the local cluster (default: the cores)",
     )
 
 
@@ -44,7 +49,12 @@ def driver(args: argparse.Namespace, store: Any, stage: str) -> Any:
     def run(cells: Any) -> Any:
         with progress_bar(stage, args.quiet) as progress:
             return run_sweep(
-                cells, store, serial=args.serial, workers=args.workers, scheduler=args.scheduler, progress=progress
+                cells,
+                store,
+                serial=args.serial,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                progress=progress,
             )
 
     return run
@@ -77,8 +87,9 @@ def _run(args: argparse.Namespace) -> int:
     cells = make_cells(spec)
     result = driver(args, store, "sweep")(cells)
     where = "serial" if args.serial else args.scheduler or "local cluster"
+    n_points = len({c.point for c in cells})
     print(
-        f"{len(cells)} cells ({len({c.point for c in cells})} settings points x {len(spec.scenarios)} scenarios x "
+        f"{len(cells)} cells ({n_points} settings points x {len(spec.scenarios)} scenarios x "
         f"{len(spec.seed_chunks())} seed batches): ran {result.ran}, already done {result.skipped}; "
         f"{result.seconds:.1f} s on {where} ({result.workers} workers)"
     )
@@ -95,15 +106,23 @@ def _run(args: argparse.Namespace) -> int:
         settings = {c.point: dict(c.settings) for c in cells}
         names = [a.name for a in spec.axes]
         rows = [[points[i], *(settings[points[i]][n] for n in names), *matrix[i]] for i in front]
-        print(f"Pareto front of {spec.pareto[0]} and {spec.pareto[1]} ({len(front)} of {len(points)} points):")
+        print(
+            f"Pareto front of {spec.pareto[0]} and {spec.pareto[1]} ({len(front)} of {len(points)} points):"
+        )
         print(format_table(["point", *names, *spec.pareto], sorted(rows, key=lambda r: r[len(names) + 1])))
         fig = pareto_figure(
-            [r[0] for r in matrix], [r[1] for r in matrix], front, xlabel=spec.pareto[0], ylabel=spec.pareto[1],
+            [r[0] for r in matrix],
+            [r[1] for r in matrix],
+            front,
+            xlabel=spec.pareto[0],
+            ylabel=spec.pareto[1],
             title=f"{spec.hand} hand: {len(points)} settings points",
         )
         save_figure_atomic(out / "pareto.png", fig)
         print(f"wrote {out / 'pareto.png'}")
-    print(f"results: {store.cells} (Parquet, one file per cell)", file=sys.stderr if args.quiet else sys.stdout)
+    print(
+        f"results: {store.cells} (Parquet, one file per cell)", file=sys.stderr if args.quiet else sys.stdout
+    )
     return 0
 
 

@@ -64,7 +64,12 @@ def _run(args: argparse.Namespace) -> int:
     if set(seeds) & set(held):
         raise ValueError(f"--heldout: shares seeds with --seeds ({sorted(set(seeds) & set(held))[:5]})")
     problem = TuneProblem(
-        args.hand, objective, constraints, samples=args.samples, refine=args.refine, seeds=seeds,
+        args.hand,
+        objective,
+        constraints,
+        samples=args.samples,
+        refine=args.refine,
+        seeds=seeds,
         design_seed=args.design_seed,
     )
     out: Path = args.out
@@ -76,11 +81,18 @@ def _run(args: argparse.Namespace) -> int:
     cands = result.candidates
     print(f"tuned {args.hand} hand on seeds {args.seeds}: {len(cands)} settings points, {result.cells} cells")
     front_rows = [
-        [cands[i].point, *(v for _, v in cands[i].settings), *(cands[i].values[n] for n in names), cands[i].score]
+        [
+            cands[i].point,
+            *(v for _, v in cands[i].settings),
+            *(cands[i].values[n] for n in names),
+            cands[i].score,
+        ]
         for i in result.front
     ]
-    print(f"Pareto front of {', '.join(m.name for m in objective.measures)} among the points meeting "
-          f"{', '.join(map(str, constraints)) or 'no constraint'} ({len(result.front)} points):")
+    print(
+        f"Pareto front of {', '.join(m.name for m in objective.measures)} among the points meeting "
+        f"{', '.join(map(str, constraints)) or 'no constraint'} ({len(result.front)} points):"
+    )
     print(format_table(["point", *axes, *names, "objective"], sorted(front_rows, key=lambda r: r[-1])))
     default = cands[result.default]
     payload: dict[str, Any] = {
@@ -89,29 +101,49 @@ def _run(args: argparse.Namespace) -> int:
         "constraints": [str(c) for c in constraints],
         "seeds": list(seeds),
         "points": [
-            {"point": c.point, "settings": dict(c.settings), "values": c.values, "objective": c.score,
-             "feasible": c.feasible}
+            {
+                "point": c.point,
+                "settings": dict(c.settings),
+                "values": c.values,
+                "objective": c.score,
+                "feasible": c.feasible,
+            }
             for c in cands
         ],
         "front": [cands[i].point for i in result.front],
         "default": default.point,
         "chosen": None if result.chosen is None else cands[result.chosen].point,
     }
-    first = objective.measures[: 2] if len(objective.measures) >= 2 else (*objective.measures, *problem.measures[1:2])
+    first = (
+        objective.measures[:2]
+        if len(objective.measures) >= 2
+        else (*objective.measures, *problem.measures[1:2])
+    )
     if len(first) == 2:
         fig = pareto_figure(
-            [c.values[first[0].name] for c in cands], [c.values[first[1].name] for c in cands], result.front,
-            xlabel=first[0].name, ylabel=first[1].name, feasible=[c.feasible for c in cands],
-            default=result.default, chosen=result.chosen, title=f"{args.hand} hand, seeds {args.seeds}",
+            [c.values[first[0].name] for c in cands],
+            [c.values[first[1].name] for c in cands],
+            result.front,
+            xlabel=first[0].name,
+            ylabel=first[1].name,
+            feasible=[c.feasible for c in cands],
+            default=result.default,
+            chosen=result.chosen,
+            title=f"{args.hand} hand, seeds {args.seeds}",
         )
         save_figure_atomic(out / "pareto.png", fig)
     if result.chosen is None:
+        (out / "tuned.toml").unlink(missing_ok=True)  # a previous run's choice would not be this one's
         write_json_atomic(out / "tune.json", payload)
-        raise ValueError(f"no settings point meets {', '.join(map(str, constraints))}; see {out / 'tune.json'}")
+        raise ValueError(
+            f"no settings point meets {', '.join(map(str, constraints))}; see {out / 'tune.json'}"
+        )
     chosen = cands[result.chosen]
     _write_config(chosen.config, out / "tuned.toml")
-    print(f"chosen point {chosen.point}: " + ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
-                                                       for k, v in chosen.settings))
+    print(
+        f"chosen point {chosen.point}: "
+        + ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in chosen.settings)
+    )
     check = heldout(problem, chosen.config, held, store, run)
     rows = [[n, check.default[n], check.tuned[n]] for n in names]
     rows.append(["objective", check.default_score, check.tuned_score])
@@ -138,8 +170,12 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument(
         "--constraint", action="append", default=[], metavar="C", help='e.g. "release_p95<=0.25" (repeatable)'
     )
-    parser.add_argument("--samples", type=whole_number(1), default=32, metavar="N", help="first design's points (32)")
-    parser.add_argument("--refine", type=whole_number(0), default=16, metavar="N", help="refinement's points (16)")
+    parser.add_argument(
+        "--samples", type=whole_number(1), default=32, metavar="N", help="first design's points (32)"
+    )
+    parser.add_argument(
+        "--refine", type=whole_number(0), default=16, metavar="N", help="refinement's points (16)"
+    )
     parser.add_argument("--seeds", default="0-9", metavar="A-B", help="tuning seeds (0-9)")
     parser.add_argument("--heldout", default="100-119", metavar="A-B", help="held-out seeds (100-119)")
     parser.add_argument("--design-seed", type=whole_number(0), default=0, metavar="S", help="Sobol seed (0)")

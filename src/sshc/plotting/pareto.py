@@ -38,17 +38,33 @@ def pareto_figure(
     hollow = finite & ~ok
     if hollow.any():
         ax.scatter(
-            xs[hollow], ys[hollow], s=9, facecolors="none", edgecolors=PALETTE[6], linewidths=0.5,
-            alpha=0.5, label="breaks a constraint",
+            xs[hollow],
+            ys[hollow],
+            s=9,
+            facecolors="none",
+            edgecolors=PALETTE[6],
+            linewidths=0.5,
+            alpha=0.5,
+            label="breaks a constraint",
         )
     on_front = [i for i in front if finite[i]]
     if on_front:
         order = sorted(on_front, key=lambda i: (xs[i], ys[i]))
         ax.plot(xs[order], ys[order], "-o", color=PALETTE[0], ms=3.5, label="Pareto front")
-    for index, colour, label, marker in ((default, PALETTE[1], "default", "s"), (chosen, PALETTE[2], "chosen", "*")):
+    for index, colour, label, marker in (
+        (default, PALETTE[1], "default", "s"),
+        (chosen, PALETTE[2], "chosen", "*"),
+    ):
         if index is not None and finite[index]:
-            ax.scatter([xs[index]], [ys[index]], s=45 if marker == "*" else 22, marker=marker, color=colour,
-                       label=label, zorder=5)
+            ax.scatter(
+                [xs[index]],
+                [ys[index]],
+                s=45 if marker == "*" else 22,
+                marker=marker,
+                color=colour,
+                label=label,
+                zorder=5,
+            )
     missing = int((~finite).sum())
     if missing:
         ax.plot([], [], " ", label=f"{missing} off the plot (an event never happened)")

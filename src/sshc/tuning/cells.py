@@ -85,8 +85,15 @@ def make_cell(
         "version": version,
     }
     return Cell(
-        _hash(payload, 20), point_key(hand, noise_sd, config), hand, scenario, tuple(seeds),
-        float(noise_sd), config, tuple(settings), version,
+        _hash(payload, 20),
+        point_key(hand, noise_sd, config),
+        hand,
+        scenario,
+        tuple(seeds),
+        float(noise_sd),
+        config,
+        tuple(settings),
+        version,
     )
 
 

@@ -21,7 +21,10 @@ from sshc._progress import ProgressFn
 from sshc.tuning.cells import Cell, run_cell
 from sshc.tuning.store import ResultStore
 
-__all__ = ["SweepRun", "run_dask", "run_serial", "run_sweep"]
+__all__ = ["CONNECT_TIMEOUT", "SweepRun", "run_dask", "run_serial", "run_sweep"]
+
+#: How long to try to reach a scheduler before giving up.
+CONNECT_TIMEOUT = "10s"
 
 
 class SweepRun(NamedTuple):
@@ -53,7 +56,9 @@ def _dask() -> object:
     try:
         import dask.distributed
     except ImportError:
-        raise ValueError("a Dask sweep needs dask.distributed: pip install 'sshc[sweep]' (or --serial)") from None
+        raise ValueError(
+            "a Dask sweep needs dask.distributed: pip install 'sshc[sweep]' (or --serial)"
+        ) from None
     return dask.distributed
 
 
@@ -88,6 +93,8 @@ def run_dask(
     skipped = len(cells) - len(todo)
     if scheduler is not None and workers is not None:
         raise ValueError("--workers: only for the local cluster (an existing cluster has its own workers)")
+    if not todo:
+        return SweepRun(0, skipped, time.perf_counter() - start, 0)
     for name in ("distributed", "distributed.scheduler", "distributed.nanny", "distributed.worker"):
         logging.getLogger(name).setLevel(logging.ERROR)
     cluster = None
@@ -95,20 +102,21 @@ def run_dask(
         if scheduler is None:
             n = workers or os.cpu_count() or 1
             cluster = dd.LocalCluster(  # type: ignore[attr-defined]
-                n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=None,
+                n_workers=n,
+                threads_per_worker=1,
+                processes=processes,
+                dashboard_address=":0",
                 silence_logs=logging.ERROR,
             )
             address = cluster
         else:
             address = scheduler
         try:
-            client = dd.Client(address, timeout="10s")  # type: ignore[attr-defined]
+            client = dd.Client(address, timeout=CONNECT_TIMEOUT)  # type: ignore[attr-defined]
         except (OSError, TimeoutError, ValueError) as exc:
             raise ValueError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc})") from None
         with client:
             n_workers = len(client.scheduler_info().get("workers", {}))
-            if not todo:
-                return SweepRun(0, skipped, time.perf_counter() - start, n_workers)
             by_key = {c.key: c for c in todo}
             futures = [client.submit(run_cell, c, key=f"sshc-cell-{c.key}", pure=False) for c in todo]
             for i, future in enumerate(dd.as_completed(futures)):  # type: ignore[attr-defined]

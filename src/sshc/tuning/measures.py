@@ -1,13 +1,15 @@
 """Measures of a settings point over its trials, and the objective and constraints of a tuning.
 
 A **measure** is ``SCENARIO.METRIC:STAT``: a per-trial metric of a scenario summarised over the
-point's trials by ``mean``, ``median``, ``p95`` (the order statistic at or above the 95th
-percentile) or ``worst`` (the largest; the smallest for a metric where larger is better). A trial
-whose event never happened (NaN) counts as the worst possible value (``inf``). Short names
-(:data:`ALIASES`): ``release_p95`` = ``release.latency_s:p95`` (per trial the worst release
-latency over the four hold times), ``drift`` = ``hold_noise.drift_rms:mean``, ``jitter``,
-``compliance`` = ``along.retained_fraction:mean`` (larger is better), ``off_residual``,
-``velocity_error`` = ``free.velocity_error:mean`` (the paper's hand), ``mismatch``.
+point's trials by ``mean``, ``median``, ``p95`` (the smallest trial value that at least 95 % of
+the trials do not exceed: with 20 trials the second worst, with 10 or fewer the worst) or
+``worst`` (the largest; the smallest for a metric where larger is better). A trial whose event
+never happened (NaN) counts as the worst possible value (``inf``). Short names
+(:data:`ALIASES`, which take a statistic too: ``drift:p95``): ``release_p95`` =
+``release.latency_s:p95`` (per trial the worst release latency over the four hold times),
+``drift`` = ``hold_noise.drift_rms:mean``, ``jitter``, ``compliance`` =
+``along.retained_fraction:mean`` (larger is better), ``off_residual``, ``velocity_error`` =
+``free.velocity_error:mean`` (the paper's hand), ``mismatch``.
 
 An **objective** ``"release_p95=1,drift=0.5"`` is the weighted sum of its measures, each divided
 by the reference point's value (the default controller's), with the sign that makes smaller
@@ -74,8 +76,11 @@ class Measure(NamedTuple):
 def parse_measure(text: str, hand: str) -> Measure:
     """A measure from its short name or ``SCENARIO.METRIC[:STAT]`` (``mean`` by default)."""
     name = text.strip()
-    full = ALIASES.get(hand, {}).get(name, name)
-    head, _, stat = full.partition(":")
+    short, colon, given = name.partition(":")
+    aliases = ALIASES.get(hand, {})
+    head, _, stat = aliases.get(short, short).partition(":")
+    if colon:  # drift:p95, or SCENARIO.METRIC:STAT
+        stat = given
     scenario, dot, metric = head.partition(".")
     stat = stat or "mean"
     if not dot or not metric:
@@ -95,9 +100,9 @@ def _summary(values: Sequence[float], measure: Measure) -> float:
         with np.errstate(invalid="ignore"):
             return float(np.mean(v))
     if measure.stat == "median":
-        return float(np.quantile(v, 0.5, method="higher"))
+        return float(np.quantile(v, 0.5, method="inverted_cdf"))
     if measure.stat == "p95":
-        return float(np.quantile(v, 0.95, method="higher"))
+        return float(np.quantile(v, 0.95, method="inverted_cdf"))
     return float(np.min(v) if measure.higher_is_better else np.max(v))
 
 
@@ -122,7 +127,9 @@ def measure_values(table: Any, measures: Iterable[Measure]) -> dict[str, dict[st
     for measure in measures:
         if (measure.scenario, measure.metric) not in reported:
             metrics = sorted(m for s, m in reported if s == measure.scenario)
-            raise ValueError(f"measure {measure.name!r}: {measure.scenario} reports no {measure.metric!r}; it has {metrics}")
+            raise ValueError(
+                f"measure {measure.name!r}: {measure.scenario} has no {measure.metric!r}; it has {metrics}"
+            )
         for p in points:
             values = groups.get((p, measure.scenario, measure.metric))
             out[p][measure.name] = math.nan if values is None else _summary(values, measure)
@@ -166,7 +173,12 @@ class Constraint(NamedTuple):
     bound: float
 
     def holds(self, value: float) -> bool:
-        ops = {"<=": value <= self.bound, "<": value < self.bound, ">=": value >= self.bound, ">": value > self.bound}
+        ops = {
+            "<=": value <= self.bound,
+            "<": value < self.bound,
+            ">=": value >= self.bound,
+            ">": value > self.bound,
+        }
         return bool(ops[self.op])
 
     def __str__(self) -> str:

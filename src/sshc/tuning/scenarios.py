@@ -138,7 +138,9 @@ def _paper_hold(ctl: SSHController, noise_sd: float, seeds: Sequence[int]) -> Co
     from sshc.plants.kinematic import paper_hand
 
     metric = partial(paper.hold_noise_metrics, g=ctl.synergy)
-    return _columns(run_trials(ctl, paper_hand(noise_sd=noise_sd), paper.hold_noise(), metric, _seeds(5, seeds)))
+    return _columns(
+        run_trials(ctl, paper_hand(noise_sd=noise_sd), paper.hold_noise(), metric, _seeds(5, seeds))
+    )
 
 
 def _paper_free(ctl: SSHController, noise_sd: float, seeds: Sequence[int]) -> Columns:
@@ -154,7 +156,9 @@ def _paper_free(ctl: SSHController, noise_sd: float, seeds: Sequence[int]) -> Co
 def _mpl_grasp(ctl: SSHController, noise_sd: float, seeds: Sequence[int]) -> Columns:
     task = _mpl_task()
     metric = partial(hands.grasp_metrics, task=task)
-    return _columns(run_trials(ctl, task.plant(noise_sd=noise_sd), hands.grasp(task), metric, _seeds(11, seeds)))
+    return _columns(
+        run_trials(ctl, task.plant(noise_sd=noise_sd), hands.grasp(task), metric, _seeds(11, seeds))
+    )
 
 
 def _mpl_release(ctl: SSHController, noise_sd: float, seeds: Sequence[int]) -> Columns:
@@ -172,7 +176,9 @@ def _mpl_release(ctl: SSHController, noise_sd: float, seeds: Sequence[int]) -> C
 def _mpl_along(ctl: SSHController, noise_sd: float, seeds: Sequence[int]) -> Columns:
     task = _mpl_task()
     plant = task.plant(noise_sd=noise_sd)
-    rows = run_paired_push_trials(ctl, plant, hands.along(task), hands.along_direction(task), _seeds(13, seeds))
+    rows = run_paired_push_trials(
+        ctl, plant, hands.along(task), hands.along_direction(task), _seeds(13, seeds)
+    )
     return _columns(rows, {"fraction": "retained_fraction", "return_time_s": "return_time_s"})
 
 
@@ -227,7 +233,9 @@ def run_scenario(
     if hand not in SCENARIOS:
         raise ValueError(f"hand: unknown hand {hand!r}; known: {list(SCENARIOS)}")
     if scenario not in SCENARIOS[hand]:
-        raise ValueError(f"scenario: {hand} hand has no scenario {scenario!r}; known: {list(SCENARIOS[hand])}")
+        raise ValueError(
+            f"scenario: {hand} hand has no scenario {scenario!r}; known: {list(SCENARIOS[hand])}"
+        )
     if not seeds:
         raise ValueError("seeds: a cell needs at least one seed")
     return SCENARIOS[hand][scenario](_controller(hand, config, noise_sd), noise_sd, seeds)

@@ -157,7 +157,11 @@ def tune(problem: TuneProblem, store: ResultStore, run: Runner) -> TuneResult:
         out = []
         for key, (p, config) in info.items():
             v = values[key]
-            out.append(Candidate(key, p, config, v, score(v, ref, problem.objective), feasible(v, problem.constraints)))
+            out.append(
+                Candidate(
+                    key, p, config, v, score(v, ref, problem.objective), feasible(v, problem.constraints)
+                )
+            )
         return out
 
     cands = candidates()
@@ -165,7 +169,9 @@ def tune(problem: TuneProblem, store: ResultStore, run: Runner) -> TuneResult:
         pool = [c for c in cands if c.feasible] or cands
         best = min(pool, key=lambda c: c.score)
         second = replace(
-            problem.spec(_refined_axes(axes, best.settings), problem.refine, problem.design_seed + 1, problem.seeds),
+            problem.spec(
+                _refined_axes(axes, best.settings), problem.refine, problem.design_seed + 1, problem.seeds
+            ),
             include_base=False,
         )
         more_info, more_values, more_cells = _evaluate(problem, second, design_points(second), store, run)
@@ -175,10 +181,17 @@ def tune(problem: TuneProblem, store: ResultStore, run: Runner) -> TuneResult:
         n_cells += more_cells
         cands = candidates()
     ok = [i for i, c in enumerate(cands) if c.feasible]
-    front = [ok[i] for i in pareto_front(
-        [[c.values[m.name] for m in problem.objective.measures] for c in (cands[j] for j in ok)],
-        [m.higher_is_better for m in problem.objective.measures],
-    )] if ok else []
+    front = (
+        [
+            ok[i]
+            for i in pareto_front(
+                [[c.values[m.name] for m in problem.objective.measures] for c in (cands[j] for j in ok)],
+                [m.higher_is_better for m in problem.objective.measures],
+            )
+        ]
+        if ok
+        else []
+    )
     chosen = min(ok, key=lambda i: cands[i].score) if ok else None
     return TuneResult(cands, front, chosen, 0, n_cells)
 

@@ -87,7 +87,7 @@ def setting_default(name: str, config: ControllerConfig | None = None) -> Any:
 
 
 def _typed(name: str, default: Any, value: Any) -> Any:
-    if isinstance(default, bool) or default is None and isinstance(value, bool):
+    if isinstance(default, bool) or (default is None and isinstance(value, bool)):
         if not isinstance(value, bool):
             raise ValueError(f"{name}: expected true or false, got {value!r}")
         return value
@@ -119,7 +119,8 @@ def _set(config: ControllerConfig, name: str, value: Any) -> ControllerConfig:
     # chain[i + 1] is chain[i].parts[i]: rebuild the frozen objects from the leaf up.
     for holder, attr in zip(reversed(chain[:-1]), reversed(parts[:-1]), strict=True):
         new = dataclasses.replace(holder, **{attr: new})
-    return new  # type: ignore[no-any-return]
+    assert isinstance(new, ControllerConfig)
+    return new
 
 
 def apply_settings(config: ControllerConfig, settings: Iterable[tuple[str, Any]]) -> ControllerConfig:
@@ -133,6 +134,7 @@ def apply_settings(config: ControllerConfig, settings: Iterable[tuple[str, Any]]
         One line naming the setting: unknown, of the wrong type, or out of range.
     """
     items = list(settings)
+
     def switch(kv: tuple[str, Any]) -> int:
         if not kv[0].endswith(".enabled"):
             return 1

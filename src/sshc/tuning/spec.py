@@ -72,10 +72,7 @@ class Axis:
         setting)."""
         if self.values:
             return self.values[min(int(u * len(self.values)), len(self.values) - 1)]
-        if self.log:
-            value = self.low * (self.high / self.low) ** u
-        else:
-            value = self.low + u * (self.high - self.low)
+        value = self.low * (self.high / self.low) ** u if self.log else self.low + u * (self.high - self.low)
         return round(value) if self.integer else float(f"{value:.{SIGNIFICANT}g}")
 
     def levels(self) -> tuple[Any, ...]:
@@ -126,7 +123,11 @@ def parse_seeds(value: object, where: str = "seeds") -> tuple[int, ...]:
         if a < 0 or b < a:
             raise ValueError(f"{where}: expected 0 <= A <= B in 'A-B', got {value!r}")
         return tuple(range(a, b + 1))
-    if isinstance(value, list) and value and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+    if (
+        isinstance(value, list)
+        and value
+        and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+    ):
         if min(value) < 0 or len(set(value)) != len(value):
             raise ValueError(f"{where}: seeds must be distinct whole numbers >= 0")
         return tuple(value)
@@ -172,7 +173,7 @@ def _axis(name: str, table: object, base: ControllerConfig) -> Axis:
     if not isinstance(log, bool) or (log and low <= 0):
         raise ValueError(f"{where}.log: expected true or false (true needs low > 0)")
     default = setting_default(name, base)
-    if isinstance(default, bool) or isinstance(default, str):
+    if isinstance(default, (bool, str)):
         raise ValueError(f"{where}: {name} is not a number; give values = [...]")
     num = _whole(table, "num", f"{where}.", 0, 0)
     integer = isinstance(default, int) or (default is None)
@@ -197,15 +198,19 @@ def _parse(data: dict[str, Any], folder: Path) -> SweepSpec:
         raise ValueError(f"scenarios: expected a non-empty list of names from {list(SCENARIOS[hand])}")
     for s in scenarios:
         if s not in SCENARIOS[hand]:
-            raise ValueError(f"scenarios: the {hand} hand has no scenario {s!r}; known: {list(SCENARIOS[hand])}")
+            raise ValueError(
+                f"scenarios: the {hand} hand has no scenario {s!r}; known: {list(SCENARIOS[hand])}"
+            )
     if len(set(scenarios)) != len(scenarios):
         raise ValueError("scenarios: a scenario is named twice")
     if "seeds" not in data:
-        raise ValueError("seeds: missing (e.g. seeds = \"0-9\")")
+        raise ValueError('seeds: missing (e.g. seeds = "0-9")')
     seeds = parse_seeds(data["seeds"])
     per_cell = _whole(data, "seeds_per_cell", "", 0, 1) if "seeds_per_cell" in data else 0
     noise = data.get("noise_sd", math.nan)
-    if "noise_sd" in data and (isinstance(noise, bool) or not isinstance(noise, (int, float)) or not noise > 0):
+    if "noise_sd" in data and (
+        isinstance(noise, bool) or not isinstance(noise, (int, float)) or not noise > 0
+    ):
         raise ValueError(f"noise_sd: expected a number > 0, got {noise!r}")
     base = default_config(hand)
     if "base" in data:
@@ -228,7 +233,7 @@ def _parse(data: dict[str, Any], folder: Path) -> SweepSpec:
         raise ValueError(f"design.include_base: expected true or false, got {include!r}")
     axes_table = data.get("axes")
     if not isinstance(axes_table, dict) or not axes_table:
-        raise ValueError("axes: expected a table with at least one setting, e.g. \"filter.q_p_scale\" = {...}")
+        raise ValueError('axes: expected a table with at least one setting, e.g. "filter.q_p_scale" = {...}')
     axes = tuple(_axis(name, table, base) for name, table in axes_table.items())
     if kind == "grid":
         for axis in axes:
@@ -243,11 +248,13 @@ def _parse(data: dict[str, Any], folder: Path) -> SweepSpec:
             raise ValueError("pareto: expected a table with measures = [X, Y]")
         names = pareto["measures"]
         if not isinstance(names, list) or len(names) != 2 or not all(isinstance(n, str) for n in names):
-            raise ValueError("pareto.measures: expected two measure names, e.g. [\"release_p95\", \"drift\"]")
+            raise ValueError('pareto.measures: expected two measure names, e.g. ["release_p95", "drift"]')
         for n in names:
             m = parse_measure(n, hand)
             if m.scenario not in scenarios:
-                raise ValueError(f"pareto.measures: {n!r} needs scenario {m.scenario!r}, which the sweep does not run")
+                raise ValueError(
+                    f"pareto.measures: {n!r} needs scenario {m.scenario!r}, which the sweep does not run"
+                )
         measures = tuple(names)
     return SweepSpec(
         hand=hand,
@@ -304,9 +311,15 @@ def design_points(spec: SweepSpec) -> list[Point]:
     ``include_base``, as the axes' values of ``base``)."""
     names = [a.name for a in spec.axes]
     if spec.design == "grid":
-        raw: list[Point] = [tuple(zip(names, combo, strict=True)) for combo in itertools.product(*(a.levels() for a in spec.axes))]
+        raw: list[Point] = [
+            tuple(zip(names, combo, strict=True))
+            for combo in itertools.product(*(a.levels() for a in spec.axes))
+        ]
     else:
-        raw = [tuple((a.name, a.level(float(u))) for a, u in zip(spec.axes, row, strict=True)) for row in _unit_points(spec)]
+        raw = [
+            tuple((a.name, a.level(float(u))) for a, u in zip(spec.axes, row, strict=True))
+            for row in _unit_points(spec)
+        ]
         if spec.include_base:
             raw.insert(0, tuple((n, setting_default(n, spec.base)) for n in names))
     seen: set[Point] = set()
