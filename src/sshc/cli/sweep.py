@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sshc.cli.arguments import whole_number
+from sshc.cli.arguments import GLOSSARY_EPILOG, whole_number
 from sshc.cli.progress import add_quiet_argument, progress_bar
 
 __all__ = ["add_driver_arguments", "add_parser", "driver", "format_table"]
@@ -133,7 +133,7 @@ def add_parser(subparsers: Any) -> None:
         help="evaluate a design of controller settings x scenarios x seeds on Dask (resumable)",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="The spec format is in docs/tuning-sweeps.md (and sshc.tuning.spec).",
+        epilog=GLOSSARY_EPILOG + " The spec format is in docs/tuning-sweeps.md (and sshc.tuning.spec).",
     )
     parser.add_argument("spec", type=Path, metavar="SPEC.toml", help="the sweep specification")
     parser.add_argument(

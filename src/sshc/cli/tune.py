@@ -26,7 +26,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from sshc.cli.arguments import whole_number
+from sshc.cli.arguments import GLOSSARY_EPILOG, whole_number
 from sshc.cli.progress import add_quiet_argument
 from sshc.cli.sweep import add_driver_arguments, driver, format_table
 
@@ -163,7 +163,7 @@ def add_parser(subparsers: Any) -> None:
         help="tune the SSHC for a weighted objective under constraints; write a --config file (minutes)",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="docs/tuning-sweeps.md has a worked example and the measured results.",
+        epilog=GLOSSARY_EPILOG + " docs/tuning-sweeps.md has a worked example and the measured results.",
     )
     parser.add_argument("--hand", default="paper", metavar="HAND", help="paper or mpl (paper)")
     parser.add_argument("--objective", required=True, metavar="TERMS", help='e.g. "release_p95=1,drift=0.5"')

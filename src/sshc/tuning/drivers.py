@@ -120,7 +120,10 @@ def run_dask(
             by_key = {c.key: c for c in todo}
             futures = [client.submit(run_cell, c, key=f"sshc-cell-{c.key}", pure=False) for c in todo]
             for i, future in enumerate(dd.as_completed(futures)):  # type: ignore[attr-defined]
-                result = future.result()
+                try:
+                    result = future.result()
+                except Exception as exc:  # raised on a worker: say which cell, in one line
+                    raise ValueError(f"a Dask worker failed on a cell ({type(exc).__name__}: {exc})") from exc
                 cell = by_key[result.key]
                 store.write(cell, result)
                 future.release()
