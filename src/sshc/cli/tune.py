@@ -120,16 +120,23 @@ def _run(args: argparse.Namespace) -> int:
         else (*objective.measures, *problem.measures[1:2])
     )
     if len(first) == 2:
+        from sshc.tuning.pareto import pareto_front
+
+        ok = [i for i, c in enumerate(cands) if c.feasible]
+        plane = pareto_front(
+            [[cands[i].values[m.name] for m in first] for i in ok], [m.higher_is_better for m in first]
+        )
         fig = pareto_figure(
             [c.values[first[0].name] for c in cands],
             [c.values[first[1].name] for c in cands],
-            result.front,
+            [ok[i] for i in plane],
             xlabel=first[0].name,
             ylabel=first[1].name,
             feasible=[c.feasible for c in cands],
             default=result.default,
             chosen=result.chosen,
             title=f"{args.hand} hand, seeds {args.seeds}",
+            front_label="Pareto front (these two)",
         )
         save_figure_atomic(out / "pareto.png", fig)
     if result.chosen is None:

@@ -24,14 +24,15 @@ def pareto_figure(
     default: int | None = None,
     chosen: int | None = None,
     title: str = "",
+    front_label: str = "Pareto front",
 ) -> Figure:
-    """Points ``(x[i], y[i])``; those in ``front`` joined in order of ``x``; points that break a
-    constraint hollow; ``default`` and ``chosen`` marked. Infinite values are left out (counted
-    in the legend)."""
+    """Points ``(x[i], y[i])``; those in ``front`` joined by a staircase in order of ``x`` (the
+    front of these two measures, both to be minimised); points that break a constraint hollow;
+    ``default`` and ``chosen`` marked. Infinite values are left out (counted in the legend)."""
     xs, ys = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     ok = np.ones(xs.shape, dtype=bool) if feasible is None else np.asarray(feasible, dtype=bool)
     finite = np.isfinite(xs) & np.isfinite(ys)
-    fig = paper_figure(SINGLE_COLUMN, 2.8)
+    fig = paper_figure(SINGLE_COLUMN, 3.2)
     ax = fig.add_subplot()
     shown = finite & ok
     ax.scatter(xs[shown], ys[shown], s=9, color=PALETTE[5], label="settings point", linewidths=0)
@@ -50,7 +51,8 @@ def pareto_figure(
     on_front = [i for i in front if finite[i]]
     if on_front:
         order = sorted(on_front, key=lambda i: (xs[i], ys[i]))
-        ax.plot(xs[order], ys[order], "-o", color=PALETTE[0], ms=3.5, label="Pareto front")
+        ax.plot(xs[order], ys[order], "o", color=PALETTE[0], ms=3.5, label=front_label)
+        ax.step(xs[order], ys[order], where="post", color=PALETTE[0], lw=0.8)
     for index, colour, label, marker in (
         (default, PALETTE[1], "default", "s"),
         (chosen, PALETTE[2], "chosen", "*"),
@@ -72,5 +74,5 @@ def pareto_figure(
     ax.set_ylabel(ylabel)
     if title:
         ax.set_title(title)
-    ax.legend(frameon=False, loc="best")
+    fig.legend(frameon=False, loc="outside lower center", ncol=2)
     return fig
