@@ -25,6 +25,8 @@ __all__ = ["CONNECT_TIMEOUT", "SweepRun", "run_dask", "run_serial", "run_sweep"]
 
 #: How long to try to reach a scheduler before giving up.
 CONNECT_TIMEOUT = "10s"
+#: Seconds the local cluster gets to stop (its workers may be busy with a cell).
+CLOSE_TIMEOUT = 10.0
 
 
 class SweepRun(NamedTuple):
@@ -119,20 +121,26 @@ def run_dask(
             n_workers = len(client.scheduler_info().get("workers", {}))
             by_key = {c.key: c for c in todo}
             futures = [client.submit(run_cell, c, key=f"sshc-cell-{c.key}", pure=False) for c in todo]
-            for i, future in enumerate(dd.as_completed(futures)):  # type: ignore[attr-defined]
-                try:
-                    result = future.result()
-                except Exception as exc:  # raised on a worker: say which cell, in one line
-                    raise ValueError(f"a Dask worker failed on a cell ({type(exc).__name__}: {exc})") from exc
-                cell = by_key[result.key]
-                store.write(cell, result)
-                future.release()
-                if progress is not None:
-                    progress(i + 1, len(todo), f"{cell.scenario} {cell.point}")
+            try:
+                for i, future in enumerate(dd.as_completed(futures)):  # type: ignore[attr-defined]
+                    try:
+                        result = future.result()
+                    except Exception as exc:  # raised on a worker: one line
+                        raise ValueError(
+                            f"a Dask worker failed on a cell ({type(exc).__name__}: {exc})"
+                        ) from exc
+                    cell = by_key[result.key]
+                    store.write(cell, result)
+                    future.release()
+                    if progress is not None:
+                        progress(i + 1, len(todo), f"{cell.scenario} {cell.point}")
+            except BaseException:  # interrupted: leave no cell running on the cluster
+                client.cancel(futures)
+                raise
             n_workers = max(n_workers, len(client.scheduler_info().get("workers", {})))
     finally:
         if cluster is not None:
-            cluster.close()
+            cluster.close(timeout=CLOSE_TIMEOUT)
     return SweepRun(len(todo), skipped, time.perf_counter() - start, n_workers)
 
 
