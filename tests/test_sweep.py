@@ -220,6 +220,7 @@ def test_pareto_front_of_hand_made_points() -> None:
     for i in range(len(cloud)):  # the definition, point by point
         beaten = any(np.all(cost[j] <= cost[i]) and np.any(cost[j] < cost[i]) for j in range(len(cloud)))
         assert (i in front) == (not beaten)
+    assert pareto_front([], [False, False]) == []
     with pytest.raises(ValueError, match="NaN"):
         pareto_front([(np.nan, 1.0)], [False, False])
 

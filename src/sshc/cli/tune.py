@@ -123,8 +123,12 @@ def _run(args: argparse.Namespace) -> int:
         from sshc.tuning.pareto import pareto_front
 
         ok = [i for i, c in enumerate(cands) if c.feasible]
-        plane = pareto_front(
-            [[cands[i].values[m.name] for m in first] for i in ok], [m.higher_is_better for m in first]
+        plane = (
+            pareto_front(
+                [[cands[i].values[m.name] for m in first] for i in ok], [m.higher_is_better for m in first]
+            )
+            if ok
+            else []
         )
         fig = pareto_figure(
             [c.values[first[0].name] for c in cands],

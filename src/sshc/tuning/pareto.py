@@ -23,6 +23,8 @@ def pareto_front(values: Sequence[Sequence[float]], higher: Sequence[bool]) -> l
         ``values[i][k]``: measure ``k`` of point ``i``.
     higher : sequence of bool, length K
     """
+    if len(values) == 0:
+        return []
     v = np.asarray(values, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != len(higher):
         raise ValueError(f"values: expected shape (P, {len(higher)}), got {v.shape}")
