@@ -19,6 +19,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,6 +56,31 @@ def _same(a: Path, b: Path) -> int:
         mb, sb, vb = _values(cb[key])
         bad += not (ma == mb and sa == sb and np.array_equal(va, vb))
     return bad
+
+
+def _spin(queue: Any) -> None:
+    start_cpu, start = time.process_time(), time.time()
+    while time.time() - start < 8.0:
+        pass
+    queue.put(time.process_time() - start_cpu)
+
+
+def cpu_share() -> str:
+    """CPU seconds that 1 and 2 processes of this command get in 8 s of wall time (does a second
+    worker get a core of its own here?)."""
+    import multiprocessing as mp
+
+    out = []
+    for n in (1, 2):
+        queue: Any = mp.Queue()
+        procs = [mp.Process(target=_spin, args=(queue,)) for _ in range(n)]
+        for p in procs:
+            p.start()
+        for p in procs:
+            p.join()
+        cpu = [queue.get() for _ in procs]
+        out.append(f"{n} process(es): {' + '.join(f'{c:.2f}' for c in cpu)} CPU s in 8 s")
+    return "; ".join(out)
 
 
 def main() -> None:
@@ -116,6 +142,7 @@ def main() -> None:
         f"| killed half way, rerun (2 workers) | {times['resume']:.1f} (the rerun) | "
         f"{_same(runs['serial'], runs['killed'])} of {total} |"
     )
+    print(f"CPU share on this machine now: {cpu_share()}")
 
 
 if __name__ == "__main__":
