@@ -44,6 +44,8 @@ _SUBCOMMAND_MODULES: tuple[str, ...] = (
     "sshc.cli.vmpl_sim",
     "sshc.cli.replay",
     "sshc.cli.bound",
+    "sshc.cli.sweep",
+    "sshc.cli.tune",
 )
 
 
