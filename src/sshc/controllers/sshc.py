@@ -160,10 +160,11 @@ class BatchedSSHC:
         return self._position.copy()
 
     def feature_state(self, name: str) -> Any:
-        """The state of the feature called ``name``."""
+        """The state of the feature called ``name`` (with anything it defers brought up to date)."""
         for feature, state in zip(self.features, self._feature_states, strict=True):
             if feature.name == name:
-                return state
+                settled = getattr(feature, "settled", None)
+                return settled(state) if callable(settled) else state
         raise KeyError(f"no feature named {name!r}; this controller has {list(self.feature_names)}")
 
     def summary(self) -> dict[str, float]:
@@ -223,6 +224,8 @@ class BatchedSSHC:
                 return q
         states = list(self._feature_states)
         step = Step(plan, self._state, fb, cmd)
+        if not self._screens:  # checked finite by _inputs
+            step.feedback_finite = step.command_finite = True
         for i, hook in hooks["screen"]:
             states[i] = hook(states[i], step)
         for i, hook in hooks["restart"]:

@@ -25,7 +25,7 @@ from scipy.linalg import cho_factor, cho_solve
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.model import SSHCParams
-from sshc.synergy.base import SynergyMap
+from sshc.synergy.base import Box, SynergyMap
 
 __all__ = [
     "REDUCED_MAX_CONDITION",
@@ -116,6 +116,8 @@ class FilterPlan:
         The joint limits when the params clip the output to them.
     affine : tuple ``(q0 (N,), W (N, M))`` or None
         What the map says of itself (:meth:`~sshc.synergy.base.SynergyMap.affine`).
+    control_box : Box
+        The map's control box, asked once.
     memo : dict
         The structured kernel's factor memo (the one mutable member; it never changes a result).
     """
@@ -138,6 +140,7 @@ class FilterPlan:
     box: tuple[FloatArray, FloatArray] | None
     limits: tuple[FloatArray, FloatArray] | None
     affine: tuple[FloatArray, FloatArray] | None
+    control_box: Box
     memo: dict[Any, Any] = field(default_factory=dict, repr=False)
     # Reductions by parameter set (every joint, no scaling) or by (set, mask, scaling).
     _reductions: dict[Any, FeedbackReduction | None] = field(default_factory=dict, repr=False)
@@ -281,5 +284,6 @@ def _build(members: tuple[SSHCParams, ...]) -> FilterPlan:
         box=(np.array(box.lower), np.array(box.upper)) if first.constrain_to_box else None,
         limits=(np.array(limits.lower), np.array(limits.upper)) if first.clip_output else None,
         affine=affine,
+        control_box=box,
         **arrays,
     )

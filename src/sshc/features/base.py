@@ -72,6 +72,8 @@ class Step:
         The filter's state; ``restart`` may move its means and windows.
     predicted, posterior
         The prediction and the (tentative) update, once they exist.
+    feedback_finite, command_finite : bool
+        True once every feedback (command) entry is known to be finite (saves checking again).
     feedback_used : ndarray of bool, shape (B, N), or None
         The rows the update finally used (after gating), once it is done.
     joint_command : ndarray, shape (B, N), or None
@@ -89,6 +91,8 @@ class Step:
         self.feedback = feedback
         self.command = command
         self.feedback_valid: BoolArray | None = None
+        self.feedback_finite = False
+        self.command_finite = False
         self.hold: BoolArray = np.zeros(state.size, dtype=bool)
         self.q_scale: FloatArray | None = None
         self.r_scale: FloatArray | None = None
@@ -107,16 +111,17 @@ class Step:
 
     def usable_feedback(self) -> BoolArray:
         """``(B, N)``: the rows the filter may use (finite, and valid by ``screen``)."""
+        if self.feedback_finite:
+            if self.feedback_valid is not None:
+                return self.feedback_valid.copy()
+            return np.ones(self.feedback.shape, dtype=bool)
         finite = np.isfinite(self.feedback)
         return finite if self.feedback_valid is None else finite & self.feedback_valid
 
     def evidence(self) -> FeedbackPositions:
         """Where the usable feedback puts each member's hand on the manifold (computed once)."""
         if self._evidence is None:
-            valid = (
-                None
-                if self.feedback_valid is None and np.isfinite(self.feedback).all()
-                else self.usable_feedback()
-            )
+            plain = self.feedback_valid is None and (self.feedback_finite or np.isfinite(self.feedback).all())
+            valid = None if plain else self.usable_feedback()
             self._evidence = feedback_evidence(self.plan, self.state, self.feedback, valid)
         return self._evidence

@@ -131,6 +131,10 @@ class FaultHandling:
             lower=np.nan_to_num(limits.lower - self.feedback_margin, neginf=-np.inf),
             upper=np.nan_to_num(limits.upper + self.feedback_margin, posinf=np.inf),
             watchdog_steps=max(1, math.ceil(self.watchdog_s / plan.dt - 1e-9)),
+            quiet=True,
+            all_alive=True,
+            runs_clear=True,
+            any_holding=False,
         )
 
     # -- hooks -------------------------------------------------------------------------------
@@ -139,6 +143,13 @@ class FaultHandling:
         counts = state.counts
         counts["steps"] += 1
         q_f, v_c = step.feedback, step.command
+        if state.quiet and state.all_alive and self.stuck_samples is None and self._plain(state, step):
+            # Every reading plausible, no jump, every command valid, no component timed out: what
+            # the general path below finds in this case, in one pass.
+            step.feedback_finite = step.command_finite = True
+            if self.gating is not None:
+                state = state._replace(last_accepted=q_f.copy())
+            return state
         finite_f = np.isfinite(q_f)
         valid = finite_f & (q_f >= state.lower) & (q_f <= state.upper)
         if not valid.all():
@@ -197,7 +208,34 @@ class FaultHandling:
         valid &= ~hold[:, None]
         step.feedback_valid = None if valid.all() else valid
         step.hold = hold
-        return state._replace(since_valid=since, timed_out=timed_out)
+        quiet = not (since.any() or timed_out.any())
+        return state._replace(since_valid=since, timed_out=timed_out, quiet=quiet)
+
+    def _plain(self, state: FaultState, step: Step) -> bool:
+        """True when every reading lies within the plausible range and (with gating) no closer to
+        the last accepted one than its jump limit allows, and every command component is finite
+        and at most ``max_command``: the screen then leaves everything in."""
+        q_f, v_c = step.feedback, step.command
+        if q_f.shape[0] == 1:  # one member: the same comparisons on Python floats, fewer calls
+            q = q_f[0].tolist()
+            for x, lo, hi in zip(q, state.lower.tolist(), state.upper.tolist(), strict=True):
+                if not lo <= x <= hi:
+                    return False
+            if self.gating is not None:
+                row = int(step.state.group_param[step.state.group[0]])
+                last, limit = state.last_accepted[0].tolist(), state.jump_limit[row].tolist()
+                for x, y, d in zip(q, last, limit, strict=True):
+                    if abs(x - y) > d:
+                        return False
+            top = self.max_command
+            return all(abs(v) <= top for v in v_c[0].tolist())
+        if not (bool(np.all(q_f >= state.lower)) and bool(np.all(q_f <= state.upper))):
+            return False
+        if self.gating is not None:
+            limit = state.jump_limit[step.state.group_param[step.state.group]]
+            if bool(np.any(np.abs(q_f - state.last_accepted) > limit)):
+                return False
+        return bool(np.all(np.abs(v_c) <= self.max_command))
 
     def noise(self, state: FaultState, step: Step) -> FloatArray | None:
         """No position process noise for members that use no feedback this step."""
@@ -215,8 +253,10 @@ class FaultHandling:
         if gating is None:
             return state, None
         assert step.posterior is not None and step.predicted is not None
-        used = step.usable_feedback()
         nis = step.posterior.feedback_nis
+        if state.runs_clear and not gating.block and float(nis.max()) <= gating.joint_threshold**2:
+            return state, None  # no joint can fail the test (the module docstring of gating)
+        used = step.usable_feedback()
         dof = used.sum(axis=1)
         suspect = (nis > gating.joint_threshold**2) | (state.block_run > 0)
         if gating.block:
@@ -252,7 +292,8 @@ class FaultHandling:
         if clear.any():
             run[clear] = passed_runs(run[clear], used[clear], gating.readmit_after)
             block_run[clear] = 0
-        state = state._replace(joint_run=run, block_run=block_run)
+        clear = not (run.any() or block_run.any())
+        state = state._replace(joint_run=run, block_run=block_run, runs_clear=clear)
         if np.array_equal(accepted, used):
             return state, None
         return state, accepted
@@ -266,8 +307,10 @@ class FaultHandling:
             state.counts["model_faults"] += step.predicted.model_fault
         if "blind" in step.diagnostics:
             step.state = _frozen_covariance(step.state, step.initial_state, step.diagnostics["blind"])
+        if not state.any_holding and not step.hold.any():
+            return state  # no hold before or now: nothing to begin
         entering = step.hold & ~state.holding
-        state = state._replace(holding=step.hold.copy())
+        state = state._replace(holding=step.hold.copy(), any_holding=bool(step.hold.any()))
         if not entering.any():
             return state
         plan = step.plan
@@ -287,8 +330,10 @@ class FaultHandling:
         """Keep the output finite and in the limits; hold the last safe one where ``G`` failed."""
         q, position = step.joint_command, step.position
         assert q is not None and position is not None
-        ok = np.asarray(np.isfinite(q).all(axis=1) & np.isfinite(position).all(axis=1))
-        if not ok.all():
+        # A finite sum means every entry is finite (huge entries may overflow it: checked in full).
+        finite = math.isfinite(q.sum()) and math.isfinite(position.sum())
+        ok = None if finite else np.asarray(np.isfinite(q).all(axis=1) & np.isfinite(position).all(axis=1))
+        if ok is not None and not ok.all():
             state.counts["output_faults"] += ~ok
             q = np.where(ok[:, None], q, state.last_output)
             position = np.where(ok[:, None], position, state.recent[:, -1])
@@ -306,7 +351,7 @@ class FaultHandling:
         mask = state.alive.copy()
         rows = slice(None) if members is None else np.atleast_1d(np.asarray(members))
         mask[rows, idx] = alive
-        return state._replace(alive=mask)
+        return state._replace(alive=mask, all_alive=bool(mask.all()))
 
     # -- read-outs ---------------------------------------------------------------------------
     @staticmethod
@@ -348,3 +393,12 @@ class FaultState(NamedTuple):
     watchdog_steps: int
     last_accepted: FloatArray
     jump_limit: FloatArray
+    #: No command component counting towards or past the watchdog (``since_valid`` and
+    #: ``timed_out`` all zero).
+    quiet: bool = True
+    #: Every sensor alive.
+    all_alive: bool = True
+    #: No joint or block with a gating failure count.
+    runs_clear: bool = True
+    #: Some member holding.
+    any_holding: bool = False

@@ -32,6 +32,7 @@ With a command the test is off: a commanded hand that meets resistance is a stal
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -93,13 +94,17 @@ class PushRestart:
     def restart(self, tracks: PushTracks, step: Step) -> PushTracks:
         """Test whether the resting hand was moved; restart the estimate where it went."""
         plan, m = step.plan, step.plan.n_controls
-        usable = step.usable_feedback()
-        feedback = np.where(usable, step.feedback, np.nan)
-        command = np.where(np.isfinite(step.command), step.command, 0.0)
-        r_f = plan.r_f[step.state.group_param[step.state.group]]
-        x = step.state.x
+        if step.feedback_finite and step.feedback_valid is None:
+            feedback = step.feedback  # every row usable
+        else:
+            feedback = np.where(step.usable_feedback(), step.feedback, np.nan)
+        command = step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
+        state = step.state
+        # One parameter set: every member's R_f is the plan's (broadcast over members).
+        r_f = plan.r_f if plan.size == 1 else plan.r_f[state.group_param[state.group]]
+        x = state.x
         tracks, moved_to, restarted = push_restart(
-            self, tracks, x[:, :m], step.evidence(), feedback, command, r_f, plan.synergy.control_box
+            self, tracks, x[:, :m], step.evidence, feedback, command, r_f, plan.control_box
         )
         if restarted.any():
             x = x.copy()
@@ -146,6 +151,8 @@ class PushTracks(NamedTuple):
     second_differences: FloatArray
     filled: IntArray
     restarts: IntArray
+    #: Every member has seen three readings and filled its window of second differences.
+    full: bool = False
 
 
 def initial_push_tracks(settings: PushRestart, size: int, n_controls: int, n_joints: int) -> PushTracks:
@@ -182,15 +189,41 @@ def _median(values: FloatArray) -> FloatArray:
     return (part[:, h - 1] + part[:, h]) / 2.0
 
 
+_ASSUMED: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+
+def _assumed_variance(r_f: FloatArray) -> FloatArray:
+    """``R_f``'s mean variance per member, (B,) (remembered for the plan's read-only arrays)."""
+    entry = _ASSUMED.get(id(r_f))
+    if entry is not None and entry[0] is r_f:
+        return entry[1]
+    assumed = np.einsum("bnn->b", r_f) / r_f.shape[1]
+    if not r_f.flags.writeable:
+        if len(_ASSUMED) > 64:
+            _ASSUMED.clear()
+        _ASSUMED[id(r_f)] = (r_f, assumed)
+    return assumed
+
+
 def measured_noise_scale(tracks: PushTracks, r_f: FloatArray, minimum_samples: int = 20) -> FloatArray:
     """The measured feedback noise variance over ``R_f``'s mean variance, (B,): 1 until
     ``minimum_samples`` second differences are in, then the median estimate (at least 1e-6).
 
-    NaN (missing) and exactly zero (held or stuck readings) second differences are left out; a
-    member with none left (a noise-free plant at rest) gets the floor."""
-    assumed = np.einsum("bnn->b", r_f) / r_f.shape[1]
+    ``r_f`` is ``(B, N, N)``, or ``(1, N, N)`` for one shared by every member. NaN (missing) and
+    exactly zero (held or stuck readings) second differences are left out; a member with none
+    left (a noise-free plant at rest) gets the floor."""
+    assumed = _assumed_variance(r_f)
+    size = tracks.filled.shape[0]
     k = tracks.second_differences.shape[1]
-    median = np.ones(tracks.filled.shape[0])
+    if tracks.full and k >= minimum_samples:  # every member's window full: one slice, no copy
+        values = tracks.second_differences.reshape(size, -1)
+        usable = values > 0.0  # False for NaN too
+        if usable.all():
+            median = _median(values)
+        else:
+            median = np.array([np.median(v[u]) if u.any() else 0.0 for v, u in zip(values, usable, strict=True)])
+        return np.maximum(median / (6.0 * _CHI2_1_MEDIAN) / assumed, 1e-6)
+    median = np.ones(size)
     # Members that have seen as many samples share one slice (in batched trials, all of them).
     first = int(tracks.filled[0])
     groups = [first] if (tracks.filled == first).all() else np.unique(tracks.filled)
@@ -213,7 +246,7 @@ def push_restart(
     settings: PushRestart,
     tracks: PushTracks,
     p: FloatArray,
-    located: FeedbackPositions,
+    located: FeedbackPositions | Callable[[], FeedbackPositions],
     feedback: FloatArray,
     command: FloatArray,
     r_f: FloatArray,
@@ -225,12 +258,13 @@ def push_restart(
     ----------
     p : ndarray, shape (B, M)
         The filter's estimate before this step.
-    located : FeedbackPositions
+    located : FeedbackPositions, or a callable returning it
         Where this step's feedback puts the hand
-        (:func:`~sshc.estimation.manifold.feedback_positions` from ``p``).
+        (:func:`~sshc.features.evidence.feedback_evidence` from ``p``); a callable is called only
+        when some member is testing.
     feedback : ndarray, shape (B, N)
     command : ndarray, shape (B, M)
-    r_f : ndarray, shape (B, N, N)
+    r_f : ndarray, shape (B, N, N) or (1, N, N)
 
     Returns
     -------
@@ -239,29 +273,51 @@ def push_restart(
     """
     size = p.shape[0]
     # The feedback noise, measured all the time.
-    everyone = np.ones(size, dtype=bool)
-    history = _pushed_in(tracks.feedback, feedback, everyone)
-    seen = np.minimum(tracks.seen + 1, 3)
-    d2 = (history[:, 2] - 2.0 * history[:, 1] + history[:, 0]) ** 2
+    history = np.concatenate([tracks.feedback[:, 1:], feedback[:, None]], axis=1)
+    newest, middle, oldest = history[:, 2], history[:, 1], history[:, 0]
+    d2 = (newest - 2.0 * middle + oldest) ** 2
     # A reading equal bit for bit to the one before is a held or stuck value, not a new sample of
     # the noise: no second difference is formed across it.
-    fresh = (history[:, 2] != history[:, 1]) & (history[:, 1] != history[:, 0])
+    fresh = (newest != middle) & (middle != oldest)
     d2 = np.where(fresh, d2, np.nan)
-    have = seen >= 3
-    second = _pushed_in(tracks.second_differences, d2, have)
-    filled = np.where(have, np.minimum(tracks.filled + 1, second.shape[1]), tracks.filled)
-    tracks = tracks._replace(feedback=history, seen=seen, second_differences=second, filled=filled)
+    if tracks.full:  # every member has seen three readings and its window is full
+        second = np.concatenate([tracks.second_differences[:, 1:], d2[:, None]], axis=1)
+        tracks = tracks._replace(feedback=history, second_differences=second)
+    else:
+        seen = np.minimum(tracks.seen + 1, 3)
+        have = seen >= 3
+        second = _pushed_in(tracks.second_differences, d2, have)
+        filled = np.where(have, np.minimum(tracks.filled + 1, second.shape[1]), tracks.filled)
+        full = bool(np.all(filled == second.shape[1]))
+        tracks = tracks._replace(
+            feedback=history, seen=seen, second_differences=second, filled=filled, full=full
+        )
 
-    at_rest = ~np.any(command != 0.0, axis=1)
-    rest = np.where(at_rest, tracks.rest + 1, 0)
-    testing = at_rest & (rest > settings.settle)
-    starting = testing & (rest == settings.settle + 1)
-    reference = np.where(starting[:, None], p, tracks.reference)
-    count = np.where(testing, tracks.n_positions, 0)
-    restarted = np.zeros(size, dtype=bool)
-    if not testing.any():
-        return tracks._replace(rest=rest, reference=reference, n_positions=count), p, restarted
+    if size == 1:  # one member: the same decisions on Python numbers
+        moving = any(v != 0.0 for v in command[0].tolist())
+        rest_now = 0 if moving else int(tracks.rest[0]) + 1
+        testing_now = rest_now > settings.settle
+        rest = np.array([rest_now])
+        restarted = np.zeros(1, dtype=bool)
+        if not testing_now:
+            count = np.zeros(1, dtype=np.int64)
+            return tracks._replace(rest=rest, n_positions=count), p, restarted
+        testing = np.ones(1, dtype=bool)
+        reference = p.copy() if rest_now == settings.settle + 1 else tracks.reference
+        count = tracks.n_positions
+    else:
+        at_rest = ~np.any(command != 0.0, axis=1)
+        rest = np.where(at_rest, tracks.rest + 1, 0)
+        testing = at_rest & (rest > settings.settle)
+        starting = testing & (rest == settings.settle + 1)
+        reference = np.where(starting[:, None], p, tracks.reference)
+        count = np.where(testing, tracks.n_positions, 0)
+        restarted = np.zeros(size, dtype=bool)
+        if not testing.any():
+            return tracks._replace(rest=rest, reference=reference, n_positions=count), p, restarted
 
+    if callable(located):
+        located = located()
     scale = measured_noise_scale(tracks, r_f)
     info = located.information
     positions = _pushed_in(tracks.positions, located.positions, testing)

@@ -54,9 +54,14 @@ __all__ = [
     "initial_tracks",
     "restart_on_reversal",
     "restarted_state",
+    "settled_tracks",
     "stall_grids",
     "stall_quantile",
 ]
+
+#: Evidence samples gathered before they are added to the posteriors in one pass (the sum is
+#: formed in the same order, so the posteriors are the same bits as adding them one by one).
+PENDING = 32
 
 
 @dataclass(frozen=True)
@@ -99,17 +104,26 @@ class StallRestart:
         """Condition the tracks on this step's evidence; restart where a command reverses."""
         m = step.plan.n_controls
         tracks = state.tracks
-        if tracks.direction.any():
+        if state.active:
             tracks = condition_tracks(state.grids, tracks, step.evidence())
         x = step.state.x
-        command = np.where(np.isfinite(step.command), step.command, 0.0)
+        command = step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
+        if not state.active:  # no track: nothing can reverse
+            return state._replace(tracks=tracks)
         tracks, moved, which = restart_on_reversal(self, state.grids, tracks, x[:, :m], command)
         if which.any():
             x, commands = restarted_state(step.plan, x, step.state.commands, moved, which)
             step.state = step.state._replace(x=x, commands=commands)
             step.diagnostics["stall_restarts"] = which.any(axis=1)
-            return state._replace(tracks=tracks, restarts=state.restarts + which.any(axis=1))
-        return state._replace(tracks=tracks)
+            return state._replace(
+                tracks=tracks, restarts=state.restarts + which.any(axis=1), active=bool(tracks.direction.any())
+            )
+        return state._replace(tracks=tracks, active=bool(tracks.direction.any()))
+
+    @staticmethod
+    def settled(state: StallState) -> StallState:
+        """The state with every gathered evidence sample added to the posteriors."""
+        return state._replace(tracks=settled_tracks(state.grids, state.tracks))
 
     @staticmethod
     def summary(state: StallState) -> dict[str, float]:
@@ -119,10 +133,10 @@ class StallRestart:
     def after(self, state: StallState, step: Step) -> StallState:
         """Begin tracks where the command starts a coordinate moving; move the free courses on."""
         assert step.start_positions is not None
-        command = np.where(np.isfinite(step.command), step.command, 0.0)
-        box = step.plan.synergy.control_box
+        command = step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
+        box = step.plan.control_box
         tracks = advance_tracks(state.grids, state.tracks, step.start_positions, command, box, step.plan.dt)
-        return state._replace(tracks=tracks)
+        return state._replace(tracks=tracks, active=bool(tracks.direction.any()))
 
 
 class StallTracks(NamedTuple):
@@ -137,13 +151,18 @@ class StallTracks(NamedTuple):
     free : ndarray, shape (B, D + 1, M)
         The free course of the last ``D + 1`` samples, oldest first: ``free[:, 0]`` is ``f_k``.
     log_likelihood : tuple of M ndarrays, shape (B, S_i)
-        Unnormalised log-posterior of the contact on coordinate i's grid (``-inf`` behind the start).
+        Unnormalised log-posterior of the contact on coordinate i's grid (``-inf`` behind the start),
+        without the evidence still ``pending`` (:func:`settled_tracks` adds it).
+    pending : tuple of (free (B, M), positions (B, M), covariance (B, M, M))
+        Evidence samples gathered since the posteriors were last formed, oldest first: each its
+        free course ``f_k`` and the feedback's positions and covariance.
     """
 
     direction: FloatArray
     start: FloatArray
     free: FloatArray
     log_likelihood: tuple[FloatArray, ...]
+    pending: tuple[tuple[FloatArray, FloatArray, FloatArray], ...] = ()
 
 
 def stall_grids(box: Box, step: float) -> tuple[FloatArray, ...]:
@@ -168,32 +187,49 @@ def initial_tracks(grids: tuple[FloatArray, ...], size: int, delay: int) -> Stal
     )
 
 
-def _stopped(direction: FloatArray, free: FloatArray, grid: FloatArray) -> FloatArray:
-    # Where the hand would be, (B, S), had it stopped at each grid point while moving `direction`.
-    return np.where(
-        direction[:, None] > 0.0, np.minimum(free[:, None], grid), np.maximum(free[:, None], grid)
-    )
-
-
 def condition_tracks(
     grids: tuple[FloatArray, ...], tracks: StallTracks, located: FeedbackPositions
 ) -> StallTracks:
-    """Add one feedback sample's evidence (:func:`~sshc.estimation.manifold.feedback_positions`)
-    to every active track."""
+    """Add one feedback sample's evidence (:func:`~sshc.features.evidence.feedback_evidence`)
+    to every active track: gathered in ``pending``, added to the posteriors every
+    :data:`PENDING` samples or when :func:`settled_tracks` asks."""
     if not tracks.direction.any():
         return tracks
-    variance = np.einsum("bmm->bm", located.covariance)
+    sample = (tracks.free[:, 0], located.positions, located.covariance)
+    tracks = tracks._replace(pending=(*tracks.pending, sample))
+    return settled_tracks(grids, tracks) if len(tracks.pending) >= PENDING else tracks
+
+
+def settled_tracks(grids: tuple[FloatArray, ...], tracks: StallTracks) -> StallTracks:
+    """The tracks with their pending evidence added to the posteriors, one sample after another.
+
+    Under the hypothesis "stopped at c" sample k adds ``-(m_k - min(f_k, c))^2 / (2 var_k)``
+    (``max`` moving down) to the log-likelihood of c, on the active members of every coordinate
+    some joint feels. The directions are those of the whole pending run (they change only after
+    the tracks have been settled)."""
+    if not tracks.pending:
+        return tracks
+    free = np.stack([sample[0] for sample in tracks.pending])  # (K, B, M)
+    positions = np.stack([sample[1] for sample in tracks.pending])
+    variance = np.einsum("kbmm->kbm", np.stack([sample[2] for sample in tracks.pending]))
     felt = variance > 0.0  # a coordinate no joint feels gathers nothing
     precision = np.where(felt, 1.0 / np.where(felt, variance, 1.0), 0.0)
     out = list(tracks.log_likelihood)
     for i, grid in enumerate(grids):
-        active = (tracks.direction[:, i] != 0.0) & felt[:, i]
+        direction = tracks.direction[:, i]
+        active = (direction != 0.0)[None, :] & felt[:, :, i]  # (K, B)
         if not active.any():
             continue
-        predicted = _stopped(tracks.direction[:, i], tracks.free[:, 0, i], grid)
-        term = -0.5 * precision[:, i, None] * (located.positions[:, i, None] - predicted) ** 2
-        out[i] = out[i] + np.where(active[:, None], term, 0.0)
-    return tracks._replace(log_likelihood=tuple(out))
+        up = (direction > 0.0)[None, :, None]
+        f = free[:, :, i, None]
+        predicted = np.where(up, np.minimum(f, grid), np.maximum(f, grid))  # (K, B, S)
+        term = -0.5 * precision[:, :, i, None] * (positions[:, :, i, None] - predicted) ** 2
+        term = np.where(active[:, :, None], term, 0.0)
+        total = out[i]
+        for k in range(term.shape[0]):
+            total = total + term[k]
+        out[i] = total
+    return tracks._replace(log_likelihood=tuple(out), pending=())
 
 
 def stall_quantile(
@@ -223,6 +259,7 @@ def restart_on_reversal(
     moved = np.zeros(p.shape, dtype=bool)
     if not reversing.any():
         return tracks, p, moved
+    tracks = settled_tracks(grids, tracks)
     p = p.copy()
     for i, grid in enumerate(grids):
         rows = reversing[:, i]
@@ -262,6 +299,14 @@ def advance_tracks(
     """Begin a track for every coordinate the command starts to move (at ``p`` (B, M)), and move
     every free course on by this step's command (clipped to the box)."""
     starting = (tracks.direction == 0.0) & (command != 0.0)
+    moving = tracks.direction != 0.0
+    if not starting.any():  # the same as below with nothing starting
+        newest = box.clip(tracks.free[:, -1] + command * dt)
+        if not moving.all():
+            newest = np.where(moving, newest, tracks.free[:, -1])
+        free = np.concatenate([tracks.free[:, 1:], newest[:, None, :]], axis=1)
+        return tracks._replace(free=free)
+    tracks = settled_tracks(grids, tracks)
     direction = np.where(starting, np.sign(command), tracks.direction)
     start = np.where(starting, p, tracks.start)
     free = np.where(starting[:, None, :], p[:, None, :], tracks.free)
@@ -277,7 +322,7 @@ def advance_tracks(
     newest = box.clip(free[:, -1] + command * dt)
     newest = np.where(moving, newest, free[:, -1])
     free = np.concatenate([free[:, 1:], newest[:, None, :]], axis=1)
-    return StallTracks(direction, start, free, tuple(out))
+    return StallTracks(direction, start, free, tuple(out), ())
 
 
 class StallState(NamedTuple):
@@ -287,3 +332,5 @@ class StallState(NamedTuple):
     grids: tuple[FloatArray, ...]
     tracks: StallTracks
     restarts: NDArray[np.int64]
+    #: Some member has a track.
+    active: bool = False
