@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike
 from sshc._validate import FloatArray, as_positive
 from sshc.controllers.base import start_position
 from sshc.estimation.filter import (
+    Predicted,
     condition_step,
     finish_step,
     joint_commands,
@@ -114,7 +115,7 @@ class BatchedSSHC:
         }
         self._screens = bool(self._hooks["screen"])
         fused = getattr(self.kernel, "fused_step", None)
-        self._fused = fused if callable(fused) and not self.features else None
+        self._fused = fused if callable(fused) else None
         self.reset()
 
     @property
@@ -214,14 +215,14 @@ class BatchedSSHC:
         """
         fb, cmd = self._inputs(feedback, command)
         plan, kernel, hooks = self.plan, self.kernel, self._hooks
-        if self._fused is not None:  # the filter alone: the kernel's whole step where it applies
+        if self._fused is not None and not self.features:  # the filter alone: the kernel's whole step
             done = self._fused(plan, self._state, fb, cmd)
             if done is not None:
-                new, position, q = done
+                new = done.state
                 # Its covariance is the memo's, from a step that passed this check in full.
                 self._state = new if math.isfinite(new.x.sum()) else self._finite(new, None)
-                self._position = position
-                return q
+                self._position = done.position
+                return done.joint_command
         states = list(self._feature_states)
         step = Step(plan, self._state, fb, cmd)
         if not self._screens:  # checked finite by _inputs
@@ -236,37 +237,63 @@ class BatchedSSHC:
             if factor is not None:
                 step.q_scale = factor if step.q_scale is None else step.q_scale * factor
         usable = step.usable_feedback()
-        rows = None if usable.all() else usable
+        rows = None if step.feedback_finite and step.feedback_valid is None else usable
+        if rows is not None and usable.all():
+            rows = None
+        wants_nis = bool(hooks["gate"])
+        done = None
+        if self._fused is not None and rows is None and step.q_scale is None and step.r_scale is None:
+            # The kernel's whole step where it applies: the same numbers as the stages below.
+            done = self._fused(plan, step.state, fb, step.command, nis=wants_nis)
         try:
-            predicted = predict_step(kernel, plan, step.state, step.command, step.q_scale)
-            step.predicted = predicted
-            wants_nis = bool(hooks["gate"])
-            predicted, posterior = condition_step(
-                kernel, plan, predicted, fb, rows, step.r_scale, nis=wants_nis
-            )
+            if done is not None:
+                s = step.state
+                predicted = Predicted(
+                    FilterState(s.x, s.P, done.state.commands, s.group, s.group_param),
+                    done.prior,
+                    done.window,
+                    None,
+                    None,
+                    np.zeros(self.size, dtype=bool),
+                    None,
+                )
+                posterior = Posterior(done.state.x, done.state.P, done.feedback_nis)
+            else:
+                predicted = predict_step(kernel, plan, step.state, step.command, step.q_scale)
+                step.predicted = predicted
+                predicted, posterior = condition_step(
+                    kernel, plan, predicted, fb, rows, step.r_scale, nis=wants_nis
+                )
             step.predicted, step.posterior = predicted, posterior
             step.feedback_used = usable
             for i, hook in hooks["gate"]:
                 states[i], gated = hook(states[i], step)
                 if gated is not None:
+                    done = None
                     predicted, posterior = condition_step(kernel, plan, predicted, fb, gated, step.r_scale)
                     step.predicted, step.posterior, step.feedback_used = predicted, posterior, gated
-            new_state = finish_step(plan, predicted, posterior)
+            if done is not None:
+                # Its covariance is the memo's, from a step that passed the check in full.
+                new_state = done.state if math.isfinite(done.state.x.sum()) else self._finite(done.state, step)
+            else:
+                new_state = self._finite(finish_step(plan, predicted, posterior), step)
         except np.linalg.LinAlgError:
             if not self._screens:
                 raise
-            new_state = self._skipped_update(step)
-        new_state = self._finite(new_state, step)
+            new_state = self._finite(self._skipped_update(step), step)
         step.state = new_state
         for i, hook in hooks["after"]:
             states[i] = hook(states[i], step)
-        step.position = output_positions(plan, step.state.x)
-        try:
-            step.joint_command = joint_commands(plan, step.position)
-        except Exception:  # G is user code; the guard holds the last safe output
-            if not hooks["guard"]:
-                raise
-            step.joint_command = np.full((self.size, plan.n_joints), np.nan)
+        if done is not None and step.state is done.state:  # Eq. 18-19 as the fused step formed them
+            step.position, step.joint_command = done.position, done.joint_command
+        else:
+            step.position = output_positions(plan, step.state.x)
+            try:
+                step.joint_command = joint_commands(plan, step.position)
+            except Exception:  # G is user code; the guard holds the last safe output
+                if not hooks["guard"]:
+                    raise
+                step.joint_command = np.full((self.size, plan.n_joints), np.nan)
         for i, hook in hooks["guard"]:
             states[i] = hook(states[i], step)
         self._state, self._feature_states = step.state, states

@@ -19,7 +19,7 @@ from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.layout import FilterState
 from sshc.estimation.plan import FilterPlan
 
-__all__ = ["CAPABILITIES", "Kernel", "Linearisation", "Measurement", "Posterior", "Prior"]
+__all__ = ["CAPABILITIES", "FusedStep", "Kernel", "Linearisation", "Measurement", "Posterior", "Prior"]
 
 #: What a kernel may support: maps that are not affine, shared covariance groups, missing feedback
 #: components, missing command entries, and per-step noise scaling (``Q_p`` and ``R_f`` factors).
@@ -76,6 +76,32 @@ class Posterior(NamedTuple):
 
     x: FloatArray
     P: FloatArray
+    feedback_nis: FloatArray
+
+
+class FusedStep(NamedTuple):
+    """A whole step of the filter (Eq. 8-19) in one pass, as a kernel's optional ``fused_step``
+    returns it: the same numbers as the predict, condition-on, box projection and output.
+
+    Attributes
+    ----------
+    state : FilterState
+        The new state (its positions projected onto the box).
+    position, joint_command : ndarray, shapes (B, M), (B, N)
+        Eq. 19 and Eq. 18 at the new state.
+    prior : Prior
+        The prediction.
+    window : ndarray, shape (B, L M)
+        The new command windows, flattened.
+    feedback_nis : ndarray, shape (B,)
+        As :attr:`Posterior.feedback_nis` when asked for, zeros otherwise.
+    """
+
+    state: FilterState
+    position: FloatArray
+    joint_command: FloatArray
+    prior: Prior
+    window: FloatArray
     feedback_nis: FloatArray
 
 

@@ -35,7 +35,7 @@ import numpy as np
 from scipy.linalg.lapack import dpotrf, dtrtri
 
 from sshc._validate import FloatArray
-from sshc.estimation.kernels.base import Linearisation, Measurement, Posterior, Prior
+from sshc.estimation.kernels.base import FusedStep, Linearisation, Measurement, Posterior, Prior
 from sshc.estimation.layout import FilterState
 from sshc.estimation.plan import FeedbackReduction, FilterPlan
 
@@ -129,14 +129,21 @@ class StructuredKernel:
         return Posterior(x_post, p_post, nis)
 
     def fused_step(
-        self, plan: FilterPlan, state: FilterState, feedback: FloatArray, command: FloatArray
-    ) -> tuple[FilterState, FloatArray, FloatArray] | None:
-        """The whole step of the filter alone (Eq. 8-19) for the case that dominates a running
-        controller, or None where it does not apply: an affine map, one covariance group, finite
-        windows, every row used, and the memo holding this covariance's factors. The same
-        operations in the same order as :func:`~sshc.estimation.filter.filter_step` (so the same
-        bits, tested), without the per-stage bookkeeping, which at the paper's size costs more
-        than the arithmetic. Returns the new state, the positions and the joint commands."""
+        self,
+        plan: FilterPlan,
+        state: FilterState,
+        feedback: FloatArray,
+        command: FloatArray,
+        *,
+        nis: bool = False,
+    ) -> FusedStep | None:
+        """The whole step (Eq. 8-19) for the case that dominates a running controller, or None
+        where it does not apply: an affine map, one covariance group, finite windows, every row
+        used, no noise scaling, and the memo holding this covariance's factors. The same
+        operations in the same order as :func:`~sshc.estimation.filter.predict_step`,
+        :func:`~sshc.estimation.filter.condition_step` (with ``nis``) and
+        :func:`~sshc.estimation.filter.finish_step` (so the same bits, tested), without the
+        per-stage bookkeeping, which at the paper's size costs more than the arithmetic."""
         if state.P.shape[0] != 1 or plan.affine is None:
             return None
         entry = plan.memo.get((state.P.tobytes(), int(state.group_param[0]), 1.0))
@@ -150,12 +157,20 @@ class StructuredKernel:
         if not math.isfinite(window.sum()):
             return None
         x_prior = state.x @ plan.transition_t
-        _, gain_t, _, p_post = factors
-        z = np.empty_like(x_prior)
-        np.subtract(feedback @ red.t_map.T, red.offset, out=z[:, :m])
-        z[:, m:] = window
-        nu = z - x_prior
-        x = z - nu @ gain_t
+        _, gain_t, whiten_t, p_post = factors
+        if nis:
+            z, residual = self._reduced_z(plan, Measurement(feedback, window), red, None)
+            nu = z - x_prior
+            x = z - nu @ gain_t
+            w = nu @ whiten_t
+            feedback_nis = np.einsum("bi,bi->b", w, w) + np.einsum("bi,bi->b", residual, residual)
+        else:
+            z = np.empty_like(x_prior)
+            np.subtract(feedback @ red.t_map.T, red.offset, out=z[:, :m])
+            z[:, m:] = window
+            nu = z - x_prior
+            x = z - nu @ gain_t
+            feedback_nis = np.zeros(b)
         if plan.box is not None:
             p = x[:, :m]
             np.maximum(p, plan.box[0], out=p)
@@ -170,7 +185,7 @@ class StructuredKernel:
         if plan.limits is not None:
             np.maximum(q, plan.limits[0], out=q)
             np.minimum(q, plan.limits[1], out=q)
-        return new, position, q
+        return FusedStep(new, position, q, Prior(x_prior, entry[0], entry), window, feedback_nis)
 
     # -- the reduced update ----------------------------------------------------------------
     @staticmethod
