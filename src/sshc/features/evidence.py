@@ -49,17 +49,32 @@ def feedback_positions(
     return FeedbackPositions(p + step, information, covariance)
 
 
-_INFORMATION: dict[int, tuple[object, FloatArray]] = {}
+_INFORMATION: dict[int, tuple[object, FloatArray, dict[int, tuple[FloatArray, FloatArray]]]] = {}
 
 
-def _information(red: object, r_y: FloatArray) -> FloatArray:
+def _entry(red: object, r_y: FloatArray) -> tuple[object, FloatArray, dict[int, tuple[FloatArray, FloatArray]]]:
     entry = _INFORMATION.get(id(red))
     if entry is None or entry[0] is not red:
         if len(_INFORMATION) > 256:
             _INFORMATION.clear()
-        entry = (red, np.linalg.inv(r_y))
+        entry = (red, np.linalg.inv(r_y), {})
         _INFORMATION[id(red)] = entry
-    return entry[1]
+    return entry
+
+
+def _information(red: object, r_y: FloatArray) -> FloatArray:
+    return _entry(red, r_y)[1]
+
+
+def _broadcast(red: object, r_y: FloatArray, size: int) -> tuple[FloatArray, FloatArray]:
+    """The information and covariance of a reduction for ``size`` members (read-only views)."""
+    _, info, views = _entry(red, r_y)
+    pair = views.get(size)
+    if pair is None:
+        m = r_y.shape[0]
+        pair = (np.broadcast_to(info, (size, m, m)), np.broadcast_to(r_y, (size, m, m)))
+        views[size] = pair
+    return pair
 
 
 def feedback_evidence(
@@ -68,16 +83,12 @@ def feedback_evidence(
     """:class:`FeedbackPositions` of ``feedback`` ``(B, N)`` on the rows of ``valid`` ``(B, N)``
     (None: all), seen from the state's current estimates."""
     b, m = state.size, plan.n_controls
-    params = state.group_param[state.group]
     if plan.affine is not None and valid is None and plan.size == 1:
         red = plan.reduction(0)
         if red is not None:
-            info = _information(red, red.r_y)
-            return FeedbackPositions(
-                feedback @ red.t_map.T - red.offset,
-                np.broadcast_to(info, (b, m, m)),
-                np.broadcast_to(red.r_y, (b, m, m)),
-            )
+            info, cov = _broadcast(red, red.r_y, b)
+            return FeedbackPositions(feedback @ red.t_map.T - red.offset, info, cov)
+    params = state.group_param[state.group]
     if plan.affine is not None:
         out_pos = np.empty((b, m))
         out_info = np.empty((b, m, m))

@@ -32,6 +32,7 @@ With a command the test is off: a commanded hand that meets resistance is a stal
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -153,6 +154,9 @@ class PushTracks(NamedTuple):
     restarts: IntArray
     #: Every member has seen three readings and filled its window of second differences.
     full: bool = False
+    #: With one member and a full window: its usable second differences (positive, not NaN),
+    #: sorted, so that the median is read off (never modified once in a state; None otherwise).
+    ordered: list[float] | None = None
 
 
 def initial_push_tracks(settings: PushRestart, size: int, n_controls: int, n_joints: int) -> PushTracks:
@@ -215,6 +219,11 @@ def measured_noise_scale(tracks: PushTracks, r_f: FloatArray, minimum_samples: i
     assumed = _assumed_variance(r_f)
     size = tracks.filled.shape[0]
     k = tracks.second_differences.shape[1]
+    if tracks.ordered is not None and k >= minimum_samples:  # one member: its sorted window
+        ordered, n = tracks.ordered, len(tracks.ordered)
+        h = n // 2
+        middle = 0.0 if n == 0 else ordered[h] if n % 2 else (ordered[h - 1] + ordered[h]) / 2.0
+        return np.array([max(middle / (6.0 * _CHI2_1_MEDIAN) / float(assumed[0]), 1e-6)])
     if tracks.full and k >= minimum_samples:  # every member's window full: one slice, no copy
         values = tracks.second_differences.reshape(size, -1)
         usable = values > 0.0  # False for NaN too
@@ -280,7 +289,17 @@ def push_restart(
     # the noise: no second difference is formed across it.
     fresh = (newest != middle) & (middle != oldest)
     d2 = np.where(fresh, d2, np.nan)
-    if tracks.full:  # every member has seen three readings and its window is full
+    if tracks.ordered is not None:  # one member, window full: keep its usable values sorted
+        ordered = tracks.ordered.copy()
+        for value in tracks.second_differences[0, 0].tolist():  # leaving the window
+            if value > 0.0:
+                del ordered[bisect.bisect_left(ordered, value)]
+        for value in d2[0].tolist():
+            if value > 0.0:
+                bisect.insort(ordered, value)
+        second = np.concatenate([tracks.second_differences[:, 1:], d2[:, None]], axis=1)
+        tracks = tracks._replace(feedback=history, second_differences=second, ordered=ordered)
+    elif tracks.full:  # every member has seen three readings and its window is full
         second = np.concatenate([tracks.second_differences[:, 1:], d2[:, None]], axis=1)
         tracks = tracks._replace(feedback=history, second_differences=second)
     else:
@@ -289,8 +308,9 @@ def push_restart(
         second = _pushed_in(tracks.second_differences, d2, have)
         filled = np.where(have, np.minimum(tracks.filled + 1, second.shape[1]), tracks.filled)
         full = bool(np.all(filled == second.shape[1]))
+        ordered = sorted(v for v in second[0].ravel().tolist() if v > 0.0) if full and size == 1 else None
         tracks = tracks._replace(
-            feedback=history, seen=seen, second_differences=second, filled=filled, full=full
+            feedback=history, seen=seen, second_differences=second, filled=filled, full=full, ordered=ordered
         )
 
     if size == 1:  # one member: the same decisions on Python numbers
@@ -322,6 +342,8 @@ def push_restart(
     info = located.information
     positions = _pushed_in(tracks.positions, located.positions, testing)
     count = np.where(testing, np.minimum(count + 1, positions.shape[1]), 0)
+    if size == 1 and int(count[0]) < settings.min_samples:  # too few samples to test yet
+        return tracks._replace(rest=rest, reference=reference, positions=positions, n_positions=count), p, restarted
 
     # zbar_j for the last j = 1..W samples, and the log-likelihood ratio of each.
     newest_first = positions[:, ::-1]

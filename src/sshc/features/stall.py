@@ -102,23 +102,22 @@ class StallRestart:
 
     def restart(self, state: StallState, step: Step) -> StallState:
         """Condition the tracks on this step's evidence; restart where a command reverses."""
+        if not state.active:  # no track: no evidence to gather, nothing can reverse
+            return state
         m = step.plan.n_controls
-        tracks = state.tracks
-        if state.active:
-            tracks = condition_tracks(state.grids, tracks, step.evidence())
+        tracks = _gathered(state.grids, state.tracks, step.evidence())
         x = step.state.x
         command = step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
-        if not state.active:  # no track: nothing can reverse
+        if not _reverses(tracks.direction, command):
             return state._replace(tracks=tracks)
         tracks, moved, which = restart_on_reversal(self, state.grids, tracks, x[:, :m], command)
+        active = bool(tracks.direction.any())
         if which.any():
             x, commands = restarted_state(step.plan, x, step.state.commands, moved, which)
             step.state = step.state._replace(x=x, commands=commands)
             step.diagnostics["stall_restarts"] = which.any(axis=1)
-            return state._replace(
-                tracks=tracks, restarts=state.restarts + which.any(axis=1), active=bool(tracks.direction.any())
-            )
-        return state._replace(tracks=tracks, active=bool(tracks.direction.any()))
+            return state._replace(tracks=tracks, restarts=state.restarts + which.any(axis=1), active=active)
+        return state._replace(tracks=tracks, active=active)
 
     @staticmethod
     def settled(state: StallState) -> StallState:
@@ -136,7 +135,16 @@ class StallRestart:
         command = step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
         box = step.plan.control_box
         tracks = advance_tracks(state.grids, state.tracks, step.start_positions, command, box, step.plan.dt)
+        if tracks.direction is state.tracks.direction:  # no track began
+            return state._replace(tracks=tracks)
         return state._replace(tracks=tracks, active=bool(tracks.direction.any()))
+
+
+def _reverses(direction: FloatArray, command: FloatArray) -> bool:
+    """Whether the command turns some tracked coordinate the other way (``direction * command < 0``)."""
+    if direction.shape[0] == 1:  # one member: the same products on Python floats
+        return any(d * c < 0.0 for d, c in zip(direction[0].tolist(), command[0].tolist(), strict=True))
+    return bool(np.any(direction * command < 0.0))
 
 
 class StallTracks(NamedTuple):
@@ -195,6 +203,10 @@ def condition_tracks(
     :data:`PENDING` samples or when :func:`settled_tracks` asks."""
     if not tracks.direction.any():
         return tracks
+    return _gathered(grids, tracks, located)
+
+
+def _gathered(grids: tuple[FloatArray, ...], tracks: StallTracks, located: FeedbackPositions) -> StallTracks:
     sample = (tracks.free[:, 0], located.positions, located.covariance)
     tracks = tracks._replace(pending=(*tracks.pending, sample))
     return settled_tracks(grids, tracks) if len(tracks.pending) >= PENDING else tracks
@@ -298,14 +310,20 @@ def advance_tracks(
 ) -> StallTracks:
     """Begin a track for every coordinate the command starts to move (at ``p`` (B, M)), and move
     every free course on by this step's command (clipped to the box)."""
-    starting = (tracks.direction == 0.0) & (command != 0.0)
-    moving = tracks.direction != 0.0
-    if not starting.any():  # the same as below with nothing starting
+    if tracks.direction.shape[0] == 1:  # one member: the same tests on Python floats
+        d, c = tracks.direction[0].tolist(), command[0].tolist()
+        any_starting = any(di == 0.0 and ci != 0.0 for di, ci in zip(d, c, strict=True))
+        all_moving = all(di != 0.0 for di in d)
+    else:
+        any_starting = bool(np.any((tracks.direction == 0.0) & (command != 0.0)))
+        all_moving = bool(np.all(tracks.direction != 0.0))
+    if not any_starting:  # the same as below with nothing starting
         newest = box.clip(tracks.free[:, -1] + command * dt)
-        if not moving.all():
-            newest = np.where(moving, newest, tracks.free[:, -1])
+        if not all_moving:
+            newest = np.where(tracks.direction != 0.0, newest, tracks.free[:, -1])
         free = np.concatenate([tracks.free[:, 1:], newest[:, None, :]], axis=1)
         return tracks._replace(free=free)
+    starting = (tracks.direction == 0.0) & (command != 0.0)
     tracks = settled_tracks(grids, tracks)
     direction = np.where(starting, np.sign(command), tracks.direction)
     start = np.where(starting, p, tracks.start)
