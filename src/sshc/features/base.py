@@ -35,8 +35,9 @@ from sshc.estimation.kernels.base import Posterior
 from sshc.estimation.layout import FilterState
 from sshc.estimation.plan import FilterPlan
 from sshc.features.evidence import FeedbackPositions, feedback_evidence
+from sshc.synergy.base import Box
 
-__all__ = ["HOOKS", "Feature", "Step"]
+__all__ = ["HOOKS", "Feature", "Step", "clip"]
 
 #: The hooks, in the order the controller calls them within a step.
 HOOKS = ("screen", "restart", "noise", "gate", "after", "guard")
@@ -125,3 +126,9 @@ class Step:
             valid = None if plain else self.usable_feedback()
             self._evidence = feedback_evidence(self.plan, self.state, self.feedback, valid)
         return self._evidence
+
+
+def clip(box: Box, x: FloatArray) -> FloatArray:
+    """``x`` ``(..., M)`` clipped into ``box``: :meth:`Box.clip`'s values (``numpy.clip``'s, NaN
+    kept, a bound where ``x`` equals it) in two ufunc calls instead of its wrapper's several."""
+    return np.minimum(box.upper, np.maximum(box.lower, x))

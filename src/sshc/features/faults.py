@@ -254,7 +254,8 @@ class FaultHandling:
             return state, None
         assert step.posterior is not None and step.predicted is not None
         nis = step.posterior.feedback_nis
-        if state.runs_clear and not gating.block and float(nis.max()) <= gating.joint_threshold**2:
+        largest = float(nis[0]) if nis.shape[0] == 1 else float(nis.max())
+        if state.runs_clear and not gating.block and largest <= gating.joint_threshold**2:
             return state, None  # no joint can fail the test (the module docstring of gating)
         used = step.usable_feedback()
         dof = used.sum(axis=1)
@@ -330,8 +331,10 @@ class FaultHandling:
         """Keep the output finite and in the limits; hold the last safe one where ``G`` failed."""
         q, position = step.joint_command, step.position
         assert q is not None and position is not None
-        # A finite sum means every entry is finite (huge entries may overflow it: checked in full).
-        finite = math.isfinite(q.sum()) and math.isfinite(position.sum())
+        if q.shape[0] == 1:  # one member: its entries on Python floats
+            finite = all(map(math.isfinite, q[0].tolist())) and all(map(math.isfinite, position[0].tolist()))
+        else:  # a finite sum means every entry is finite (huge entries may overflow it: checked in full)
+            finite = math.isfinite(q.sum()) and math.isfinite(position.sum())
         ok = None if finite else np.asarray(np.isfinite(q).all(axis=1) & np.isfinite(position).all(axis=1))
         if ok is not None and not ok.all():
             state.counts["output_faults"] += ~ok

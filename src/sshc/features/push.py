@@ -33,6 +33,7 @@ With a command the test is off: a commanded hand that meets resistance is a stal
 from __future__ import annotations
 
 import bisect
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -42,7 +43,7 @@ from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
-from sshc.features.base import Step
+from sshc.features.base import Step, clip
 from sshc.features.evidence import FeedbackPositions
 from sshc.synergy.base import Box
 
@@ -283,23 +284,31 @@ def push_restart(
     size = p.shape[0]
     # The feedback noise, measured all the time.
     history = np.concatenate([tracks.feedback[:, 1:], feedback[:, None]], axis=1)
-    newest, middle, oldest = history[:, 2], history[:, 1], history[:, 0]
-    d2 = (newest - 2.0 * middle + oldest) ** 2
     # A reading equal bit for bit to the one before is a held or stuck value, not a new sample of
     # the noise: no second difference is formed across it.
-    fresh = (newest != middle) & (middle != oldest)
-    d2 = np.where(fresh, d2, np.nan)
     if tracks.ordered is not None:  # one member, window full: keep its usable values sorted
+        # The same arithmetic on Python floats (the square as a product: the same rounding).
+        values = [
+            (c - 2.0 * b + a) * (c - 2.0 * b + a) if c != b and b != a else math.nan
+            for a, b, c in zip(
+                tracks.feedback[0, 1].tolist(), tracks.feedback[0, 2].tolist(), feedback[0].tolist(), strict=True
+            )
+        ]
         ordered = tracks.ordered.copy()
         for value in tracks.second_differences[0, 0].tolist():  # leaving the window
             if value > 0.0:
                 del ordered[bisect.bisect_left(ordered, value)]
-        for value in d2[0].tolist():
+        for value in values:
             if value > 0.0:
                 bisect.insort(ordered, value)
-        second = np.concatenate([tracks.second_differences[:, 1:], d2[:, None]], axis=1)
+        second = np.concatenate([tracks.second_differences[:, 1:], np.array(values)[None, None]], axis=1)
         tracks = tracks._replace(feedback=history, second_differences=second, ordered=ordered)
-    elif tracks.full:  # every member has seen three readings and its window is full
+        return _tested(settings, tracks, p, located, command, r_f, box)
+    newest, middle, oldest = history[:, 2], history[:, 1], history[:, 0]
+    d2 = (newest - 2.0 * middle + oldest) ** 2
+    fresh = (newest != middle) & (middle != oldest)
+    d2 = np.where(fresh, d2, np.nan)
+    if tracks.full:  # every member has seen three readings and its window is full
         second = np.concatenate([tracks.second_differences[:, 1:], d2[:, None]], axis=1)
         tracks = tracks._replace(feedback=history, second_differences=second)
     else:
@@ -312,7 +321,20 @@ def push_restart(
         tracks = tracks._replace(
             feedback=history, seen=seen, second_differences=second, filled=filled, full=full, ordered=ordered
         )
+    return _tested(settings, tracks, p, located, command, r_f, box)
 
+
+def _tested(
+    settings: PushRestart,
+    tracks: PushTracks,
+    p: FloatArray,
+    located: FeedbackPositions | Callable[[], FeedbackPositions],
+    command: FloatArray,
+    r_f: FloatArray,
+    box: Box,
+) -> tuple[PushTracks, FloatArray, BoolArray]:
+    """The displacement test of :func:`push_restart`, once the noise has taken this sample in."""
+    size = p.shape[0]
     if size == 1:  # one member: the same decisions on Python numbers
         moving = any(v != 0.0 for v in command[0].tolist())
         rest_now = 0 if moving else int(tracks.rest[0]) + 1
@@ -356,7 +378,7 @@ def push_restart(
     best = np.argmax(llr, axis=1)
     restarted = llr[np.arange(size), best] > settings.threshold
     if restarted.any():
-        moved = box.clip(means[np.arange(size), best])
+        moved = clip(box, means[np.arange(size), best])
         p = np.where(restarted[:, None], moved, p)
         reference = np.where(restarted[:, None], p, reference)
         count = np.where(restarted, 0, count)

@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
-from sshc.features.base import Step
+from sshc.features.base import Step, clip
 from sshc.features.evidence import FeedbackPositions
 from sshc.synergy.base import Box
 
@@ -318,7 +318,7 @@ def advance_tracks(
         any_starting = bool(np.any((tracks.direction == 0.0) & (command != 0.0)))
         all_moving = bool(np.all(tracks.direction != 0.0))
     if not any_starting:  # the same as below with nothing starting
-        newest = box.clip(tracks.free[:, -1] + command * dt)
+        newest = clip(box, tracks.free[:, -1] + command * dt)
         if not all_moving:
             newest = np.where(tracks.direction != 0.0, newest, tracks.free[:, -1])
         free = np.concatenate([tracks.free[:, 1:], newest[:, None, :]], axis=1)
