@@ -45,6 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the results as JSON")
     parser.add_argument("--quick", action="store_true", help="few steps and smaller batches (seconds)")
     parser.add_argument(
+        "--breakdown", action="store_true", help="also time each default feature alone on the filter"
+    )
+    parser.add_argument(
         "--sizes",
         type=_size_list,
         metavar="NAMES",
@@ -60,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_parser(subparsers: Any) -> None:
-    """Register ``sshc bench [--quick] [--json FILE] [--sizes NAMES] [--batch-sizes B,...]``."""
+    """Register ``sshc bench [--quick] [--breakdown] [--json FILE] [--sizes NAMES] [--batch-sizes B,...]``."""
     parser = subparsers.add_parser(
         "bench", help="time the SSHC step against the dense reference and filterpy", description=_DESCRIPTION
     )
@@ -85,7 +88,9 @@ def run(args: argparse.Namespace) -> int:
     from sshc_bench.report import format_table
     from sshc_bench.run import run_benchmark
 
-    result = run_benchmark(quick=args.quick, sizes=args.sizes, batch_sizes=args.batch_sizes)
+    result = run_benchmark(
+        quick=args.quick, sizes=args.sizes, batch_sizes=args.batch_sizes, breakdown=args.breakdown
+    )
     print(format_table(result))
     if target is not None:
         write_json_atomic(target, result)

@@ -93,8 +93,14 @@ def make_params(name: str, seed: int) -> SSHCParams:
     return default_params(synergy, feedback_variance=FEEDBACK_VARIANCE, d_f=d_f, d_c=d_c)
 
 
-def make_controller(params: SSHCParams, *, default: bool) -> SSHController:
-    """The project's default controller (``default=True``) or the paper's filter alone."""
+def make_controller(params: SSHCParams, *, default: bool, only: str | None = None) -> SSHController:
+    """The project's default controller (``default=True``) or the paper's filter alone; with
+    ``only`` (a feature's name), the filter with that one of the default features."""
+    if only is not None:
+        chosen = tuple(f for f in default_features() if f.name == only)
+        if not chosen:
+            raise ValueError(f"only: no default feature named {only!r}")
+        return SSHController(params, features=chosen)
     return SSHController(params, features=default_features() if default else ())
 
 

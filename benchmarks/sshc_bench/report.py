@@ -4,7 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["format_batch_table", "format_ratio_table", "format_step_table", "format_table"]
+__all__ = [
+    "format_batch_table",
+    "format_breakdown_table",
+    "format_ratio_table",
+    "format_step_table",
+    "format_table",
+]
 
 #: Column headings of the implementations.
 _HEADINGS = {
@@ -57,6 +63,26 @@ def format_ratio_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def format_breakdown_table(result: dict[str, Any]) -> str:
+    """Each default feature alone on the filter: p50 and its ratio to the filter alone."""
+    from sshc_bench.single import BREAKDOWN
+
+    cases = [(f, phase) for f in BREAKDOWN for phase in ("motion", "rest")]
+    head = f"{'size':<11}" + "".join(f" | {f'{f}, {phase}':>26}" for f, phase in cases)
+    lines = [
+        "each default feature alone on the filter: p50 microseconds (over the filter alone)",
+        head,
+        "-" * len(head),
+    ]
+    for name, r in result["sizes"].items():
+        cells = "".join(
+            f" | {r[f'{f}_{phase}_us_p50']:>17.1f} ({r[f'{f}_{phase}_over_filter']:>5.2f}x)"
+            for f, phase in cases
+        )
+        lines.append(f"{name:<11}{cells}")
+    return "\n".join(lines)
+
+
 def format_batch_table(batched: dict[str, Any]) -> str:
     """The batch section: per B and case, the batched call against the loop, per controller-step."""
     lines = [
@@ -81,6 +107,8 @@ def format_batch_table(batched: dict[str, Any]) -> str:
 def format_table(result: dict[str, Any]) -> str:
     """All sections of the result, and the machine it ran on."""
     parts = [format_step_table(result), format_ratio_table(result)]
+    if result["config"].get("breakdown"):
+        parts.append(format_breakdown_table(result))
     if "batched" in result:
         parts.append(format_batch_table(result["batched"]))
     m = result["machine"]

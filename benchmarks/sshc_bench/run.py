@@ -76,6 +76,7 @@ def run_benchmark(
     sizes: Sequence[str] | None = None,
     batch_sizes: Sequence[int] | None = None,
     seed: int = 20240521,
+    breakdown: bool = False,
 ) -> dict[str, Any]:
     """Time one step of every implementation at every size, and the batches, with BLAS on one thread.
 
@@ -90,6 +91,8 @@ def run_benchmark(
         when ``quick``); empty leaves the section out.
     seed : int
         Seed of the random maps and the inputs.
+    breakdown : bool
+        Also time each default feature alone on the filter (in motion and at rest).
 
     Returns
     -------
@@ -121,13 +124,15 @@ def run_benchmark(
     with threadpool_limits(limits=1):
         blas = threadpool_info()
         rows = {
-            name: bench_size(name, steps=steps, warmup=warmup, seed=seed + k) for k, name in enumerate(names)
+            name: bench_size(name, steps=steps, warmup=warmup, seed=seed + k, breakdown=breakdown)
+            for k, name in enumerate(names)
         }
         batched = bench_batches(batches, reps, seed) if batches else None
     result: dict[str, Any] = {
         "machine": machine_info(blas),
         "config": {
             "quick": quick,
+            "breakdown": breakdown,
             "steps": steps,
             "warmup": warmup,
             "batch_reps": reps,

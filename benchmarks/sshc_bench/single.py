@@ -13,7 +13,9 @@ Timed, each as a user calls it:
   call, the cost of a step whose covariance has not yet settled (above, once the covariance has
   reached its fixed point, a step reuses its factorisation);
 * ``dense``: the dense single-filter reference :func:`sshc.estimation.ekf.sshc_step`, in motion;
-* ``filterpy``: filterpy's ExtendedKalmanFilter on the identical model (:mod:`sshc_bench.reference`).
+* ``filterpy``: filterpy's ExtendedKalmanFilter on the identical model (:mod:`sshc_bench.reference`);
+* with ``breakdown``, each default feature alone on the filter, in motion and at rest
+  (``fault_handling_motion``, ..., ``push_restart_rest``): what each adds to the filter alone.
 
 Each controller has its own copy of the parameters (so its own plan and memo, as a user's one
 controller would). Before timing, the filter alone, the dense reference and filterpy must agree to
@@ -42,7 +44,7 @@ from sshc_bench.models import (
 from sshc_bench.reference import FilterpyRunner, check_agreement
 from sshc_bench.timing import interleaved, percentiles
 
-__all__ = ["AGREEMENT_STEPS", "IMPLEMENTATIONS", "bench_size"]
+__all__ = ["AGREEMENT_STEPS", "BREAKDOWN", "IMPLEMENTATIONS", "bench_size"]
 
 #: The timed implementations, in the order of the table.
 IMPLEMENTATIONS: tuple[str, ...] = (
@@ -53,6 +55,8 @@ IMPLEMENTATIONS: tuple[str, ...] = (
     "dense",
     "filterpy",
 )
+#: The default features, each timed alone on the filter with ``breakdown``.
+BREAKDOWN: tuple[str, ...] = ("fault_handling", "stall_restart", "push_restart")
 #: Steps of the agreement check before timing.
 AGREEMENT_STEPS = 50
 
@@ -63,7 +67,7 @@ def _own(params: SSHCParams) -> SSHCParams:
 
 
 def _steppers(
-    params: SSHCParams, total: int, seed: int
+    params: SSHCParams, total: int, seed: int, breakdown: bool = False
 ) -> tuple[dict[str, Callable[[int], object]], dict[str, Any]]:
     """The steppers of every implementation, and the agreement check on the same motion inputs."""
     rng = np.random.default_rng(seed)
@@ -103,10 +107,19 @@ def _steppers(
         "dense": dense,
         "filterpy": lambda i: runner.step(fb[i], cmd[i]),
     }
+    if breakdown:
+        for name in BREAKDOWN:
+            one = make_controller(_own(params), default=True, only=name)
+            still = make_controller(_own(params), default=True, only=name)
+            still.reset(rest_position(params))
+            for k in range(lead):
+                still.step(rest.feedback[k], rest.command[k])
+            steppers[f"{name}_motion"] = lambda i, c=one: c.step(fb[i], cmd[i])
+            steppers[f"{name}_rest"] = lambda i, c=still: c.step(rest_fb[i], rest_cmd[i])
     return steppers, agreement
 
 
-def bench_size(name: str, steps: int, warmup: int, seed: int) -> dict[str, Any]:
+def bench_size(name: str, steps: int, warmup: int, seed: int, breakdown: bool = False) -> dict[str, Any]:
     """Time one step of every implementation at size ``name`` (a key of :data:`SIZES`).
 
     Returns
@@ -120,10 +133,12 @@ def bench_size(name: str, steps: int, warmup: int, seed: int) -> dict[str, Any]:
         ``default_rest_speedup_vs_filterpy``; the agreement check's differences (``max_abs_diff``,
         ``filter_vs_dense``, ``filterpy_vs_dense``); ``n_state``, ``n_meas``, ``M``, ``N``,
         ``d_f``, ``d_c`` and ``rest_lead`` (untimed samples at rest before the rest phase's warm-up).
+        With ``breakdown`` also ``{feature}_{motion,rest}_us_p50``/``_p99`` and
+        ``{feature}_{motion,rest}_over_filter`` for every name of :data:`BREAKDOWN`.
     """
     params = make_params(name, seed)
     total = warmup + steps
-    steppers, agreement = _steppers(params, total, seed + 1)
+    steppers, agreement = _steppers(params, total, seed + 1, breakdown)
     times = interleaved(steppers, steps, warmup)
     m, n, d_f, d_c = SIZES[name]
     row: dict[str, Any] = {"n_state": params.n_state, "n_meas": params.n_measurement}
@@ -137,6 +152,11 @@ def bench_size(name: str, steps: int, warmup: int, seed: int) -> dict[str, Any]:
     row["transient_speedup_vs_filterpy"] = p50["filterpy"] / p50["filter_transient"]
     row["default_motion_speedup_vs_filterpy"] = p50["filterpy"] / p50["default_motion"]
     row["default_rest_speedup_vs_filterpy"] = p50["filterpy"] / p50["default_rest"]
+    for feature in BREAKDOWN if breakdown else ():
+        for phase in ("motion", "rest"):
+            key = f"{feature}_{phase}"
+            row[f"{key}_us_p50"], row[f"{key}_us_p99"] = percentiles(times[key])
+            row[f"{key}_over_filter"] = row[f"{key}_us_p50"] / p50["filter"]
     row |= {key: agreement[key] for key in ("max_abs_diff", "filter_vs_dense", "filterpy_vs_dense")}
     row |= {"M": m, "N": n, "d_f": d_f, "d_c": d_c, "rest_lead": rest_lead(params)}
     return row

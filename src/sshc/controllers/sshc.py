@@ -274,7 +274,9 @@ class BatchedSSHC:
                     step.predicted, step.posterior, step.feedback_used = predicted, posterior, gated
             if done is not None:
                 # Its covariance is the memo's, from a step that passed the check in full.
-                new_state = done.state if math.isfinite(done.state.x.sum()) else self._finite(done.state, step)
+                new_state = (
+                    done.state if math.isfinite(done.state.x.sum()) else self._finite(done.state, step)
+                )
             else:
                 new_state = self._finite(finish_step(plan, predicted, posterior), step)
         except np.linalg.LinAlgError:

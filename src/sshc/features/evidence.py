@@ -52,7 +52,9 @@ def feedback_positions(
 _INFORMATION: dict[int, tuple[object, FloatArray, dict[int, tuple[FloatArray, FloatArray]]]] = {}
 
 
-def _entry(red: object, r_y: FloatArray) -> tuple[object, FloatArray, dict[int, tuple[FloatArray, FloatArray]]]:
+def _entry(
+    red: object, r_y: FloatArray
+) -> tuple[object, FloatArray, dict[int, tuple[FloatArray, FloatArray]]]:
     entry = _INFORMATION.get(id(red))
     if entry is None or entry[0] is not red:
         if len(_INFORMATION) > 256:

@@ -40,7 +40,7 @@ from sshc._validate import BoolArray, FloatArray, as_positive
 from sshc.estimation.layout import FilterState, expand
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step
-from sshc.features.gating import Gating, gate_feedback, passed_runs
+from sshc.features.gating import Gating, gate_feedback, leave_one_out, passed_runs
 
 __all__ = ["COUNTERS", "FaultHandling", "FaultState"]
 
@@ -271,6 +271,7 @@ class FaultHandling:
         plan, predicted = step.plan, step.predicted
         m = plan.n_controls
         x_prior = predicted.prior.x
+        quiet_gate = not (gating.huber or gating.block)
         for b in np.flatnonzero(suspect):
             if predicted.linearisation is None:
                 assert plan.affine is not None
@@ -283,6 +284,12 @@ class FaultHandling:
             r_f = plan.r_f[int(predicted.state.group_param[g])]
             s_f = jac @ p_pp @ jac.T + r_f
             innovation = np.where(used[b], step.feedback[b] - value, 0.0)
+            if (
+                quiet_gate
+                and not (run[b].any() or block_run[b])
+                and _passes(gating, innovation, s_f, used[b])
+            ):
+                continue  # what gate_feedback finds when no joint fails: nothing gated, no count
             result = gate_feedback(gating, innovation, s_f, used[b], run[b], int(block_run[b]))
             accepted[b] = result.accepted
             run[b], block_run[b] = result.joint_run, result.block_run
@@ -364,6 +371,16 @@ class FaultHandling:
         out = {k: float(v.sum()) for k, v in state.counts.items()}
         out |= {f"{k}_rate": (v / steps if steps else 0.0) for k, v in out.items() if k != "steps"}
         return out
+
+
+def _passes(gating: Gating, innovation: FloatArray, s_f: FloatArray, used: BoolArray) -> bool:
+    """True when every used joint's leave-one-out residual is within the gate (the first test
+    of :func:`~sshc.features.gating.gate_feedback`, on the same numbers): nothing is gated."""
+    idx = np.flatnonzero(used)
+    if idx.size == 0:
+        return False
+    stats = leave_one_out(s_f if idx.size == used.size else s_f[np.ix_(idx, idx)], innovation[idx])
+    return stats is not None and not bool(np.any(np.abs(stats[0]) > gating.joint_threshold))
 
 
 def _frozen_covariance(new: FilterState, old: FilterState, blind: BoolArray) -> FilterState:

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray, as_nonnegative_int, as_positive
 
-__all__ = ["GateResult", "Gating", "gate_feedback", "passed_runs"]
+__all__ = ["GateResult", "Gating", "gate_feedback", "leave_one_out", "passed_runs"]
 
 
 @dataclass(frozen=True)
@@ -114,7 +114,7 @@ class GateResult(NamedTuple):
     block_run: int
 
 
-def _loo(s_sub: FloatArray, e_sub: FloatArray) -> tuple[FloatArray, float] | None:
+def leave_one_out(s_sub: FloatArray, e_sub: FloatArray) -> tuple[FloatArray, float] | None:
     """Leave-one-out standardised residuals and NIS of a block, or None if ``S`` is unusable."""
     try:
         info = np.linalg.inv(s_sub)
@@ -159,7 +159,7 @@ def gate_feedback(
     stats = None
     while keep.any():
         idx = np.flatnonzero(keep)
-        stats = _loo(s_f[np.ix_(idx, idx)], innovation[idx])
+        stats = leave_one_out(s_f[np.ix_(idx, idx)], innovation[idx])
         if stats is None:
             break
         over = np.abs(stats[0]) > thr

@@ -100,7 +100,9 @@ class PushRestart:
             feedback = step.feedback  # every row usable
         else:
             feedback = np.where(step.usable_feedback(), step.feedback, np.nan)
-        command = step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
+        command = (
+            step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
+        )
         state = step.state
         # One parameter set: every member's R_f is the plan's (broadcast over members).
         r_f = plan.r_f if plan.size == 1 else plan.r_f[state.group_param[state.group]]
@@ -231,7 +233,9 @@ def measured_noise_scale(tracks: PushTracks, r_f: FloatArray, minimum_samples: i
         if usable.all():
             median = _median(values)
         else:
-            median = np.array([np.median(v[u]) if u.any() else 0.0 for v, u in zip(values, usable, strict=True)])
+            median = np.array(
+                [np.median(v[u]) if u.any() else 0.0 for v, u in zip(values, usable, strict=True)]
+            )
         return np.maximum(median / (6.0 * _CHI2_1_MEDIAN) / assumed, 1e-6)
     median = np.ones(size)
     # Members that have seen as many samples share one slice (in batched trials, all of them).
@@ -291,7 +295,10 @@ def push_restart(
         values = [
             (c - 2.0 * b + a) * (c - 2.0 * b + a) if c != b and b != a else math.nan
             for a, b, c in zip(
-                tracks.feedback[0, 1].tolist(), tracks.feedback[0, 2].tolist(), feedback[0].tolist(), strict=True
+                tracks.feedback[0, 1].tolist(),
+                tracks.feedback[0, 2].tolist(),
+                feedback[0].tolist(),
+                strict=True,
             )
         ]
         ordered = tracks.ordered.copy()
@@ -365,7 +372,11 @@ def _tested(
     positions = _pushed_in(tracks.positions, located.positions, testing)
     count = np.where(testing, np.minimum(count + 1, positions.shape[1]), 0)
     if size == 1 and int(count[0]) < settings.min_samples:  # too few samples to test yet
-        return tracks._replace(rest=rest, reference=reference, positions=positions, n_positions=count), p, restarted
+        return (
+            tracks._replace(rest=rest, reference=reference, positions=positions, n_positions=count),
+            p,
+            restarted,
+        )
 
     # zbar_j for the last j = 1..W samples, and the log-likelihood ratio of each.
     newest_first = positions[:, ::-1]

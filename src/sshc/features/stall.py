@@ -107,7 +107,9 @@ class StallRestart:
         m = step.plan.n_controls
         tracks = _gathered(state.grids, state.tracks, step.evidence())
         x = step.state.x
-        command = step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
+        command = (
+            step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
+        )
         if not _reverses(tracks.direction, command):
             return state._replace(tracks=tracks)
         tracks, moved, which = restart_on_reversal(self, state.grids, tracks, x[:, :m], command)
@@ -132,7 +134,9 @@ class StallRestart:
     def after(self, state: StallState, step: Step) -> StallState:
         """Begin tracks where the command starts a coordinate moving; move the free courses on."""
         assert step.start_positions is not None
-        command = step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
+        command = (
+            step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
+        )
         box = step.plan.control_box
         tracks = advance_tracks(state.grids, state.tracks, step.start_positions, command, box, step.plan.dt)
         if tracks.direction is state.tracks.direction:  # no track began
