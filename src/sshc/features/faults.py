@@ -255,8 +255,20 @@ class FaultHandling:
         assert step.posterior is not None and step.predicted is not None
         nis = step.posterior.feedback_nis
         largest = float(nis[0]) if nis.shape[0] == 1 else float(nis.max())
-        if state.runs_clear and not gating.block and largest <= gating.joint_threshold**2:
-            return state, None  # no joint can fail the test (the module docstring of gating)
+        if state.runs_clear and not gating.block:
+            if largest <= gating.joint_threshold**2:
+                return state, None  # no joint can fail the test (the module docstring of gating)
+            if (
+                not gating.huber
+                and nis.shape[0] == 1
+                and step.feedback_valid is None
+                and step.feedback_finite
+            ):
+                # One member using every row: the first test of the gate; nothing is gated if it passes.
+                used = np.ones(nis.shape[0:1] + step.feedback.shape[1:], dtype=bool)
+                innovation, s_f = _gate_inputs(step, 0)
+                if _passes(gating, innovation, s_f, used[0]):
+                    return state, None
         used = step.usable_feedback()
         dof = used.sum(axis=1)
         suspect = (nis > gating.joint_threshold**2) | (state.block_run > 0)
@@ -268,22 +280,9 @@ class FaultHandling:
             return state, None
         run, block_run = run.copy(), block_run.copy()
         accepted = used.copy()
-        plan, predicted = step.plan, step.predicted
-        m = plan.n_controls
-        x_prior = predicted.prior.x
         quiet_gate = not (gating.huber or gating.block)
         for b in np.flatnonzero(suspect):
-            if predicted.linearisation is None:
-                assert plan.affine is not None
-                value = plan.affine[0] + plan.affine[1] @ x_prior[b, :m]
-                jac = plan.affine[1]
-            else:
-                value, jac = predicted.linearisation.value[b], predicted.linearisation.jacobian[b]
-            g = int(predicted.state.group[b])
-            p_pp = predicted.prior.P[g][:m, :m]
-            r_f = plan.r_f[int(predicted.state.group_param[g])]
-            s_f = jac @ p_pp @ jac.T + r_f
-            innovation = np.where(used[b], step.feedback[b] - value, 0.0)
+            innovation, s_f = _gate_inputs(step, int(b), used[b])
             if (
                 quiet_gate
                 and not (run[b].any() or block_run[b])
@@ -373,14 +372,60 @@ class FaultHandling:
         return out
 
 
+def _gate_inputs(step: Step, b: int, used: BoolArray | None = None) -> tuple[FloatArray, FloatArray]:
+    """Member ``b``'s feedback innovation (0 off ``used``; None: every row) and its covariance
+    ``S_f = J P_pp J^T + R_f`` at the prediction."""
+    plan, predicted = step.plan, step.predicted
+    assert predicted is not None
+    m = plan.n_controls
+    if predicted.linearisation is None:
+        assert plan.affine is not None
+        value = plan.affine[0] + plan.affine[1] @ predicted.prior.x[b, :m]
+        jac = plan.affine[1]
+    else:
+        value, jac = predicted.linearisation.value[b], predicted.linearisation.jacobian[b]
+    g = int(predicted.state.group[b])
+    p_pp = predicted.prior.P[g][:m, :m]
+    r_f = plan.r_f[int(predicted.state.group_param[g])]
+    s_f = jac @ p_pp @ jac.T + r_f
+    innovation = step.feedback[b] - value
+    if used is not None:
+        innovation = np.where(used, innovation, 0.0)
+    return innovation, s_f
+
+
+#: The leave-one-out factors of recent covariances S_f (an affine map's settle and repeat), by bytes.
+_INFO: dict[bytes, tuple[FloatArray, FloatArray, bool] | None] = {}
+
+
 def _passes(gating: Gating, innovation: FloatArray, s_f: FloatArray, used: BoolArray) -> bool:
     """True when every used joint's leave-one-out residual is within the gate (the first test
     of :func:`~sshc.features.gating.gate_feedback`, on the same numbers): nothing is gated."""
     idx = np.flatnonzero(used)
     if idx.size == 0:
         return False
-    stats = leave_one_out(s_f if idx.size == used.size else s_f[np.ix_(idx, idx)], innovation[idx])
-    return stats is not None and not bool(np.any(np.abs(stats[0]) > gating.joint_threshold))
+    if idx.size < used.size:
+        stats = leave_one_out(s_f[np.ix_(idx, idx)], innovation[idx])
+        return stats is not None and not bool(np.any(np.abs(stats[0]) > gating.joint_threshold))
+    # Every row: the same inverse, diagonal and test as leave_one_out, the inverse remembered.
+    key = s_f.tobytes()
+    if key not in _INFO:
+        try:
+            info = np.linalg.inv(s_f)
+        except np.linalg.LinAlgError:
+            info = None
+        if len(_INFO) > 64:
+            _INFO.clear()
+        diag = None if info is None else np.diag(info)
+        positive = diag is not None and bool(np.all(diag > 0.0))
+        _INFO[key] = None if info is None or not positive else (info, np.sqrt(diag), positive)
+    entry = _INFO[key]
+    if entry is None or not entry[2]:
+        return False
+    a = entry[0] @ innovation
+    if not np.all(np.isfinite(a)):
+        return False
+    return not bool(np.any(np.abs(a / entry[1]) > gating.joint_threshold))
 
 
 def _frozen_covariance(new: FilterState, old: FilterState, blind: BoolArray) -> FilterState:
