@@ -1,0 +1,169 @@
+"""The default controller's common-case paths give the general paths' results.
+
+The step takes shortcuts where nothing unusual happens (the kernel's fused step under the
+features, one member's tests on Python floats, the stall evidence added in runs, the noise median
+from a sorted window, the gate's first test alone); each must give what the general path gives.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sshc.controllers.sshc import BatchedSSHC, SSHController
+from sshc.estimation.defaults import default_params
+from sshc.features.evidence import FeedbackPositions
+from sshc.features.faults import _passes
+from sshc.features.gating import Gating, gate_feedback
+from sshc.features.push import PushRestart, initial_push_tracks, measured_noise_scale, push_restart
+from sshc.features.stall import (
+    PENDING,
+    StallRestart,
+    advance_tracks,
+    condition_tracks,
+    initial_tracks,
+    settled_tracks,
+    stall_grids,
+)
+from sshc.synergy.linear import paper_synergy
+
+STEPS = 700
+#: The median of chi-square with one degree of freedom (scipy.stats.chi2(1).median()).
+CHI2_1_MEDIAN = 0.45493642311957283
+
+
+def _faulty_streams(seed: int, steps: int = STEPS) -> tuple[np.ndarray, np.ndarray]:
+    """Commanded motion with reversals and rests, a push, dropouts, spikes, missing and absurd
+    commands and a silent decoder: every path of the step is taken."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(steps)
+    command = np.stack([0.6 * np.sin(2 * np.pi * t / 80.0), 0.5 * np.sin(2 * np.pi * t / 110.0)], axis=1)
+    command[(t // 150) % 2 == 1] = 0.0
+    feedback = 0.5 * np.sin(2 * np.pi * t / 200.0)[:, None] + rng.normal(0.0, 0.5, (steps, 3))
+    feedback[300:360, 0] += 1.5
+    feedback[rng.random((steps, 3)) < 0.05] = np.nan
+    feedback[rng.random((steps, 3)) < 0.01] += 20.0
+    feedback[500:503] = 1e6
+    command[rng.random((steps, 2)) < 0.03] = np.nan
+    command[600:620] = np.nan
+    command[640] = 1e300
+    return feedback, command
+
+
+def test_the_fused_step_under_the_features_is_the_composed_step_bit_for_bit() -> None:
+    params = default_params(paper_synergy(), feedback_variance=0.3)
+    fused, composed = SSHController(params), SSHController(params)
+    composed.batch._fused = None  # every step through predict, condition and finish
+    feedback, command = _faulty_streams(1, 1500)  # long enough for the covariance to settle
+    for k in range(1500):
+        a = fused.step(feedback[k], command[k])
+        b = composed.step(feedback[k], command[k])
+        assert np.array_equal(a, b), k
+        assert np.array_equal(fused.state.x, composed.state.x), k
+        assert np.array_equal(fused.state.P, composed.state.P), k
+    assert fused.summary() == composed.summary()
+
+
+def test_one_member_is_a_batch_member() -> None:
+    # One member takes the shortcuts on Python floats; members of a batch take the array paths.
+    params = default_params(paper_synergy(), feedback_variance=0.3)
+    streams = [_faulty_streams(seed) for seed in (2, 3, 4)]
+    batch = BatchedSSHC(params, 3)
+    singles = [SSHController(params) for _ in streams]
+    for k in range(STEPS):
+        out = batch.step(np.stack([s[0][k] for s in streams]), np.stack([s[1][k] for s in streams]))
+        for b, (ctl, (fb, cmd)) in enumerate(zip(singles, streams, strict=True)):
+            np.testing.assert_allclose(out[b], ctl.step(fb[k], cmd[k]), rtol=0, atol=1e-12, err_msg=f"{k}")
+    assert batch.summary() == {
+        key: sum(ctl.summary()[key] for ctl in singles)
+        for key in batch.summary()
+        if not key.endswith("_rate")
+    } | {key: value for key, value in batch.summary().items() if key.endswith("_rate")}
+
+
+def test_pending_stall_evidence_adds_up_as_sample_after_sample() -> None:
+    box = paper_synergy().control_box
+    grids = stall_grids(box, 0.002)
+    rng = np.random.default_rng(5)
+    start = np.array([[0.1, 0.2], [0.3, -0.2]])
+    tracks = advance_tracks(
+        grids, initial_tracks(grids, 2, 3), start, np.array([[1.0, -1.0], [1.0, 0.0]]), box, 0.02
+    )
+    expected = [ll.copy() for ll in tracks.log_likelihood]
+    for _ in range(PENDING + 7):  # one full run and a part
+        cov = np.stack([np.diag(rng.uniform(0.0, 0.02, 2)) for _ in range(2)])
+        cov[1, 1, 1] = 0.0  # a coordinate no joint feels
+        located = FeedbackPositions(rng.normal(0.5, 0.3, (2, 2)), np.linalg.pinv(cov), cov)
+        # The one-by-one sum of the stall posterior (the module docstring of sshc.features.stall).
+        for i, grid in enumerate(grids):
+            var = cov[:, i, i]
+            felt = var > 0.0
+            prec = np.where(felt, 1.0 / np.where(felt, var, 1.0), 0.0)
+            active = (tracks.direction[:, i] != 0.0) & felt
+            if active.any():
+                f = tracks.free[:, 0, i, None]
+                stopped = np.where(
+                    tracks.direction[:, i, None] > 0.0, np.minimum(f, grid), np.maximum(f, grid)
+                )
+                term = -0.5 * prec[:, None] * (located.positions[:, i, None] - stopped) ** 2
+                expected[i] = expected[i] + np.where(active[:, None], term, 0.0)
+        tracks = condition_tracks(grids, tracks, located)
+        tracks = advance_tracks(grids, tracks, start, np.array([[1.0, -1.0], [1.0, 0.0]]), box, 0.02)
+    settled = settled_tracks(grids, tracks)
+    assert not settled.pending
+    for got, want in zip(settled.log_likelihood, expected, strict=True):
+        assert np.array_equal(got, want)
+
+
+def test_the_sorted_noise_window_gives_numpys_median() -> None:
+    settings = PushRestart(noise_window=30)
+    rng = np.random.default_rng(6)
+    r_f = 0.3 * np.eye(3)[None]
+    tracks = initial_push_tracks(settings, 1, 2, 3)
+    p = np.zeros((1, 2))
+    located = FeedbackPositions(np.zeros((1, 2)), np.eye(2)[None], np.eye(2)[None])
+    held = rng.normal(size=3)
+    for k in range(200):
+        y = rng.normal(size=3)
+        if 80 <= k < 90:
+            y[1] = held[1]  # a held reading: no second difference across it
+        if k % 17 == 0:
+            y[2] = np.nan  # a missing one
+        tracks, _, _ = push_restart(
+            settings, tracks, p, located, y[None], np.zeros((1, 2)), r_f, paper_synergy().control_box
+        )
+        if tracks.ordered is None:
+            continue
+        values = tracks.second_differences[0].ravel()
+        usable = values[values > 0.0]
+        median = float(np.median(usable)) if usable.size else 0.0
+        want = max(median / (6.0 * CHI2_1_MEDIAN) / 0.3, 1e-6)
+        assert measured_noise_scale(tracks, r_f)[0] == want, k
+    assert tracks.ordered is not None
+
+
+def test_the_gates_first_test_decides_as_the_whole_gate() -> None:
+    gating = Gating()
+    rng = np.random.default_rng(7)
+    for trial in range(300):
+        n = int(rng.integers(2, 8))
+        a = rng.normal(size=(n, n))
+        s_f = a @ a.T + 0.1 * np.eye(n)
+        used = rng.random(n) < 0.8
+        innovation = np.where(used, rng.normal(scale=float(rng.uniform(0.5, 4.0)), size=n), 0.0)
+        result = gate_feedback(gating, innovation, s_f, used, np.zeros(n, dtype=np.int64), 0)
+        quiet = not result.gated and not result.block_gated and not result.joint_run.any()
+        if _passes(gating, innovation, s_f, used):
+            assert quiet and np.array_equal(result.accepted, used), trial
+        elif used.any():
+            assert result.gated or result.joint_run.any(), trial
+    assert math.isfinite(gating.joint_threshold)
+
+
+def test_stall_state_read_through_the_controller_is_settled() -> None:
+    params = default_params(paper_synergy(), feedback_variance=0.3)
+    ctl = SSHController(params, features=(StallRestart(),))
+    for _ in range(10):
+        ctl.step(np.array([0.5, 0.5, -0.5]), np.array([0.5, 0.0]))
+    assert ctl.feature_state("stall_restart").tracks.pending == ()
