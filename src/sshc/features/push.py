@@ -186,6 +186,20 @@ def _pushed_in(buffer: FloatArray, value: FloatArray, rows: BoolArray) -> FloatA
     return np.where(rows.reshape((-1,) + (1,) * (buffer.ndim - 1)), shifted, buffer)
 
 
+_LENGTHS: dict[int, tuple[NDArray[np.int64], FloatArray]] = {}
+
+
+def _lengths(window: int) -> tuple[NDArray[np.int64], FloatArray]:
+    """``j = 1..W`` and ``0.5 j`` as a row ``(1, W)`` (made once per window length)."""
+    out = _LENGTHS.get(window)
+    if out is None:
+        j = np.arange(1, window + 1)
+        half = 0.5 * j[None, :]
+        j.flags.writeable = half.flags.writeable = False
+        out = _LENGTHS[window] = (j, half)
+    return out
+
+
 def _median(values: FloatArray) -> FloatArray:
     """The median of each row of ``values`` (B, K), as :func:`numpy.median` computes it."""
     k = values.shape[1]
@@ -367,26 +381,33 @@ def _tested(
 
     if callable(located):
         located = located()
+    window = tracks.positions.shape[1]
+    if size == 1:  # one member, testing: the same numbers with fewer calls
+        positions = np.concatenate([tracks.positions[:, 1:], located.positions[:, None]], axis=1)
+        filled = min(int(count[0]) + 1, window)
+        count = np.array([filled])
+        if filled < settings.min_samples:  # too few samples to test yet
+            out = tracks._replace(rest=rest, reference=reference, positions=positions, n_positions=count)
+            return out, p, restarted
+    else:
+        positions = _pushed_in(tracks.positions, located.positions, testing)
+        count = np.where(testing, np.minimum(count + 1, window), 0)
     scale = measured_noise_scale(tracks, r_f)
     info = located.information
-    positions = _pushed_in(tracks.positions, located.positions, testing)
-    count = np.where(testing, np.minimum(count + 1, positions.shape[1]), 0)
-    if size == 1 and int(count[0]) < settings.min_samples:  # too few samples to test yet
-        return (
-            tracks._replace(rest=rest, reference=reference, positions=positions, n_positions=count),
-            p,
-            restarted,
-        )
 
     # zbar_j for the last j = 1..W samples, and the log-likelihood ratio of each.
     newest_first = positions[:, ::-1]
-    j = np.arange(1, positions.shape[1] + 1)
+    j, half_j = _lengths(window)
     means = np.cumsum(newest_first, axis=1) / j[None, :, None]
     offset = means - reference[:, None, :]
-    llr = 0.5 * j[None, :] * np.einsum("bjm,bmk,bjk->bj", offset, info, offset) / scale[:, None]
-    usable = (j[None, :] >= settings.min_samples) & (j[None, :] <= count[:, None]) & testing[:, None]
-    llr = np.where(usable, llr, -np.inf)
-    best = np.argmax(llr, axis=1)
+    llr = half_j * np.einsum("bjm,bmk,bjk->bj", offset, info, offset) / scale[:, None]
+    if size == 1:  # the usable lengths are min_samples..count: the first largest of those
+        lo = settings.min_samples - 1
+        best = np.array([lo + int(np.argmax(llr[0, lo:filled]))])
+    else:
+        usable = (j[None, :] >= settings.min_samples) & (j[None, :] <= count[:, None]) & testing[:, None]
+        llr = np.where(usable, llr, -np.inf)
+        best = np.argmax(llr, axis=1)
     restarted = llr[np.arange(size), best] > settings.threshold
     if restarted.any():
         moved = clip(box, means[np.arange(size), best])
