@@ -236,15 +236,20 @@ def settled_tracks(grids: tuple[FloatArray, ...], tracks: StallTracks) -> StallT
         active = (direction != 0.0)[None, :] & felt[:, :, i]  # (K, B)
         if not active.any():
             continue
-        up = (direction > 0.0)[None, :, None]
+        up = direction > 0.0
         f = free[:, :, i, None]
-        predicted = np.where(up, np.minimum(f, grid), np.maximum(f, grid))  # (K, B, S)
+        moving = direction != 0.0  # the rows whose values count (the others add 0)
+        if up[moving].all():
+            predicted = np.minimum(f, grid)  # (K, B, S)
+        elif not up[moving].any():
+            predicted = np.maximum(f, grid)
+        else:
+            predicted = np.where(up[None, :, None], np.minimum(f, grid), np.maximum(f, grid))
         term = -0.5 * precision[:, :, i, None] * (positions[:, :, i, None] - predicted) ** 2
-        term = np.where(active[:, :, None], term, 0.0)
-        total = out[i]
-        for k in range(term.shape[0]):
-            total = total + term[k]
-        out[i] = total
+        if not active.all():
+            term = np.where(active[:, :, None], term, 0.0)
+        # One sample after another: a sum over the leading axis adds its rows in order.
+        out[i] = np.add.reduce(np.concatenate([out[i][None], term]), axis=0)
     return tracks._replace(log_likelihood=tuple(out), pending=())
 
 
