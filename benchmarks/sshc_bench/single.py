@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from sshc.controllers.sshc import SSHController
 from sshc.estimation.ekf import initial_state, sshc_step
 from sshc.estimation.model import SSHCParams
 from sshc_bench.models import (
@@ -114,9 +115,13 @@ def _steppers(
             still.reset(rest_position(params))
             for k in range(lead):
                 still.step(rest.feedback[k], rest.command[k])
-            steppers[f"{name}_motion"] = lambda i, c=one: c.step(fb[i], cmd[i])
-            steppers[f"{name}_rest"] = lambda i, c=still: c.step(rest_fb[i], rest_cmd[i])
+            steppers[f"{name}_motion"] = _stepper(one, fb, cmd)
+            steppers[f"{name}_rest"] = _stepper(still, rest_fb, rest_cmd)
     return steppers, agreement
+
+
+def _stepper(ctl: SSHController, fb: list[Any], cmd: list[Any]) -> Callable[[int], object]:
+    return lambda i: ctl.step(fb[i], cmd[i])
 
 
 def bench_size(name: str, steps: int, warmup: int, seed: int, breakdown: bool = False) -> dict[str, Any]:

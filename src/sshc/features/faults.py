@@ -299,8 +299,8 @@ class FaultHandling:
         if clear.any():
             run[clear] = passed_runs(run[clear], used[clear], gating.readmit_after)
             block_run[clear] = 0
-        clear = not (run.any() or block_run.any())
-        state = state._replace(joint_run=run, block_run=block_run, runs_clear=clear)
+        runs_clear = not (run.any() or block_run.any())
+        state = state._replace(joint_run=run, block_run=block_run, runs_clear=runs_clear)
         if np.array_equal(accepted, used):
             return state, None
         return state, accepted
@@ -416,9 +416,10 @@ def _passes(gating: Gating, innovation: FloatArray, s_f: FloatArray, used: BoolA
             info = None
         if len(_INFO) > 64:
             _INFO.clear()
-        diag = None if info is None else np.diag(info)
-        positive = diag is not None and bool(np.all(diag > 0.0))
-        _INFO[key] = None if info is None or not positive else (info, np.sqrt(diag), positive)
+        if info is None or not bool(np.all(np.diag(info) > 0.0)):
+            _INFO[key] = None
+        else:
+            _INFO[key] = (info, np.sqrt(np.diag(info)), True)
     entry = _INFO[key]
     if entry is None or not entry[2]:
         return False

@@ -338,9 +338,9 @@ def push_restart(
         second = _pushed_in(tracks.second_differences, d2, have)
         filled = np.where(have, np.minimum(tracks.filled + 1, second.shape[1]), tracks.filled)
         full = bool(np.all(filled == second.shape[1]))
-        ordered = sorted(v for v in second[0].ravel().tolist() if v > 0.0) if full and size == 1 else None
+        window = sorted(v for v in second[0].ravel().tolist() if v > 0.0) if full and size == 1 else None
         tracks = tracks._replace(
-            feedback=history, seen=seen, second_differences=second, filled=filled, full=full, ordered=ordered
+            feedback=history, seen=seen, second_differences=second, filled=filled, full=full, ordered=window
         )
     return _tested(settings, tracks, p, located, command, r_f, box)
 

@@ -149,7 +149,7 @@ class StructuredKernel:
         entry = plan.memo.get((state.P.tobytes(), int(state.group_param[0]), 1.0))
         red = plan.reduction(int(state.group_param[0]))
         factors = None if entry is None or red is None else entry[1].get(id(red))
-        if factors is None or factors[0] is not red:
+        if entry is None or factors is None or factors[0] is not red:
             return None
         windows = np.concatenate((state.commands[:, 1:], command[:, None]), axis=1)
         b, m = windows.shape[0], plan.n_controls
