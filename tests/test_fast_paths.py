@@ -14,8 +14,7 @@ import numpy as np
 from sshc.controllers.sshc import BatchedSSHC, SSHController
 from sshc.estimation.defaults import default_params
 from sshc.features.evidence import FeedbackPositions
-from sshc.features.faults import _passes
-from sshc.features.gating import Gating, gate_feedback
+from sshc.features.gating import Gating, gate_feedback, passes_first_test
 from sshc.features.push import PushRestart, initial_push_tracks, measured_noise_scale, push_restart
 from sshc.features.stall import (
     PENDING,
@@ -154,7 +153,7 @@ def test_the_gates_first_test_decides_as_the_whole_gate() -> None:
         innovation = np.where(used, rng.normal(scale=float(rng.uniform(0.5, 4.0)), size=n), 0.0)
         result = gate_feedback(gating, innovation, s_f, used, np.zeros(n, dtype=np.int64), 0)
         quiet = not result.gated and not result.block_gated and not result.joint_run.any()
-        if _passes(gating, innovation, s_f, used):
+        if passes_first_test(gating, innovation, s_f, used):
             assert quiet and np.array_equal(result.accepted, used), trial
         elif used.any():
             assert result.gated or result.joint_run.any(), trial

@@ -40,7 +40,7 @@ from sshc._validate import BoolArray, FloatArray, as_positive
 from sshc.estimation.layout import FilterState, expand
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step
-from sshc.features.gating import Gating, gate_feedback, leave_one_out, passed_runs
+from sshc.features.gating import Gating, gate_feedback, passed_runs, passes_first_test
 
 __all__ = ["COUNTERS", "FaultHandling", "FaultState"]
 
@@ -267,7 +267,7 @@ class FaultHandling:
                 # One member using every row: the first test of the gate; nothing is gated if it passes.
                 used = np.ones(nis.shape[0:1] + step.feedback.shape[1:], dtype=bool)
                 innovation, s_f = _gate_inputs(step, 0)
-                if _passes(gating, innovation, s_f, used[0]):
+                if passes_first_test(gating, innovation, s_f, used[0]):
                     return state, None
         used = step.usable_feedback()
         dof = used.sum(axis=1)
@@ -286,7 +286,7 @@ class FaultHandling:
             if (
                 quiet_gate
                 and not (run[b].any() or block_run[b])
-                and _passes(gating, innovation, s_f, used[b])
+                and passes_first_test(gating, innovation, s_f, used[b])
             ):
                 continue  # what gate_feedback finds when no joint fails: nothing gated, no count
             result = gate_feedback(gating, innovation, s_f, used[b], run[b], int(block_run[b]))
@@ -392,41 +392,6 @@ def _gate_inputs(step: Step, b: int, used: BoolArray | None = None) -> tuple[Flo
     if used is not None:
         innovation = np.where(used, innovation, 0.0)
     return innovation, s_f
-
-
-#: The leave-one-out factors of recent covariances S_f (an affine map's settle and repeat), by bytes.
-_INFO: dict[bytes, tuple[FloatArray, FloatArray, bool] | None] = {}
-
-
-def _passes(gating: Gating, innovation: FloatArray, s_f: FloatArray, used: BoolArray) -> bool:
-    """True when every used joint's leave-one-out residual is within the gate (the first test
-    of :func:`~sshc.features.gating.gate_feedback`, on the same numbers): nothing is gated."""
-    idx = np.flatnonzero(used)
-    if idx.size == 0:
-        return False
-    if idx.size < used.size:
-        stats = leave_one_out(s_f[np.ix_(idx, idx)], innovation[idx])
-        return stats is not None and not bool(np.any(np.abs(stats[0]) > gating.joint_threshold))
-    # Every row: the same inverse, diagonal and test as leave_one_out, the inverse remembered.
-    key = s_f.tobytes()
-    if key not in _INFO:
-        try:
-            info = np.linalg.inv(s_f)
-        except np.linalg.LinAlgError:
-            info = None
-        if len(_INFO) > 64:
-            _INFO.clear()
-        if info is None or not bool(np.all(np.diag(info) > 0.0)):
-            _INFO[key] = None
-        else:
-            _INFO[key] = (info, np.sqrt(np.diag(info)), True)
-    entry = _INFO[key]
-    if entry is None or not entry[2]:
-        return False
-    a = entry[0] @ innovation
-    if not np.all(np.isfinite(a)):
-        return False
-    return not bool(np.any(np.abs(a / entry[1]) > gating.joint_threshold))
 
 
 def _frozen_covariance(new: FilterState, old: FilterState, blind: BoolArray) -> FilterState:

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray, as_nonnegative_int, as_positive
 
-__all__ = ["GateResult", "Gating", "gate_feedback", "leave_one_out", "passed_runs"]
+__all__ = ["GateResult", "Gating", "gate_feedback", "leave_one_out", "passed_runs", "passes_first_test"]
 
 
 @dataclass(frozen=True)
@@ -215,3 +215,38 @@ def gate_feedback(
         run,
         new_block_run,
     )
+
+
+#: The leave-one-out factors of recent covariances S_f (an affine map's settle and repeat), by bytes.
+_INFO: dict[bytes, tuple[FloatArray, FloatArray, bool] | None] = {}
+
+
+def passes_first_test(gating: Gating, innovation: FloatArray, s_f: FloatArray, used: BoolArray) -> bool:
+    """True when every used joint's leave-one-out residual is within the gate: the first test of
+    :func:`gate_feedback`, on the same numbers, so that the gate would leave everything in."""
+    idx = np.flatnonzero(used)
+    if idx.size == 0:
+        return False
+    if idx.size < used.size:
+        stats = leave_one_out(s_f[np.ix_(idx, idx)], innovation[idx])
+        return stats is not None and not bool(np.any(np.abs(stats[0]) > gating.joint_threshold))
+    # Every row: the same inverse, diagonal and test as leave_one_out, the inverse remembered.
+    key = s_f.tobytes()
+    if key not in _INFO:
+        try:
+            info = np.linalg.inv(s_f)
+        except np.linalg.LinAlgError:
+            info = None
+        if len(_INFO) > 64:
+            _INFO.clear()
+        if info is None or not bool(np.all(np.diag(info) > 0.0)):
+            _INFO[key] = None
+        else:
+            _INFO[key] = (info, np.sqrt(np.diag(info)), True)
+    entry = _INFO[key]
+    if entry is None or not entry[2]:
+        return False
+    a = entry[0] @ innovation
+    if not np.all(np.isfinite(a)):
+        return False
+    return not bool(np.any(np.abs(a / entry[1]) > gating.joint_threshold))
