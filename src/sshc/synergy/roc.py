@@ -296,8 +296,22 @@ class RocSynergy(SynergyMap):
         """Postures at positions ``x`` of shape ``(B,)``, shape ``(B, 20)``."""
         x = np.clip(x, max(0.0, self._w[0]), min(1.0, self._w[-1]))
         if self._interpolation == "linear" or self._pchip is None:
-            return np.stack([np.interp(x, self._w, self._angles[:, j]) for j in range(self.n_joints)], axis=1)
+            return self._linear_values(x)
         return np.asarray(self._pchip(x), dtype=np.float64)
+
+    def _linear_values(self, x: FloatArray) -> FloatArray:
+        """``numpy.interp`` of every joint at once, bit for bit: one segment search for all joints.
+
+        ``x`` is already clamped to the waypoint range; shape ``(B,)`` in, ``(B, 20)`` out.
+        """
+        last = self._w.shape[0] - 1
+        if last == 0:
+            return np.tile(self._angles[0], (x.shape[0], 1))
+        seg = np.minimum(np.searchsorted(self._w, x, side="right") - 1, last - 1)
+        # numpy.interp's own formula (slope * (x - x_j) + y_j) and its exact value at the last waypoint.
+        out = self._slopes[seg] * (x - self._w[seg])[:, None] + self._angles[seg]
+        out[x == self._w[last]] = self._angles[last]
+        return out
 
     def _derivatives(self, x: FloatArray) -> FloatArray:
         """One-sided derivatives dG/dp at positions ``x`` of shape ``(B,)``, shape ``(B, 20)``."""
