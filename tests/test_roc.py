@@ -81,6 +81,20 @@ def test_linear_map_matches_minivie_rule_on_every_table(data_dir: Path, filename
                 assert abs(q[joint_id - 8] - expected) <= 1e-12, (name, x, joint_id)
 
 
+@pytest.mark.parametrize("filename", ROC_FILES)
+def test_linear_map_gives_numpy_interp_bit_for_bit(data_dir: Path, filename: str) -> None:
+    # The map interpolates all joints in one segment search; numpy.interp per joint is its oracle.
+    rng = np.random.default_rng(5)
+    for table in read_roc_tables(data_dir / filename).values():
+        g = RocSynergy(table)
+        positions = np.concatenate([rng.uniform(-0.2, 1.2, 500), table.waypoints, [0.0, 1.0]])
+        batch = g.evaluate_batch(positions[:, None])
+        clamped = np.clip(positions, max(0.0, table.waypoints[0]), min(1.0, table.waypoints[-1]))
+        for col, joint_id in enumerate(table.joint_ids):
+            expected = np.interp(clamped, table.waypoints, table.angles[:, col])
+            assert np.array_equal(batch[:, joint_id - 8], expected), (table.name, joint_id)
+
+
 def test_reader_accepts_path_text_and_bytes(data_dir: Path) -> None:
     path = data_dir / "mpl_gen3_roc.xml"
     text = path.read_text(encoding="utf-8")
