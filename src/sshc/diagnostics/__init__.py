@@ -8,7 +8,12 @@
 
 from sshc.diagnostics.consistency import NisConsistency, Whiteness, chi2_bounds, nis_consistency, whiteness
 from sshc.diagnostics.fitting import NOISE_NAMES, NoiseFit, fit_noise, noise_log_likelihood, scaled_noise
-from sshc.diagnostics.innovations import InnovationRecord, StepInnovations, filter_innovations, step_innovations
+from sshc.diagnostics.innovations import (
+    InnovationRecord,
+    StepInnovations,
+    filter_innovations,
+    step_innovations,
+)
 from sshc.diagnostics.simulate import SimulatedSession, simulate_model
 
 __all__ = [

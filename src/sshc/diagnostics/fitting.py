@@ -46,7 +46,8 @@ def scaled_noise(template: SSHCParams, log_scale: Sequence[float] | FloatArray) 
     if factors.shape != (4,):
         raise ValueError(f"log_scale: expected 4 values for {NOISE_NAMES}, got shape {factors.shape}")
     return dataclasses.replace(
-        template, **{name: getattr(template, name) * float(f) for name, f in zip(NOISE_NAMES, factors, strict=True)}
+        template,
+        **{name: getattr(template, name) * float(f) for name, f in zip(NOISE_NAMES, factors, strict=True)},
     )
 
 
@@ -138,7 +139,9 @@ def _derivatives(values: FloatArray, free: np.ndarray, h: float) -> tuple[FloatA
     for i in range(d):
         hess[:, i, i] = diag[i]
     for p, (i, j) in enumerate(pairs):
-        off = (both_plus[p] + both_minus[p] - plus[i] - minus[i] - plus[j] - minus[j] + 2.0 * f0) / (2.0 * h**2)
+        off = (both_plus[p] + both_minus[p] - plus[i] - minus[i] - plus[j] - minus[j] + 2.0 * f0) / (
+            2.0 * h**2
+        )
         hess[:, i, j] = hess[:, j, i] = off
     return grad, hess
 
@@ -202,8 +205,12 @@ def fit_noise(
     iterations = 0
     for iterations in range(1, max_iter + 1):  # noqa: B007
         values = noise_log_likelihood(
-            template, centre + design, feedback, commands,
-            initial_position=initial_position, commands_once=commands_once,
+            template,
+            centre + design,
+            feedback,
+            commands,
+            initial_position=initial_position,
+            commands_once=commands_once,
         )
         total = values.sum(axis=1)
         if not np.all(np.isfinite(total)):
@@ -222,8 +229,10 @@ def fit_noise(
         full[free] = step
         last_step = full
         centre = centre + full
-    return [_session_fit(template, centre, free, grad[s], hess[s], float(values[0, s]), iterations, converged)
-            for s in range(values.shape[1])]
+    return [
+        _session_fit(template, centre, free, grad[s], hess[s], float(values[0, s]), iterations, converged)
+        for s in range(values.shape[1])
+    ]
 
 
 def _session_fit(

@@ -122,8 +122,8 @@ def step_innovations(
     if predicted.linearisation is None:
         assert plan.affine is not None
         origin, weights = plan.affine
-        value = x[:, :m] @ weights.T + origin
-        jac = np.broadcast_to(weights, (n_groups, n_joints, m))
+        value: FloatArray = x[:, :m] @ weights.T + origin
+        jac: FloatArray = np.broadcast_to(weights, (n_groups, n_joints, m))
     else:
         value = predicted.linearisation.value
         jac = predicted.linearisation.jacobian[first]
@@ -138,7 +138,8 @@ def step_innovations(
     for j in range(plan.n_slots):
         s_cc[:, m * j : m * (j + 1), m * j : m * (j + 1)] += r_c
     s = np.concatenate(
-        [np.concatenate([s_ff, s_fc], axis=2), np.concatenate([s_fc.transpose(0, 2, 1), s_cc], axis=2)], axis=1
+        [np.concatenate([s_ff, s_fc], axis=2), np.concatenate([s_fc.transpose(0, 2, 1), s_cc], axis=2)],
+        axis=1,
     )
     s = 0.5 * (s + s.transpose(0, 2, 1))
     fb_valid = feedback_used
@@ -247,7 +248,9 @@ def filter_innovations(
     fb = _as_batch("feedback", feedback, n_joints)
     cmd = _as_batch("commands", commands, m)
     if fb.shape[:2] != cmd.shape[:2]:
-        raise ValueError(f"commands: {cmd.shape[0]} steps of {cmd.shape[1]} sessions, feedback has {fb.shape[:2]}")
+        raise ValueError(
+            f"commands: {cmd.shape[0]} steps of {cmd.shape[1]} sessions, feedback has {fb.shape[:2]}"
+        )
     t, n_sessions = fb.shape[:2]
     k_sets = len(plan.params)
     b = k_sets * n_sessions
