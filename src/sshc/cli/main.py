@@ -43,6 +43,8 @@ _SUBCOMMAND_MODULES: tuple[str, ...] = (
     "sshc.cli.run",
     "sshc.cli.vmpl_sim",
     "sshc.cli.replay",
+    "sshc.cli.diagnose",
+    "sshc.cli.fit_noise",
 )
 
 

@@ -246,11 +246,14 @@ def _session_fit(
     converged: bool,
 ) -> NoiseFit:
     info = -0.5 * (hess + hess.T)
-    chol = np.linalg.cholesky(info)  # a maximum has a positive definite information
-    eye = np.eye(info.shape[0])
-    cov_free = np.linalg.solve(chol.T, np.linalg.solve(chol, eye))
     theta = centre.copy()
-    theta[free] += cov_free @ grad
+    try:
+        chol = np.linalg.cholesky(info)  # a maximum has a positive definite information
+    except np.linalg.LinAlgError:  # this session alone does not determine every factor
+        cov_free = np.full(info.shape, np.nan)
+    else:
+        cov_free = np.linalg.solve(chol.T, np.linalg.solve(chol, np.eye(info.shape[0])))
+        theta[free] += cov_free @ grad
     cov = np.zeros((4, 4))
     cov[np.ix_(free, free)] = 0.5 * (cov_free + cov_free.T)
     se = np.sqrt(np.diag(cov))
