@@ -40,6 +40,7 @@ def session_model(args: argparse.Namespace) -> tuple[Any, Any]:
 
     session = read_session(args.recording)
     config = read_controller_config(args.config) if args.config is not None else ControllerConfig()
+    g: Any
     if args.hand == "paper":
         from sshc.synergy.linear import paper_synergy
 

@@ -46,9 +46,8 @@ def _run(args: argparse.Namespace) -> int:
         )
         return 2
     state = "converged" if fit.converged else f"NOT converged after {fit.iterations} iterations"
-    print(
-        f"{args.recording}: {session.feedback.shape[0]} steps; {state}; log-likelihood {fit.log_likelihood:.2f}"
-    )
+    steps = session.feedback.shape[0]
+    print(f"{args.recording}: {steps} steps; {state}; log-likelihood {fit.log_likelihood:.2f}")
     print("| noise | estimate | standard error | start |")
     print("| --- | --- | --- | --- |")
     for name in NOISE_NAMES:

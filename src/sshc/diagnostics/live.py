@@ -57,8 +57,8 @@ class LiveNis:
     def block(self, which: str) -> tuple[float, int, str]:
         """``(window NIS, window dof, "ok" | "HIGH" | "LOW" | "-")`` of ``"feedback"`` or ``"commands"``."""
         col = {"feedback": 0, "commands": 2}[which]
-        nis = sum(s[col] for s in self._steps)
-        dof = sum(s[col + 1] for s in self._steps)
+        nis = float(sum(s[col] for s in self._steps))
+        dof = int(sum(s[col + 1] for s in self._steps))
         if len(self._steps) < self.window or dof == 0:
             return nis, dof, "-"
         lo, hi = self._bound(dof)

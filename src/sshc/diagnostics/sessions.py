@@ -35,8 +35,8 @@ def read_session(path: str | os.PathLike[str]) -> Session:
                 missing = [k for k in ("feedback", "commands") if k not in data.files]
                 if missing:
                     raise ValueError(f"{where}: no array {missing[0]!r} (has {sorted(data.files)})")
-                fb = np.asarray(data["feedback"], dtype=np.float64)
-                cmd = np.asarray(data["commands"], dtype=np.float64)
+                fb: FloatArray = np.asarray(data["feedback"], dtype=np.float64)
+                cmd: FloatArray = np.asarray(data["commands"], dtype=np.float64)
                 dt = float(data["dt"]) if "dt" in data.files else None
         except OSError as exc:
             raise ValueError(f"{where}: cannot read ({exc.strerror or exc})") from None
@@ -49,7 +49,7 @@ def read_session(path: str | os.PathLike[str]) -> Session:
 
         rec = read_recording(p)
         fb, cmd = rec.block("fb"), rec.block("cmd")
-        t = rec.column("t_s") if "t_s" in rec.columns else np.array([])
+        t: FloatArray = rec.column("t_s") if "t_s" in rec.columns else np.zeros(0)
         dt = float(np.median(np.diff(t))) if t.size > 1 else None
     if fb.ndim != 2 or cmd.ndim != 2:
         raise ValueError(

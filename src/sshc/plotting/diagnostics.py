@@ -37,10 +37,9 @@ def nis_figure(
     for i, (ax, (label, c)) in enumerate(zip(axes, panels, strict=True)):
         t = np.arange(c.window_nis.shape[0]) * dt
         dof = np.where(c.window_dof > 0, c.window_dof, np.nan)
-        for start, end in events[i] if events is not None else ():
-            ax.axvspan(
-                start, end, color=EVENT_SHADE, lw=0, label="model wrong" if start == events[i][0][0] else None
-            )
+        spans = list(events[i]) if events is not None else []
+        for j, (start, end) in enumerate(spans):
+            ax.axvspan(start, end, color=EVENT_SHADE, lw=0, label="model wrong" if j == 0 else None)
         flagged = c.above | c.below
         if flagged.any():
             ax.fill_between(
