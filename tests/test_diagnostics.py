@@ -37,11 +37,15 @@ def test_nis_of_the_filter_on_its_own_model_averages_its_degrees_of_freedom() ->
     rec = filter_innovations(
         params, sim.feedback, sim.commands, initial_position=HALF_CLOSED, commands_once=True
     )
-    n = steps * sessions
-    for nis, dof in ((rec.nis_feedback, 3), (rec.nis_commands, 2), (rec.nis, 5)):
-        # Independent chi-square(dof) steps: the mean has sd sqrt(2 dof / n).
-        assert abs(nis.mean() - dof) <= 4.0 * np.sqrt(2.0 * dof / n)
-    assert (rec.dof_feedback == 3).all() and (rec.dof_commands == 2).all()
+    lag = params.d_f + params.d_c  # the first commands measure velocities before the record
+    assert (rec.dof_feedback == 3).all() and (rec.dof_commands[lag:] == 2).all()
+    assert (rec.dof_commands[:lag] == 0).all()
+    for nis, dof in ((rec.nis_feedback, rec.dof_feedback), (rec.nis_commands, rec.dof_commands)):
+        # Independent chi-square steps: summed NIS over summed dof has sd sqrt(2 / summed dof).
+        total = dof.sum()
+        assert abs(nis.sum() / total - 1.0) <= 4.0 * np.sqrt(2.0 / total)
+    total = (rec.dof_feedback + rec.dof_commands).sum()
+    assert abs(rec.nis.sum() / total - 1.0) <= 4.0 * np.sqrt(2.0 / total)
     # The standardised innovations are white: lag-1 autocorrelation inside 4 / sqrt(n) per channel.
     assert rec.standardised is not None
     white = whiteness(rec.standardised[:, 0, :3], max_lag=10)

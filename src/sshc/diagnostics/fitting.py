@@ -163,6 +163,7 @@ def fit_noise(
     template: SSHCParams,
     *,
     fit: Sequence[str] = NOISE_NAMES,
+    start: Sequence[float] | FloatArray | None = None,
     initial_position: FloatArray | None = None,
     commands_once: bool = True,
     max_iter: int = 30,
@@ -181,6 +182,8 @@ def fit_noise(
         fit is cleanest with ``constrain_to_box=False`` and ``clip_output=False``).
     fit : sequence of str
         Which of ``q_p, q_v, r_f, r_c`` to fit; the others stay at the template's.
+    start : sequence of 4 floats, optional
+        The log-factors to start from (default 0: the template).
     initial_position : ndarray, shape (M,) or (S, M), optional
         Where the filter starts (at rest); default the box's clip of 0.
     commands_once : bool
@@ -198,7 +201,8 @@ def fit_noise(
         raise ValueError(f"fit: expected a non-empty subset of {NOISE_NAMES}, got {list(fit)}")
     free = np.array([name in fit for name in NOISE_NAMES])
     design = _design(free, h)
-    centre = np.zeros(4)
+    centre = np.zeros(4) if start is None else np.array(start, dtype=np.float64).reshape(4)
+    centre[~free] = 0.0
     previous = -np.inf
     last_step: FloatArray | None = None
     converged = False

@@ -12,6 +12,7 @@ alone, through :func:`~sshc.estimation.filter.predict_step` and
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -25,7 +26,14 @@ from sshc.estimation.layout import FilterState, initial_filter_state
 from sshc.estimation.model import SSHCParams
 from sshc.estimation.plan import FilterPlan, filter_plan
 
-__all__ = ["InnovationRecord", "StepInnovations", "filter_innovations", "step_innovations"]
+__all__ = [
+    "InnovationRecord",
+    "StepInnovations",
+    "aligned_commands",
+    "aligned_model",
+    "filter_innovations",
+    "step_innovations",
+]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -204,6 +212,32 @@ def _as_batch(name: str, value: FloatArray, dim: int) -> FloatArray:
     return arr
 
 
+def aligned_model(params: SSHCParams) -> SSHCParams:
+    """``params`` without delays (``d_f = d_c = 0``): the time-aligned form of its model.
+
+    With the ``"shift"`` transition, ``p'[k] = p[k-d_f]`` and ``v'[k] = v[k-d_f]`` follow the
+    same random walks (``Q_p``, ``Q_v``), the feedback measures ``G(p'[k])`` and the command
+    ``v_c[k - d_f - d_c]`` measures ``v'[k]``: the same model, one velocity slot instead of
+    ``L``, each command conditioned on once.
+    """
+    if params.transition != "shift":
+        raise ValueError(
+            "transition: conditioning on each command once needs the 'shift' transition, "
+            f"got {params.transition!r}"
+        )
+    return dataclasses.replace(params, d_f=0, d_c=0)
+
+
+def aligned_commands(commands: FloatArray, lag: int) -> FloatArray:
+    """``commands`` ``(T, ...)`` delayed by ``lag`` steps, the first ``lag`` rows missing (NaN)."""
+    arr = np.asarray(commands, dtype=np.float64)
+    if lag == 0:
+        return arr
+    out = np.full(arr.shape, np.nan)
+    out[lag:] = arr[: arr.shape[0] - lag]
+    return out
+
+
 def filter_innovations(
     params: SSHCParams | list[SSHCParams] | tuple[SSHCParams, ...],
     feedback: FloatArray,
@@ -231,9 +265,13 @@ def filter_innovations(
     initial_variance : float
         Diagonal of the initial covariance.
     commands_once : bool
-        Condition on each command once, when it arrives (the window's older entries are left
-        out): the exact likelihood of the data under the state-space model with independent
-        command noise. False conditions on the whole window each step, as the controller does.
+        Condition on each command once: the exact likelihood of the data under the state-space
+        model with independent command noise (needs the ``"shift"`` transition). The model is
+        run time-aligned (:func:`aligned_model`): ``d_f = d_c = 0`` with the commands delayed by
+        ``d_f + d_c`` samples, so that each step's command measures that step's velocity; the
+        first ``d_f + d_c`` steps have no command rows and the last ``d_f + d_c`` commands are
+        not used. False runs the model as given and conditions on the whole command window each
+        step, as the controller does.
     keep_standardised : bool
         Keep the ``(T, B, m)`` standardised innovations (for whiteness); off for likelihoods.
     kernel : str or Kernel
@@ -243,6 +281,10 @@ def filter_innovations(
     InnovationRecord
     """
     sets = (params,) if isinstance(params, SSHCParams) else tuple(params)
+    if commands_once:
+        lag = sets[0].d_f + sets[0].d_c
+        sets = tuple(aligned_model(p) for p in sets)
+        commands = aligned_commands(commands, lag)
     plan = filter_plan(sets)
     n_joints, m = plan.n_joints, plan.n_controls
     fb = _as_batch("feedback", feedback, n_joints)
@@ -276,8 +318,6 @@ def filter_innovations(
         fb_k = np.tile(fb[k], reps)
         valid = np.isfinite(fb_k)
         rows = None if valid.all() else valid
-        if commands_once:
-            state = state._replace(commands=np.full_like(state.commands, np.nan))
         predicted = predict_step(kern, plan, state, np.tile(cmd[k], reps))
         fb_used = fb_k if rows is None else np.where(valid, fb_k, 0.0)
         predicted, posterior = condition_step(kern, plan, predicted, fb_used, rows, nis=False)
