@@ -215,3 +215,27 @@ def test_a_runtime_recording_reads_as_a_session(tmp_path: Path) -> None:
     session = read_session(path)
     assert session.feedback.shape == (4, 3) and session.commands.shape == (4, 2)
     assert np.isnan(session.commands[:, 1]).all() and session.dt == pytest.approx(0.02)
+
+
+def test_the_runtime_status_line_reports_a_monitors_live_window() -> None:
+    from runtime_helpers import Sink, config
+    from sshc.runtime.config import build_controller, build_synergy
+    from sshc.runtime.links import VmplLink
+    from sshc.runtime.loop import Runtime, status_line
+    from sshc.runtime.sources import ScriptedSource
+
+    sink = Sink()
+    c = config()
+    g = build_synergy(c)
+    live = LiveNis(window=10)
+    monitor = InnovationMonitor(build_controller(c, g), live=live, keep=False)
+    link = VmplLink(sink.address, ("127.0.0.1", 0))
+    rt = Runtime(monitor, ScriptedSource(np.full((30, 1), 0.5)), link, rate_hz=50.0)
+    for _ in range(20):
+        rt.tick()
+    line = status_line(rt)
+    rt.shutdown()
+    sink.close()
+    assert line.endswith(live.status) and " | nis f " in line
+    with pytest.raises(ValueError, match="no steps kept"):
+        monitor.record()

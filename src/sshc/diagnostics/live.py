@@ -79,12 +79,14 @@ class InnovationMonitor:
 
     It is a controller (``synergy``, ``reset``, ``step``, ``position``), so it runs wherever the
     controller does (e.g. :func:`~sshc.scenarios.simulate.simulate`); :meth:`record` returns what
-    it saw. A step whose controller skipped the update (a held output) records no rows.
+    it saw (``keep=False`` keeps nothing but the live window: for a long runtime session). A
+    step whose controller skipped the update (a held output) records no rows. With ``live`` the
+    runtime's status line reports the window (:func:`sshc.runtime.loop.status_line`).
     """
 
     name = "sshc"
 
-    def __init__(self, controller: SSHController, *, live: LiveNis | None = None) -> None:
+    def __init__(self, controller: SSHController, *, live: LiveNis | None = None, keep: bool = True) -> None:
         if not isinstance(controller, SSHController):
             raise ValueError(f"controller: expected an SSHController, got {type(controller).__name__}")
         if not controller.features:
@@ -95,6 +97,7 @@ class InnovationMonitor:
         self.controller = controller
         self.synergy = controller.synergy
         self.live = live
+        self.keep = keep
         self._steps: list[StepInnovations] = []
 
     @property
@@ -122,14 +125,21 @@ class InnovationMonitor:
                 else np.where(step.feedback_used, step.feedback, 0.0)
             )
             innov = step_innovations(b.plan, step.predicted, fb, step.feedback_used, step.r_scale)
-        self._steps.append(innov)
+        if self.keep:
+            self._steps.append(innov)
         if self.live is not None:
             self.live.update(innov)
         return out
 
+    def summary(self) -> dict[str, float]:
+        """The controller's summary."""
+        return self.controller.summary()
+
     def record(self) -> InnovationRecord:
         """The innovations of the steps since the last reset, time-major, one member."""
         s = self._steps
+        if not s:
+            raise ValueError("record: no steps kept (keep=False, or no step since the reset)")
         return InnovationRecord(
             np.stack([x.standardised for x in s]),
             np.stack([x.nis_feedback for x in s]),

@@ -302,10 +302,12 @@ def status_line(rt: Runtime) -> str:
         if rt._last_tick is not None and rt._last_tick.hold
         else ("ACTIVE" if rt.watchdog_active else "ok")
     )
+    live = getattr(rt.controller, "live", None)  # an innovation monitor's window (sshc.diagnostics)
+    nis = f" | {live.status}" if live is not None else ""
     return (
         f"{s.rate_hz:7.1f} Hz | latency p99 {s.latency_p99 * 1e3:6.3f} ms | overruns {s.overruns}"
         f" | dropped {dropped} | stale cmd {rt.source.counts.stale_ticks} fb {rt.link.counts.stale_ticks}"
-        f" | watchdog {state}"
+        f" | watchdog {state}{nis}"
     )
 
 
