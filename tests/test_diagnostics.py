@@ -190,6 +190,8 @@ def test_diagnose_and_fit_noise_give_one_line_errors(
         (["diagnose", str(npz), "--hand", "mpl"], "the mpl hand has 20"),
         (["fit-noise", str(bad)], "no array 'commands'"),
         (["diagnose", str(tmp_path / "x.csv")], "x.csv: cannot read"),
+        (["diagnose", str(npz), "--plot", str(tmp_path / "no" / "a.png")], "is not a folder"),
+        (["fit-noise", str(npz), "--write", str(tmp_path / "no" / "a.toml")], "is not a folder"),
     ]
     for argv, message in cases:
         assert main(argv) == 2

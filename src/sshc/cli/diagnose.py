@@ -65,6 +65,10 @@ def session_model(args: argparse.Namespace) -> tuple[Any, Any]:
 def _run(args: argparse.Namespace) -> int:
     from sshc.diagnostics import filter_innovations, nis_consistency, whiteness
 
+    png = args.plot if args.plot is not None else args.recording.with_suffix(".nis.png")
+    if not args.no_plot and not png.parent.is_dir():
+        print(f"sshc diagnose: {png.parent} is not a folder", file=sys.stderr)
+        return 2
     try:
         session, params = session_model(args)
         start = params.synergy.control_box.clip(_first_position(params, session.feedback))
@@ -107,7 +111,6 @@ def _run(args: argparse.Namespace) -> int:
     if not args.no_plot:
         from sshc.plotting.diagnostics import nis_figure
 
-        png = args.plot if args.plot is not None else args.recording.with_suffix(".nis.png")
         dt = params.dt
         fig = nis_figure(
             [("feedback", blocks["feedback"]), ("commands", blocks["commands"])], dt, str(args.recording)

@@ -27,6 +27,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.write is not None and args.write.exists() and not args.force:
         print(f"sshc fit-noise: {args.write} exists (--force to replace it)", file=sys.stderr)
         return 2
+    if args.write is not None and not args.write.parent.is_dir():
+        print(f"sshc fit-noise: {args.write.parent} is not a folder", file=sys.stderr)
+        return 2
     try:
         session, params = session_model(args)
         template = dataclasses.replace(params, constrain_to_box=False, clip_output=False)
