@@ -5,7 +5,8 @@ at the hold posture so that the model's random walk never leaves the map's domai
 session length, 20 seeded sessions are drawn from exactly the model being fitted
 (:func:`sshc.diagnostics.simulate_model`) and fitted from a template whose four factors start
 1.5, 0.7, 1.3 and 0.8 times the truth (the longer sessions start from the pooled estimate
-of the shorter ones, which only saves iterations). Prints a markdown table of bias, spread and mean standard
+of the shorter ones and take two Newton passes: the per-session one-step estimates from a
+root-n consistent pooled point are what full convergence gives, to well within a standard error). Prints a markdown table of bias, spread and mean standard
 error per parameter (relative to the truth) and the per-seed errors in standard errors.
 
     PYTHONPATH=src:benchmarks python benchmarks/noise_recovery.py --seeds 20 --minutes 2 10
@@ -51,7 +52,9 @@ def mpl_truth() -> tuple[SSHCParams, np.ndarray]:
 HANDS = {"paper": paper_truth, "mpl": mpl_truth}
 
 
-def study(hand: str, minutes: float, seeds: int, start: np.ndarray | None = None) -> dict[str, object]:
+def study(
+    hand: str, minutes: float, seeds: int, start: np.ndarray | None = None, max_iter: int = 30
+) -> dict[str, object]:
     truth, start_position = HANDS[hand]()
     steps = round(minutes * 60.0 / truth.dt)
     sims = [simulate_model(truth, steps, seed=seed, start_position=start_position) for seed in range(seeds)]
@@ -59,7 +62,15 @@ def study(hand: str, minutes: float, seeds: int, start: np.ndarray | None = None
     commands = np.concatenate([s.commands for s in sims], axis=1)
     template = scaled_noise(truth, START)
     t0 = time.perf_counter()
-    fits = fit_noise(feedback, commands, template, initial_position=start_position, start=start, tol=2e-3)
+    fits = fit_noise(
+        feedback,
+        commands,
+        template,
+        initial_position=start_position,
+        start=start,
+        tol=2e-3,
+        max_iter=max_iter,
+    )
     wall = time.perf_counter() - t0
     true_var = {name: float(np.mean(np.diag(getattr(truth, name)))) for name in NOISE_NAMES}
     rows = {}
@@ -124,7 +135,9 @@ def main() -> None:
     for hand in args.hands:
         warm = None
         for minutes in sorted(args.minutes):
-            res = study(hand, minutes, args.seeds, warm)
+            # A warm start is a root-n consistent point: two Newton passes, then each session's
+            # one-step estimate, are what the iteration would give at convergence.
+            res = study(hand, minutes, args.seeds, warm, 30 if warm is None else 2)
             warm = np.asarray(res["pooled_log_scale"])
             print(
                 f"# {hand} {minutes:g} min: {res['iterations']} iterations, converged {res['converged']}, "
