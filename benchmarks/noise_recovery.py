@@ -6,8 +6,9 @@ session length, 20 seeded sessions are drawn from exactly the model being fitted
 (:func:`sshc.diagnostics.simulate_model`) and fitted from a template whose four factors start
 1.5, 0.7, 1.3 and 0.8 times the truth (the longer sessions start from the pooled estimate
 of the shorter ones and take two Newton passes: the per-session one-step estimates from a
-root-n consistent pooled point are what full convergence gives, to well within a standard error). Prints a markdown table of bias, spread and mean standard
-error per parameter (relative to the truth) and the per-seed errors in standard errors.
+root-n consistent pooled point are what full convergence gives, to well within a standard
+error). Prints a markdown table of bias, spread and mean standard error per parameter (relative
+to the truth) and the per-seed errors in standard errors.
 
     PYTHONPATH=src:benchmarks python benchmarks/noise_recovery.py --seeds 20 --minutes 2 10
 """
