@@ -28,9 +28,12 @@ WINDOW = 25
 ENGAGED = 0.1
 
 
-def run(scenario: Scenario, slot_object: bool, seed: int) -> tuple[Trajectory, np.ndarray, np.ndarray]:
-    monitor = InnovationMonitor(SSHController(default_params(paper_synergy(), feedback_variance=0.3)))
-    traj = simulate(monitor, paper_hand(slot_object=slot_object), scenario, seed=seed)
+def run(
+    scenario: Scenario, slot_object: bool, seed: int, noise_sd: float
+) -> tuple[Trajectory, np.ndarray, np.ndarray]:
+    params = default_params(paper_synergy(), feedback_variance=noise_sd**2)
+    monitor = InnovationMonitor(SSHController(params))
+    traj = simulate(monitor, paper_hand(slot_object=slot_object, noise_sd=noise_sd), scenario, seed=seed)
     rec = monitor.record()
     return traj, rec.nis_feedback[:, 0], rec.dof_feedback[:, 0]
 
@@ -57,6 +60,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--figure", default=None)
+    parser.add_argument("--noise-sd", type=float, default=float(np.sqrt(0.3)), help="feedback noise sd")
+    parser.add_argument("--window", type=int, default=WINDOW, help="steps per window")
     args = parser.parse_args()
     g = paper_synergy()
     cases = {
@@ -77,12 +82,12 @@ def main() -> None:
         inside, ratios, flag_wrong, flag_right, delays = [], [], [], [], []
         n_inside = n_full = 0
         for seed in range(args.seeds):
-            traj, nis, dof = run(scenario, obj, seed)
-            c = nis_consistency(nis, dof, WINDOW)
+            traj, nis, dof = run(scenario, obj, seed, args.noise_sd)
+            c = nis_consistency(nis, dof, args.window)
             full = np.isfinite(c.window_dof)
             wrong = wrong_spans(scenario, traj)
             # A window is "while wrong" if any of its steps is.
-            wrong_window = np.convolve(wrong.astype(float), np.ones(WINDOW))[: wrong.size] > 0
+            wrong_window = np.convolve(wrong.astype(float), np.ones(args.window))[: wrong.size] > 0
             inside.append(c.fraction_inside)
             ratios.append(c.mean_ratio)
             n_full += int(full.sum())
@@ -111,7 +116,8 @@ def main() -> None:
         fig = nis_figure(
             [(n, c) for n, c, _ in figure_panels],
             0.02,
-            "Default SSHC on the paper's plant: feedback NIS, 25-step windows, 95 % bounds",
+            f"Default SSHC, paper's plant (noise sd {args.noise_sd:.3g}): feedback NIS, "
+            f"{args.window}-step windows, 95 % bounds",
             events=[s for _, _, s in figure_panels],
         )
         fig.savefig(args.figure)
