@@ -42,8 +42,8 @@ def chi2_bounds(dof: ArrayLike, alpha: float = 0.05) -> tuple[FloatArray, FloatA
 class NisConsistency(NamedTuple):
     """Windowed NIS of one block, time-major ``(T, ...)``; the first ``window - 1`` steps are NaN.
 
-    Attributes
-    ----------
+    The fields:
+
     window_nis, window_dof : ndarray
         The NIS and degrees of freedom summed over the trailing window.
     lower, upper : ndarray
@@ -111,8 +111,8 @@ def nis_consistency(nis: ArrayLike, dof: ArrayLike, window: int = 25, alpha: flo
 class Whiteness(NamedTuple):
     """Autocorrelation of standardised innovations, per channel.
 
-    Attributes
-    ----------
+    The fields:
+
     autocorrelation : ndarray, shape (max_lag, C)
         Normalised autocorrelation at lags ``1..max_lag``.
     band : float
@@ -122,6 +122,7 @@ class Whiteness(NamedTuple):
     ljung_box : ndarray, shape (C,)
         ``n (n + 2) sum_k r_k^2 / (n - k)``, chi-square with ``max_lag`` dof when white.
     p_value : ndarray, shape (C,)
+        Its chi-square tail probability.
     n : int
         Samples per channel.
     """

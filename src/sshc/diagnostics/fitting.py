@@ -80,8 +80,8 @@ def noise_log_likelihood(
 class NoiseFit(NamedTuple):
     """A fitted noise model of one session.
 
-    Attributes
-    ----------
+    The fields:
+
     params : SSHCParams
         The template with the fitted noise.
     log_scale, log_scale_se : ndarray, shape (4,)
@@ -94,7 +94,9 @@ class NoiseFit(NamedTuple):
     log_likelihood : float
         At the pooled point the step was taken from.
     iterations : int
+        Newton passes made.
     converged : bool
+        Whether the last step was below the tolerance.
     """
 
     params: SSHCParams

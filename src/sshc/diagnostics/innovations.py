@@ -41,8 +41,8 @@ _LOG_2PI = math.log(2.0 * math.pi)
 class StepInnovations(NamedTuple):
     """One step's innovations for B members (``m = N + L M`` measurement rows).
 
-    Attributes
-    ----------
+    The fields:
+
     standardised : ndarray, shape (B, m)
         ``e_i / sqrt(S_ii)`` per row, NaN on rows the step did not use.
     nis_feedback, nis_commands, nis : ndarray, shape (B,)
