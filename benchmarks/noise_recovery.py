@@ -131,6 +131,12 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, nargs="+", default=[2.0, 10.0])
     parser.add_argument("--hands", nargs="+", default=list(HANDS), choices=list(HANDS))
     parser.add_argument("--json", default=None, help="also write the results here")
+    parser.add_argument(
+        "--one-step-from-truth",
+        action="store_true",
+        help="no iteration: each session's one-step estimate from the true point (a quick check of "
+        "the spread and the standard errors, not a fit from an unknown start)",
+    )
     args = parser.parse_args()
     results = []
     for hand in args.hands:
@@ -138,7 +144,10 @@ def main() -> None:
         for minutes in sorted(args.minutes):
             # A warm start is a root-n consistent point: two Newton passes, then each session's
             # one-step estimate, are what the iteration would give at convergence.
-            res = study(hand, minutes, args.seeds, warm, 30 if warm is None else 2)
+            if args.one_step_from_truth:
+                res = study(hand, minutes, args.seeds, -START, 1)
+            else:
+                res = study(hand, minutes, args.seeds, warm, 30 if warm is None else 2)
             warm = np.asarray(res["pooled_log_scale"])
             print(
                 f"# {hand} {minutes:g} min: {res['iterations']} iterations, converged {res['converged']}, "
