@@ -209,6 +209,7 @@ def fit_noise(
     last_step: FloatArray | None = None
     converged = False
     iterations = 0
+    evaluated: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
     for iterations in range(1, max_iter + 1):  # noqa: B007
         values = noise_log_likelihood(
             template,
@@ -226,6 +227,7 @@ def fit_noise(
             centre = centre - last_step
             continue
         grad, hess = _derivatives(values, free, h)
+        evaluated = (centre, values[0], grad, hess)  # the point the derivatives belong to
         step = _newton_step(grad.sum(axis=0), hess.sum(axis=0), max_step)
         previous = total[0]
         if np.max(np.abs(step)) < tol:
@@ -235,9 +237,12 @@ def fit_noise(
         full[free] = step
         last_step = full
         centre = centre + full
+    if evaluated is None:
+        raise ValueError("fit_noise: no Newton step was taken; raise max_iter")
+    point, f0, grad, hess = evaluated
     return [
-        _session_fit(template, centre, free, grad[s], hess[s], float(values[0, s]), iterations, converged)
-        for s in range(values.shape[1])
+        _session_fit(template, point, free, grad[s], hess[s], float(f0[s]), iterations, converged)
+        for s in range(f0.shape[0])
     ]
 
 
