@@ -54,7 +54,12 @@ HANDS = {"paper": paper_truth, "mpl": mpl_truth}
 
 
 def study(
-    hand: str, minutes: float, seeds: int, start: np.ndarray | None = None, max_iter: int = 30
+    hand: str,
+    minutes: float,
+    seeds: int,
+    start: np.ndarray | None = None,
+    max_iter: int = 30,
+    aligned: bool = False,
 ) -> dict[str, object]:
     truth, start_position = HANDS[hand]()
     steps = round(minutes * 60.0 / truth.dt)

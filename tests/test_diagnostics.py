@@ -37,9 +37,7 @@ def test_nis_of_the_filter_on_its_own_model_averages_its_degrees_of_freedom() ->
     rec = filter_innovations(
         params, sim.feedback, sim.commands, initial_position=HALF_CLOSED, commands_once=True
     )
-    lag = params.d_f + params.d_c  # the first commands measure velocities before the record
-    assert (rec.dof_feedback == 3).all() and (rec.dof_commands[lag:] == 2).all()
-    assert (rec.dof_commands[:lag] == 0).all()
+    assert (rec.dof_feedback == 3).all() and (rec.dof_commands == 2).all()
     for nis, dof in ((rec.nis_feedback, rec.dof_feedback), (rec.nis_commands, rec.dof_commands)):
         # Independent chi-square steps: summed NIS over summed dof has sd sqrt(2 / summed dof).
         total = dof.sum()

@@ -59,6 +59,7 @@ def noise_log_likelihood(
     *,
     initial_position: FloatArray | None = None,
     commands_once: bool = True,
+    aligned: bool = False,
 ) -> FloatArray:
     """The innovation log-likelihood of each session at each of K points, shape (K, S).
 
@@ -72,6 +73,7 @@ def noise_log_likelihood(
         commands,
         initial_position=initial_position,
         commands_once=commands_once,
+        aligned=aligned,
         keep_standardised=False,
     )
     return record.log_likelihood.reshape(len(sets), -1)
@@ -168,6 +170,7 @@ def fit_noise(
     start: Sequence[float] | FloatArray | None = None,
     initial_position: FloatArray | None = None,
     commands_once: bool = True,
+    aligned: bool = False,
     max_iter: int = 30,
     tol: float = 1e-3,
     max_step: float = 1.0,
@@ -190,6 +193,9 @@ def fit_noise(
         Where the filter starts (at rest); default the box's clip of 0.
     commands_once : bool
         Condition on each command once (the exact likelihood; see the module docstring).
+    aligned : bool
+        The faster time-aligned approximation of it
+        (:func:`~sshc.diagnostics.innovations.filter_innovations`; it biases ``Q_p``).
     max_iter, tol, max_step, h : number
         Newton iterations at most; stop when no log-factor moves more than ``tol``; the largest
         step in a log-factor; the finite-difference step in log-factors.
@@ -218,6 +224,7 @@ def fit_noise(
             commands,
             initial_position=initial_position,
             commands_once=commands_once,
+            aligned=aligned,
         )
         total = values.sum(axis=1)
         if not np.all(np.isfinite(total)):

@@ -246,6 +246,7 @@ def filter_innovations(
     initial_position: FloatArray | None = None,
     initial_variance: float = 1e-4,
     commands_once: bool = False,
+    aligned: bool = False,
     keep_standardised: bool = True,
     kernel: str | Kernel = "structured",
 ) -> InnovationRecord:
@@ -265,13 +266,17 @@ def filter_innovations(
     initial_variance : float
         Diagonal of the initial covariance.
     commands_once : bool
-        Condition on each command once: the exact likelihood of the data under the state-space
-        model with independent command noise (needs the ``"shift"`` transition). The model is
-        run time-aligned (:func:`aligned_model`): ``d_f = d_c = 0`` with the commands delayed by
-        ``d_f + d_c`` samples, so that each step's command measures that step's velocity; the
-        first ``d_f + d_c`` steps have no command rows and the last ``d_f + d_c`` commands are
-        not used. False runs the model as given and conditions on the whole command window each
-        step, as the controller does.
+        Condition on each command once, when it arrives (the window's older entries are left
+        out as missing): the exact likelihood of the data under the SSHC's own state-space model
+        with independent command noise (what :func:`~sshc.diagnostics.simulate.simulate_model`
+        draws). False conditions on the whole command window each step, as the controller does.
+    aligned : bool
+        With ``commands_once``, run the time-aligned model instead (:func:`aligned_model`:
+        ``d_f = d_c = 0``, the commands delayed by ``d_f + d_c`` samples; the first ``d_f + d_c``
+        steps have no command rows). It is several times faster, and it is a different model:
+        the SSHC's ``Q`` puts ``Q_v`` on every velocity slot, so the slot the position integrates
+        carries ``(L - 1) Q_v`` of white noise more than the newest one, which the aligned model
+        can only explain as ``dt^2 (L - 1) Q_v`` more ``Q_p``.
     keep_standardised : bool
         Keep the ``(T, B, m)`` standardised innovations (for whiteness); off for likelihoods.
     kernel : str or Kernel
@@ -281,7 +286,7 @@ def filter_innovations(
     InnovationRecord
     """
     sets = (params,) if isinstance(params, SSHCParams) else tuple(params)
-    if commands_once:
+    if commands_once and aligned:
         lag = sets[0].d_f + sets[0].d_c
         sets = tuple(aligned_model(p) for p in sets)
         commands = aligned_commands(commands, lag)
@@ -314,7 +319,10 @@ def filter_innovations(
     dof_c = np.empty((t, b), dtype=np.intp)
     standardised = np.empty((t, b, plan.n_meas)) if keep_standardised else None
     reps = (k_sets, 1)
+    once = commands_once and not aligned
     for k in range(t):
+        if once:
+            state = state._replace(commands=np.full_like(state.commands, np.nan))
         fb_k = np.tile(fb[k], reps)
         valid = np.isfinite(fb_k)
         rows = None if valid.all() else valid
