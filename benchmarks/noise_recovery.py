@@ -76,6 +76,7 @@ def study(
         start=start,
         tol=2e-3,
         max_iter=max_iter,
+        aligned=aligned,
     )
     wall = time.perf_counter() - t0
     true_var = {name: float(np.mean(np.diag(getattr(truth, name)))) for name in NOISE_NAMES}
@@ -142,6 +143,9 @@ def main() -> None:
         help="no iteration: each session's one-step estimate from the true point (a quick check of "
         "the spread and the standard errors, not a fit from an unknown start)",
     )
+    parser.add_argument(
+        "--aligned", action="store_true", help="the time-aligned likelihood (faster; biases Q_p)"
+    )
     args = parser.parse_args()
     results = []
     for hand in args.hands:
@@ -150,9 +154,9 @@ def main() -> None:
             # A warm start is a root-n consistent point: two Newton passes, then each session's
             # one-step estimate, are what the iteration would give at convergence.
             if args.one_step_from_truth:
-                res = study(hand, minutes, args.seeds, -START, 1)
+                res = study(hand, minutes, args.seeds, -START, 1, args.aligned)
             else:
-                res = study(hand, minutes, args.seeds, warm, 30 if warm is None else 2)
+                res = study(hand, minutes, args.seeds, warm, 30 if warm is None else 2, args.aligned)
             warm = np.asarray(res["pooled_log_scale"])
             print(
                 f"# {hand} {minutes:g} min: {res['iterations']} iterations, converged {res['converged']}, "
