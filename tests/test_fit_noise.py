@@ -55,7 +55,7 @@ def test_fitting_a_subset_keeps_the_others_fixed_and_the_likelihood_is_determini
         scaled_noise(truth, [0.0, 0.0])
     paper_transition = dataclasses.replace(truth, transition="paper")
     with pytest.raises(ValueError, match="'shift' transition"):
-        fit_noise(sim.feedback, sim.commands, paper_transition)
+        fit_noise(sim.feedback, sim.commands, paper_transition, aligned=True)
 
 
 def test_fit_noise_command_writes_a_configuration_every_command_reads(
