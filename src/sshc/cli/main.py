@@ -46,6 +46,8 @@ _SUBCOMMAND_MODULES: tuple[str, ...] = (
     "sshc.cli.bound",
     "sshc.cli.sweep",
     "sshc.cli.tune",
+    "sshc.cli.diagnose",
+    "sshc.cli.fit_noise",
 )
 
 
