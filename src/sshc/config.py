@@ -37,6 +37,7 @@ from sshc.features.base import Feature
 from sshc.features.faults import FaultHandling
 from sshc.features.gating import Gating
 from sshc.features.push import PushRestart
+from sshc.features.rest import RestHold
 from sshc.features.sets import feature_set
 from sshc.features.stall import StallRestart
 from sshc.synergy.base import SynergyMap
@@ -65,6 +66,7 @@ _FEATURES: tuple[tuple[str, type], ...] = (
     ("fault_handling", FaultHandling),
     ("stall_restart", StallRestart),
     ("push_restart", PushRestart),
+    ("rest_hold", RestHold),
     ("adaptive_noise", AdaptiveProcessNoise),
 )
 
@@ -77,6 +79,7 @@ class ControllerConfig:
     fault_handling: FaultHandling | None = field(default_factory=FaultHandling)
     stall_restart: StallRestart | None = field(default_factory=StallRestart)
     push_restart: PushRestart | None = field(default_factory=PushRestart)
+    rest_hold: RestHold | None = field(default_factory=RestHold)
     adaptive_noise: AdaptiveProcessNoise | None = None
 
     def features(self) -> tuple[Feature, ...]:
@@ -86,6 +89,7 @@ class ControllerConfig:
             stall=self.stall_restart or False,
             push=self.push_restart or False,
             adaptive=self.adaptive_noise or False,
+            rest=self.rest_hold or False,
         )
 
     def study_settings(self) -> dict[str, Any]:

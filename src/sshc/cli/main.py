@@ -38,6 +38,7 @@ _SUBCOMMAND_MODULES: tuple[str, ...] = (
     "sshc.cli.config",
     "sshc.cli.synergy",
     "sshc.cli.evaluate",
+    "sshc.cli.long_sessions",
     "sshc.cli.faults",
     "sshc.cli.sim",
     "sshc.cli.run",

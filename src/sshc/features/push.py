@@ -67,11 +67,11 @@ class PushRestart:
         Samples of second differences the feedback noise is measured over.
     """
 
-    threshold: float = 12.0
+    threshold: float = 16.0
     min_samples: int = 10
     window: int = 60
     settle: int = 10
-    noise_window: int = 100
+    noise_window: int = 300
     name = "push_restart"
 
     def __post_init__(self) -> None:
@@ -203,7 +203,15 @@ def measured_noise_scale(tracks: PushTracks, r_f: FloatArray, minimum_samples: i
         if usable.all():
             median[rows] = _median(values)
             continue
-        median[rows] = [np.median(v[u]) if u.any() else 0.0 for v, u in zip(values, usable, strict=True)]
+        # Only the members with a left-out difference need a median of their own length.
+        whole = usable.all(axis=1)
+        out = np.empty(values.shape[0])
+        if whole.any():
+            out[whole] = _median(values[whole])
+        out[~whole] = [
+            np.median(v[u]) if u.any() else 0.0 for v, u in zip(values[~whole], usable[~whole], strict=True)
+        ]
+        median[rows] = out
     measured = median / (6.0 * _CHI2_1_MEDIAN)
     scale = np.maximum(measured / assumed, 1e-6)
     return np.where(tracks.filled >= minimum_samples, scale, 1.0)

@@ -10,6 +10,7 @@ from sshc.features.adaptive import AdaptiveProcessNoise
 from sshc.features.base import Feature
 from sshc.features.faults import FaultHandling
 from sshc.features.push import PushRestart
+from sshc.features.rest import RestHold
 from sshc.features.stall import StallRestart
 
 __all__ = ["check_feature_switches", "default_features", "describe_features", "feature_set"]
@@ -21,11 +22,13 @@ def feature_set(
     stall: bool | StallRestart = True,
     push: bool | PushRestart = True,
     adaptive: bool | AdaptiveProcessNoise = False,
+    rest: bool | RestHold = True,
 ) -> tuple[Feature, ...]:
     """Features in their canonical order: each ``True`` (default settings), a settings object, or
     ``False`` (left out)."""
     out: list[Feature] = []
-    for value, kind in ((faults, FaultHandling), (stall, StallRestart), (push, PushRestart)):
+    kinds = ((faults, FaultHandling), (stall, StallRestart), (push, PushRestart), (rest, RestHold))
+    for value, kind in kinds:
         if value is True:
             out.append(kind())
         elif value is not False:
@@ -52,7 +55,8 @@ def describe_features(features: Sequence[Feature]) -> dict[str, dict[str, Any]]:
 
 
 def default_features() -> tuple[Feature, ...]:
-    """The project's best controller: fault handling, then the stall and push restarts."""
+    """The project's best controller: fault handling, the stall and push restarts, and the rest
+    model (:mod:`sshc.features.rest`)."""
     return feature_set()
 
 
