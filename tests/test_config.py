@@ -23,8 +23,13 @@ def test_a_written_configuration_reads_back_equal(tmp_path: Path) -> None:
         path = tmp_path / "c.toml"
         write_controller_config(config, path)
         assert read_controller_config(path) == config
-    assert [f.name for f in changed.features()] == ["fault_handling", "push_restart"]
-    assert [f.name for f in default.features()] == ["fault_handling", "stall_restart", "push_restart"]
+    assert [f.name for f in changed.features()] == ["fault_handling", "push_restart", "rest_hold"]
+    assert [f.name for f in default.features()] == [
+        "fault_handling",
+        "stall_restart",
+        "push_restart",
+        "rest_hold",
+    ]
 
 
 @pytest.mark.parametrize(
@@ -52,7 +57,7 @@ def test_the_study_runs_the_configured_controller(tmp_path: Path) -> None:
     config = ControllerConfig(push_restart=PushRestart(threshold=14.0), stall_restart=None)
     study = ReproduceConfig(trials=1, **config.study_settings())
     sshc = make_controllers(study)["sshc"]
-    assert [f.name for f in sshc.features] == ["fault_handling", "push_restart"]  # type: ignore[attr-defined]
+    assert [f.name for f in sshc.features] == ["fault_handling", "push_restart", "rest_hold"]  # type: ignore[attr-defined]
     assert study.as_dict()["features"]["sshc"]["push_restart"]["threshold"] == 14.0
 
 
@@ -85,5 +90,5 @@ def test_the_runtime_builds_the_configured_controller(tmp_path: Path) -> None:
         RuntimeConfig(), controller=ControllerSection(config=str(path), watchdog_s=0.2)
     )
     ctl = build_controller(runtime, paper_synergy())
-    assert [f.name for f in ctl.features] == ["fault_handling", "stall_restart"]
+    assert [f.name for f in ctl.features] == ["fault_handling", "stall_restart", "rest_hold"]
     assert ctl.features[0].watchdog_s == 0.2  # the runtime's own watchdog

@@ -164,7 +164,7 @@ def test_in_the_default_controller_a_stuck_sensor_does_not_make_the_noise_look_s
     # frozen joint's zeros would put it near 0.25.
     params = default_params(paper_synergy(), feedback_variance=NOISE_SD**2)
     ctl = SSHController(params, features=feature_set(push=PushRestart(noise_window=400)))
-    assert ctl.feature_names == ("fault_handling", "stall_restart", "push_restart")
+    assert ctl.feature_names == ("fault_handling", "stall_restart", "push_restart", "rest_hold")
     start = paper.HALF_CLOSED
     ctl.reset(start)
     g = paper_synergy()

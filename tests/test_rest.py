@@ -1,0 +1,133 @@
+"""The rest model (sshc.features.rest) and the long sessions (sshc.scenarios.long_sessions)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sshc.config import ControllerConfig, read_controller_config, write_controller_config
+from sshc.controllers.sshc import BatchedSSHC, SSHController, default_features, feature_set
+from sshc.estimation.defaults import default_params
+from sshc.features.base import Feature
+from sshc.features.rest import RestHold
+from sshc.plants.batched import BatchedKinematicHand
+from sshc.plants.kinematic import paper_hand
+from sshc.scenarios import paper
+from sshc.scenarios.long_sessions import (
+    PushSpec,
+    SessionRecord,
+    push_metrics,
+    push_session,
+    random_push_starts,
+    rest_session,
+    run_session,
+)
+from sshc.scenarios.simulate import simulate
+from sshc.scenarios.trials import run_paired_push_trials
+from sshc.synergy.linear import paper_synergy
+
+NOISE_SD = float(np.sqrt(0.3))
+
+
+def _controller(*features: Feature, sd: float = NOISE_SD) -> SSHController:
+    return SSHController(default_params(paper_synergy(), feedback_variance=sd**2), features=features)
+
+
+def test_settings_are_checked_by_name() -> None:
+    with pytest.raises(ValueError, match="settle"):
+        RestHold(settle=0)
+    with pytest.raises(ValueError, match="settle"):
+        _controller(RestHold(settle=3))  # shorter than the command window of 5 samples
+    assert "rest_hold" in [f.name for f in default_features()]
+
+
+@pytest.mark.parametrize("features", [(RestHold(),), tuple(default_features())])
+def test_the_resting_estimate_is_held_exactly_without_push_evidence(features: tuple[Feature, ...]) -> None:
+    # Zero command at the paper's noise: after `settle` samples the filter's update no longer moves
+    # the position, and the velocity slots are zero, so the output is the same number every step.
+    ctl = _controller(*features)
+    traj = simulate(ctl, paper_hand(noise_sd=NOISE_SD), paper.hold_noise(), np.random.default_rng(4))
+    settle = RestHold().settle
+    held = traj.position[settle:]
+    assert np.array_equal(held, np.broadcast_to(held[0], held.shape))
+    assert np.array_equal(
+        traj.joint_command[settle:], np.broadcast_to(traj.joint_command[settle], (held.shape[0], 3))
+    )
+    assert ctl.summary().get("push_restarts", 0.0) == 0.0
+    # The filter alone wanders on the same noise.
+    alone = simulate(
+        _controller(), paper_hand(noise_sd=NOISE_SD), paper.hold_noise(), np.random.default_rng(4)
+    )
+    assert np.ptp(alone.position[settle:], axis=0).max() > 0.01
+
+
+def test_a_real_push_still_moves_the_resting_hand() -> None:
+    # Feedback sd 0.05: the push of 0.3 stands out by 6 sd per sample, so the push test restarts at
+    # the mean of at least 10 samples (sd 0.05 / sqrt(10) = 0.016, 0.05 of the push): the hand
+    # keeps the push. Without the push test the rest model holds: the push is not kept.
+    along, direction = paper.along(), paper.push_direction_along()
+    plant = paper_hand(noise_sd=0.05)
+    kept = run_paired_push_trials(
+        _controller(*default_features(), sd=0.05), plant, along, direction, [[1], [2]]
+    )
+    for row in kept:
+        assert row["fraction"] == pytest.approx(1.0, abs=0.2)
+    held = run_paired_push_trials(_controller(RestHold(), sd=0.05), plant, along, direction, [[1]])
+    assert abs(held[0]["fraction"]) < 0.05
+
+
+def test_while_commanding_nothing_changes_bit_for_bit() -> None:
+    # The release scenario never rests for more than `settle` samples: every output is the default's
+    # without the rest model, bit for bit. Fig. 5 rests between its trials: identical up to there.
+    plant = paper_hand(noise_sd=NOISE_SD)
+    with_rest, without = _controller(*default_features()), _controller(*feature_set(rest=False))
+    scenario = paper.release(1.0)
+    a = simulate(with_rest, plant, scenario, np.random.default_rng(5))
+    b = simulate(without, plant, scenario, np.random.default_rng(5))
+    assert np.array_equal(a.joint_command, b.joint_command)
+    fig5 = paper.fig5()
+    a = simulate(with_rest, plant, fig5, np.random.default_rng(6))
+    b = simulate(without, plant, fig5, np.random.default_rng(6))
+    settle = RestHold().settle  # the first command comes at 0.5 s, after 25 still samples
+    assert np.array_equal(a.joint_command[:settle], b.joint_command[:settle])
+    assert not np.array_equal(
+        a.joint_command[settle : round(0.5 / paper.DT)], b.joint_command[settle : round(0.5 / paper.DT)]
+    )
+
+
+def test_the_configuration_file_round_trips_the_rest_model(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    for config in (ControllerConfig(rest_hold=RestHold(settle=20)), ControllerConfig(rest_hold=None)):
+        write_controller_config(config, path)
+        assert read_controller_config(path) == config
+    assert "rest_hold" not in [f.name for f in ControllerConfig(rest_hold=None).features()]
+    path.write_text("[rest_hold]\nsettle = 0\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="rest_hold: settle"):
+        read_controller_config(path)
+
+
+def _pushed_session(seed: int) -> tuple[SessionRecord, PushSpec]:
+    b = 4
+    g = paper_synergy()
+    ctl = BatchedSSHC(default_params(g, feedback_variance=0.05**2), b)
+    plant = BatchedKinematicHand(paper_hand(noise_sd=0.05), b)
+    starts = random_push_starts(b, 0.5, seed)
+    pushes = push_session(starts, paper.push_direction_along(), paper.PUSH_SIZE)
+    commands = rest_session(0.5, 2)
+    seeds = [[seed, i] for i in range(b)]
+    return run_session(ctl, plant, paper.HALF_CLOSED, commands, seeds, pushes=pushes), pushes
+
+
+def test_a_long_session_is_deterministic_and_finds_its_pushes() -> None:
+    first, pushes = _pushed_session(3)
+    again, _ = _pushed_session(3)
+    for x, y in zip(first, again, strict=True):
+        assert (x is None and y is None) or np.array_equal(x, y)
+    metrics = push_metrics(first, pushes)
+    retained, false = metrics["retained_fraction"], metrics["false_restarts_per_5min"]
+    assert isinstance(retained, dict) and isinstance(false, dict)
+    assert metrics["detected_fraction"] == 1.0
+    assert retained["mean"] == pytest.approx(1.0, abs=0.2)
+    assert false["worst"] == 0.0
