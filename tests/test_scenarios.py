@@ -101,17 +101,18 @@ def test_noise_free_along_push_is_retained_and_off_push_rejected_exactly() -> No
 
 
 def test_paired_push_measurement_cancels_shared_noise() -> None:
-    """With a fixed-Q SSHC and no constraint met the loop is linear, so the pushed and the
-    reference run differ only by the push's own response, except that a held finger does not
-    follow the noise-driven wander of its servo during the hold. That residue is of the order of
-    the finger's 1 s wander in the reference run, about 0.01 at sd 0.05: allow 0.05."""
+    """The pushed and the reference run share their noise, so what differs is the push's own
+    response. With the rest model the resting hand keeps the push test's last restart: the mean of
+    at least 10 samples (sd 0.05 / sqrt(10) = 0.016, 0.05 of the push), and what is left after it
+    is below the test's resolution, sqrt(2 * 16 * 0.05**2 / 60) = 0.037 (0.12 of the push):
+    allow 0.17 from the noise-free run."""
     config = ReproduceConfig(trials=1, noise_sd=0.05)
     ctl = make_controllers(config)["sshc"]
     along, direction = paper.along(), paper.push_direction_along()
     noisy = run_paired_push_trials(ctl, paper_hand(noise_sd=0.05), along, direction, [[1], [2]])
     clean = run_paired_push_trials(ctl, paper_hand(noise_sd=0.0), along, direction, [[1]])
     for row in noisy:
-        assert row["fraction"] == pytest.approx(clean[0]["fraction"], abs=0.05)
+        assert row["fraction"] == pytest.approx(clean[0]["fraction"], abs=0.17)
 
 
 def test_same_seed_same_run_bit_for_bit() -> None:

@@ -74,11 +74,18 @@ def _run(args: argparse.Namespace) -> int:
 
     with OutputSet(args.out, "long-sessions") as outputs:
         results = run_long_sessions(
-            config, hand, levels, controllers=controllers, sessions=not args.no_sessions, progress=say
+            config,
+            hand,
+            levels,
+            controllers=controllers,
+            sessions=not args.no_sessions,
+            claims=not args.no_claims,
+            progress=say,
         )
         header: dict[str, Any] = {"hand": args.hand, "file": source, "noise_sds": list(levels)}
-        outputs.save_figure("wander.png", wander_figure(results, hand.name))
-        outputs.save_figure("restarts.png", restarts_figure(results, hand.name))
+        if config.rest_minutes:
+            outputs.save_figure("wander.png", wander_figure(results, hand.name))
+            outputs.save_figure("restarts.png", restarts_figure(results, hand.name))
         outputs.write_json("metrics.json", {"config": header | config.as_dict(), "results": results})
         outputs.commit()
     print(f"wrote {args.out / 'metrics.json'} and figures ({time.perf_counter() - start:.0f} s)")
@@ -109,13 +116,19 @@ def add_parser(subparsers: Any) -> None:
     )
     parser.add_argument("--encoder-table", action="store_true", help="the joint-encoder noise levels")
     parser.add_argument(
-        "--rest-minutes", type=positive_float, nargs="+", default=[5.0, 30.0], metavar="MIN", help="(5 30)"
+        "--rest-minutes",
+        type=positive_float,
+        nargs="*",
+        default=[5.0, 30.0],
+        metavar="MIN",
+        help="(5 30; none: no rest session)",
     )
     parser.add_argument("--push-minutes", type=positive_float, default=5.0, metavar="MIN", help="(5)")
     parser.add_argument("--cycles", type=whole_number(1), default=8, metavar="N", help="grasp cycles (8)")
     parser.add_argument(
         "--controllers", nargs="+", choices=("sshc", "sshc_no_rest", "filter"), help="(all three)"
     )
-    parser.add_argument("--no-sessions", action="store_true", help="rest and claims only")
+    parser.add_argument("--no-sessions", action="store_true", help="no pushed rest nor grasp cycles")
+    parser.add_argument("--no-claims", action="store_true", help="no along push nor release trials")
     add_quiet_argument(parser)
     parser.set_defaults(func=_run)

@@ -132,8 +132,9 @@ def task_study_hand(task: HandTask) -> StudyHand:
 class LongSessionConfig:
     """Settings of one study; all go into ``metrics.json``.
 
-    ``rest_minutes``: the rest sessions' lengths; ``push_minutes``: the pushed session's (one push
-    per 30 s); ``trials``: members per session (and trials per claim scenario).
+    ``rest_minutes``: the rest sessions' lengths (none: no rest session); ``push_minutes``: the
+    pushed session's (one push per 30 s); ``trials``: members per session (and trials per claim
+    scenario).
     """
 
     seed: int = 0
@@ -146,7 +147,7 @@ class LongSessionConfig:
         as_nonnegative_int("seed", self.seed)
         if as_nonnegative_int("trials", self.trials) < 1:
             raise ValueError("trials: must be >= 1")
-        if not self.rest_minutes or any(not (np.isfinite(m) and m > 0) for m in self.rest_minutes):
+        if any(not (np.isfinite(m) and m > 0) for m in self.rest_minutes):
             raise ValueError(f"rest_minutes: must be positive numbers, got {self.rest_minutes!r}")
         if not (np.isfinite(self.push_minutes) and self.push_minutes >= 0.5):
             raise ValueError(f"push_minutes: must be at least 0.5, got {self.push_minutes!r}")
@@ -268,10 +269,11 @@ def run_long_sessions(
     *,
     controllers: tuple[str, ...] = LONG_CONTROLLERS,
     sessions: bool = True,
+    claims: bool = True,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Everything for one hand: per noise sd, per controller, the rest sessions, the pushed rest,
-    the grasp cycles (``sessions``) and the claims. Returns ``{sd: {controller: {...}}}`` and the
+    the grasp cycles (``sessions``) and the claims (``claims``). Returns ``{sd: {controller: {...}}}`` and the
     wander curves of the longest rest (``curves``)."""
     say = progress or (lambda _: None)
     out: dict[str, Any] = {}
@@ -288,8 +290,9 @@ def run_long_sessions(
                 say(f"{hand.name} sd={sd:g} {name} pushed rest")
                 entry["grasp_cycles"] = session_metrics(hand, name, sd, config)
                 say(f"{hand.name} sd={sd:g} {name} grasp cycles")
-            entry["claims"] = claim_metrics(hand, name, sd, config)
-            say(f"{hand.name} sd={sd:g} {name} claims")
+            if claims:
+                entry["claims"] = claim_metrics(hand, name, sd, config)
+                say(f"{hand.name} sd={sd:g} {name} claims")
             row[name] = entry
         out[f"{sd:g}"] = row
     return out
