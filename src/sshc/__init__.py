@@ -18,7 +18,8 @@ from sshc.controllers.inverse_feedback import InverseFeedbackController
 from sshc.controllers.sshc import BatchedSSHC, SSHController, default_features
 from sshc.estimation.defaults import default_params
 from sshc.estimation.model import SSHCParams
-from sshc.features import AdaptiveProcessNoise, FaultHandling, Gating, PushRestart, StallRestart
+from sshc.features import AdaptiveProcessNoise, FaultHandling, Gating, PushRestart, RestHold, StallRestart
+from sshc.features.sets import rest_features
 from sshc.plants.hands import human20_hand, mpl_hand
 from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.synergy.base import Box, SynergyMap
@@ -38,6 +39,7 @@ __all__ = [
     "KinematicHand",
     "LinearSynergy",
     "PushRestart",
+    "RestHold",
     "SSHCParams",
     "SSHController",
     "StallRestart",
@@ -49,6 +51,7 @@ __all__ = [
     "mpl_hand",
     "paper_hand",
     "paper_synergy",
+    "rest_features",
 ]
 
 __version__ = "0.1.0"

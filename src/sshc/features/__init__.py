@@ -2,8 +2,8 @@
 
 Fault handling (:mod:`~sshc.features.faults`, with gating in :mod:`~sshc.features.gating`), the
 stall and push restarts (:mod:`~sshc.features.stall`, :mod:`~sshc.features.push`, weighing the
-evidence of :mod:`~sshc.features.evidence`) and adaptive process noise
-(:mod:`~sshc.features.adaptive`). :mod:`~sshc.features.base` says what a feature is.
+evidence of :mod:`~sshc.features.evidence`), the rest model (:mod:`~sshc.features.rest`) and
+adaptive process noise (:mod:`~sshc.features.adaptive`). :mod:`~sshc.features.base` says what a feature is.
 """
 
 from sshc.features.adaptive import AdaptiveProcessNoise
@@ -11,6 +11,7 @@ from sshc.features.base import Feature, Step
 from sshc.features.faults import FaultHandling
 from sshc.features.gating import Gating
 from sshc.features.push import PushRestart
+from sshc.features.rest import RestHold
 from sshc.features.stall import StallRestart
 
 __all__ = [
@@ -19,6 +20,7 @@ __all__ = [
     "Feature",
     "Gating",
     "PushRestart",
+    "RestHold",
     "StallRestart",
     "Step",
 ]

@@ -264,7 +264,15 @@ def measured_noise_scale(tracks: PushTracks, r_f: FloatArray, minimum_samples: i
         if usable.all():
             median[rows] = _median(values)
             continue
-        median[rows] = [np.median(v[u]) if u.any() else 0.0 for v, u in zip(values, usable, strict=True)]
+        # Only the members with a left-out difference need a median of their own length.
+        whole = usable.all(axis=1)
+        out = np.empty(values.shape[0])
+        if whole.any():
+            out[whole] = _median(values[whole])
+        out[~whole] = [
+            np.median(v[u]) if u.any() else 0.0 for v, u in zip(values[~whole], usable[~whole], strict=True)
+        ]
+        median[rows] = out
     measured = median / (6.0 * _CHI2_1_MEDIAN)
     scale = np.maximum(measured / assumed, 1e-6)
     return np.where(tracks.filled >= minimum_samples, scale, 1.0)

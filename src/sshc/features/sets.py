@@ -10,9 +10,21 @@ from sshc.features.adaptive import AdaptiveProcessNoise
 from sshc.features.base import Feature
 from sshc.features.faults import FaultHandling
 from sshc.features.push import PushRestart
+from sshc.features.rest import RestHold
 from sshc.features.stall import StallRestart
 
-__all__ = ["check_feature_switches", "default_features", "describe_features", "feature_set"]
+__all__ = [
+    "REST_PUSH",
+    "check_feature_switches",
+    "default_features",
+    "describe_features",
+    "feature_set",
+    "rest_features",
+]
+
+#: The push test beside the rest model: a false restart is a jump nothing undoes, so it asks for
+#: more evidence (``h`` = 16) and measures the noise over more samples (300).
+REST_PUSH = PushRestart(threshold=16.0, noise_window=300)
 
 
 def feature_set(
@@ -21,11 +33,13 @@ def feature_set(
     stall: bool | StallRestart = True,
     push: bool | PushRestart = True,
     adaptive: bool | AdaptiveProcessNoise = False,
+    rest: bool | RestHold = False,
 ) -> tuple[Feature, ...]:
     """Features in their canonical order: each ``True`` (default settings), a settings object, or
     ``False`` (left out)."""
     out: list[Feature] = []
-    for value, kind in ((faults, FaultHandling), (stall, StallRestart), (push, PushRestart)):
+    kinds = ((faults, FaultHandling), (stall, StallRestart), (push, PushRestart), (rest, RestHold))
+    for value, kind in kinds:
         if value is True:
             out.append(kind())
         elif value is not False:
@@ -54,6 +68,15 @@ def describe_features(features: Sequence[Feature]) -> dict[str, dict[str, Any]]:
 def default_features() -> tuple[Feature, ...]:
     """The project's best controller: fault handling, then the stall and push restarts."""
     return feature_set()
+
+
+def rest_features() -> tuple[Feature, ...]:
+    """The default features with the rest model (:mod:`sshc.features.rest`) and its push test
+    (:data:`REST_PUSH`): a resting hand holds where it was left and yields only to the push test.
+
+    Not the default: at the paper's noise it keeps far less of a short push (docs/long-sessions.md).
+    """
+    return feature_set(push=REST_PUSH, rest=True)
 
 
 def check_feature_switches(config: object) -> None:
