@@ -9,6 +9,7 @@ repeats a waypoint's angles is flat on that interval.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from bisect import bisect_left, bisect_right
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -261,6 +262,9 @@ class RocSynergy(SynergyMap):
         self._w = table.waypoints
         self._angles = full
         self._slopes = np.diff(full, axis=0) / np.diff(self._w)[:, None]
+        # Python copies for one position at a time (a controller's step): the same arithmetic.
+        self._w_list = [float(w) for w in self._w]
+        self._range = (max(0.0, self._w_list[0]), min(1.0, self._w_list[-1]))
         self._pchip = PchipInterpolator(self._w, full, axis=0) if self._w.shape[0] > 1 else None
         self._dpchip = self._pchip.derivative() if self._pchip is not None else None
         self._limits = mpl_hand_limits_box()
@@ -296,8 +300,17 @@ class RocSynergy(SynergyMap):
         """Postures at positions ``x`` of shape ``(B,)``, shape ``(B, 20)``."""
         x = np.clip(x, max(0.0, self._w[0]), min(1.0, self._w[-1]))
         if self._interpolation == "linear" or self._pchip is None:
-            return self._linear_values(x)
+            return self._linear_value(float(x[0])) if x.shape[0] == 1 else self._linear_values(x)
         return np.asarray(self._pchip(x), dtype=np.float64)
+
+    def _linear_value(self, x: float) -> FloatArray:
+        """:meth:`_linear_values` of one unclamped position, shape ``(1, 20)``, the same numbers."""
+        w, last = self._w_list, len(self._w_list) - 1
+        x = min(max(x, self._range[0]), self._range[1])
+        if last == 0 or x == w[last]:
+            return self._angles[last][None, :].copy()
+        seg = min(bisect_right(w, x) - 1, last - 1)
+        return (self._slopes[seg] * (x - w[seg]) + self._angles[seg])[None, :]
 
     def _linear_values(self, x: FloatArray) -> FloatArray:
         """``numpy.interp`` of every joint at once, bit for bit: one segment search for all joints.
@@ -315,6 +328,8 @@ class RocSynergy(SynergyMap):
 
     def _derivatives(self, x: FloatArray) -> FloatArray:
         """One-sided derivatives dG/dp at positions ``x`` of shape ``(B,)``, shape ``(B, 20)``."""
+        if x.shape[0] == 1 and self._interpolation == "linear":
+            return self._linear_derivative(float(x[0]))
         out = np.zeros((x.shape[0], self.n_joints))
         inside = (x >= self._w[0]) & (x <= self._w[-1]) & (x >= 0.0) & (x <= 1.0)
         if self._w.shape[0] < 2 or not np.any(inside):
@@ -329,6 +344,16 @@ class RocSynergy(SynergyMap):
         ok = inside & (seg >= 0) & (seg < self._w.shape[0] - 1)
         out[ok] = self._slopes[seg[ok]]
         return out
+
+    def _linear_derivative(self, x: float) -> FloatArray:
+        """:meth:`_derivatives` of one position (linear interpolation), shape ``(1, 20)``."""
+        w, last = self._w_list, len(self._w_list) - 1
+        if last == 0 or not (w[0] <= x <= w[last] and 0.0 <= x <= 1.0):
+            return np.zeros((1, self.n_joints))
+        seg = (bisect_left(w, x) if x == 1.0 else bisect_right(w, x)) - 1
+        if seg < 0 or seg >= last:
+            return np.zeros((1, self.n_joints))
+        return self._slopes[seg][None, :].copy()
 
     def __call__(self, p: FloatArray) -> FloatArray:
         x = self.check_position(p)
