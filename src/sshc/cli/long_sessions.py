@@ -2,7 +2,7 @@
 
 For one hand (``--hand paper``, the paper's three-finger hand; ``mpl`` or ``human20``, the 20-joint
 hands, read as ``sshc evaluate`` reads them) and each feedback noise sd, runs the SSHC with the
-rest model (the default), the SSHC without it and the paper's filter alone through the sessions
+rest model (``sshc_rest``), the default SSHC (``sshc``) and the paper's filter alone through the sessions
 of :mod:`sshc.scenarios.long_sessions` (``--trials`` members each), and the along push and the
 release as per-trial distributions. ``--encoder-table`` takes the joint-encoder noise levels
 0.005, 0.02 and 0.05 rad (on the paper's hand, their equivalents in its units beside its own
