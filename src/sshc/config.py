@@ -42,7 +42,13 @@ from sshc.features.sets import feature_set
 from sshc.features.stall import StallRestart
 from sshc.synergy.base import SynergyMap
 
-__all__ = ["ControllerConfig", "FilterSettings", "read_controller_config", "write_controller_config"]
+__all__ = [
+    "ControllerConfig",
+    "FilterSettings",
+    "read_controller_config",
+    "read_toml",
+    "write_controller_config",
+]
 
 
 @dataclass(frozen=True)
@@ -170,6 +176,25 @@ def _switch(cls: type, table: object, where: str) -> Any:
     return settings if enabled else None
 
 
+def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The tables of a TOML file.
+
+    Raises
+    ------
+    ValueError
+        One line naming the file: unreadable, not UTF-8 or not valid TOML.
+    """
+    where = os.fspath(path)
+    try:
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"{where}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{where}: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{where}: not valid TOML ({exc})") from None
+
+
 def read_controller_config(path: str | os.PathLike[str]) -> ControllerConfig:
     """Read a :class:`ControllerConfig` from a TOML file; missing tables keep their defaults.
 
@@ -179,14 +204,7 @@ def read_controller_config(path: str | os.PathLike[str]) -> ControllerConfig:
         One line naming the file and the key for anything unreadable, unknown or invalid.
     """
     where = os.fspath(path)
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"{where}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"{where}: not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{where}: not valid TOML ({exc})") from None
+    data = read_toml(path)
     known = {"filter", *(name for name, _ in _FEATURES)}
     for key in data:
         if key not in known:

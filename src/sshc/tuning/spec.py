@@ -31,14 +31,13 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from sshc.config import ControllerConfig, read_controller_config
+from sshc.config import ControllerConfig, read_controller_config, read_toml
 from sshc.tuning.scenarios import DEFAULT_NOISE_SD, SCENARIOS, default_config
 from sshc.tuning.settings import apply_settings, check_axis_name, setting_default
 
@@ -281,14 +280,7 @@ def read_sweep_spec(path: str | os.PathLike[str]) -> SweepSpec:
         One line naming the file and the key for anything unreadable, unknown or invalid.
     """
     where = os.fspath(path)
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"{where}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"{where}: not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{where}: not valid TOML ({exc})") from None
+    data = read_toml(path)
     try:
         return _parse(data, Path(path).parent)
     except ValueError as exc:
