@@ -3,12 +3,12 @@
 For each hand (the paper's three-finger hand; the MPL hand's 20 joints, its ROC map linearised
 at the hold posture so that the model's random walk never leaves the map's domain) and each
 session length, 20 seeded sessions are drawn from exactly the model being fitted
-(:func:`sshc.diagnostics.simulate_model`) and fitted from a template whose four factors start
-1.5, 0.7, 1.3 and 0.8 times the truth (the longer sessions start from the pooled estimate
-of the shorter ones and take two Newton passes: the per-session one-step estimates from a
-root-n consistent pooled point are what full convergence gives, to well within a standard
-error). Prints a markdown table of bias, spread and mean standard error per parameter (relative
-to the truth) and the per-seed errors in standard errors.
+(:func:`sshc.diagnostics.simulate_model`) and each is fitted on its own, to its own maximum of
+the exact likelihood (``fit_noise(..., separately=True)``), from a template whose four factors
+start 1.5, 0.7, 1.3 and 0.8 times the truth. Prints a markdown table per parameter: the truth,
+the mean and sd over seeds of the fitted / true ratio, the mean reported standard error (as a
+ratio to the truth), the sd over the mean SE, and the fraction of seeds within 1 and 2 of their
+own standard errors, in the variance and in its logarithm.
 
     PYTHONPATH=src:benchmarks python benchmarks/noise_recovery.py --seeds 20 --minutes 2 10
 """
@@ -57,9 +57,10 @@ def study(
     hand: str,
     minutes: float,
     seeds: int,
-    start: np.ndarray | None = None,
+    *,
     max_iter: int = 30,
     aligned: bool = False,
+    pooled: bool = False,
 ) -> dict[str, object]:
     truth, start_position = HANDS[hand]()
     steps = round(minutes * 60.0 / truth.dt)
@@ -67,33 +68,38 @@ def study(
     feedback = np.concatenate([s.feedback for s in sims], axis=1)
     commands = np.concatenate([s.commands for s in sims], axis=1)
     template = scaled_noise(truth, START)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     fits = fit_noise(
         feedback,
         commands,
         template,
         initial_position=start_position,
-        start=start,
         tol=2e-3,
         max_iter=max_iter,
         aligned=aligned,
+        separately=not pooled,
     )
-    wall = time.perf_counter() - t0
+    cpu = time.process_time() - t0
     true_var = {name: float(np.mean(np.diag(getattr(truth, name)))) for name in NOISE_NAMES}
     rows = {}
-    for name in NOISE_NAMES:
-        est = np.array([f.variance[name] for f in fits])
-        se = np.array([f.variance_se[name] for f in fits])
-        err = est - true_var[name]
+    for i, name in enumerate(NOISE_NAMES):
+        ratio = np.array([f.variance[name] for f in fits]) / true_var[name]
+        se = np.array([f.variance_se[name] for f in fits]) / true_var[name]
+        log_err = np.array([f.log_scale[i] for f in fits]) - (-START[i])  # log(fitted / true)
+        log_se = np.array([f.log_scale_se[i] for f in fits])
         rows[name] = {
             "truth": true_var[name],
-            "bias_pct": 100.0 * float(err.mean()) / true_var[name],
-            "spread_pct": 100.0 * float(err.std(ddof=1)) / true_var[name],
-            "mean_se_pct": 100.0 * float(se.mean()) / true_var[name],
-            "worst_abs_err_pct": 100.0 * float(np.max(np.abs(err))) / true_var[name],
-            "within_1se": float(np.mean(np.abs(err) <= se)),
-            "within_2se": float(np.mean(np.abs(err) <= 2 * se)),
-            "bias_over_se_of_mean": float(err.mean() / (err.std(ddof=1) / np.sqrt(seeds))),
+            "ratio_mean": float(ratio.mean()),
+            "ratio_sd": float(ratio.std(ddof=1)),
+            "se_mean": float(se.mean()),
+            "sd_over_se": float(ratio.std(ddof=1) / se.mean()),
+            "ratio_min": float(ratio.min()),
+            "ratio_max": float(ratio.max()),
+            "within_1se": float(np.mean(np.abs(ratio - 1.0) <= se)),
+            "within_2se": float(np.mean(np.abs(ratio - 1.0) <= 2 * se)),
+            "log_within_1se": float(np.mean(np.abs(log_err) <= log_se)),
+            "log_within_2se": float(np.mean(np.abs(log_err) <= 2 * log_se)),
+            "bias_over_se_of_mean": float((ratio.mean() - 1.0) / (ratio.std(ddof=1) / np.sqrt(seeds))),
         }
     return {
         "hand": hand,
@@ -101,32 +107,29 @@ def study(
         "steps": steps,
         "seeds": seeds,
         "joints": truth.n_joints,
-        "iterations": fits[0].iterations,
-        "converged": fits[0].converged,
-        "fit_wall_s": wall,
+        "iterations_max": max(f.iterations for f in fits),
+        "converged": sum(f.converged for f in fits),
+        "fit_cpu_s": cpu,
+        "likelihood": "aligned" if aligned else "exact",
+        "per_seed": "pooled one-step" if pooled else "own maximum",
         "rows": rows,
-        "pooled_log_scale": (fits[0].log_scale * 0 + _pooled(fits)).tolist(),
     }
-
-
-def _pooled(fits: list) -> np.ndarray:  # type: ignore[type-arg]
-    """The mean log-factor over the sessions, relative to the template."""
-    return np.mean([f.log_scale for f in fits], axis=0)
 
 
 def table(results: list[dict[str, object]]) -> str:
     lines = [
-        "| hand | min | param | truth | bias % | spread % | mean SE % | worst err % | within 1 SE "
-        "| within 2 SE |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| hand | min | param | truth | fitted/true mean | sd | mean SE | sd / SE | min - max "
+        "| within 1 SE | within 2 SE | log: 1 SE | log: 2 SE |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for res in results:
         for name, row in res["rows"].items():  # type: ignore[attr-defined]
             lines.append(
                 f"| {res['hand']} | {res['minutes']:g} | {name} | {row['truth']:.3g} | "
-                f"{row['bias_pct']:+.1f} | "
-                f"{row['spread_pct']:.1f} | {row['mean_se_pct']:.1f} | {row['worst_abs_err_pct']:.1f} | "
-                f"{row['within_1se']:.2f} | {row['within_2se']:.2f} |"
+                f"{row['ratio_mean']:.3f} | {row['ratio_sd']:.3f} | {row['se_mean']:.3f} | "
+                f"{row['sd_over_se']:.2f} | {row['ratio_min']:.3f} - {row['ratio_max']:.3f} | "
+                f"{row['within_1se']:.2f} | {row['within_2se']:.2f} | "
+                f"{row['log_within_1se']:.2f} | {row['log_within_2se']:.2f} |"
             )
     return "\n".join(lines)
 
@@ -138,29 +141,22 @@ def main() -> None:
     parser.add_argument("--hands", nargs="+", default=list(HANDS), choices=list(HANDS))
     parser.add_argument("--json", default=None, help="also write the results here")
     parser.add_argument(
-        "--one-step-from-truth",
-        action="store_true",
-        help="no iteration: each session's one-step estimate from the true point (a quick check of "
-        "the spread and the standard errors, not a fit from an unknown start)",
+        "--aligned", action="store_true", help="the time-aligned likelihood (faster; biases Q_p)"
     )
     parser.add_argument(
-        "--aligned", action="store_true", help="the time-aligned likelihood (faster; biases Q_p)"
+        "--pooled",
+        action="store_true",
+        help="each seed one Newton step from the pooled estimate instead of its own maximum",
     )
     args = parser.parse_args()
     results = []
     for hand in args.hands:
-        warm = None
         for minutes in sorted(args.minutes):
-            # A warm start is a root-n consistent point: two Newton passes, then each session's
-            # one-step estimate, are what the iteration would give at convergence.
-            if args.one_step_from_truth:
-                res = study(hand, minutes, args.seeds, -START, 1, args.aligned)
-            else:
-                res = study(hand, minutes, args.seeds, warm, 30 if warm is None else 2, args.aligned)
-            warm = np.asarray(res["pooled_log_scale"])
+            res = study(hand, minutes, args.seeds, aligned=args.aligned, pooled=args.pooled)
             print(
-                f"# {hand} {minutes:g} min: {res['iterations']} iterations, converged {res['converged']}, "
-                f"fit {res['fit_wall_s']:.1f} s",
+                f"# {hand} {minutes:g} min, {res['likelihood']} likelihood, {res['per_seed']}: "
+                f"{res['converged']}/{res['seeds']} converged, at most {res['iterations_max']} "
+                f"iterations, {res['fit_cpu_s']:.1f} s CPU",
                 flush=True,
             )
             results.append(res)

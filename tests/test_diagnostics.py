@@ -198,7 +198,7 @@ def test_diagnose_and_fit_noise_give_one_line_errors(
 
 
 def test_a_runtime_recording_reads_as_a_session(tmp_path: Path) -> None:
-    from sshc.runtime.recording import Recorder
+    from sshc.runtime.recording import DIAGNOSTICS, Recorder
 
     path = tmp_path / "session.csv"
     rec = Recorder(path, {"hand": "paper"}, 2, 3)
@@ -209,7 +209,7 @@ def test_a_runtime_recording_reads_as_a_session(tmp_path: Path) -> None:
             np.full(3, 0.5 * k),
             np.zeros(3),
             np.zeros(2),
-            [0.0] * 6,
+            [0.0] * len(DIAGNOSTICS),
         )
     rec.close({})
     session = read_session(path)

@@ -31,8 +31,10 @@ from typing import NamedTuple
 import numpy as np
 
 from sshc._validate import FloatArray
-from sshc.diagnostics.innovations import filter_innovations
+from sshc.diagnostics.innovations import _as_batch, filter_innovations
+from sshc.diagnostics.likelihood import affine_log_likelihood, supports_affine_likelihood
 from sshc.estimation.model import SSHCParams
+from sshc.estimation.plan import filter_plan
 
 __all__ = ["NOISE_NAMES", "NoiseFit", "fit_noise", "noise_log_likelihood", "scaled_noise"]
 
@@ -64,9 +66,22 @@ def noise_log_likelihood(
     """The innovation log-likelihood of each session at each of K points, shape (K, S).
 
     ``log_scales`` ``(K, 4)``; ``feedback`` ``(T, N)`` or ``(T, S, N)``, ``commands`` likewise.
+    The exact likelihood of an affine map without the box on complete data is computed by
+    :func:`~sshc.diagnostics.likelihood.affine_log_likelihood` (the same numbers to rounding).
     """
     points = np.atleast_2d(np.asarray(log_scales, dtype=np.float64))
     sets = [scaled_noise(template, row) for row in points]
+    if commands_once and not aligned:
+        plan = filter_plan(sets)
+        fb = _as_batch("feedback", feedback, plan.n_joints)
+        cmd = _as_batch("commands", commands, plan.n_controls)
+        if fb.shape[:2] == cmd.shape[:2] and supports_affine_likelihood(plan, fb, cmd):
+            n_sessions, m = fb.shape[1], plan.n_controls
+            if initial_position is None:
+                start = np.tile(plan.control_box.clip(np.zeros(m)), (n_sessions, 1))
+            else:
+                start = np.broadcast_to(np.asarray(initial_position, dtype=np.float64), (n_sessions, m))
+            return affine_log_likelihood(sets, fb, cmd, start)
     record = filter_innovations(
         sets,
         feedback,
@@ -171,6 +186,7 @@ def fit_noise(
     initial_position: FloatArray | None = None,
     commands_once: bool = True,
     aligned: bool = False,
+    separately: bool = False,
     max_iter: int = 30,
     tol: float = 1e-3,
     max_step: float = 1.0,
@@ -196,6 +212,9 @@ def fit_noise(
     aligned : bool
         The faster time-aligned approximation of it
         (:func:`~sshc.diagnostics.innovations.filter_innovations`; it biases ``Q_p``).
+    separately : bool
+        Fit each session on its own (its own Newton iteration to its own maximum, all sessions'
+        designs in one batch) instead of one step from the pooled estimate.
     max_iter, tol, max_step, h : number
         Newton iterations at most; stop when no log-factor moves more than ``tol``; the largest
         step in a log-factor; the finite-difference step in log-factors.
@@ -211,6 +230,11 @@ def fit_noise(
     design = _design(free, h)
     centre = np.zeros(4) if start is None else np.array(start, dtype=np.float64).reshape(4)
     centre[~free] = 0.0
+    if separately:
+        likelihood = _SeparateLikelihood(
+            template, feedback, commands, initial_position, commands_once=commands_once, aligned=aligned
+        )
+        return _fit_separately(likelihood, template, free, design, centre, max_iter, tol, max_step, h)
     previous = -np.inf
     last_step: FloatArray | None = None
     converged = False
@@ -250,6 +274,122 @@ def fit_noise(
     return [
         _session_fit(template, point, free, grad[s], hess[s], float(f0[s]), iterations, converged)
         for s in range(f0.shape[0])
+    ]
+
+
+class _SeparateLikelihood:
+    """Each session's log-likelihood at its own K points: ``(S, K, 4)`` log-factors to ``(K, S)``."""
+
+    def __init__(
+        self,
+        template: SSHCParams,
+        feedback: FloatArray,
+        commands: FloatArray,
+        initial_position: FloatArray | None,
+        *,
+        commands_once: bool,
+        aligned: bool,
+    ) -> None:
+        plan = filter_plan(template)
+        self.template = template
+        self.feedback = _as_batch("feedback", feedback, plan.n_joints)
+        self.commands = _as_batch("commands", commands, plan.n_controls)
+        if self.feedback.shape[:2] != self.commands.shape[:2]:
+            raise ValueError(
+                f"commands: {self.commands.shape[:2]} steps and sessions, feedback has "
+                f"{self.feedback.shape[:2]}"
+            )
+        n_sessions, m = self.feedback.shape[1], plan.n_controls
+        if initial_position is None:
+            self.start = np.tile(plan.control_box.clip(np.zeros(m)), (n_sessions, 1))
+        else:
+            self.start = np.array(np.broadcast_to(np.asarray(initial_position, float), (n_sessions, m)))
+        self.fast = (
+            commands_once and not aligned and supports_affine_likelihood(plan, self.feedback, self.commands)
+        )
+        self.commands_once, self.aligned = commands_once, aligned
+
+    def __call__(self, points: FloatArray) -> FloatArray:
+        n_sessions, k_points = points.shape[:2]
+        if self.fast:
+            sets = [scaled_noise(self.template, row) for row in points.reshape(-1, 4)]
+            index = np.repeat(np.arange(n_sessions), k_points)
+            values = affine_log_likelihood(sets, self.feedback, self.commands, self.start, sessions=index)
+            return values.reshape(n_sessions, k_points).T
+        return np.stack(
+            [
+                noise_log_likelihood(
+                    self.template,
+                    points[s],
+                    self.feedback[:, s],
+                    self.commands[:, s],
+                    initial_position=self.start[s],
+                    commands_once=self.commands_once,
+                    aligned=self.aligned,
+                )[:, 0]
+                for s in range(n_sessions)
+            ],
+            axis=1,
+        )
+
+
+def _fit_separately(
+    likelihood: _SeparateLikelihood,
+    template: SSHCParams,
+    free: np.ndarray,
+    design: FloatArray,
+    start: FloatArray,
+    max_iter: int,
+    tol: float,
+    max_step: float,
+    h: float,
+) -> list[NoiseFit]:
+    """The Newton iteration of :func:`fit_noise` for every session at its own point at once."""
+    n_sessions = likelihood.feedback.shape[1]
+    centre = np.tile(start, (n_sessions, 1))
+    previous = np.full(n_sessions, -np.inf)
+    last_step = np.zeros((n_sessions, 4))
+    done = np.zeros(n_sessions, dtype=bool)
+    point, f0 = centre.copy(), np.zeros(n_sessions)
+    grad = np.zeros((n_sessions, int(free.sum())))
+    hess = np.zeros((n_sessions, grad.shape[1], grad.shape[1]))
+    evaluated = np.zeros(n_sessions, dtype=bool)
+    iterations = np.zeros(n_sessions, dtype=np.intp)
+    for _ in range(max_iter):
+        if done.all():
+            break
+        values = likelihood(centre[:, None, :] + design[None])  # (K, S)
+        if not np.all(np.isfinite(values[0][~done])):
+            raise ValueError("fit_noise: the log-likelihood is not finite near the template; check the data")
+        g_all, h_all = _derivatives(values, free, h)
+        for s in np.flatnonzero(~done):
+            iterations[s] += 1
+            if values[0, s] < previous[s] and np.max(np.abs(last_step[s])) > tol:
+                last_step[s] *= 0.5  # the last step went too far: go back half way
+                centre[s] -= last_step[s]
+                continue
+            point[s], f0[s], grad[s], hess[s], evaluated[s] = (
+                centre[s],
+                values[0, s],
+                g_all[s],
+                h_all[s],
+                True,
+            )
+            step = _newton_step(g_all[s], h_all[s], max_step)
+            previous[s] = values[0, s]
+            if np.max(np.abs(step)) < tol:
+                done[s] = True
+                continue
+            last_step[s] = 0.0
+            last_step[s, free] = step
+            centre[s] += last_step[s]
+    if not evaluated.all():
+        raise ValueError("fit_noise: no Newton step was taken; raise max_iter")
+    return [
+        _session_fit(
+            template, point[s], free, grad[s], hess[s], float(f0[s]), int(iterations[s]), bool(done[s])
+        )
+        for s in range(n_sessions)
     ]
 
 

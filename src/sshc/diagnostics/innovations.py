@@ -109,6 +109,7 @@ def step_innovations(
     r_scale: FloatArray | None = None,
     *,
     blocks: bool = True,
+    totals: bool = True,
 ) -> StepInnovations:
     """The innovations of one conditioned step (the ``predicted`` that :func:`condition_step` returned).
 
@@ -117,8 +118,11 @@ def step_innovations(
     factors on the feedback noise sd (None: 1). Members of one covariance group share their
     masks and noise factors (the filter splits groups where they differ), so ``S`` is formed per
     group. ``blocks=False`` skips the per-block NIS and the standardised rows (left NaN), which a
-    likelihood does not need.
+    likelihood does not need; ``totals=False`` skips the joint ``S`` of all rows (``nis``,
+    ``log_det`` and the standardised rows left NaN), which a live per-block monitor does not need.
     """
+    if not (blocks or totals):
+        raise ValueError("step_innovations: blocks and totals cannot both be off")
     state, prior = predicted.state, predicted.prior
     m, n_joints = plan.n_controls, plan.n_joints
     b, n_groups = state.size, prior.P.shape[0]
@@ -141,44 +145,51 @@ def step_innovations(
         r_f = r_f * scale[:, :, None] * scale[:, None, :]
     r_c = np.stack([plan.params[int(k)].r_c for k in state.group_param])  # (G, M, M)
     s_ff = jac @ p[:, :m, :m] @ jac.transpose(0, 2, 1) + r_f
-    s_fc = jac @ p[:, :m, m:]
     s_cc = p[:, m:, m:].copy()
     for j in range(plan.n_slots):
         s_cc[:, m * j : m * (j + 1), m * j : m * (j + 1)] += r_c
-    s = np.concatenate(
-        [np.concatenate([s_ff, s_fc], axis=2), np.concatenate([s_fc.transpose(0, 2, 1), s_cc], axis=2)],
-        axis=1,
-    )
-    s = 0.5 * (s + s.transpose(0, 2, 1))
     fb_valid = feedback_used
     if predicted.model_fault.any():
         base = np.ones((b, n_joints), dtype=bool) if fb_valid is None else fb_valid
         fb_valid = base & ~predicted.model_fault[:, None]
     e_f = feedback - value
     e_c = predicted.window - x[:, m:]
-    e = np.concatenate([e_f, e_c], axis=1)
     fv, cv = _per_group_rows(fb_valid, first), _per_group_rows(predicted.window_valid, first)
-    valid = None
-    if fv is not None or cv is not None:
-        valid = np.concatenate(
+    dof_f = np.full(b, n_joints) if fv is None else fv.sum(axis=1)[group]
+    dof_c = np.full(b, e_c.shape[1]) if cv is None else cv.sum(axis=1)[group]
+    nis = np.full(b, np.nan)
+    log_det = np.full(n_groups, np.nan)
+    standardised = np.full((b, n_joints + e_c.shape[1]), np.nan)
+    if totals:
+        s_fc = jac @ p[:, :m, m:]
+        s = np.concatenate(
             [
-                np.ones((n_groups, n_joints), dtype=bool) if fv is None else fv,
-                np.ones((n_groups, e_c.shape[1]), dtype=bool) if cv is None else cv,
+                np.concatenate([s_ff, s_fc], axis=2),
+                np.concatenate([s_fc.transpose(0, 2, 1), s_cc], axis=2),
             ],
             axis=1,
         )
-    nis, log_det = _quadratic(s, valid, group, e)
-    dof_f = np.full(b, n_joints) if fv is None else fv.sum(axis=1)[group]
-    dof_c = np.full(b, e_c.shape[1]) if cv is None else cv.sum(axis=1)[group]
+        s = 0.5 * (s + s.transpose(0, 2, 1))
+        e = np.concatenate([e_f, e_c], axis=1)
+        valid = None
+        if fv is not None or cv is not None:
+            valid = np.concatenate(
+                [
+                    np.ones((n_groups, n_joints), dtype=bool) if fv is None else fv,
+                    np.ones((n_groups, e_c.shape[1]), dtype=bool) if cv is None else cv,
+                ],
+                axis=1,
+            )
+        nis, log_det = _quadratic(s, valid, group, e)
+        if blocks:
+            standardised = e / np.sqrt(np.diagonal(s, axis1=1, axis2=2))[group]
+            if valid is not None:
+                standardised = np.where(valid[group], standardised, np.nan)
     if blocks:
         nis_f, _ = _quadratic(s_ff, fv, group, e_f)
         nis_c, _ = _quadratic(s_cc, cv, group, e_c)
-        standardised = e / np.sqrt(np.diagonal(s, axis1=1, axis2=2))[group]
-        if valid is not None:
-            standardised = np.where(valid[group], standardised, np.nan)
     else:
         nis_f = nis_c = np.full(b, np.nan)
-        standardised = np.full(e.shape, np.nan)
     return StepInnovations(standardised, nis_f, nis_c, nis, dof_f, dof_c, log_det[group])
 
 

@@ -1,15 +1,19 @@
 """Innovations of a running controller: a monitor that records them, and a live window.
 
+:func:`last_innovations` reads the innovations of the update a controller made in its last step
+(:func:`~sshc.diagnostics.innovations.step_innovations` on the controller's own prediction).
 :class:`InnovationMonitor` wraps an :class:`~sshc.controllers.sshc.SSHController` (with any
-features) and, after each step, reads the innovations of the update the controller made from
-its last step (:func:`~sshc.diagnostics.innovations.step_innovations`). :class:`LiveNis` keeps
-the trailing-window NIS of the feedback and command blocks and says whether the window is inside
-its chi-square bounds: what a runtime reports while it runs.
+features) and records them step by step. :class:`LiveNis` keeps the trailing-window NIS of the
+feedback and command blocks and says whether the window is inside its chi-square bounds;
+:class:`NisTracker` is what the runtime runs after each tick: the step's NIS and degrees of
+freedom per block, the window's flags, and the count of windows outside (:data:`NIS_COLUMNS`).
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -19,7 +23,40 @@ from sshc.controllers.sshc import SSHController
 from sshc.diagnostics.consistency import chi2_bounds
 from sshc.diagnostics.innovations import InnovationRecord, StepInnovations, step_innovations
 
-__all__ = ["InnovationMonitor", "LiveNis"]
+__all__ = ["NIS_COLUMNS", "InnovationMonitor", "LiveNis", "NisTracker", "last_innovations"]
+
+#: What :meth:`NisTracker.observe` returns per step: each block's NIS and degrees of freedom, and
+#: each block's window flag (+1 above its upper bound, -1 below its lower one, 0 inside, NaN
+#: while the window is not full or has no degrees of freedom).
+NIS_COLUMNS: tuple[str, ...] = ("nis_fb", "dof_fb", "nis_cmd", "dof_cmd", "nis_fb_flag", "nis_cmd_flag")
+_FLAGS = {"HIGH": 1.0, "LOW": -1.0, "ok": 0.0, "-": math.nan}
+
+
+def last_innovations(controller: Any, *, totals: bool = True) -> StepInnovations | None:
+    """The innovations of member 0's update in ``controller``'s last step.
+
+    ``totals=False``: the per-block NIS only (see
+    :func:`~sshc.diagnostics.innovations.step_innovations`). A step that made no update (no step
+    yet, a held output, a failed prediction) has no rows (zero NIS and degrees of freedom). None
+    if ``controller`` does not expose its last step (``controller.batch.last_step``).
+    """
+    b = getattr(controller, "batch", None)
+    if b is None or not hasattr(b, "last_step"):
+        return None
+    step = b.last_step
+    if step is None or step.predicted is None or step.posterior is None or step.hold.any():
+        zero = np.zeros(1, dtype=np.intp)
+        return StepInnovations(
+            np.full((1, b.plan.n_meas), np.nan),
+            np.zeros(1),
+            np.zeros(1),
+            np.zeros(1),
+            zero,
+            zero,
+            np.zeros(1),
+        )
+    fb = step.feedback if step.feedback_used is None else np.where(step.feedback_used, step.feedback, 0.0)
+    return step_innovations(b.plan, step.predicted, fb, step.feedback_used, step.r_scale, totals=totals)
 
 
 class LiveNis:
@@ -110,21 +147,8 @@ class InnovationMonitor:
 
     def step(self, feedback: ArrayLike | None, command: ArrayLike | None) -> FloatArray:
         out = self.controller.step(feedback, command)
-        step = self.controller.batch.last_step
-        b = self.controller.batch
-        m = b.plan.n_meas
-        if step is None or step.predicted is None or step.posterior is None or step.hold.any():
-            zero = np.zeros(1, dtype=np.intp)
-            innov = StepInnovations(
-                np.full((1, m), np.nan), np.zeros(1), np.zeros(1), np.zeros(1), zero, zero, np.zeros(1)
-            )
-        else:
-            fb = (
-                step.feedback
-                if step.feedback_used is None
-                else np.where(step.feedback_used, step.feedback, 0.0)
-            )
-            innov = step_innovations(b.plan, step.predicted, fb, step.feedback_used, step.r_scale)
+        innov = last_innovations(self.controller)
+        assert innov is not None  # an SSHController says what its last step did
         if self.keep:
             self._steps.append(innov)
         if self.live is not None:
@@ -149,3 +173,64 @@ class InnovationMonitor:
             np.stack([x.dof_commands for x in s]),
             np.stack([x.log_det for x in s]),
         )
+
+
+class NisTracker:
+    """The innovation diagnostics of a running controller, one step at a time (the runtime's).
+
+    After each controller step, :meth:`observe` reads its innovations (:func:`last_innovations`),
+    adds them to the live window (:attr:`live`, a :class:`LiveNis`) and returns the values of
+    :data:`NIS_COLUMNS`; :meth:`summary` counts the full windows of each block and those above and
+    below their bounds. :meth:`attach` gives None for a controller that does not expose its last
+    step. Deterministic: the same steps give the same values, bit for bit (a replay's).
+    """
+
+    columns = NIS_COLUMNS
+
+    def __init__(self, controller: Any, *, window: int = 25, alpha: float = 0.05) -> None:
+        self.controller = controller
+        self.live = LiveNis(window, alpha)
+        self._counts = {"feedback": [0, 0, 0], "commands": [0, 0, 0]}  # windows, above, below
+
+    @classmethod
+    def attach(cls, controller: Any, *, window: int = 25, alpha: float = 0.05) -> NisTracker | None:
+        """A tracker of ``controller``, or None if it does not say what its last step did."""
+        b = getattr(controller, "batch", None)
+        if b is None or not hasattr(b, "last_step") or not hasattr(b, "plan"):
+            return None
+        return cls(controller, window=window, alpha=alpha)
+
+    def observe(self) -> list[float]:
+        """The last step's values of :data:`NIS_COLUMNS` (NaN everywhere if it cannot be read)."""
+        innov = last_innovations(self.controller, totals=False)
+        if innov is None:
+            return [math.nan] * len(NIS_COLUMNS)
+        self.live.update(innov)
+        values = [
+            float(innov.nis_feedback[0]),
+            float(innov.dof_feedback[0]),
+            float(innov.nis_commands[0]),
+            float(innov.dof_commands[0]),
+        ]
+        for name in ("feedback", "commands"):
+            flag = _FLAGS[self.live.block(name)[2]]
+            values.append(flag)
+            if not math.isnan(flag):
+                counts = self._counts[name]
+                counts[0] += 1
+                counts[1] += flag > 0
+                counts[2] += flag < 0
+        return values
+
+    def summary(self) -> dict[str, Any]:
+        """``window``, ``alpha`` and per block its full ``windows``, ``above``, ``below`` and
+        ``fraction_outside``."""
+        out: dict[str, Any] = {"window": self.live.window, "alpha": self.live.alpha}
+        for name, (n, above, below) in self._counts.items():
+            out[name] = {
+                "windows": n,
+                "above": above,
+                "below": below,
+                "fraction_outside": (above + below) / n if n else math.nan,
+            }
+        return out

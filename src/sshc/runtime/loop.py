@@ -7,7 +7,9 @@ Nothing in a tick waits for a peer: sources and links return what has arrived, N
 fresh. An exception from a device or the controller is counted and never leaves the loop; the
 joint command sent is always finite and within the joint limits (the last safe one if need be).
 :meth:`Runtime.shutdown` sends the last safe posture with zero velocity (the command the
-controller last produced, repeated) and closes the recording.
+controller last produced, repeated) and closes the recording. A controller that says what its last
+step did has its innovation diagnostics tracked per tick (:class:`~sshc.diagnostics.live.NisTracker`):
+recorded, in the status line and in the summary.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from sshc._validate import FloatArray
+from sshc.diagnostics.live import NIS_COLUMNS, NisTracker
 from sshc.runtime.protocols import CommandSource, HandLink
 from sshc.runtime.recording import Recorder
 from sshc.runtime.timing import TickStats, TimingSummary, next_deadline
@@ -31,6 +34,7 @@ __all__ = ["Runtime", "TickRecord", "format_summary", "one_blas_thread", "status
 
 #: How many times the final posture is sent at shutdown (datagrams can be lost).
 SHUTDOWN_REPEATS = 3
+_NO_NIS = [math.nan] * len(NIS_COLUMNS)
 
 
 def one_blas_thread() -> contextlib.AbstractContextManager[object]:
@@ -102,6 +106,7 @@ class Runtime:
         controller.reset()
         self.last_safe = np.clip(np.asarray(g(controller.position), dtype=np.float64), self.lower, self.upper)
         self._counts = controller.summary()
+        self.nis = NisTracker.attach(controller)
         self.watchdog_active = False
         self.watchdog_trips = 0
         self.stopped = False
@@ -126,8 +131,10 @@ class Runtime:
         t0 = time.perf_counter()
         command = self._read(self.source, t0, g.n_controls, "source")
         feedback = self._read(self.link, t0, g.n_joints, "link")
+        stepped = False
         try:
             out = np.asarray(self.controller.step(feedback, command), dtype=np.float64)
+            stepped = True
             if out.shape != (g.n_joints,) or not np.all(np.isfinite(out)):
                 raise FloatingPointError("controller output not finite")
             out = np.clip(out, self.lower, self.upper)
@@ -141,6 +148,12 @@ class Runtime:
             self.errors["send"] += 1
         t1 = time.perf_counter()
         latency = t1 - t0
+        nis = _NO_NIS
+        if stepped and self.nis is not None:  # after the send, outside the latency
+            try:
+                nis = self.nis.observe()
+            except Exception:
+                self.errors["nis"] += 1
         advance = getattr(self.link, "advance", None)
         if advance is not None:  # an in-process plant steps here, outside the latency
             try:
@@ -164,6 +177,7 @@ class Runtime:
                 counts.get("commands_missing", 0) - self._counts.get("commands_missing", 0),
                 float(self.source.counts.n_dropped),
                 float(self.link.counts.n_dropped),
+                *nis,
             ]
             try:
                 self.recorder.write(
@@ -284,13 +298,16 @@ class Runtime:
             if drops is not None:
                 counts["kernel_dropped"] = drops
             devices[key] = counts
-        return {
+        out = {
             "timing": self.stats.summary(self.period).as_dict(),
             "controller": {k: ctrl[k] for k in keep if k in ctrl},
             **devices,
             "watchdog_trips": self.watchdog_trips,
             "errors": dict(self.errors),
         }
+        if self.nis is not None:
+            out["nis"] = self.nis.summary()
+        return out
 
 
 def status_line(rt: Runtime) -> str:
@@ -302,7 +319,7 @@ def status_line(rt: Runtime) -> str:
         if rt._last_tick is not None and rt._last_tick.hold
         else ("ACTIVE" if rt.watchdog_active else "ok")
     )
-    live = getattr(rt.controller, "live", None)  # an innovation monitor's window (sshc.diagnostics)
+    live = rt.nis.live if rt.nis is not None else getattr(rt.controller, "live", None)
     nis = f" | {live.status}" if live is not None else ""
     return (
         f"{s.rate_hz:7.1f} Hz | latency p99 {s.latency_p99 * 1e3:6.3f} ms | overruns {s.overruns}"
@@ -324,4 +341,16 @@ def format_summary(summary: dict[str, Any]) -> str:
         "controller: " + ", ".join(f"{k} {int(v)}" for k, v in summary["controller"].items()),
         f"watchdog trips {summary['watchdog_trips']}; errors {summary['errors'] or 'none'}",
     ]
+    nis = summary.get("nis")
+    if nis is not None:
+        blocks = []
+        for name in ("feedback", "commands"):
+            b = nis[name]
+            blocks.append(
+                f"{name} {b['fraction_outside']:.3f} of {b['windows']} windows outside"
+                f" ({b['above']} above, {b['below']} below)"
+            )
+        lines.append(
+            f"NIS ({nis['window']}-tick windows, {100 * (1 - nis['alpha']):g} % bounds): " + "; ".join(blocks)
+        )
     return "\n".join(lines)

@@ -23,11 +23,26 @@ from sshc._validate import FloatArray
 __all__ = ["FORMAT", "Recorder", "Recording", "column_names", "read_recording"]
 
 FORMAT = "sshc-recording"
-VERSION = 1
+VERSION = 2
 #: Per-tick scalars before the vectors.
 SCALARS = ("tick", "t_s", "jitter_s", "latency_s", "late_send")
-#: Per-tick diagnostics after the vectors.
-DIAGNOSTICS = ("watchdog", "hold", "feedback_missing", "commands_missing", "source_dropped", "link_dropped")
+#: Per-tick diagnostics after the vectors; from version 2 the controller's innovation diagnostics
+#: (:data:`sshc.diagnostics.live.NIS_COLUMNS`: NIS and dof of the feedback and command blocks,
+#: and the window flags; NaN for a controller that does not report them).
+DIAGNOSTICS = (
+    "watchdog",
+    "hold",
+    "feedback_missing",
+    "commands_missing",
+    "source_dropped",
+    "link_dropped",
+    "nis_fb",
+    "dof_fb",
+    "nis_cmd",
+    "dof_cmd",
+    "nis_fb_flag",
+    "nis_cmd_flag",
+)
 
 
 def column_names(n_controls: int, n_joints: int) -> list[str]:
@@ -81,9 +96,11 @@ class Recorder:
         pos: FloatArray,
         diagnostics: list[float],
     ) -> None:
-        """Append one tick (vectors of lengths M, N, N, M)."""
+        """Append one tick (vectors of lengths M, N, N, M; one value per :data:`DIAGNOSTICS`)."""
         if self._fh is None:
             return
+        if len(diagnostics) != len(DIAGNOSTICS):
+            raise ValueError(f"diagnostics: expected {len(DIAGNOSTICS)} values, got {len(diagnostics)}")
         values = [*scalars, *cmd.tolist(), *fb.tolist(), *out.tolist(), *pos.tolist(), *diagnostics]
         self._fh.write(",".join(map(repr, values)) + "\n")
         self.rows += 1

@@ -1,7 +1,9 @@
 """Replay a recording: the controller of its configuration, re-run on the recorded inputs.
 
 The controller is deterministic, so with the same code the outputs come back bit for bit;
-:func:`replay` says whether they do and by how much they differ otherwise.
+:func:`replay` says whether they do and by how much they differ otherwise. A recording with the
+controller's innovation diagnostics (format version 2) has them replayed and compared too (NaN
+equal to NaN).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from sshc._validate import FloatArray
+from sshc.diagnostics.live import NIS_COLUMNS, NisTracker
 from sshc.runtime.config import build_controller, build_synergy, config_from_dict
 from sshc.runtime.recording import Recording, read_recording
 
@@ -19,8 +22,10 @@ __all__ = ["ReplayResult", "plot_session", "replay"]
 
 
 class ReplayResult(NamedTuple):
-    """``identical``: outputs and estimates equal bit for bit; ``max_output_diff`` (rad) and
-    ``max_position_diff``; ``first_mismatch`` tick (-1 if none); the replayed ``outputs`` (T, N)."""
+    """``identical``: outputs, estimates (and the innovation diagnostics, if recorded) equal bit
+    for bit; ``max_output_diff`` (rad) and ``max_position_diff``; ``first_mismatch`` tick (-1 if
+    none); the replayed ``outputs`` (T, N); ``nis_compared``: whether the recording had them;
+    ``nis`` the replayed values of :data:`~sshc.diagnostics.live.NIS_COLUMNS` (T, 6)."""
 
     ticks: int
     identical: bool
@@ -28,6 +33,8 @@ class ReplayResult(NamedTuple):
     max_position_diff: float
     first_mismatch: int
     outputs: FloatArray
+    nis_compared: bool = False
+    nis: FloatArray | None = None
 
 
 def replay(source: str | os.PathLike[str] | Recording) -> ReplayResult:
@@ -42,10 +49,18 @@ def replay(source: str | os.PathLike[str] | Recording) -> ReplayResult:
     lower, upper = g.joint_limits.lower, g.joint_limits.upper
     outs = np.empty_like(out_rec)
     pos = np.empty_like(pos_rec)
+    tracker = NisTracker.attach(controller)
+    nis = np.full((cmd.shape[0], len(NIS_COLUMNS)), np.nan)
     for k in range(cmd.shape[0]):
         outs[k] = np.clip(controller.step(fb[k], cmd[k]), lower, upper)
         pos[k] = controller.position
+        if tracker is not None:
+            nis[k] = tracker.observe()
     same = np.all(outs == out_rec, axis=1) & np.all(pos == pos_rec, axis=1)
+    compared = all(name in rec.columns for name in NIS_COLUMNS)
+    if compared:
+        nis_rec = np.stack([rec.column(name) for name in NIS_COLUMNS], axis=1)
+        same &= np.all((nis == nis_rec) | (np.isnan(nis) & np.isnan(nis_rec)), axis=1)
     bad = np.flatnonzero(~same)
     return ReplayResult(
         ticks=int(cmd.shape[0]),
@@ -54,6 +69,8 @@ def replay(source: str | os.PathLike[str] | Recording) -> ReplayResult:
         max_position_diff=float(np.max(np.abs(pos - pos_rec))) if pos.size else 0.0,
         first_mismatch=int(bad[0]) if bad.size else -1,
         outputs=outs,
+        nis_compared=compared,
+        nis=nis,
     )
 
 

@@ -1,0 +1,107 @@
+"""What the runtime's innovation diagnostics cost per tick: the NIS tracker beside the controller's step.
+
+Runs the runtime's default controller (the MPL hand's ROC map, every safeguard on) against the
+in-process kinematic hand, ticking back to back (no schedule), and times each tick's
+``NisTracker.observe()`` (after the send, outside the latency) and the controller's step, at the
+rate given (the controller's dt follows it). Then the same ticks with the tracker off. Prints
+p50 / p99 / max in microseconds and the load average, since the figures depend on it.
+
+    PYTHONPATH=src python benchmarks/nis_tick_cost.py [--ticks 5000] [--rate 500]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROC = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mpl_gen3_roc.xml"
+
+
+def _session(rate: float, ticks: int):  # type: ignore[no-untyped-def]
+    from sshc.runtime.config import default_config, override
+    from sshc.runtime.session import build_session
+    from sshc.runtime.sources import ScriptedSource
+
+    c = override(
+        default_config(),
+        {"synergy.file": str(ROC), "loop.status": False, "link.kind": "kinematic", "loop.rate_hz": rate},
+    )
+    t = np.arange(ticks)
+    profile = (0.3 * np.sin(2 * np.pi * t / 400.0))[:, None]
+    return build_session(c, source=ScriptedSource(profile))
+
+
+def measure(rate: float, ticks: int, tracked: bool) -> dict[str, np.ndarray]:
+    rt = _session(rate, ticks)
+    step_times, observe_times, tick_times = [], [], []
+    controller, tracker = rt.controller, rt.nis
+    real_step = controller.step
+
+    def timed_step(fb, cmd):  # type: ignore[no-untyped-def]
+        t0 = time.perf_counter()
+        out = real_step(fb, cmd)
+        step_times.append(time.perf_counter() - t0)
+        return out
+
+    controller.step = timed_step
+    if tracked and tracker is not None:
+        real_observe = tracker.observe
+
+        def timed_observe() -> list[float]:
+            t0 = time.perf_counter()
+            out = real_observe()
+            observe_times.append(time.perf_counter() - t0)
+            return out
+
+        tracker.observe = timed_observe  # type: ignore[method-assign]
+    else:
+        rt.nis = None
+    for _ in range(ticks):
+        t0 = time.perf_counter()
+        rt.tick()
+        tick_times.append(time.perf_counter() - t0)
+    rt.shutdown()
+    return {
+        "step": np.array(step_times) * 1e6,
+        "observe": np.array(observe_times) * 1e6,
+        "tick": np.array(tick_times) * 1e6,
+    }
+
+
+def _row(name: str, us: np.ndarray) -> str:
+    if us.size == 0:
+        return f"| {name} | - | - | - |"
+    return f"| {name} | {np.percentile(us, 50):.1f} | {np.percentile(us, 99):.1f} | {us.max():.1f} |"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ticks", type=int, default=5000)
+    parser.add_argument("--rate", type=float, default=500.0)
+    args = parser.parse_args()
+    from sshc.runtime.loop import one_blas_thread
+
+    with one_blas_thread():
+        measure(args.rate, 200, True)  # warm up: imports, plans, the chi-square quantiles
+        on = measure(args.rate, args.ticks, True)
+        off = measure(args.rate, args.ticks, False)
+    print(f"# {args.ticks} ticks at {args.rate:g} Hz (dt), load average {os.getloadavg()[0]:.2f}")
+    print("| microseconds per tick | p50 | p99 | max |")
+    print("| --- | --- | --- | --- |")
+    print(_row("controller step", on["step"]))
+    print(_row("NIS tracker (observe)", on["observe"]))
+    print(_row("whole tick, tracker on", on["tick"]))
+    print(_row("whole tick, tracker off", off["tick"]))
+    share = np.median(on["observe"]) / np.median(on["step"])
+    print(
+        f"tracker / step (medians): {share:.2f}; of a {1e6 / args.rate:.0f} us period: "
+        f"{np.median(on['observe']) * args.rate / 1e6:.3f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
