@@ -15,13 +15,14 @@ import argparse
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 ROC = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mpl_gen3_roc.xml"
 
 
-def _session(rate: float, ticks: int):  # type: ignore[no-untyped-def]
+def _session(rate: float, ticks: int) -> Any:
     from sshc.runtime.config import default_config, override
     from sshc.runtime.session import build_session
     from sshc.runtime.sources import ScriptedSource
@@ -41,7 +42,7 @@ def measure(rate: float, ticks: int, tracked: bool) -> dict[str, np.ndarray]:
     controller, tracker = rt.controller, rt.nis
     real_step = controller.step
 
-    def timed_step(fb, cmd):  # type: ignore[no-untyped-def]
+    def timed_step(fb: Any, cmd: Any) -> Any:
         t0 = time.perf_counter()
         out = real_step(fb, cmd)
         step_times.append(time.perf_counter() - t0)
@@ -57,7 +58,7 @@ def measure(rate: float, ticks: int, tracked: bool) -> dict[str, np.ndarray]:
             observe_times.append(time.perf_counter() - t0)
             return out
 
-        tracker.observe = timed_observe  # type: ignore[method-assign]
+        tracker.observe = timed_observe
     else:
         rt.nis = None
     for _ in range(ticks):

@@ -58,13 +58,17 @@ def study(
     minutes: float,
     seeds: int,
     *,
+    first_seed: int = 0,
     max_iter: int = 30,
     aligned: bool = False,
     pooled: bool = False,
 ) -> dict[str, object]:
     truth, start_position = HANDS[hand]()
     steps = round(minutes * 60.0 / truth.dt)
-    sims = [simulate_model(truth, steps, seed=seed, start_position=start_position) for seed in range(seeds)]
+    sims = [
+        simulate_model(truth, steps, seed=seed, start_position=start_position)
+        for seed in range(first_seed, first_seed + seeds)
+    ]
     feedback = np.concatenate([s.feedback for s in sims], axis=1)
     commands = np.concatenate([s.commands for s in sims], axis=1)
     template = scaled_noise(truth, START)
@@ -100,12 +104,15 @@ def study(
             "log_within_1se": float(np.mean(np.abs(log_err) <= log_se)),
             "log_within_2se": float(np.mean(np.abs(log_err) <= 2 * log_se)),
             "bias_over_se_of_mean": float((ratio.mean() - 1.0) / (ratio.std(ddof=1) / np.sqrt(seeds))),
+            "per_seed_ratio": ratio.tolist(),
+            "per_seed_se": se.tolist(),
         }
     return {
         "hand": hand,
         "minutes": minutes,
         "steps": steps,
         "seeds": seeds,
+        "first_seed": first_seed,
         "joints": truth.n_joints,
         "iterations_max": max(f.iterations for f in fits),
         "converged": sum(f.converged for f in fits),
@@ -137,6 +144,7 @@ def table(results: list[dict[str, object]]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--first-seed", type=int, default=0, help="seeds FIRST .. FIRST + SEEDS - 1")
     parser.add_argument("--minutes", type=float, nargs="+", default=[2.0, 10.0])
     parser.add_argument("--hands", nargs="+", default=list(HANDS), choices=list(HANDS))
     parser.add_argument("--json", default=None, help="also write the results here")
@@ -152,9 +160,17 @@ def main() -> None:
     results = []
     for hand in args.hands:
         for minutes in sorted(args.minutes):
-            res = study(hand, minutes, args.seeds, aligned=args.aligned, pooled=args.pooled)
+            res = study(
+                hand,
+                minutes,
+                args.seeds,
+                first_seed=args.first_seed,
+                aligned=args.aligned,
+                pooled=args.pooled,
+            )
             print(
-                f"# {hand} {minutes:g} min, {res['likelihood']} likelihood, {res['per_seed']}: "
+                f"# {hand} {minutes:g} min, seeds {args.first_seed}-{args.first_seed + args.seeds - 1}, "
+                f"{res['likelihood']} likelihood, {res['per_seed']}: "
                 f"{res['converged']}/{res['seeds']} converged, at most {res['iterations_max']} "
                 f"iterations, {res['fit_cpu_s']:.1f} s CPU",
                 flush=True,

@@ -37,6 +37,9 @@ def test_a_written_configuration_reads_back_equal(tmp_path: Path) -> None:
         ("[fault_handling]\nenabled = 1\n", "fault_handling.enabled"),
         ("[fault_handling.gating]\nreadmit_after = 0\n", "fault_handling.gating: readmit_after"),
         ("[surprise]\n", "unknown table \\[surprise\\]"),
+        ("[filter]\nr_f = -0.1\n", "filter.r_f: variances must be finite and > 0"),
+        ("[filter]\nr_f = []\n", "filter.r_f: expected a variance or a list"),
+        ("[filter]\nr_f = [0.1, 'a']\n", "filter.r_f: expected positive numbers"),
         ("[filter\n", "not valid TOML"),
     ],
 )
@@ -87,3 +90,33 @@ def test_the_runtime_builds_the_configured_controller(tmp_path: Path) -> None:
     ctl = build_controller(runtime, paper_synergy())
     assert [f.name for f in ctl.features] == ["fault_handling", "stall_restart"]
     assert ctl.features[0].watchdog_s == 0.2  # the runtime's own watchdog
+
+
+def test_the_feedback_variance_of_a_file_is_optional_and_used_when_set(tmp_path: Path) -> None:
+    import numpy as np
+
+    from sshc.config import FilterSettings
+    from sshc.estimation.defaults import default_params
+    from sshc.synergy.linear import paper_synergy
+
+    g = paper_synergy()
+    # unset: the command's variance, the same params as before the key existed
+    today = default_params(g, feedback_variance=0.2)
+    unset = ControllerConfig().params(g, feedback_variance=0.2)
+    for name in ("q_p", "q_v", "r_f", "r_c"):
+        assert np.array_equal(getattr(unset, name), getattr(today, name))
+    for r_f in (0.04, (0.03, 0.04, 0.05)):
+        config = ControllerConfig(filter=FilterSettings(r_f=r_f))
+        path = tmp_path / "c.toml"
+        write_controller_config(config, path)
+        assert read_controller_config(path) == config
+        params = config.params(g, feedback_variance=0.2)
+        np.testing.assert_array_equal(np.diag(params.r_f), np.broadcast_to(r_f, (3,)))
+        # q_p_scale relative to the file's variance (the mean of a list)
+        expected = default_params(g, feedback_variance=float(np.mean(r_f)))
+        np.testing.assert_array_equal(params.q_p, expected.q_p)
+    wrong = ControllerConfig(filter=FilterSettings(r_f=(0.1, 0.2)))
+    with pytest.raises(ValueError, match=r"filter\.r_f: 2 variances, the map has 3 joints"):
+        wrong.params(g, feedback_variance=0.2)
+    with pytest.raises(ValueError, match=r"filter\.r_f: this study sets"):
+        wrong.study_settings()

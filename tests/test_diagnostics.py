@@ -67,6 +67,11 @@ def test_feedback_nis_is_the_kernels_own_with_missing_rows() -> None:
             np.testing.assert_allclose(step.nis_feedback, posterior.feedback_nis, rtol=1e-9, atol=1e-12)
             np.testing.assert_array_equal(step.dof_feedback, [3, 2, 1])
             assert np.isnan(step.standardised[1, 2]) and np.isfinite(step.standardised[0]).all()
+            # the blocks alone (a live monitor's) are the same numbers, bit for bit
+            lean = step_innovations(plan, predicted, np.where(valid, fb, 0.0), valid, totals=False)
+            for name in ("nis_feedback", "nis_commands", "dof_feedback", "dof_commands"):
+                np.testing.assert_array_equal(getattr(lean, name), getattr(step, name))
+            assert np.isnan(lean.nis).all() and np.isnan(lean.log_det).all()
             state = state._replace(
                 x=posterior.x,
                 P=posterior.P,

@@ -179,3 +179,37 @@ def test_cli_replay_reports_and_plots(tmp_path, capsys) -> None:
     out = capsys.readouterr().out
     assert "identical bit for bit" in out
     assert path.with_suffix(".png").stat().st_size > 1000
+
+
+def test_the_recording_carries_the_controllers_nis_and_replay_reproduces_it(tmp_path) -> None:
+    from sshc.diagnostics.consistency import nis_consistency
+    from sshc.diagnostics.live import NIS_COLUMNS
+    from sshc.runtime.loop import format_summary, status_line
+
+    path = tmp_path / "s.csv"
+    c = config(link__kind="kinematic", loop__rate_hz=1000.0, controller__dt_s=0.02, recording__path=str(path))
+    rt = build_session(c)
+    rt.run(max_ticks=120)
+    line = status_line(rt)
+    summary = rt.summary()
+    rt.shutdown(summary)
+    rec = read_recording(path)
+    nis = np.stack([rec.column(name) for name in NIS_COLUMNS], axis=1)
+    n_joints = rec.block("fb").shape[1]
+    assert np.all(nis[:, 1] <= n_joints) and np.all(nis[:, 0] >= 0.0) and np.isfinite(nis[:, :4]).all()
+    # the window flags are the offline check of the recorded per-tick NIS, tick by tick
+    window = summary["nis"]["window"]
+    offline = nis_consistency(nis[:, 0], nis[:, 1], window, summary["nis"]["alpha"])
+    full = np.isfinite(offline.window_nis) & (offline.window_dof > 0)
+    expected = np.where(offline.above, 1.0, np.where(offline.below, -1.0, 0.0))
+    np.testing.assert_array_equal(nis[full, 4], expected[full])
+    assert np.isnan(nis[~full, 4]).all()
+    fb = summary["nis"]["feedback"]
+    assert fb["windows"] == int(full.sum()) and fb["above"] == int(offline.above[full].sum())
+    assert " | nis f " in line and "NIS (25-tick windows" in format_summary(summary)
+    result = replay(rec)
+    assert result.nis_compared and result.identical
+    assert result.nis is not None and np.array_equal(result.nis, nis, equal_nan=True)
+    tampered = rec._replace(data=rec.data.copy())
+    tampered.data[60, rec.columns.index("nis_fb")] += 1e-9
+    assert replay(tampered).first_mismatch == 60

@@ -10,25 +10,34 @@ naming the file and the key), used by every command's ``--config FILE``::
     transition = "shift"      # or "paper" (Eq. 17 as printed)
     d_f = 1                   # feedback delay, samples
     d_c = 3                   # control delay, samples
+    r_f = 0.0025              # optional: feedback noise variance, or one per joint [v0, v1, ...]
 
     [fault_handling]          # each feature: enabled, then its settings
     enabled = true
     watchdog_s = 0.1
     ...
 
-A key that is not known, a value of the wrong type or out of range is an error: nothing is
-guessed. This module reads and writes files only; the controllers are built by the callers
-(:meth:`ControllerConfig.features`, :meth:`ControllerConfig.params`).
+``r_f`` (unset by default) fixes the controller's feedback noise ``R_f`` (``sshc fit-noise
+--write-config`` writes it): one variance for every joint, or a list with one per joint. When it
+is set, :meth:`ControllerConfig.params` uses it instead of the feedback variance a command gives,
+and ``q_p_scale`` is relative to it (to the mean of a list); the simulation studies, which set
+``R_f`` from their plant's ``--noise-sd``, refuse a file that sets it. A key that is not known, a
+value of the wrong type or out of range is an error: nothing is guessed. This module reads and
+writes files only; the controllers are built by the callers (:meth:`ControllerConfig.features`,
+:meth:`ControllerConfig.params`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from sshc.estimation.defaults import DEFAULT_Q_P_SCALE, DEFAULT_Q_V, DEFAULT_R_C, default_params
 from sshc.estimation.model import TRANSITIONS, SSHCParams
@@ -53,7 +62,11 @@ __all__ = [
 
 @dataclass(frozen=True)
 class FilterSettings:
-    """The tuning of :func:`~sshc.estimation.defaults.default_params` (everything but the noise)."""
+    """The tuning of :func:`~sshc.estimation.defaults.default_params`.
+
+    ``r_f``: the feedback noise variance (one, or a tuple with one per joint); None (the
+    default) takes the variance the command gives.
+    """
 
     q_p_scale: float = DEFAULT_Q_P_SCALE
     q_v: float = DEFAULT_Q_V
@@ -61,10 +74,28 @@ class FilterSettings:
     transition: str = "shift"
     d_f: int = 1
     d_c: int = 3
+    r_f: float | tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.transition not in TRANSITIONS:
             raise ValueError(f"transition: must be one of {TRANSITIONS}, got {self.transition!r}")
+        if self.r_f is not None:
+            object.__setattr__(self, "r_f", _variances(self.r_f, "r_f"))
+
+
+def _variances(value: object, where: str) -> float | tuple[float, ...]:
+    """A positive finite variance, or a non-empty tuple of them, or a one-line error."""
+    items = list(value) if isinstance(value, (list, tuple)) else [value]
+    if not items:
+        raise ValueError(f"{where}: expected a variance or a list of one per joint, got []")
+    out = []
+    for item in items:
+        if isinstance(item, bool) or not isinstance(item, (int, float)):
+            raise ValueError(f"{where}: expected positive numbers, got {item!r}")
+        if not (math.isfinite(item) and item > 0):
+            raise ValueError(f"{where}: variances must be finite and > 0, got {item!r}")
+        out.append(float(item))
+    return tuple(out) if isinstance(value, (list, tuple)) else out[0]
 
 
 #: The features a file can switch and set, in their canonical order: (table, settings class).
@@ -99,8 +130,19 @@ class ControllerConfig:
         )
 
     def study_settings(self) -> dict[str, Any]:
-        """The fields of a study's config (``ReproduceConfig``, ``EvaluateConfig``) this sets."""
+        """The fields of a study's config (``ReproduceConfig``, ``EvaluateConfig``) this sets.
+
+        Raises
+        ------
+        ValueError
+            If the file sets ``filter.r_f``: a study's controller takes ``R_f`` from its plant's noise.
+        """
         f = self.filter
+        if f.r_f is not None:
+            raise ValueError(
+                "filter.r_f: this study sets the controller's R_f from its plant's --noise-sd; "
+                "remove r_f from the file (q_p_scale, q_v and r_c apply as they are)"
+            )
         return {
             "q_p_scale": f.q_p_scale,
             "q_v": f.q_v,
@@ -119,9 +161,25 @@ class ControllerConfig:
             )
 
     def params(self, synergy: SynergyMap, *, feedback_variance: float, dt: float = 0.02) -> SSHCParams:
-        """:func:`~sshc.estimation.defaults.default_params` with this tuning."""
+        """:func:`~sshc.estimation.defaults.default_params` with this tuning.
+
+        With ``filter.r_f`` set, ``R_f`` is its diagonal and ``feedback_variance`` is not used.
+
+        Raises
+        ------
+        ValueError
+            If ``filter.r_f`` has a list whose length is not the map's number of joints.
+        """
         f = self.filter
-        return default_params(
+        per_joint = None
+        if isinstance(f.r_f, tuple):
+            if len(f.r_f) != synergy.n_joints:
+                raise ValueError(f"filter.r_f: {len(f.r_f)} variances, the map has {synergy.n_joints} joints")
+            per_joint = np.array(f.r_f)
+            feedback_variance = float(np.mean(per_joint))
+        elif f.r_f is not None:
+            feedback_variance = f.r_f
+        params = default_params(
             synergy,
             feedback_variance=feedback_variance,
             q_p_scale=f.q_p_scale,
@@ -132,6 +190,7 @@ class ControllerConfig:
             d_f=f.d_f,
             d_c=f.d_c,
         )
+        return params if per_joint is None else dataclasses.replace(params, r_f=np.diag(per_joint))
 
 
 def _settings(cls: type, table: dict[str, Any], where: str) -> Any:
@@ -145,6 +204,9 @@ def _settings(cls: type, table: dict[str, Any], where: str) -> Any:
         default = getattr(defaults, key)
         if key == "gating":
             values[key] = _switch(Gating, value, f"{where}.gating")
+            continue
+        if key == "r_f":
+            values[key] = _variances(value, f"{where}.{key}")
             continue
         if key == "stuck_samples":
             if isinstance(value, bool) or not isinstance(value, int):
@@ -247,6 +309,8 @@ def _table(name: str, settings: Any, enabled: bool | None) -> list[str]:
             continue
         if f.name == "stuck_samples":
             value = 0 if value is None else value
+        if value is None:  # unset (TOML has no null): the key is left out
+            continue
         lines.append(f"{f.name} = {_toml_value(value)}")
     for sub, value in nested:
         lines += ["", *_table(sub, Gating() if value is None else value, value is not None)]

@@ -2,7 +2,9 @@
 
 Runs the filter alone (the configuration's tuning, features off) over the session's feedback and
 commands, prints the NIS of the feedback and command blocks against their windowed chi-square
-bounds and the whiteness of the feedback innovations, and writes a figure.
+bounds and the whiteness of the feedback innovations, and writes a figure. A runtime recording
+that carries the controller's own NIS (recorded live, features on) has it checked the same way
+beside the filter's re-run, with the windows the runtime flagged as it ran.
 """
 
 from __future__ import annotations
@@ -63,6 +65,8 @@ def session_model(args: argparse.Namespace) -> tuple[Any, Any]:
 
 
 def _run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from sshc.diagnostics import filter_innovations, nis_consistency, whiteness
 
     png = args.plot if args.plot is not None else args.recording.with_suffix(".nis.png")
@@ -91,6 +95,14 @@ def _run(args: argparse.Namespace) -> int:
         white = whiteness(
             rec.standardised[:, 0, : params.n_joints], min(args.lags, rec.nis.shape[0] - 1), args.alpha
         )
+        live = None
+        if session.nis is not None:  # the controller as it ran (NIS_COLUMNS)
+            nis = session.nis
+            live = {
+                "feedback": nis_consistency(nis[:, 0], nis[:, 1], args.window, args.alpha),
+                "commands": nis_consistency(nis[:, 2], nis[:, 3], args.window, args.alpha),
+            }
+            flags = {"feedback": nis[:, 4], "commands": nis[:, 5]}
     except (ValueError, OSError) as exc:
         print(f"sshc diagnose: {exc}", file=sys.stderr)
         return 2
@@ -103,6 +115,17 @@ def _run(args: argparse.Namespace) -> int:
             f"| {name} | {c.mean_ratio:.3f} | {c.fraction_inside:.3f} | "
             f"{int(c.above.sum())} | {int(c.below.sum())} |"
         )
+    if live is not None:
+        print("as run (the controller's own NIS, recorded live, features on):")
+        print("| block | mean NIS / dof | windows inside | windows above | windows below | flagged live |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        for name, c in live.items():
+            flag = flags[name][np.isfinite(flags[name])]
+            share = f"{float(np.mean(flag != 0)):.3f}" if flag.size else "-"
+            print(
+                f"| {name} | {c.mean_ratio:.3f} | {c.fraction_inside:.3f} | "
+                f"{int(c.above.sum())} | {int(c.below.sum())} | {share} |"
+            )
     print(
         f"whiteness (feedback, lags 1..{white.autocorrelation.shape[0]}): "
         f"{white.fraction_outside:.3f} of the autocorrelations outside +-{white.band:.3f}; "
@@ -112,9 +135,10 @@ def _run(args: argparse.Namespace) -> int:
         from sshc.plotting.diagnostics import nis_figure
 
         dt = params.dt
-        fig = nis_figure(
-            [("feedback", blocks["feedback"]), ("commands", blocks["commands"])], dt, str(args.recording)
-        )
+        panels = [("feedback", blocks["feedback"]), ("commands", blocks["commands"])]
+        if live is not None:
+            panels.append(("feedback, as run", live["feedback"]))
+        fig = nis_figure(panels, dt, str(args.recording))
         try:
             fig.savefig(png)
         except OSError as exc:

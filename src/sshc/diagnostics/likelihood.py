@@ -31,7 +31,8 @@ __all__ = ["affine_log_likelihood", "supports_affine_likelihood"]
 _LOG_2PI = math.log(2.0 * math.pi)
 #: The covariance has settled when no entry moves more than this times the largest in a step.
 SETTLED = 1e-15
-_CHUNK = 512
+#: Innovations whitened at once: about this many values (32 MB) per chunk of steps.
+_CHUNK_VALUES = 1 << 22
 
 
 def supports_affine_likelihood(plan: FilterPlan, feedback: FloatArray, commands: FloatArray) -> bool:
@@ -135,8 +136,9 @@ def affine_log_likelihood(
         k += 1
     # P has settled: the same gain and S from here on; the means advance step by step and their
     # innovations are whitened a chunk at a time.
+    chunk_steps = max(1, min(512, _CHUNK_VALUES // (k_sets * n_sessions * rows)))
     while k < t:
-        stop = min(t, k + _CHUNK)
+        stop = min(t, k + chunk_steps)
         chunk = z[k:stop] if index is None else z[k:stop][:, index, None, :]  # (c, K|., S, rows)
         innovations = np.empty((stop - k, k_sets, n_sessions, rows))
         for j in range(stop - k):

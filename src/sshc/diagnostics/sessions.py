@@ -1,7 +1,8 @@
 """Recorded sessions as arrays: a runtime recording (CSV) or an ``.npz`` of two arrays.
 
 :func:`read_session` returns the ``(T, N)`` feedback and ``(T, M)`` commands a diagnosis or a
-noise fit runs on; anything malformed is a one-line ``ValueError`` naming the file.
+noise fit runs on, and the innovation diagnostics the runtime recorded live, if any; anything
+malformed is a one-line ``ValueError`` naming the file.
 """
 
 from __future__ import annotations
@@ -18,17 +19,21 @@ __all__ = ["Session", "read_session"]
 
 
 class Session(NamedTuple):
-    """``feedback`` ``(T, N)`` and ``commands`` ``(T, M)`` (NaN: missing); ``dt`` s, or None if unknown."""
+    """``feedback`` ``(T, N)`` and ``commands`` ``(T, M)`` (NaN: missing); ``dt`` s, or None if unknown;
+    ``nis`` ``(T, 6)``: the recorded columns :data:`~sshc.diagnostics.live.NIS_COLUMNS` of a
+    runtime recording that has them (the controller as it ran), else None."""
 
     feedback: FloatArray
     commands: FloatArray
     dt: float | None
+    nis: FloatArray | None = None
 
 
 def read_session(path: str | os.PathLike[str]) -> Session:
     """Read a recording (``sshc run --record``) or an ``.npz`` with ``feedback`` and ``commands``."""
     where = os.fspath(path)
     p = Path(path)
+    nis: FloatArray | None = None
     if p.suffix == ".npz":
         try:
             with np.load(p, allow_pickle=False) as data:
@@ -45,10 +50,13 @@ def read_session(path: str | os.PathLike[str]) -> Session:
                 raise
             raise ValueError(f"{where}: not a readable .npz ({exc})") from None
     else:
+        from sshc.diagnostics.live import NIS_COLUMNS
         from sshc.runtime.recording import read_recording
 
         rec = read_recording(p)
         fb, cmd = rec.block("fb"), rec.block("cmd")
+        if all(name in rec.columns for name in NIS_COLUMNS):
+            nis = np.stack([rec.column(name) for name in NIS_COLUMNS], axis=1)
         t: FloatArray = rec.column("t_s") if "t_s" in rec.columns else np.zeros(0)
         dt = float(np.median(np.diff(t))) if t.size > 1 else None
     if fb.ndim != 2 or cmd.ndim != 2:
@@ -63,4 +71,4 @@ def read_session(path: str | os.PathLike[str]) -> Session:
         )
     if np.isinf(fb).any() or np.isinf(cmd).any():
         raise ValueError(f"{where}: infinite values (use NaN for a missing input)")
-    return Session(fb, cmd, dt)
+    return Session(fb, cmd, dt, nis)
