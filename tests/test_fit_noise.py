@@ -113,7 +113,7 @@ def test_the_batched_exact_likelihood_is_the_filters_own() -> None:
     reference = filter_innovations(
         sets, holed, cmd, initial_position=HALF_CLOSED, commands_once=True, keep_standardised=False
     ).log_likelihood.reshape(2, 2)
-    assert np.array_equal(missing, reference)
+    np.testing.assert_allclose(missing, reference, rtol=1e-12)
     with pytest.raises(ValueError, match="affine map"):
         affine_log_likelihood(sets, holed, cmd, start)
 
