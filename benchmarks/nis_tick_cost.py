@@ -3,7 +3,7 @@
 Runs the runtime's default controller (the MPL hand's ROC map, every safeguard on) against the
 in-process kinematic hand, ticking back to back (no schedule), and times each tick's
 ``NisTracker.observe()`` (after the send, outside the latency) and the controller's step, at the
-rate given (the controller's dt follows it). Then the same ticks with the tracker off. Prints
+rate given (the controller's dt follows it), in rounds with the tracker on and off in turn. Prints
 p50 / p99 / max in microseconds and the load average, since the figures depend on it.
 
     PYTHONPATH=src python benchmarks/nis_tick_cost.py [--ticks 5000] [--rate 500]
@@ -86,10 +86,14 @@ def main() -> None:
     args = parser.parse_args()
     from sshc.runtime.loop import one_blas_thread
 
+    rounds = 5  # tracker on and off in turn, so that a change of load falls on both
     with one_blas_thread():
         measure(args.rate, 200, True)  # warm up: imports, plans, the chi-square quantiles
-        on = measure(args.rate, args.ticks, True)
-        off = measure(args.rate, args.ticks, False)
+        runs = [
+            measure(args.rate, args.ticks // rounds, tracked) for _ in range(rounds) for tracked in (1, 0)
+        ]
+    on = {key: np.concatenate([r[key] for r in runs[0::2]]) for key in runs[0]}
+    off = {key: np.concatenate([r[key] for r in runs[1::2]]) for key in runs[1]}
     print(f"# {args.ticks} ticks at {args.rate:g} Hz (dt), load average {os.getloadavg()[0]:.2f}")
     print("| microseconds per tick | p50 | p99 | max |")
     print("| --- | --- | --- | --- |")

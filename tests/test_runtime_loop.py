@@ -213,3 +213,18 @@ def test_the_recording_carries_the_controllers_nis_and_replay_reproduces_it(tmp_
     tampered = rec._replace(data=rec.data.copy())
     tampered.data[60, rec.columns.index("nis_fb")] += 1e-9
     assert replay(tampered).first_mismatch == 60
+
+
+def test_the_nis_tracker_can_be_switched_off_and_replay_follows(tmp_path) -> None:
+    from sshc.diagnostics.live import NIS_COLUMNS
+
+    path = tmp_path / "s.csv"
+    c = config(link__kind="kinematic", loop__rate_hz=1000.0, loop__nis=False, recording__path=str(path))
+    rt = build_session(c)
+    rt.run(max_ticks=30)
+    rt.shutdown()
+    rec = read_recording(path)
+    assert all(np.isnan(rec.column(name)).all() for name in NIS_COLUMNS)
+    assert rec.end is not None and "nis" not in rec.end
+    result = replay(rec)
+    assert result.identical and result.nis_compared

@@ -51,6 +51,8 @@ class LoopSection:
     duration_s: float = 0.0
     status: bool = True
     status_interval_s: float = 1.0
+    #: Track the controller's innovation diagnostics per tick (recorded, status, summary).
+    nis: bool = True
 
 
 @dataclass(frozen=True)

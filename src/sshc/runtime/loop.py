@@ -75,6 +75,8 @@ class Runtime:
     rate_hz : float
     recorder : Recorder, optional
     outlet : object with ``push(command, position, latency, watchdog)``, optional
+    track_nis : bool
+        Track the controller's innovation diagnostics (if it says what its last step did).
     """
 
     def __init__(
@@ -87,6 +89,7 @@ class Runtime:
         recorder: Recorder | None = None,
         outlet: Any = None,
         stats_capacity: int = 1 << 17,
+        track_nis: bool = True,
     ) -> None:
         g = controller.synergy
         if source.n_controls != g.n_controls:
@@ -106,7 +109,7 @@ class Runtime:
         controller.reset()
         self.last_safe = np.clip(np.asarray(g(controller.position), dtype=np.float64), self.lower, self.upper)
         self._counts = controller.summary()
-        self.nis = NisTracker.attach(controller)
+        self.nis = NisTracker.attach(controller) if track_nis else None
         self.watchdog_active = False
         self.watchdog_trips = 0
         self.stopped = False

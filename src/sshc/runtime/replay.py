@@ -49,7 +49,7 @@ def replay(source: str | os.PathLike[str] | Recording) -> ReplayResult:
     lower, upper = g.joint_limits.lower, g.joint_limits.upper
     outs = np.empty_like(out_rec)
     pos = np.empty_like(pos_rec)
-    tracker = NisTracker.attach(controller)
+    tracker = NisTracker.attach(controller) if config.loop.nis else None
     nis = np.full((cmd.shape[0], len(NIS_COLUMNS)), np.nan)
     for k in range(cmd.shape[0]):
         outs[k] = np.clip(controller.step(fb[k], cmd[k]), lower, upper)

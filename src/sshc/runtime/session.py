@@ -121,7 +121,13 @@ def build_session(
             }
             recorder = Recorder(path, meta, g.n_controls, g.n_joints, flush_s=config.recording.flush_s)
         return Runtime(
-            controller, source, link, rate_hz=config.loop.rate_hz, recorder=recorder, outlet=outlet
+            controller,
+            source,
+            link,
+            rate_hz=config.loop.rate_hz,
+            recorder=recorder,
+            outlet=outlet,
+            track_nis=config.loop.nis,
         )
     except Exception:
         for device in made:
