@@ -244,3 +244,22 @@ def test_the_runtime_status_line_reports_a_monitors_live_window() -> None:
     assert line.endswith(live.status) and " | nis f " in line
     with pytest.raises(ValueError, match="no steps kept"):
         monitor.record()
+
+
+def test_diagnose_takes_a_runtime_recordings_own_model_and_live_nis(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from runtime_helpers import config
+    from sshc.runtime.session import build_session
+
+    path = tmp_path / "s.csv"
+    rt = build_session(config(link__kind="kinematic", loop__rate_hz=1000.0, recording__path=str(path)))
+    rt.run(max_ticks=60)
+    rt.shutdown()
+    assert main(["diagnose", str(path), "--no-plot", "--window", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "as run (the controller's own NIS" in out and "| feedback |" in out
+    # the paper's hand does not fit the runtime's 20-joint map: a one-line error naming the option
+    assert main(["diagnose", str(path), "--hand", "paper", "--no-plot"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--hand?" in err and len(err.splitlines()) == 1

@@ -23,7 +23,10 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     """``RECORDING``, ``--hand``, ``--config``, ``--feedback-variance``: the session and its model."""
     parser.add_argument("recording", type=Path, metavar="RECORDING", help="a recording (CSV) or an .npz")
     parser.add_argument(
-        "--hand", choices=sorted(HAND_FEEDBACK_VARIANCE), default="paper", help="the hand's map"
+        "--hand",
+        choices=sorted(HAND_FEEDBACK_VARIANCE),
+        default=None,
+        help="the hand's map (default: a runtime recording's own map and tuning, else paper)",
     )
     parser.add_argument("--config", type=Path, metavar="FILE", help="controller configuration (TOML)")
     parser.add_argument(
@@ -41,9 +44,12 @@ def session_model(args: argparse.Namespace) -> tuple[Any, Any]:
     from sshc.diagnostics.sessions import read_session
 
     session = read_session(args.recording)
+    if args.hand is None and session.metadata is not None and "config" in session.metadata:
+        return session, _recorded_model(args, session)
+    hand = "paper" if args.hand is None else args.hand
     config = read_controller_config(args.config) if args.config is not None else ControllerConfig()
     g: Any
-    if args.hand == "paper":
+    if hand == "paper":
         from sshc.synergy.linear import paper_synergy
 
         g = paper_synergy()
@@ -52,16 +58,39 @@ def session_model(args: argparse.Namespace) -> tuple[Any, Any]:
         from sshc.synergy.builtin import builtin_roc_tables
 
         g = mpl_task(builtin_roc_tables(), ["Power Grasp", "Tip Grasp"]).synergy
-    variance = HAND_FEEDBACK_VARIANCE[args.hand] if args.feedback_variance is None else args.feedback_variance
+    variance = HAND_FEEDBACK_VARIANCE[hand] if args.feedback_variance is None else args.feedback_variance
     dt = session.dt if session.dt is not None and session.dt > 0 else 0.02
     params = config.params(g, feedback_variance=variance, dt=round(dt, 6))
     n, m = session.feedback.shape[1], session.commands.shape[1]
     if (n, m) != (params.n_joints, params.n_controls):
         raise ValueError(
-            f"{args.recording}: {n} joints and {m} controls, the {args.hand} hand has "
+            f"{args.recording}: {n} joints and {m} controls, the {hand} hand has "
             f"{params.n_joints} and {params.n_controls} (--hand?)"
         )
     return session, params
+
+
+def _recorded_model(args: argparse.Namespace, session: Any) -> Any:
+    """The model of the controller a runtime recording ran: its map, ``R_f`` and tuning file.
+
+    ``--config`` and ``--feedback-variance`` replace the recording's tuning file and variance.
+    """
+    from sshc.config import ControllerConfig, read_controller_config
+    from sshc.runtime.config import build_synergy, config_from_dict
+    from sshc.synergy.limited import JointLimitedSynergy
+
+    try:
+        runtime = config_from_dict(session.metadata["config"])
+        g = JointLimitedSynergy(build_synergy(runtime))  # as the runtime builds its controller
+    except ValueError as exc:
+        raise ValueError(f"{args.recording}: the recorded configuration: {exc}") from None
+    c = runtime.controller
+    if args.config is not None:
+        config = read_controller_config(args.config)
+    else:
+        config = read_controller_config(c.config) if c.config else ControllerConfig()
+    variance = c.feedback_sd**2 if args.feedback_variance is None else args.feedback_variance
+    return config.params(g, feedback_variance=variance, dt=runtime.dt)
 
 
 def _run(args: argparse.Namespace) -> int:

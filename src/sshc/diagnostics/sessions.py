@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -21,12 +21,14 @@ __all__ = ["Session", "read_session"]
 class Session(NamedTuple):
     """``feedback`` ``(T, N)`` and ``commands`` ``(T, M)`` (NaN: missing); ``dt`` s, or None if unknown;
     ``nis`` ``(T, 6)``: the recorded columns :data:`~sshc.diagnostics.live.NIS_COLUMNS` of a
-    runtime recording that has them (the controller as it ran), else None."""
+    runtime recording that has them (the controller as it ran), else None; ``metadata``: a
+    recording's header (its runtime configuration under ``"config"``), None for an ``.npz``."""
 
     feedback: FloatArray
     commands: FloatArray
     dt: float | None
     nis: FloatArray | None = None
+    metadata: dict[str, Any] | None = None
 
 
 def read_session(path: str | os.PathLike[str]) -> Session:
@@ -34,6 +36,7 @@ def read_session(path: str | os.PathLike[str]) -> Session:
     where = os.fspath(path)
     p = Path(path)
     nis: FloatArray | None = None
+    metadata: dict[str, Any] | None = None
     if p.suffix == ".npz":
         try:
             with np.load(p, allow_pickle=False) as data:
@@ -54,6 +57,7 @@ def read_session(path: str | os.PathLike[str]) -> Session:
         from sshc.runtime.recording import read_recording
 
         rec = read_recording(p)
+        metadata = rec.metadata
         fb, cmd = rec.block("fb"), rec.block("cmd")
         if all(name in rec.columns for name in NIS_COLUMNS):
             nis = np.stack([rec.column(name) for name in NIS_COLUMNS], axis=1)
@@ -71,4 +75,4 @@ def read_session(path: str | os.PathLike[str]) -> Session:
         )
     if np.isinf(fb).any() or np.isinf(cmd).any():
         raise ValueError(f"{where}: infinite values (use NaN for a missing input)")
-    return Session(fb, cmd, dt, nis)
+    return Session(fb, cmd, dt, nis, metadata)
