@@ -62,6 +62,7 @@ def study(
     max_iter: int = 30,
     aligned: bool = False,
     pooled: bool = False,
+    start_from_data: bool = False,
 ) -> dict[str, object]:
     truth, start_position = HANDS[hand]()
     steps = round(minutes * 60.0 / truth.dt)
@@ -72,12 +73,19 @@ def study(
     feedback = np.concatenate([s.feedback for s in sims], axis=1)
     commands = np.concatenate([s.commands for s in sims], axis=1)
     template = scaled_noise(truth, START)
+    initial, variance = start_position, 1e-4
+    if start_from_data:  # as sshc fit-noise starts on a recording: its first feedback, a wide prior
+        from sshc.cli.diagnose import START_VARIANCE, _first_position
+
+        initial = np.stack([_first_position(truth, feedback[:, s]) for s in range(seeds)])
+        variance = START_VARIANCE
     t0 = time.process_time()
     fits = fit_noise(
         feedback,
         commands,
         template,
-        initial_position=start_position,
+        initial_position=initial,
+        initial_variance=variance,
         tol=2e-3,
         max_iter=max_iter,
         aligned=aligned,
@@ -119,6 +127,7 @@ def study(
         "fit_cpu_s": cpu,
         "likelihood": "aligned" if aligned else "exact",
         "per_seed": "pooled one-step" if pooled else "own maximum",
+        "start": "first feedback, variance 1" if start_from_data else "the model's",
         "rows": rows,
     }
 
@@ -152,6 +161,12 @@ def main() -> None:
         "--aligned", action="store_true", help="the time-aligned likelihood (faster; biases Q_p)"
     )
     parser.add_argument(
+        "--start-from-data",
+        action="store_true",
+        help="start each filter where sshc fit-noise does (the first feedback, a wide prior), "
+        "not at the model's known start",
+    )
+    parser.add_argument(
         "--pooled",
         action="store_true",
         help="each seed one Newton step from the pooled estimate instead of its own maximum",
@@ -167,10 +182,11 @@ def main() -> None:
                 first_seed=args.first_seed,
                 aligned=args.aligned,
                 pooled=args.pooled,
+                start_from_data=args.start_from_data,
             )
             print(
                 f"# {hand} {minutes:g} min, seeds {args.first_seed}-{args.first_seed + args.seeds - 1}, "
-                f"{res['likelihood']} likelihood, {res['per_seed']}: "
+                f"{res['likelihood']} likelihood, {res['per_seed']}, start {res['start']}: "
                 f"{res['converged']}/{res['seeds']} converged, at most {res['iterations_max']} "
                 f"iterations, {res['fit_cpu_s']:.1f} s CPU",
                 flush=True,

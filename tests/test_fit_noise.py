@@ -120,7 +120,7 @@ def test_the_batched_exact_likelihood_is_the_filters_own() -> None:
 
 def test_each_session_fitted_on_its_own_is_its_own_maximum() -> None:
     truth = _truth()
-    sim = simulate_model(truth, 500, seed=12, sessions=2, start_position=HALF_CLOSED)
+    sim = simulate_model(truth, 300, seed=12, sessions=2, start_position=HALF_CLOSED)
     template = scaled_noise(truth, START)
     kwargs = {"initial_position": HALF_CLOSED, "tol": 2e-3}
     both = fit_noise(sim.feedback, sim.commands, template, separately=True, **kwargs)
@@ -154,3 +154,16 @@ def test_a_fitted_configuration_loads_back_to_the_fit(tmp_path: Path) -> None:
             np.testing.assert_array_equal(getattr(params, name), getattr(fit.params, name))
         # Q_p through q_p_scale relative to R_f: the same matrix to rounding
         np.testing.assert_allclose(params.q_p, fit.params.q_p, rtol=1e-13, atol=0)
+
+
+def test_a_start_estimated_from_the_first_feedback_needs_the_wide_prior() -> None:
+    from sshc.cli.diagnose import START_VARIANCE, _first_position
+
+    truth = _truth()
+    sim = simulate_model(truth, 1200, seed=7, start_position=HALF_CLOSED)
+    fb, cmd = sim.feedback[:, 0], sim.commands[:, 0]
+    (known,) = fit_noise(fb, cmd, truth, initial_position=HALF_CLOSED)
+    guess = _first_position(truth, fb)  # one noisy row: off by about a noise sd
+    (wide,) = fit_noise(fb, cmd, truth, initial_position=guess, initial_variance=START_VARIANCE)
+    # the prior's information is a few samples' worth: the estimates agree well within an SE
+    assert np.all(np.abs(wide.log_scale - known.log_scale) <= known.log_scale_se)

@@ -14,9 +14,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_model_arguments", "add_parser", "session_model"]
+__all__ = ["START_VARIANCE", "add_model_arguments", "add_parser", "session_model"]
 
 HAND_FEEDBACK_VARIANCE = {"paper": 0.3, "mpl": 0.05**2}
+#: The initial covariance's diagonal of a filter run over a recording: its start is known only
+#: from the first feedback, so it is wide (a tight one makes the first steps look like a model
+#: error, and a noise fit explain them with more ``Q_p``).
+START_VARIANCE = 1.0
 
 
 def add_model_arguments(parser: argparse.ArgumentParser) -> None:
@@ -110,6 +114,7 @@ def _run(args: argparse.Namespace) -> int:
             session.feedback,
             session.commands,
             initial_position=start,
+            initial_variance=START_VARIANCE,
             commands_once=args.commands_once,
         )
         blocks = {

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sshc.cli.diagnose import add_model_arguments, session_model
+from sshc.cli.diagnose import START_VARIANCE, add_model_arguments, session_model
 
 __all__ = ["add_parser", "fitted_config"]
 
@@ -80,7 +80,12 @@ def _run(args: argparse.Namespace) -> int:
 
         start = params.synergy.control_box.clip(_first_position(params, session.feedback))
         (fit,) = fit_noise(
-            session.feedback, session.commands, template, initial_position=start, max_iter=args.max_iter
+            session.feedback,
+            session.commands,
+            template,
+            initial_position=start,
+            initial_variance=START_VARIANCE,
+            max_iter=args.max_iter,
         )
     except (ValueError, OSError) as exc:
         print(f"sshc fit-noise: {exc}", file=sys.stderr)

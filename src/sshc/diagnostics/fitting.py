@@ -60,12 +60,14 @@ def noise_log_likelihood(
     commands: FloatArray,
     *,
     initial_position: FloatArray | None = None,
+    initial_variance: float = 1e-4,
     commands_once: bool = True,
     aligned: bool = False,
 ) -> FloatArray:
     """The innovation log-likelihood of each session at each of K points, shape (K, S).
 
-    ``log_scales`` ``(K, 4)``; ``feedback`` ``(T, N)`` or ``(T, S, N)``, ``commands`` likewise.
+    ``log_scales`` ``(K, 4)``; ``feedback`` ``(T, N)`` or ``(T, S, N)``, ``commands`` likewise;
+    the filter starts at rest at ``initial_position`` with ``initial_variance`` times I.
     The exact likelihood of an affine map without the box on complete data is computed by
     :func:`~sshc.diagnostics.likelihood.affine_log_likelihood` (the same numbers to rounding).
     """
@@ -81,12 +83,13 @@ def noise_log_likelihood(
                 start = np.tile(plan.control_box.clip(np.zeros(m)), (n_sessions, 1))
             else:
                 start = np.broadcast_to(np.asarray(initial_position, dtype=np.float64), (n_sessions, m))
-            return affine_log_likelihood(sets, fb, cmd, start)
+            return affine_log_likelihood(sets, fb, cmd, start, initial_variance=initial_variance)
     record = filter_innovations(
         sets,
         feedback,
         commands,
         initial_position=initial_position,
+        initial_variance=initial_variance,
         commands_once=commands_once,
         aligned=aligned,
         keep_standardised=False,
@@ -184,6 +187,7 @@ def fit_noise(
     fit: Sequence[str] = NOISE_NAMES,
     start: Sequence[float] | FloatArray | None = None,
     initial_position: FloatArray | None = None,
+    initial_variance: float = 1e-4,
     commands_once: bool = True,
     aligned: bool = False,
     separately: bool = False,
@@ -207,6 +211,10 @@ def fit_noise(
         The log-factors to start from (default 0: the template).
     initial_position : ndarray, shape (M,) or (S, M), optional
         Where the filter starts (at rest); default the box's clip of 0.
+    initial_variance : float
+        The diagonal of its initial covariance: the model's own (``simulate_model``'s) by
+        default; a start only estimated from the data needs a wide one (``sshc fit-noise``: 1),
+        or the fit explains the start's error with more ``Q_p``.
     commands_once : bool
         Condition on each command once (the exact likelihood; see the module docstring).
     aligned : bool
@@ -232,7 +240,13 @@ def fit_noise(
     centre[~free] = 0.0
     if separately:
         likelihood = _SeparateLikelihood(
-            template, feedback, commands, initial_position, commands_once=commands_once, aligned=aligned
+            template,
+            feedback,
+            commands,
+            initial_position,
+            initial_variance=initial_variance,
+            commands_once=commands_once,
+            aligned=aligned,
         )
         return _fit_separately(likelihood, template, free, design, centre, max_iter, tol, max_step, h)
     previous = -np.inf
@@ -247,6 +261,7 @@ def fit_noise(
             feedback,
             commands,
             initial_position=initial_position,
+            initial_variance=initial_variance,
             commands_once=commands_once,
             aligned=aligned,
         )
@@ -287,6 +302,7 @@ class _SeparateLikelihood:
         commands: FloatArray,
         initial_position: FloatArray | None,
         *,
+        initial_variance: float,
         commands_once: bool,
         aligned: bool,
     ) -> None:
@@ -308,13 +324,21 @@ class _SeparateLikelihood:
             commands_once and not aligned and supports_affine_likelihood(plan, self.feedback, self.commands)
         )
         self.commands_once, self.aligned = commands_once, aligned
+        self.initial_variance = initial_variance
 
     def __call__(self, points: FloatArray) -> FloatArray:
         n_sessions, k_points = points.shape[:2]
         if self.fast:
             sets = [scaled_noise(self.template, row) for row in points.reshape(-1, 4)]
             index = np.repeat(np.arange(n_sessions), k_points)
-            values = affine_log_likelihood(sets, self.feedback, self.commands, self.start, sessions=index)
+            values = affine_log_likelihood(
+                sets,
+                self.feedback,
+                self.commands,
+                self.start,
+                initial_variance=self.initial_variance,
+                sessions=index,
+            )
             return values.reshape(n_sessions, k_points).T
         return np.stack(
             [
@@ -324,6 +348,7 @@ class _SeparateLikelihood:
                     self.feedback[:, s],
                     self.commands[:, s],
                     initial_position=self.start[s],
+                    initial_variance=self.initial_variance,
                     commands_once=self.commands_once,
                     aligned=self.aligned,
                 )[:, 0]
