@@ -97,6 +97,13 @@ def _quadratic(
     return np.einsum("bi,bi->b", w, w), log_det
 
 
+def _block_nis(s: FloatArray, valid: BoolArray | None, group: np.ndarray, e: FloatArray) -> FloatArray:
+    """``e^T S^-1 e`` per member over the valid rows: :func:`_quadratic` without the log det."""
+    if valid is None and s.shape[0] == 1:  # one covariance (a controller): one solve
+        return np.einsum("bi,bi->b", e, np.linalg.solve(s[0], e.T).T)
+    return _quadratic(s, valid, group, e)[0]
+
+
 def _per_group_rows(values: BoolArray | None, first: np.ndarray) -> BoolArray | None:
     return None if values is None else values[first]
 
@@ -186,8 +193,8 @@ def step_innovations(
             if valid is not None:
                 standardised = np.where(valid[group], standardised, np.nan)
     if blocks:
-        nis_f, _ = _quadratic(s_ff, fv, group, e_f)
-        nis_c, _ = _quadratic(s_cc, cv, group, e_c)
+        nis_f = _block_nis(s_ff, fv, group, e_f)
+        nis_c = _block_nis(s_cc, cv, group, e_c)
     else:
         nis_f = nis_c = np.full(b, np.nan)
     return StepInnovations(standardised, nis_f, nis_c, nis, dof_f, dof_c, log_det[group])

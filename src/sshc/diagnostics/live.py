@@ -71,19 +71,21 @@ class LiveNis:
             raise ValueError(f"window: must be an integer >= 1, got {window!r}")
         chi2_bounds(1, alpha)  # checks alpha
         self.window, self.alpha = window, alpha
-        self._steps: deque[tuple[float, int, float, int]] = deque(maxlen=window)
+        # per column: feedback NIS, feedback dof, command NIS, command dof
+        self._columns: tuple[deque[float], ...] = tuple(deque(maxlen=window) for _ in range(4))
         self._bounds: dict[int, tuple[float, float]] = {}
 
     def update(self, step: StepInnovations) -> None:
         """Add one step (member 0 of ``step``)."""
-        self._steps.append(
-            (
-                float(step.nis_feedback[0]) if step.dof_feedback[0] else 0.0,
-                int(step.dof_feedback[0]),
-                float(step.nis_commands[0]) if step.dof_commands[0] else 0.0,
-                int(step.dof_commands[0]),
-            )
+        dof_f, dof_c = int(step.dof_feedback[0]), int(step.dof_commands[0])
+        values = (
+            float(step.nis_feedback[0]) if dof_f else 0.0,
+            dof_f,
+            float(step.nis_commands[0]) if dof_c else 0.0,
+            dof_c,
         )
+        for column, value in zip(self._columns, values, strict=True):
+            column.append(value)
 
     def _bound(self, dof: int) -> tuple[float, float]:
         if dof not in self._bounds:
@@ -94,9 +96,9 @@ class LiveNis:
     def block(self, which: str) -> tuple[float, int, str]:
         """``(window NIS, window dof, "ok" | "HIGH" | "LOW" | "-")`` of ``"feedback"`` or ``"commands"``."""
         col = {"feedback": 0, "commands": 2}[which]
-        nis = float(sum(s[col] for s in self._steps))
-        dof = int(sum(s[col + 1] for s in self._steps))
-        if len(self._steps) < self.window or dof == 0:
+        nis = float(sum(self._columns[col]))
+        dof = int(sum(self._columns[col + 1]))
+        if len(self._columns[col]) < self.window or dof == 0:
             return nis, dof, "-"
         lo, hi = self._bound(dof)
         return nis, dof, "HIGH" if nis > hi else "LOW" if nis < lo else "ok"
