@@ -11,6 +11,10 @@ ratio to the truth), the sd over the mean SE, and the fraction of seeds within 1
 own standard errors, in the variance and in its logarithm.
 
     PYTHONPATH=src:benchmarks python benchmarks/noise_recovery.py --seeds 20 --minutes 2 10
+
+``--first-seed 100 --seeds 100`` checks on seeds not looked at before; ``--start-from-data`` starts
+each filter where ``sshc fit-noise`` does on a recording (the first feedback, a wide prior)
+instead of at the model's known start.
 """
 
 from __future__ import annotations
