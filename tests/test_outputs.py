@@ -15,7 +15,8 @@ import pytest
 from PIL import Image
 
 from sshc.cli.main import main
-from sshc.cli.output import OutputSet, format_metrics_table, format_value, jsonable, provenance
+from sshc.cli.output import OutputSet, jsonable, provenance
+from sshc.cli.tables import format_metrics_table, format_value
 from sshc.scenarios.trials import summarise
 
 KEYS = {"package", "version", "git_commit", "command", "utc_time", "python", "numpy"}

@@ -27,7 +27,8 @@ _PROG = "sshc evaluate"
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sshc.cli.output import OutputSet, format_metrics_table
+    from sshc.cli.output import OutputSet
+    from sshc.cli.tables import format_metrics_table
     from sshc.plotting.hands import grasp_figure
     from sshc.scenarios.evaluate import EvaluateConfig, grasp_trajectories, run_evaluation
 

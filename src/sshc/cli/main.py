@@ -97,7 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _reproduce(args: argparse.Namespace) -> int:
     # Imported here so that `sshc --help` stays fast.
-    from sshc.cli.output import OutputSet, format_metrics_table
+    from sshc.cli.output import OutputSet
+    from sshc.cli.tables import format_metrics_table
 
     out: Path = args.out
     settings: dict[str, Any] = {}

@@ -60,7 +60,8 @@ def _camera(hand: str, plant: Any) -> dict[str, Any]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sshc.cli.output import OutputSet, format_metrics_table
+    from sshc.cli.output import OutputSet
+    from sshc.cli.tables import format_metrics_table
     from sshc.sim.experiments import run_all
     from sshc.sim.setups import SimConfig
 

@@ -19,6 +19,7 @@ from numpy.typing import ArrayLike
 
 from sshc._validate import FloatArray, as_positive
 from sshc.controllers.base import start_position
+from sshc.controllers.inputs import checked_features, checked_inputs, checked_row
 from sshc.estimation.filter import (
     Predicted,
     condition_step,
@@ -42,22 +43,6 @@ __all__ = ["BatchedSSHC", "SSHController", "default_features", "describe_feature
 
 
 _DEFAULT: Any = object()
-#: Without fault handling, inputs beyond this magnitude are refused: their squares overflow.
-_MAX_MAGNITUDE = 1e150
-
-
-def _checked_features(features: Sequence[Feature]) -> tuple[Feature, ...]:
-    out = tuple(features)
-    names = []
-    for i, feature in enumerate(out):
-        if not callable(getattr(feature, "start", None)) or not isinstance(
-            getattr(feature, "name", None), str
-        ):
-            raise ValueError(f"features[{i}]: {feature!r} is not a feature (needs a name and start())")
-        names.append(feature.name)
-    if len(set(names)) != len(names):
-        raise ValueError(f"features: a feature is given twice ({names})")
-    return out
 
 
 class BatchedSSHC:
@@ -104,7 +89,7 @@ class BatchedSSHC:
         self.size = int(member_params.shape[0])
         self._member_params = member_params
         self.kernel: Kernel = get_kernel(kernel)
-        self.features = _checked_features(default_features() if features is _DEFAULT else features)
+        self.features = checked_features(default_features() if features is _DEFAULT else features)
         self.initial_variance = as_positive("initial_variance", initial_variance)
         # Each hook: the (feature index, bound method) of the features that have it, in feature order.
         self._hooks: dict[str, tuple[tuple[int, Callable[..., Any]], ...]] = {
@@ -177,35 +162,6 @@ class BatchedSSHC:
                 out |= report(state)
         return out
 
-    def _inputs(self, feedback: ArrayLike, command: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        b, g = self.size, self.synergy
-        out: list[FloatArray] = []
-        for name, value, dim in (("feedback", feedback, g.n_joints), ("command", command, g.n_controls)):
-            if value is None and self._screens:
-                out.append(np.full((b, dim), np.nan))
-                continue
-            fast = type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (b, dim)
-            # abs().max() is NaN or inf for any non-finite entry, so one comparison checks both.
-            if fast and (self._screens or np.abs(value).max() <= _MAX_MAGNITUDE):
-                out.append(value)  # type: ignore[arg-type]
-                continue
-            if isinstance(value, (str, bytes)) or np.iscomplexobj(value):
-                raise ValueError(f"{name}: expected real numbers, got {type(value).__name__}")
-            try:
-                arr = np.array(value, dtype=np.float64)
-            except (TypeError, ValueError, OverflowError) as exc:
-                raise ValueError(f"{name}: expected real numbers of shape {(b, dim)}") from exc
-            if arr.shape != (b, dim):
-                raise ValueError(f"{name}: expected shape {(b, dim)}, got {arr.shape}")
-            if not self._screens and not (np.isfinite(arr).all() and np.all(np.abs(arr) <= _MAX_MAGNITUDE)):
-                bad = np.flatnonzero(~(np.abs(arr) <= _MAX_MAGNITUDE).all(axis=0)).tolist()
-                raise ValueError(
-                    f"{name}: non-finite entries or magnitudes beyond {_MAX_MAGNITUDE:g} at indices {bad} "
-                    "(this controller has no fault handling)"
-                )
-            out.append(arr)
-        return out[0], out[1]
-
     def step(self, feedback: ArrayLike, command: ArrayLike) -> FloatArray:
         """Consume ``p'_f[k]`` (B, N) and ``v_c[k]`` (B, M); return ``p'_c[k]`` (B, N).
 
@@ -213,7 +169,7 @@ class BatchedSSHC:
         finite and inside the joint limits. Without it, non-finite inputs raise ``ValueError``.
         Either way a ``ValueError`` leaves the state as it was.
         """
-        fb, cmd = self._inputs(feedback, command)
+        fb, cmd = checked_inputs(feedback, command, self.size, self.synergy, screened=self._screens)
         plan, kernel, hooks = self.plan, self.kernel, self._hooks
         if self._fused is not None and not self.features:  # the filter alone: the kernel's whole step
             done = self._fused(plan, self._state, fb, cmd)
@@ -225,7 +181,7 @@ class BatchedSSHC:
                 return done.joint_command
         states = list(self._feature_states)
         step = Step(plan, self._state, fb, cmd)
-        if not self._screens:  # checked finite by _inputs
+        if not self._screens:  # checked finite by checked_inputs
             step.feedback_finite = step.command_finite = True
         for i, hook in hooks["screen"]:
             states[i] = hook(states[i], step)
@@ -416,7 +372,7 @@ class SSHController:
     def step(self, feedback: ArrayLike | None, command: ArrayLike | None) -> FloatArray:
         """Consume ``p'_f[k]`` (N,) and ``v_c[k]`` (M,); return ``p'_c[k]`` (N,)."""
         g = self.synergy
-        rows = _row("feedback", feedback, g.n_joints), _row("command", command, g.n_controls)
+        rows = checked_row("feedback", feedback, g.n_joints), checked_row("command", command, g.n_controls)
         return self.batch.step(*rows)[0]
 
     def batched_copies(self, size: int) -> BatchedSSHC:
@@ -428,21 +384,3 @@ class SSHController:
             kernel=self.batch.kernel,
             initial_variance=self.initial_variance,
         )
-
-
-def _row(name: str, value: ArrayLike | None, size: int) -> Any:
-    if value is None:
-        return None
-    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,):
-        return value[None, :]  # the common case, checked in full below otherwise
-    if isinstance(value, (str, bytes)) or np.iscomplexobj(value):
-        raise ValueError(f"{name}: expected real numbers, got {type(value).__name__}")
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ValueError(f"{name}: expected a real numeric vector, got {type(value).__name__}") from exc
-    if arr.ndim != 1:
-        raise ValueError(f"{name}: expected a 1-D vector, got an array of shape {arr.shape}")
-    if arr.shape[0] != size:
-        raise ValueError(f"{name}: expected length {size}, got length {arr.shape[0]}")
-    return arr[None, :]

@@ -114,11 +114,7 @@ def predict_step(
     linearisation = None
     fault = np.zeros(b, dtype=bool)
     if plan.affine is None:
-        g = plan.synergy
-        p = prior.x[:, :m]
-        with np.errstate(all="ignore"):
-            value = np.asarray(g.evaluate_batch(p), dtype=np.float64)
-            jac = np.asarray(g.jacobian_batch(p), dtype=np.float64)
+        value, jac = plan.linearise(np.ascontiguousarray(prior.x[:, :m]))
         fault = np.asarray(~(np.isfinite(value).all(axis=1) & np.isfinite(jac).reshape(b, -1).all(axis=1)))
         if fault.any():
             value = np.where(fault[:, None], 0.0, value)

@@ -118,8 +118,12 @@ class FilterPlan:
         What the map says of itself (:meth:`~sshc.synergy.base.SynergyMap.affine`).
     control_box : Box
         The map's control box, asked once.
+    r_f_diagonal : ndarray, shape (K, N), or None
+        The diagonals of ``r_f`` when every parameter set's feedback noise is uncorrelated
+        (then ``R_f^-1`` is a division), else None.
     memo : dict
-        The structured kernel's factor memo (the one mutable member; it never changes a result).
+        The structured kernel's factor memo (mutable, like the linearisations of
+        :meth:`linearise`; neither ever changes a result).
     """
 
     params: tuple[SSHCParams, ...]
@@ -141,14 +145,40 @@ class FilterPlan:
     limits: tuple[FloatArray, FloatArray] | None
     affine: tuple[FloatArray, FloatArray] | None
     control_box: Box
+    r_f_diagonal: FloatArray | None = None
     memo: dict[Any, Any] = field(default_factory=dict, repr=False)
     # Reductions by parameter set (every joint, no scaling) or by (set, mask, scaling).
     _reductions: dict[Any, FeedbackReduction | None] = field(default_factory=dict, repr=False)
+    # The map's last few linearisations, by the bytes of the positions.
+    _linearised: dict[bytes, tuple[FloatArray, FloatArray]] = field(default_factory=dict, repr=False)
 
     @property
     def size(self) -> int:
         """K, the number of parameter sets."""
         return len(self.params)
+
+    def linearise(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``G`` ``(B, N)`` and ``dG/dp`` ``(B, N, M)`` at positions ``p`` ``(B, M)`` (read-only).
+
+        The map's :meth:`~sshc.synergy.base.SynergyMap.linearise_batch`, remembered for the last
+        few positions: a step asks for the same positions more than once (the restarts' evidence
+        and the prediction at rest), and a map such as the ROC tables costs tens of microseconds.
+        Entries that are not finite are returned as the map gave them.
+        """
+        key = p.tobytes()
+        hit = self._linearised.get(key)
+        if hit is not None and hit[0].shape[0] == p.shape[0]:
+            return hit
+        with np.errstate(all="ignore"):
+            value, jac = self.synergy.linearise_batch(p)
+        value = np.array(value, dtype=np.float64)
+        jac = np.array(jac, dtype=np.float64)
+        value.flags.writeable = False
+        jac.flags.writeable = False
+        if len(self._linearised) >= 4:
+            self._linearised.pop(next(iter(self._linearised)))
+        self._linearised[key] = (value, jac)
+        return value, jac
 
     def reduction(
         self, k: int, valid: BoolArray | None = None, r_scale: FloatArray | None = None
@@ -267,8 +297,12 @@ def _build(members: tuple[SSHCParams, ...]) -> FilterPlan:
         "r_f": np.stack([p.r_f for p in members]),
         "output": output,
     }
+    diagonals = np.stack([np.diag(p.r_f).copy() for p in members])
+    uncorrelated = all(np.array_equal(p.r_f, np.diag(np.diag(p.r_f))) for p in members)
+    arrays["r_f_diagonal"] = diagonals if uncorrelated else None
     for value in arrays.values():
-        value.flags.writeable = False
+        if value is not None:
+            value.flags.writeable = False
     if affine is not None:
         for value in affine:
             value.flags.writeable = False

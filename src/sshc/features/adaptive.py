@@ -24,7 +24,6 @@ quantile for the chosen false-alarm probability.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -32,6 +31,7 @@ import numpy as np
 from sshc._validate import FloatArray, as_positive
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step
+from sshc.features.gating import chi2_quantile
 
 __all__ = ["AdaptiveProcessNoise", "AdaptiveState", "manifold_steps"]
 
@@ -73,7 +73,7 @@ class AdaptiveProcessNoise:
 
     def threshold(self, n_controls: int) -> float:
         """The chi-square quantile with M degrees of freedom for :attr:`false_alarm`."""
-        return _chi2_quantile(1.0 - self.false_alarm, n_controls)
+        return chi2_quantile(1.0 - self.false_alarm, n_controls)
 
     def start(self, plan: FilterPlan, positions: FloatArray) -> AdaptiveState:
         """Monitors at zero; each parameter set's ``R_f^-1``."""
@@ -108,13 +108,6 @@ class AdaptiveProcessNoise:
         steps = manifold_steps(*_information(state, step, jac), innovation)
         beta = self.beta(plan.dt)
         return state._replace(monitor=(1.0 - beta) * state.monitor + beta * steps)
-
-
-@lru_cache(maxsize=64)
-def _chi2_quantile(probability: float, dof: int) -> float:
-    from scipy.stats import chi2  # imported when first needed: scipy.stats takes a second to import
-
-    return float(chi2.ppf(probability, dof))
 
 
 class AdaptiveState(NamedTuple):

@@ -39,13 +39,20 @@ def feedback_positions(
     """The positions the feedback gives, from ``p`` (B, M), ``jacobian`` (B, N, M), the residual
     ``p'_f - G(p)`` (B, N) and ``r_f`` (B, N, N) (rows not used: zero rows of the Jacobian and
     residual, and a decoupled unit row of ``r_f``)."""
-    r_inv_j = np.linalg.solve(r_f, jacobian)  # R_f^-1 J, (B, N, M)
-    information = np.einsum("bnm,bnk->bmk", jacobian, r_inv_j)
+    return _positions(p, jacobian, np.linalg.solve(r_f, jacobian), residual)
+
+
+def _positions(
+    p: FloatArray, jacobian: FloatArray, r_inv_j: FloatArray, residual: FloatArray
+) -> FeedbackPositions:
+    """:func:`feedback_positions` given ``R_f^-1 J`` (B, N, M)."""
+    information = np.swapaxes(jacobian, 1, 2) @ r_inv_j
     try:
         covariance = np.linalg.inv(information)
     except np.linalg.LinAlgError:  # some member has a coordinate that no joint feels
         covariance = np.linalg.pinv(information)
-    step = np.einsum("bmk,bk->bm", covariance, np.einsum("bnm,bn->bm", r_inv_j, residual))
+    score = (residual[:, None, :] @ r_inv_j)[:, 0]  # J^T R_f^-1 e, (B, M)
+    step = (covariance @ score[:, :, None])[:, :, 0]
     return FeedbackPositions(p + step, information, covariance)
 
 
@@ -113,19 +120,25 @@ def _general(
     plan: FilterPlan, state: FilterState, feedback: FloatArray, valid: BoolArray | None
 ) -> FeedbackPositions:
     m = plan.n_controls
-    g = plan.synergy
-    p = state.x[:, :m]
-    with np.errstate(all="ignore"):
-        value = np.asarray(g.evaluate_batch(p), dtype=np.float64)
-        jac = np.array(g.jacobian_batch(p), dtype=np.float64)
-    r_f = plan.r_f[state.group_param[state.group]].copy()
+    p = np.ascontiguousarray(state.x[:, :m])
+    value, jac = plan.linearise(p)
+    params = state.group_param[state.group]
     residual = feedback - value
     use = np.isfinite(residual) & np.isfinite(jac).all(axis=2)
     if valid is not None:
         use &= valid
-    if not use.all():
+    plain = bool(use.all())
+    if not plain:
+        jac = jac.copy()
         jac[~use] = 0.0
         residual = np.where(use, residual, 0.0)
+    if plan.r_f_diagonal is not None:  # uncorrelated noise: R_f^-1 J is a division
+        variance = plan.r_f_diagonal[params]
+        if not plain:
+            variance = np.where(use, variance, 1.0)
+        return _positions(p, jac, jac / variance[:, :, None], residual)
+    r_f = plan.r_f[params].copy()
+    if not plain:
         cut = ~use
         r_f[cut[:, :, None] | cut[:, None, :]] = 0.0
         diag = r_f.reshape(r_f.shape[0], -1)[:, :: plan.n_joints + 1]

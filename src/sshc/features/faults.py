@@ -31,41 +31,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray, as_positive
-from sshc.estimation.layout import FilterState, expand
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step
-from sshc.features.gating import Gating, gate_feedback, passed_runs, passes_first_test
-
-__all__ = ["COUNTERS", "FaultHandling", "FaultState"]
-
-IntArray = NDArray[np.int64]
-
-#: What :class:`FaultHandling` counts, per member.
-COUNTERS = (
-    "steps",
-    "feedback_missing",
-    "feedback_rejected",
-    "stuck_samples",
-    "jumps_rejected",
-    "joints_gated",
-    "joints_readmitted",
-    "blocks_gated",
-    "commands_missing",
-    "commands_rejected",
-    "watchdog_steps",
-    "watchdog_trips",
-    "hold_steps",
-    "output_faults",
-    "estimator_faults",
-    "model_faults",
-    "updates_skipped",
+from sshc.features.fault_state import COUNTERS, FaultState, frozen_covariance, gate_inputs
+from sshc.features.gating import (
+    Gating,
+    gate_feedback,
+    passed_runs,
+    passes_first_test,
+    passes_whitened_test,
 )
+
+# FaultState and COUNTERS live in fault_state and are re-exported: they are what this feature keeps.
+__all__ = ["COUNTERS", "FaultHandling", "FaultState"]
 
 
 @dataclass(frozen=True)
@@ -265,10 +247,16 @@ class FaultHandling:
                 and step.feedback_finite
             ):
                 # One member using every row: the first test of the gate; nothing is gated if it passes.
-                used = np.ones(nis.shape[0:1] + step.feedback.shape[1:], dtype=bool)
-                innovation, s_f = _gate_inputs(step, 0)
-                if passes_first_test(gating, innovation, s_f, used[0]):
-                    return state, None
+                whitener = step.posterior.feedback_whitener
+                if whitener is not None and step.predicted.linearisation is not None:
+                    innovation = step.feedback[0] - step.predicted.linearisation.value[0]
+                    if passes_whitened_test(gating, innovation, whitener[0]):
+                        return state, None
+                else:
+                    used = np.ones(nis.shape[0:1] + step.feedback.shape[1:], dtype=bool)
+                    innovation, s_f = gate_inputs(step, 0)
+                    if passes_first_test(gating, innovation, s_f, used[0]):
+                        return state, None
         used = step.usable_feedback()
         dof = used.sum(axis=1)
         suspect = (nis > gating.joint_threshold**2) | (state.block_run > 0)
@@ -282,7 +270,7 @@ class FaultHandling:
         accepted = used.copy()
         quiet_gate = not (gating.huber or gating.block)
         for b in np.flatnonzero(suspect):
-            innovation, s_f = _gate_inputs(step, int(b), used[b])
+            innovation, s_f = gate_inputs(step, int(b), used[b])
             if (
                 quiet_gate
                 and not (run[b].any() or block_run[b])
@@ -313,7 +301,7 @@ class FaultHandling:
         if step.predicted is not None and step.predicted.model_fault.any():
             state.counts["model_faults"] += step.predicted.model_fault
         if "blind" in step.diagnostics:
-            step.state = _frozen_covariance(step.state, step.initial_state, step.diagnostics["blind"])
+            step.state = frozen_covariance(step.state, step.initial_state, step.diagnostics["blind"])
         if not state.any_holding and not step.hold.any():
             return state  # no hold before or now: nothing to begin
         entering = step.hold & ~state.holding
@@ -366,70 +354,8 @@ class FaultHandling:
     @staticmethod
     def summary(state: FaultState) -> dict[str, float]:
         """Counts since the start, summed over members, each also as ``*_rate`` per member-step."""
-        steps = float(state.counts["steps"].sum())
-        out = {k: float(v.sum()) for k, v in state.counts.items()}
+        # Integer counts: a Python sum of a few members' counts is exact and cheaper than numpy's.
+        out = {k: float(sum(v.tolist()) if v.shape[0] <= 64 else v.sum()) for k, v in state.counts.items()}
+        steps = out["steps"]
         out |= {f"{k}_rate": (v / steps if steps else 0.0) for k, v in out.items() if k != "steps"}
         return out
-
-
-def _gate_inputs(step: Step, b: int, used: BoolArray | None = None) -> tuple[FloatArray, FloatArray]:
-    """Member ``b``'s feedback innovation (0 off ``used``; None: every row) and its covariance
-    ``S_f = J P_pp J^T + R_f`` at the prediction."""
-    plan, predicted = step.plan, step.predicted
-    assert predicted is not None
-    m = plan.n_controls
-    if predicted.linearisation is None:
-        assert plan.affine is not None
-        value = plan.affine[0] + plan.affine[1] @ predicted.prior.x[b, :m]
-        jac = plan.affine[1]
-    else:
-        value, jac = predicted.linearisation.value[b], predicted.linearisation.jacobian[b]
-    g = int(predicted.state.group[b])
-    p_pp = predicted.prior.P[g][:m, :m]
-    r_f = plan.r_f[int(predicted.state.group_param[g])]
-    s_f = jac @ p_pp @ jac.T + r_f
-    innovation = step.feedback[b] - value
-    if used is not None:
-        innovation = np.where(used, innovation, 0.0)
-    return innovation, s_f
-
-
-def _frozen_covariance(new: FilterState, old: FilterState, blind: BoolArray) -> FilterState:
-    """``new`` with the covariance of each blind member as it was before the step: while no
-    feedback is used the hand is held by its servo, so its uncertainty does not grow, and the
-    first samples after an outage weigh no more than any other (the mean still moves)."""
-    if new.P.shape[0] == 1 and old.P.shape[0] == 1 and blind.all():
-        return FilterState(new.x, old.P, new.commands, new.group, new.group_param)
-    new_e, old_e = expand(new), expand(old)
-    p = np.where(blind[:, None, None], old_e.P, new_e.P)
-    return new_e._replace(P=p)
-
-
-class FaultState(NamedTuple):
-    """Per-member memory of :class:`FaultHandling` (B members, N joints, M components)."""
-
-    since_valid: IntArray
-    timed_out: BoolArray
-    last_reading: FloatArray
-    repeats: IntArray
-    alive: BoolArray
-    joint_run: IntArray
-    block_run: IntArray
-    holding: BoolArray
-    recent: FloatArray
-    last_output: FloatArray
-    counts: dict[str, IntArray]
-    lower: FloatArray
-    upper: FloatArray
-    watchdog_steps: int
-    last_accepted: FloatArray
-    jump_limit: FloatArray
-    #: No command component counting towards or past the watchdog (``since_valid`` and
-    #: ``timed_out`` all zero).
-    quiet: bool = True
-    #: Every sensor alive.
-    all_alive: bool = True
-    #: No joint or block with a gating failure count.
-    runs_clear: bool = True
-    #: Some member holding.
-    any_holding: bool = False

@@ -32,10 +32,20 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import chdtri
 
 from sshc._validate import BoolArray, FloatArray, as_nonnegative_int, as_positive
 
-__all__ = ["GateResult", "Gating", "gate_feedback", "leave_one_out", "passed_runs", "passes_first_test"]
+__all__ = [
+    "GateResult",
+    "Gating",
+    "chi2_quantile",
+    "gate_feedback",
+    "leave_one_out",
+    "passed_runs",
+    "passes_first_test",
+    "passes_whitened_test",
+]
 
 
 @dataclass(frozen=True)
@@ -75,14 +85,14 @@ class Gating:
 
     def nis_threshold(self, dof: int) -> float:
         """The chi-square quantile with ``dof`` degrees of freedom for :attr:`nis_false_alarm`."""
-        return _chi2_quantile(1.0 - self.nis_false_alarm, dof)
+        return chi2_quantile(1.0 - self.nis_false_alarm, dof)
 
 
 @lru_cache(maxsize=256)
-def _chi2_quantile(probability: float, dof: int) -> float:
-    from scipy.stats import chi2  # imported when first needed: scipy.stats takes a second to import
-
-    return float(chi2.ppf(probability, dof))
+def chi2_quantile(probability: float, dof: int) -> float:
+    """The chi-square quantile of ``probability`` with ``dof`` degrees of freedom."""
+    # scipy.stats.chi2.ppf's own formula: scipy.stats would take a second to import mid-session.
+    return float(chdtri(dof, 1.0 - probability))
 
 
 def passed_runs(run: NDArray[np.int64], valid: BoolArray, readmit_after: int) -> NDArray[np.int64]:
@@ -219,6 +229,16 @@ def gate_feedback(
 
 #: The leave-one-out factors of recent covariances S_f (an affine map's settle and repeat), by bytes.
 _INFO: dict[bytes, tuple[FloatArray, FloatArray, bool] | None] = {}
+
+
+def passes_whitened_test(gating: Gating, innovation: FloatArray, whitener: FloatArray) -> bool:
+    """:func:`passes_first_test` with every row used, from ``L_f^-1`` ``(N, N)`` (``L_f L_f^T = S_f``):
+    ``S_f^-1 e = L_f^-T L_f^-1 e`` and ``(S_f^-1)_ii`` is the squared norm of column i of ``L_f^-1``."""
+    a = (whitener @ innovation) @ whitener
+    scale = np.sqrt(np.einsum("ij,ij->j", whitener, whitener))
+    if not (np.all(np.isfinite(a)) and np.all(scale > 0.0)):
+        return False
+    return not bool(np.any(np.abs(a) > gating.joint_threshold * scale))
 
 
 def passes_first_test(gating: Gating, innovation: FloatArray, s_f: FloatArray, used: BoolArray) -> bool:

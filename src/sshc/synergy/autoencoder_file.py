@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from sshc.synergy.autoencoder import AutoencoderSynergy
 from sshc.synergy.base import Box
-from sshc.synergy.fit import AutoencoderSynergy
 
 __all__ = ["AUTOENCODER_FORMAT", "AutoencoderFileError", "autoencoder_bytes", "read_autoencoder"]
 

@@ -62,7 +62,8 @@ class SynergyMap(abc.ABC):
       the constant ``W`` and the filter's fast paths apply), else ``None``;
     - :meth:`jacobian` is ``dG/dp``: forward differences by default (the one place they are
       written), an analytic one where a subclass overrides it;
-    - :meth:`evaluate_batch` and :meth:`jacobian_batch` work on a leading batch axis (defaults loop).
+    - :meth:`evaluate_batch` and :meth:`jacobian_batch` work on a leading batch axis (defaults loop);
+      :meth:`linearise_batch` gives both at once, for maps that share work between them.
     """
 
     #: Relative step of the default forward-difference :meth:`jacobian`.
@@ -129,6 +130,14 @@ class SynergyMap(abc.ABC):
         if p.shape[0] == 0:
             return np.empty((0, self.n_joints, self.n_controls))
         return np.stack([np.asarray(self.jacobian(row), dtype=np.float64) for row in p])
+
+    def linearise_batch(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``G`` ``(B, N)`` and ``dG/dp`` ``(B, N, M)`` at each row of ``p`` ``(B, M)``.
+
+        The same numbers as :meth:`evaluate_batch` and :meth:`jacobian_batch` (the default calls
+        them); a map whose value and derivative share work overrides it.
+        """
+        return self.evaluate_batch(p), self.jacobian_batch(p)
 
     def evaluate_batch(self, p: FloatArray) -> FloatArray:
         """Evaluate G on a batch: ``p`` of shape ``(B, M)`` to ``(B, N)``.

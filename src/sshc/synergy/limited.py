@@ -75,5 +75,14 @@ class JointLimitedSynergy(SynergyMap):
         jac[(q > lim.upper) | (q < lim.lower)] = 0.0
         return jac
 
+    def linearise_batch(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:meth:`evaluate_batch` and :meth:`jacobian_batch` from one evaluation of the raw map."""
+        value, jac = self._base.linearise_batch(p)
+        q = np.asarray(value, dtype=np.float64)
+        jac = np.array(jac, dtype=np.float64)
+        lim = self.joint_limits
+        jac[(q > lim.upper) | (q < lim.lower)] = 0.0
+        return np.minimum(lim.upper, np.maximum(lim.lower, q)), jac  # Box.clip's values, fewer calls
+
     def __repr__(self) -> str:
         return f"JointLimitedSynergy({self._base!r})"

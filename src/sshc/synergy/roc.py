@@ -1,17 +1,15 @@
-"""MiniVIE Reduced-Order Control (ROC) tables and the synergy maps built from them.
+"""The synergy maps of MiniVIE Reduced-Order Control (ROC) tables.
 
-A ROC table is a grasp: a list of MPL joints and a few waypoints ``x`` in [0, 1] (0 = hand open,
-1 = grasp closed), each with one angle in radians per listed joint. MiniVIE commands the grasp at
-position ``x`` by per-joint linear interpolation between the waypoints around ``x``; a table that
-repeats a waypoint's angles is flat on that interval.
+MiniVIE commands a grasp (:class:`~sshc.synergy.roc_tables.RocTable`) at position ``x`` by
+per-joint linear interpolation between the waypoints around ``x``; a table that repeats a
+waypoint's angles is flat on that interval. The tables and their reader are in
+:mod:`sshc.synergy.roc_tables` (re-exported here).
 """
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
 from bisect import bisect_left, bisect_right
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -21,210 +19,18 @@ from scipy.interpolate import PchipInterpolator
 from sshc._validate import FloatArray, as_vector
 from sshc.synergy.base import Box, SynergyMap
 from sshc.synergy.mpl import (
-    MPL_HAND_JOINT_IDS,
     MPL_HAND_JOINT_NAMES,
     joints_outside_limits,
     mpl_hand_limits_box,
 )
-from sshc.synergy.parsing import parse_float, parse_int
-from sshc.synergy.xmlsource import XmlSource, parse_root
+from sshc.synergy.roc_tables import FIRST_JOINT_ID, RocTable
+from sshc.synergy.roc_tables import RocFormatError as RocFormatError
+from sshc.synergy.roc_tables import read_roc_tables as read_roc_tables
 
-__all__ = [
-    "CombinedRocSynergy",
-    "Interpolation",
-    "RocFormatError",
-    "RocSynergy",
-    "RocTable",
-    "joints_outside_limits",
-    "read_roc_tables",
-]
+# RocTable, RocFormatError and read_roc_tables are importable from here too (roc_tables).
+__all__ = ["CombinedRocSynergy", "Interpolation", "RocSynergy", "joints_outside_limits"]
 
 Interpolation = Literal["linear", "pchip"]
-_FIRST_ID, _LAST_ID = MPL_HAND_JOINT_IDS[0], MPL_HAND_JOINT_IDS[-1]
-
-
-class RocFormatError(ValueError):
-    """A ROC table file or table is malformed; the message names the table and the waypoint."""
-
-
-def _short(raw: str | None, limit: int = 40) -> str:
-    text = "" if raw is None else raw.strip()
-    return repr(text if len(text) <= limit else text[:limit] + "...")
-
-
-def _check_joint_ids(ids: Sequence[int], where: str) -> None:
-    bad = [j for j in ids if not _FIRST_ID <= j <= _LAST_ID]
-    if bad:
-        raise RocFormatError(f"{where}: unknown joint ids {bad} (hand joints are {_FIRST_ID}..{_LAST_ID})")
-    if len(set(ids)) != len(ids):
-        raise RocFormatError(f"{where}: joint ids repeat in {list(ids)}")
-
-
-@dataclass(frozen=True, eq=False)
-class RocTable:
-    """One ROC grasp.
-
-    Attributes
-    ----------
-    id : int
-        The table's ``<id>``.
-    name : str
-        The table's ``<name>``, e.g. ``"Power Grasp"``.
-    joint_ids : tuple of int, length J
-        1-based MPL joint ids of the angle columns (hand joints are 8..27).
-    waypoints : ndarray, shape (K,)
-        Strictly increasing positions in [0, 1].
-    angles : ndarray, shape (K, J)
-        Joint angles in radians at each waypoint.
-    """
-
-    id: int
-    name: str
-    joint_ids: tuple[int, ...]
-    waypoints: FloatArray
-    angles: FloatArray
-
-    def __post_init__(self) -> None:
-        where = f"table {self.name!r}"
-        ids = tuple(int(j) for j in self.joint_ids)
-        _check_joint_ids(ids, where)
-        w = np.array(self.waypoints, dtype=np.float64)
-        a = np.array(self.angles, dtype=np.float64)
-        if w.ndim != 1 or w.shape[0] < 1:
-            raise RocFormatError(f"{where}: waypoints must be a non-empty (K,) vector, got shape {w.shape}")
-        if a.shape != (w.shape[0], len(ids)):
-            raise RocFormatError(f"{where}: angles have shape {a.shape}, expected {(w.shape[0], len(ids))}")
-        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(a))):
-            raise RocFormatError(f"{where}: waypoints and angles must be finite")
-        if np.any(w < 0.0) or np.any(w > 1.0):
-            raise RocFormatError(f"{where}: waypoints must lie in [0, 1], got {w.tolist()}")
-        if np.any(np.diff(w) <= 0.0):
-            raise RocFormatError(f"{where}: waypoints must be strictly increasing, got {w.tolist()}")
-        w.flags.writeable = False
-        a.flags.writeable = False
-        object.__setattr__(self, "joint_ids", ids)
-        object.__setattr__(self, "waypoints", w)
-        object.__setattr__(self, "angles", a)
-
-    def posture(self, x: float) -> FloatArray:
-        """Per-joint linear interpolation at ``x`` (clamped to the waypoint range), shape ``(J,)``."""
-        return np.array(
-            [np.interp(x, self.waypoints, self.angles[:, j]) for j in range(self.angles.shape[1])]
-        )
-
-    def __repr__(self) -> str:
-        k, j = self.angles.shape
-        return f"RocTable(id={self.id}, name={self.name!r}, J={j}, K={k})"
-
-
-def _child_text(elem: ET.Element, tag: str, where: str) -> str:
-    found = elem.findall(tag)
-    if not found:
-        raise RocFormatError(f"{where}: missing <{tag}>")
-    if len(found) > 1:
-        raise RocFormatError(f"{where}: more than one <{tag}>")
-    text = (found[0].text or "").strip()
-    if not text:
-        raise RocFormatError(f"{where}: empty <{tag}>")
-    return text
-
-
-def _parse_float(raw: str, what: str, where: str) -> float:
-    try:
-        value = parse_float(raw)
-    except ValueError:
-        raise RocFormatError(f"{where}: {what} {_short(raw)} is not a number") from None
-    if not np.isfinite(value):
-        raise RocFormatError(f"{where}: {what} {_short(raw)} is not finite")
-    return value
-
-
-def _parse_table(elem: ET.Element, position: int) -> RocTable:
-    where = f"table #{position}"
-    name = _child_text(elem, "name", where)
-    where = f"table {name!r}"
-    id_text = _child_text(elem, "id", where)
-    try:
-        table_id = parse_int(id_text)
-    except ValueError:
-        raise RocFormatError(f"{where}: <id> {_short(id_text)} is not an integer") from None
-    joint_ids = []
-    for token in _child_text(elem, "joints", where).split(","):
-        try:
-            joint_ids.append(parse_int(token))
-        except ValueError:
-            raise RocFormatError(f"{where}: joint id {_short(token)} in <joints> is not an integer") from None
-    _check_joint_ids(joint_ids, where)
-    points = elem.findall("waypoint")
-    if not points:
-        raise RocFormatError(f"{where}: no <waypoint>")
-    waypoints: list[float] = []
-    rows: list[list[float]] = []
-    for k, point in enumerate(points):
-        raw = point.get("index")
-        wp = f"{where}, waypoint #{k}"
-        if raw is None:
-            raise RocFormatError(f"{wp}: missing index attribute")
-        wp = f"{where}, waypoint #{k} (index={_short(raw)})"
-        x = _parse_float(raw, "index", wp)
-        if not 0.0 <= x <= 1.0:
-            raise RocFormatError(f"{wp}: index outside [0, 1]")
-        if waypoints and x == waypoints[-1]:
-            raise RocFormatError(f"{wp}: duplicate index, same as waypoint #{k - 1}")
-        if waypoints and x < waypoints[-1]:
-            raise RocFormatError(
-                f"{wp}: waypoints not sorted, index below waypoint #{k - 1} ({waypoints[-1]})"
-            )
-        tokens = _child_text(point, "angles", wp).split(",")
-        if len(tokens) != len(joint_ids):
-            raise RocFormatError(f"{wp}: <angles> has {len(tokens)} values, <joints> lists {len(joint_ids)}")
-        rows.append([_parse_float(t, f"angle {j}", wp) for j, t in enumerate(tokens)])
-        waypoints.append(x)
-    return RocTable(table_id, name, tuple(joint_ids), np.array(waypoints), np.array(rows))
-
-
-def read_roc_tables(source: XmlSource) -> dict[str, RocTable]:
-    """Read a MiniVIE ``<roc_tables>`` document.
-
-    Parameters
-    ----------
-    source : str, bytes, path-like or xml.etree.ElementTree.Element
-        A file path, the XML text itself (a string starting with ``<`` after whitespace, or bytes;
-        the encoding from a byte-order mark or the XML declaration, else UTF-8), or a parsed root.
-        Numbers are plain decimal text (``1_4`` is refused).
-        Only ``<id>``, ``<name>``, ``<joints>`` and each waypoint's ``index`` and ``<angles>`` are read;
-        ``<impedance>`` is unused by MiniVIE and ignored.
-
-    Returns
-    -------
-    dict of str to RocTable
-        Keyed by table name, in file order.
-
-    Raises
-    ------
-    RocFormatError
-        One line naming the table and the waypoint: XML that is not well-formed, a wrong root tag,
-        missing or repeated elements, non-numeric or non-finite values, unsorted or duplicate waypoints,
-        waypoints outside [0, 1], angle counts that differ from the joint list, joint ids outside
-        8..27, or duplicate table names or ids. Tables without a usable name and waypoints are named by
-        their position, counted from 0 (``table #2``, ``waypoint #1``). Nothing is returned for a
-        malformed file.
-    """
-    root = parse_root(source, "roc_tables", RocFormatError, "roc tables")
-    elems = root.findall("table")
-    if not elems:
-        raise RocFormatError("roc tables: no <table>")
-    tables: dict[str, RocTable] = {}
-    ids: set[int] = set()
-    for position, elem in enumerate(elems):
-        table = _parse_table(elem, position)
-        if table.name in tables:
-            raise RocFormatError(f"table {table.name!r}: name used by an earlier table")
-        if table.id in ids:
-            raise RocFormatError(f"table {table.name!r}: id {table.id} used by an earlier table")
-        tables[table.name] = table
-        ids.add(table.id)
-    return tables
 
 
 class RocSynergy(SynergyMap):
@@ -256,7 +62,7 @@ class RocSynergy(SynergyMap):
         n = len(MPL_HAND_JOINT_NAMES)
         rest = np.zeros(n) if rest_posture is None else as_vector("rest_posture", rest_posture, n)
         full = np.tile(rest, (table.waypoints.shape[0], 1))
-        full[:, [j - _FIRST_ID for j in table.joint_ids]] = table.angles
+        full[:, [j - FIRST_JOINT_ID for j in table.joint_ids]] = table.angles
         self._table = table
         self._interpolation: Interpolation = interpolation
         self._w = table.waypoints
@@ -298,10 +104,13 @@ class RocSynergy(SynergyMap):
 
     def _values(self, x: FloatArray) -> FloatArray:
         """Postures at positions ``x`` of shape ``(B,)``, shape ``(B, 20)``."""
+        pchip = self._pchip if self._interpolation == "pchip" else None
+        if pchip is None and x.shape[0] == 1:
+            return self._linear_value(float(x[0]))  # clamps to the same range itself
         x = np.clip(x, max(0.0, self._w[0]), min(1.0, self._w[-1]))
-        if self._interpolation == "linear" or self._pchip is None:
-            return self._linear_value(float(x[0])) if x.shape[0] == 1 else self._linear_values(x)
-        return np.asarray(self._pchip(x), dtype=np.float64)
+        if pchip is None:
+            return self._linear_values(x)
+        return np.asarray(pchip(x), dtype=np.float64)
 
     def _linear_value(self, x: float) -> FloatArray:
         """:meth:`_linear_values` of one unclamped position, shape ``(1, 20)``, the same numbers."""
@@ -365,6 +174,10 @@ class RocSynergy(SynergyMap):
 
     def evaluate_batch(self, p: FloatArray) -> FloatArray:
         return self._values(np.asarray(p, dtype=np.float64).reshape(-1))
+
+    def linearise_batch(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+        x = np.asarray(p, dtype=np.float64).reshape(-1)
+        return self._values(x), self._derivatives(x)[:, :, None]
 
     def __repr__(self) -> str:
         return f"RocSynergy({self._table.name!r}, interpolation={self._interpolation!r})"
@@ -459,6 +272,17 @@ class CombinedRocSynergy(SynergyMap):
     def jacobian(self, p: FloatArray) -> FloatArray:
         x = self.check_position(p)
         return np.column_stack([g.jacobian(x[i : i + 1])[:, 0] for i, g in enumerate(self._maps)])
+
+    def linearise_batch(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:meth:`evaluate_batch` and the Jacobian of every row, one segment search per table."""
+        p = np.asarray(p, dtype=np.float64)
+        out = np.tile(self._open, (p.shape[0], 1))
+        jac = np.empty((p.shape[0], self.n_joints, self.n_controls))
+        for i, g in enumerate(self._maps):
+            value, slope = g.linearise_batch(p[:, i])
+            out += value - self._open
+            jac[:, :, i] = slope[:, :, 0]
+        return out, jac
 
     def joints_outside_limits(self, p: ArrayLike, tol: float = 0.0) -> dict[str, float]:
         """Joints of ``G(p)`` outside the MPL limits, see :func:`joints_outside_limits`."""

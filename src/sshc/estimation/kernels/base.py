@@ -72,11 +72,17 @@ class Measurement(NamedTuple):
 
 class Posterior(NamedTuple):
     """Updated means ``x`` (B, n) and covariances ``P`` (G, n, n); ``feedback_nis`` (B,) is each
-    member's normalised innovation squared of the feedback rows it used (0 with none)."""
+    member's normalised innovation squared of the feedback rows it used (0 with none).
+
+    ``feedback_whitener`` (1, N, N), when a kernel has it at no cost, is ``L_f^-1`` with
+    ``L_f L_f^T = S_f``, the feedback innovation's covariance, for one covariance group using
+    every feedback row (else None): the innovation gate's test reads it instead of factoring
+    ``S_f`` again."""
 
     x: FloatArray
     P: FloatArray
     feedback_nis: FloatArray
+    feedback_whitener: FloatArray | None = None
 
 
 class FusedStep(NamedTuple):

@@ -119,14 +119,17 @@ class StructuredKernel:
             gs = np.array(groups, dtype=np.intp)
             members = np.flatnonzero(np.isin(state.group, gs)) if len(groups) < n_groups else None
             red = reductions[groups[0]] if key is not None else None
+            out: tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]
             if red is not None:
-                out = self._reduced_stack(plan, state, prior, measurement, red, gs, members)
+                out = (*self._reduced_stack(plan, state, prior, measurement, red, gs, members), None)
             else:
                 out = self._general(plan, state, prior, measurement, linearisation, gs, members)
             rows = slice(None) if members is None else members
             x_post[rows], nis[rows] = out[0], out[2]
             p_post[gs] = out[1]
-        return Posterior(x_post, p_post, nis)
+        plain = measurement.feedback_valid is None and measurement.r_scale is None
+        whitener = out[3] if len(classes) == 1 and plain else None
+        return Posterior(x_post, p_post, nis, whitener)
 
     def fused_step(
         self,
@@ -287,7 +290,8 @@ class StructuredKernel:
         linearisation: Linearisation | None,
         groups: Any,
         members: Any,
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
+        """Means, covariances, feedback NIS and, for one group, ``L_f^-1`` (see :class:`Posterior`)."""
         m, n_joints, n, n_meas = plan.n_controls, plan.n_joints, plan.n_state, plan.n_meas
         p = prior.P[groups]
         k = p.shape[0]
@@ -337,15 +341,21 @@ class StructuredKernel:
             diag[invalid] = 1.0
             ph_t[np.broadcast_to(invalid[:, None, :], ph_t.shape)] = 0.0
             nu[invalid[local]] = 0.0
-        chol = np.linalg.cholesky(s)
-        a = np.linalg.solve(chol, np.swapaxes(ph_t, 1, 2))  # L^-1 H P, (k, m, n)
+        if k == 1:  # one factor: LAPACK directly, and L^-1 once for the gain and the innovations
+            chol_inv = _inverse_lower(_cholesky(s[0]))
+            a = (chol_inv @ ph_t[0].T)[None]  # L^-1 H P, (1, m, n)
+        else:
+            chol = np.linalg.cholesky(s)
+            a = np.linalg.solve(chol, np.swapaxes(ph_t, 1, 2))  # L^-1 H P, (k, m, n)
         post = p - np.swapaxes(a, 1, 2) @ a
         p_post = 0.5 * (post + np.swapaxes(post, 1, 2))
+        whitener = None
         if k == 1:
-            u = nu @ _inverse_lower(chol[0]).T
+            u = nu @ chol_inv.T
             x_post: FloatArray = x_prior + u @ a[0]
+            whitener = chol_inv[None, :n_joints, :n_joints]  # L^-1's leading block: S_f leads S
         else:
             u = np.asarray(np.linalg.solve(chol[local], nu[:, :, None])[:, :, 0], dtype=np.float64)
             x_post = x_prior + np.einsum("bmn,bm->bn", a[local], u)
         nis = np.einsum("bi,bi->b", u[:, :n_joints], u[:, :n_joints])
-        return x_post, p_post, nis
+        return x_post, p_post, nis, whitener

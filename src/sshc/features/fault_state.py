@@ -1,0 +1,103 @@
+"""What :class:`~sshc.features.faults.FaultHandling` remembers between steps, what it counts,
+and the two pieces of the step it reads or changes: a member's feedback innovation for the gate,
+and the covariance kept while a member is blind."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sshc._validate import BoolArray, FloatArray
+from sshc.estimation.layout import FilterState, expand
+from sshc.features.base import Step
+
+__all__ = ["COUNTERS", "FaultState", "frozen_covariance", "gate_inputs"]
+
+IntArray = NDArray[np.int64]
+
+#: What :class:`~sshc.features.faults.FaultHandling` counts, per member.
+COUNTERS = (
+    "steps",
+    "feedback_missing",
+    "feedback_rejected",
+    "stuck_samples",
+    "jumps_rejected",
+    "joints_gated",
+    "joints_readmitted",
+    "blocks_gated",
+    "commands_missing",
+    "commands_rejected",
+    "watchdog_steps",
+    "watchdog_trips",
+    "hold_steps",
+    "output_faults",
+    "estimator_faults",
+    "model_faults",
+    "updates_skipped",
+)
+
+
+class FaultState(NamedTuple):
+    """Per-member memory of :class:`~sshc.features.faults.FaultHandling` (B members, N joints,
+    M components)."""
+
+    since_valid: IntArray
+    timed_out: BoolArray
+    last_reading: FloatArray
+    repeats: IntArray
+    alive: BoolArray
+    joint_run: IntArray
+    block_run: IntArray
+    holding: BoolArray
+    recent: FloatArray
+    last_output: FloatArray
+    counts: dict[str, IntArray]
+    lower: FloatArray
+    upper: FloatArray
+    watchdog_steps: int
+    last_accepted: FloatArray
+    jump_limit: FloatArray
+    #: No command component counting towards or past the watchdog (``since_valid`` and
+    #: ``timed_out`` all zero).
+    quiet: bool = True
+    #: Every sensor alive.
+    all_alive: bool = True
+    #: No joint or block with a gating failure count.
+    runs_clear: bool = True
+    #: Some member holding.
+    any_holding: bool = False
+
+
+def gate_inputs(step: Step, b: int, used: BoolArray | None = None) -> tuple[FloatArray, FloatArray]:
+    """Member ``b``'s feedback innovation (0 off ``used``; None: every row) and its covariance
+    ``S_f = J P_pp J^T + R_f`` at the prediction."""
+    plan, predicted = step.plan, step.predicted
+    assert predicted is not None
+    m = plan.n_controls
+    if predicted.linearisation is None:
+        assert plan.affine is not None
+        value = plan.affine[0] + plan.affine[1] @ predicted.prior.x[b, :m]
+        jac = plan.affine[1]
+    else:
+        value, jac = predicted.linearisation.value[b], predicted.linearisation.jacobian[b]
+    g = int(predicted.state.group[b])
+    p_pp = predicted.prior.P[g][:m, :m]
+    r_f = plan.r_f[int(predicted.state.group_param[g])]
+    s_f = jac @ p_pp @ jac.T + r_f
+    innovation = step.feedback[b] - value
+    if used is not None:
+        innovation = np.where(used, innovation, 0.0)
+    return innovation, s_f
+
+
+def frozen_covariance(new: FilterState, old: FilterState, blind: BoolArray) -> FilterState:
+    """``new`` with the covariance of each blind member as it was before the step: while no
+    feedback is used the hand is held by its servo, so its uncertainty does not grow, and the
+    first samples after an outage weigh no more than any other (the mean still moves)."""
+    if new.P.shape[0] == 1 and old.P.shape[0] == 1 and blind.all():
+        return FilterState(new.x, old.P, new.commands, new.group, new.group_param)
+    new_e, old_e = expand(new), expand(old)
+    p = np.where(blind[:, None, None], old_e.P, new_e.P)
+    return new_e._replace(P=p)
