@@ -25,7 +25,7 @@ def test_every_kernel_matches_the_reference_over_the_whole_matrix(kernel: object
     ok = [c for c in cells if c.status == "ok"]
     # Shared covariances apply to affine maps only; every other cell is supported and checked.
     assert {c.status for c in cells} == {"ok", "not applicable"}
-    assert len(ok) == len(UPDATE_FEATURES) * (len(MAP_KINDS) + 1)
+    assert len(ok) == len(UPDATE_FEATURES) * (len(MAP_KINDS) * (len(LAYOUTS) - 1) + 1)
 
 
 def test_a_kernel_that_does_not_support_a_feature_is_reported_not_skipped() -> None:
@@ -34,7 +34,7 @@ def test_a_kernel_that_does_not_support_a_feature_is_reported_not_skipped() -> N
         supports = frozenset({"shared_layout", "missing_feedback", "missing_commands", "noise_scaling"})
 
     cells = check_kernel(AffineOnly())
-    assert {c.status for c in cells if c.map_kind != "affine" and c.layout == "member"} == {"unsupported"}
+    assert {c.status for c in cells if c.map_kind != "affine" and c.layout != "shared"} == {"unsupported"}
 
 
 class OwnAffine(LinearSynergy):

@@ -51,7 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--sizes",
         type=_size_list,
         metavar="NAMES",
-        help="comma-separated sizes: paper, mpl, large, delay_dc3, delay_dc10, delay_dc25, delay_dc50 (all)",
+        help="comma-separated sizes: paper, mpl, large, delay_dc3, delay_dc10, delay_dc25, delay_dc50, "
+        "roc (all)",
     )
     parser.add_argument(
         "--batch-sizes",

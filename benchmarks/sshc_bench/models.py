@@ -2,9 +2,12 @@
 
 The sizes are those of the project's earlier benchmark: the paper's hand (``M = 2``, ``N = 3``), a
 Modular Prosthetic Limb sized map (``M = 3``, ``N = 20``), a large one (``M = 10``, ``N = 22``)
-and the paper's hand with control delays ``d_c`` of 3, 10, 25 and 50 samples. The paper-sized
-rows use the paper's map (:func:`sshc.synergy.linear.paper_synergy`); the others a seeded random
-linear map. All use the project's default tuning at the paper's feedback noise variance 0.3.
+the paper's hand with control delays ``d_c`` of 3, 10, 25 and 50 samples, and the MPL's 20 joints
+through two of MiniVIE's ROC grasps (``roc``: a nonlinear map, seen through the joint limits, as
+the runtime drives it). The paper-sized rows use the paper's map
+(:func:`sshc.synergy.linear.paper_synergy`); ``mpl`` and ``large`` a seeded random linear map.
+All use the project's default tuning, at the paper's feedback noise variance 0.3, except ``roc``,
+at a joint encoder's (sd 0.02 rad).
 
 The inputs are synthetic and realistic: the user commands a smooth back-and-forth motion across
 the control box (the hand closing and opening, with reversals), the hand follows it inside the
@@ -28,10 +31,14 @@ from sshc.controllers.sshc import BatchedSSHC, SSHController, default_features
 from sshc.estimation.defaults import default_params
 from sshc.estimation.model import SSHCParams
 from sshc.synergy.base import Box
+from sshc.synergy.builtin import builtin_roc_synergy
+from sshc.synergy.limited import JointLimitedSynergy
 from sshc.synergy.linear import LinearSynergy, paper_synergy
 
 __all__ = [
     "FEEDBACK_VARIANCE",
+    "ROC_FEEDBACK_VARIANCE",
+    "ROC_GRASPS",
     "SIZES",
     "Streams",
     "describe_inputs",
@@ -53,9 +60,14 @@ SIZES: dict[str, tuple[int, int, int, int]] = {
     "delay_dc10": (2, 3, 1, 10),
     "delay_dc25": (2, 3, 1, 25),
     "delay_dc50": (2, 3, 1, 50),
+    "roc": (2, 20, 1, 3),
 }
 #: The paper's feedback noise variance (its N(0, 0.3) read as a variance).
 FEEDBACK_VARIANCE = 0.3
+#: The ``roc`` size's: a joint encoder's noise, sd 0.02 rad.
+ROC_FEEDBACK_VARIANCE = 0.02**2
+#: The grasps of the ``roc`` size.
+ROC_GRASPS = ("Power Grasp", "Tip Grasp")
 #: Seconds of zero command before a controller's steps at rest are timed (the push restart's test
 #: runs only at rest and needs the servo to have settled; past a second it does its full work).
 REST_SECONDS = 1.0
@@ -73,13 +85,17 @@ class Streams(NamedTuple):
 def make_params(name: str, seed: int) -> SSHCParams:
     """The default SSHC parameters of size ``name`` (a key of :data:`SIZES`).
 
-    Paper-sized rows (``M = 2``, ``N = 3``) use the paper's map; the others a random linear map
+    Paper-sized rows (``M = 2``, ``N = 3``) use the paper's map, ``roc`` the MPL's ROC grasps
+    :data:`ROC_GRASPS` through the joint limits; the others a random linear map
     ``q0 + W p`` (``q0 ~ N(0, 0.3^2)``, ``W ~ N(0, 0.5^2)``) on the box ``[-1, 1]^M`` with joint
     limits ``[-3, 3]``, drawn from ``seed``.
     """
     if name not in SIZES:
         raise ValueError(f"size: unknown {name!r}; choose from {', '.join(SIZES)}")
     m, n, d_f, d_c = SIZES[name]
+    if name == "roc":
+        roc = JointLimitedSynergy(builtin_roc_synergy(ROC_GRASPS))
+        return default_params(roc, feedback_variance=ROC_FEEDBACK_VARIANCE, d_f=d_f, d_c=d_c)
     if (m, n) == (2, 3):
         synergy = paper_synergy()
     else:
@@ -176,6 +192,7 @@ def describe_inputs() -> dict[str, Any]:
     """The input model, for the JSON record."""
     return {
         "feedback_variance": FEEDBACK_VARIANCE,
+        "roc_feedback_variance": ROC_FEEDBACK_VARIANCE,
         "motion": "back-and-forth command across the control box, periods "
         f"{PERIODS[0]}-{PERIODS[1]} s; feedback G(p[k-d_f-d_c]) + noise",
         "rest": f"zero command, feedback G(p_rest) + noise, timed after > {REST_SECONDS} s at rest",

@@ -47,10 +47,14 @@ def _positions(
 ) -> FeedbackPositions:
     """:func:`feedback_positions` given ``R_f^-1 J`` (B, N, M)."""
     information = np.swapaxes(jacobian, 1, 2) @ r_inv_j
-    try:
-        covariance = np.linalg.inv(information)
-    except np.linalg.LinAlgError:  # some member has a coordinate that no joint feels
-        covariance = np.linalg.pinv(information)
+    covariance: FloatArray
+    if information.shape[1] == 1 and bool(np.all(information > 0.0)):
+        covariance = 1.0 / information  # one coordinate: inv's own numbers, without its overhead
+    else:
+        try:
+            covariance = np.asarray(np.linalg.inv(information), dtype=np.float64)
+        except np.linalg.LinAlgError:  # some member has a coordinate that no joint feels
+            covariance = np.asarray(np.linalg.pinv(information), dtype=np.float64)
     score = (residual[:, None, :] @ r_inv_j)[:, 0]  # J^T R_f^-1 e, (B, M)
     step = (covariance @ score[:, :, None])[:, :, 0]
     return FeedbackPositions(p + step, information, covariance)

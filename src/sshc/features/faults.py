@@ -46,6 +46,9 @@ from sshc.features.gating import (
     passes_whitened_test,
 )
 
+#: Each counter but ``steps`` and the key of its rate in :meth:`FaultHandling.summary`.
+_RATE_KEYS = tuple((k, f"{k}_rate") for k in COUNTERS if k != "steps")
+
 # FaultState and COUNTERS live in fault_state and are re-exported: they are what this feature keeps.
 __all__ = ["COUNTERS", "FaultHandling", "FaultState"]
 
@@ -357,5 +360,6 @@ class FaultHandling:
         # Integer counts: a Python sum of a few members' counts is exact and cheaper than numpy's.
         out = {k: float(sum(v.tolist()) if v.shape[0] <= 64 else v.sum()) for k, v in state.counts.items()}
         steps = out["steps"]
-        out |= {f"{k}_rate": (v / steps if steps else 0.0) for k, v in out.items() if k != "steps"}
+        for key, rate in _RATE_KEYS:
+            out[rate] = out[key] / steps if steps else 0.0
         return out

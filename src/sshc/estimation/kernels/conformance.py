@@ -8,12 +8,14 @@ over every combination of
 * feature of the update: ``plain``, ``missing_feedback`` (rows dropped per member),
   ``missing_commands`` (NaN command entries), ``noise_scaling`` (factors on ``Q_p`` and ``R_f``),
   and ``all`` of them together;
-* layout: ``member`` (one covariance per member) and ``shared`` (members of an affine map sharing
-  one covariance, split where their masks differ);
+* layout: ``single`` (a batch of one: a single controller), ``member`` (one covariance per
+  member) and ``shared`` (members of an affine map sharing one covariance, split where their
+  masks differ);
 
-and compares every member's mean, covariance and feedback NIS after a few steps. Combinations a
-kernel does not support (:attr:`~sshc.estimation.kernels.base.Kernel.supports`) are reported as
-such, never silently skipped.
+and compares every member's mean, covariance and feedback NIS after a few steps, and, where a
+kernel returns the feedback block's whitener ``L_f^-1``, that it whitens ``S_f = J P_pp J^T + R_f``.
+Combinations a kernel does not support (:attr:`~sshc.estimation.kernels.base.Kernel.supports`)
+are reported as such, never silently skipped.
 """
 
 from __future__ import annotations
@@ -24,11 +26,11 @@ import numpy as np
 
 from sshc._validate import FloatArray
 from sshc.estimation.defaults import default_params
-from sshc.estimation.filter import condition_step, finish_step, predict_step
+from sshc.estimation.filter import Predicted, condition_step, finish_step, predict_step
 from sshc.estimation.kernels.base import Kernel
 from sshc.estimation.kernels.reference import ReferenceKernel
 from sshc.estimation.layout import FilterState, initial_filter_state, member_covariance
-from sshc.estimation.plan import filter_plan
+from sshc.estimation.plan import FilterPlan, filter_plan
 from sshc.synergy.base import Box, SynergyMap
 from sshc.synergy.linear import LinearSynergy
 
@@ -36,7 +38,7 @@ __all__ = ["LAYOUTS", "MAP_KINDS", "UPDATE_FEATURES", "Conformance", "check_kern
 
 MAP_KINDS = ("affine", "nonlinear", "differenced")
 UPDATE_FEATURES = ("plain", "missing_feedback", "missing_commands", "noise_scaling", "all")
-LAYOUTS = ("member", "shared")
+LAYOUTS = ("single", "member", "shared")
 
 
 class Conformance(NamedTuple):
@@ -111,7 +113,7 @@ def _run(
     rng = np.random.default_rng(seed)
     params = default_params(g, feedback_variance=0.05, q_p_scale=1e-2)
     plan = filter_plan(params)
-    b = 4
+    b = 1 if layout == "single" else 4
     start = np.tile(g.control_box.clip(np.full(g.n_controls, 0.1)), (b, 1))
     state = initial_filter_state(plan, start, share=layout == "shared")
     nis = []
@@ -123,7 +125,8 @@ def _run(
         q_scale = r_scale = None
         if feature in ("missing_feedback", "all"):
             valid = rng.random((b, g.n_joints)) > 0.3
-            valid[0] = True  # one member reads every joint
+            if b > 1:
+                valid[0] = True  # one member reads every joint
         if feature in ("missing_commands", "all"):
             command[rng.random((b, g.n_controls)) < 0.3] = np.nan
         if feature in ("noise_scaling", "all"):
@@ -131,9 +134,25 @@ def _run(
             r_scale = rng.uniform(0.5, 3.0, (b, g.n_joints))
         predicted = predict_step(kernel, plan, state, command, q_scale)
         predicted, posterior = condition_step(kernel, plan, predicted, feedback, valid, r_scale)
+        if posterior.feedback_whitener is not None:
+            _check_whitener(plan, predicted, posterior.feedback_whitener[0])
         state = finish_step(plan, predicted, posterior)
         nis.append(posterior.feedback_nis)
     return state, nis
+
+
+def _check_whitener(plan: FilterPlan, predicted: Predicted, whitener: FloatArray) -> None:
+    """``L_f^-1 S_f L_f^-T = I`` for the one member of a single-group prediction."""
+    m = plan.n_controls
+    if predicted.linearisation is None:
+        assert plan.affine is not None
+        jac = plan.affine[1]
+    else:
+        jac = predicted.linearisation.jacobian[0]
+    p_pp = predicted.prior.P[0][:m, :m]
+    s_f = jac @ p_pp @ jac.T + plan.r_f[int(predicted.state.group_param[0])]
+    error = float(np.max(np.abs(whitener @ s_f @ whitener.T - np.eye(s_f.shape[0]))))
+    assert error <= 1e-9, f"the kernel's feedback whitener does not whiten S_f (error {error:.3g})"
 
 
 def check_kernel(kernel: Kernel, *, steps: int = 12, tolerance: float = 1e-9) -> list[Conformance]:
