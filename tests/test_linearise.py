@@ -9,8 +9,9 @@ import pytest
 from scipy.linalg import solve_triangular
 
 from sshc import default_params, paper_synergy
+from sshc.estimation.kernels.base import FeedbackPrecision
 from sshc.estimation.plan import filter_plan
-from sshc.features.gating import Gating, passes_first_test, passes_whitened_test
+from sshc.features.gating import Gating, passes_first_test, passes_precision_test
 from sshc.synergy.base import SynergyMap
 from sshc.synergy.builtin import builtin_roc_tables
 from sshc.synergy.limited import JointLimitedSynergy
@@ -69,20 +70,27 @@ def test_the_plan_remembers_linearisations_without_changing_them() -> None:
     assert len(plan._linearised) <= 4
 
 
-def test_the_whitened_gate_test_is_the_first_test_of_the_gate() -> None:
+def test_the_gate_test_from_the_update_s_precision_is_the_first_test_of_the_gate() -> None:
     rng = np.random.default_rng(5)
     gating = Gating()
     outcomes = set()
     for trial in range(200):
-        n = int(rng.integers(3, 21))
-        s_f = random_spd(rng, n, 0.01)
+        n, m = int(rng.integers(3, 21)), int(rng.integers(1, 3))
+        variance = rng.uniform(0.5e-4, 2e-4, n)
+        jac = rng.normal(size=(n, m))
+        p_pp = random_spd(rng, m, 1e-4)
+        s_f = jac @ p_pp @ jac.T + np.diag(variance)
+        # Both forms a kernel may give: the whitener L_f^-1, and R_f^-1 - U K U^T (Woodbury).
         whitener = solve_triangular(np.linalg.cholesky(s_f), np.eye(n), lower=True)
+        u = jac / variance[:, None]
+        k = np.linalg.solve(np.eye(m) + p_pp @ (jac.T @ u), p_pp)
         innovation = rng.multivariate_normal(np.zeros(n), s_f)
         if trial % 2:  # one joint pushed out
             j = int(rng.integers(n))
             innovation[j] += rng.choice([-1.0, 1.0]) * rng.uniform(3.0, 8.0) * np.sqrt(s_f[j, j])
-        used = np.ones(n, dtype=bool)
-        expected = passes_first_test(gating, innovation, s_f, used)
-        assert passes_whitened_test(gating, innovation, whitener) == expected
+        expected = passes_first_test(gating, innovation, s_f, np.ones(n, dtype=bool))
+        assert passes_precision_test(gating, innovation, FeedbackPrecision(whitener)) == expected
+        low_rank = FeedbackPrecision(None, variance, u, k)
+        assert passes_precision_test(gating, innovation, low_rank) == expected
         outcomes.add(expected)
     assert outcomes == {True, False}  # both answers were exercised

@@ -32,8 +32,10 @@ BATCH_SIZES: tuple[int, ...] = (100, 1000)
 QUICK_BATCH_SIZES: tuple[int, ...] = (10, 100)
 #: The sizes over which the growth of the cost with the state size n is fitted (only d_c varies).
 GROWTH_SIZES: tuple[str, ...] = ("delay_dc3", "delay_dc10", "delay_dc25", "delay_dc50")
-#: (steps, warm-up, batch repetitions) of the full and the quick run.
-FULL_COUNTS = (3000, 200, 30)
+#: (steps, warm-up, batch repetitions) of the full and the quick run. The full warm-up lets the
+#: covariance of a fixed-noise model settle (about 700 steps from the default initial variance at
+#: the paper's size, 14 s at 50 Hz), as it has in a controller that has been running for longer.
+FULL_COUNTS = (3000, 1000, 30)
 QUICK_COUNTS = (150, 150, 5)
 
 

@@ -43,7 +43,7 @@ from sshc.features.gating import (
     gate_feedback,
     passed_runs,
     passes_first_test,
-    passes_whitened_test,
+    passes_precision_test,
 )
 
 #: Each counter but ``steps`` and the key of its rate in :meth:`FaultHandling.summary`.
@@ -250,10 +250,10 @@ class FaultHandling:
                 and step.feedback_finite
             ):
                 # One member using every row: the first test of the gate; nothing is gated if it passes.
-                whitener = step.posterior.feedback_whitener
-                if whitener is not None and step.predicted.linearisation is not None:
+                precision = step.posterior.feedback_precision
+                if precision is not None and step.predicted.linearisation is not None:
                     innovation = step.feedback[0] - step.predicted.linearisation.value[0]
-                    if passes_whitened_test(gating, innovation, whitener[0]):
+                    if passes_precision_test(gating, innovation, precision):
                         return state, None
                 else:
                     used = np.ones(nis.shape[0:1] + step.feedback.shape[1:], dtype=bool)

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from scipy.special import chdtri
 
 from sshc._validate import BoolArray, FloatArray, as_nonnegative_int, as_positive
+from sshc.estimation.kernels.base import FeedbackPrecision
 
 __all__ = [
     "GateResult",
@@ -44,7 +45,7 @@ __all__ = [
     "leave_one_out",
     "passed_runs",
     "passes_first_test",
-    "passes_whitened_test",
+    "passes_precision_test",
 ]
 
 
@@ -231,14 +232,14 @@ def gate_feedback(
 _INFO: dict[bytes, tuple[FloatArray, FloatArray, bool] | None] = {}
 
 
-def passes_whitened_test(gating: Gating, innovation: FloatArray, whitener: FloatArray) -> bool:
-    """:func:`passes_first_test` with every row used, from ``L_f^-1`` ``(N, N)`` (``L_f L_f^T = S_f``):
-    ``S_f^-1 e = L_f^-T L_f^-1 e`` and ``(S_f^-1)_ii`` is the squared norm of column i of ``L_f^-1``."""
-    a = (whitener @ innovation) @ whitener
-    scale = np.sqrt(np.einsum("ij,ij->j", whitener, whitener))
-    if not (np.all(np.isfinite(a)) and np.all(scale > 0.0)):
+def passes_precision_test(gating: Gating, innovation: FloatArray, precision: FeedbackPrecision) -> bool:
+    """:func:`passes_first_test` with every row used, from ``S_f^-1`` as the update had it
+    (:class:`~sshc.estimation.kernels.base.FeedbackPrecision`): the leave-one-out residual of joint
+    i is ``(S_f^-1 e)_i / sqrt((S_f^-1)_ii)``."""
+    solved, diagonal = precision.solve_and_diagonal(innovation)
+    if not (np.all(np.isfinite(solved)) and np.all(diagonal > 0.0)):
         return False
-    return not bool(np.any(np.abs(a) > gating.joint_threshold * scale))
+    return not bool(np.any(np.abs(solved) > gating.joint_threshold * np.sqrt(diagonal)))
 
 
 def passes_first_test(gating: Gating, innovation: FloatArray, s_f: FloatArray, used: BoolArray) -> bool:

@@ -15,11 +15,22 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple, Protocol
 
+import numpy as np
+
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.layout import FilterState
 from sshc.estimation.plan import FilterPlan
 
-__all__ = ["CAPABILITIES", "FusedStep", "Kernel", "Linearisation", "Measurement", "Posterior", "Prior"]
+__all__ = [
+    "CAPABILITIES",
+    "FeedbackPrecision",
+    "FusedStep",
+    "Kernel",
+    "Linearisation",
+    "Measurement",
+    "Posterior",
+    "Prior",
+]
 
 #: What a kernel may support: maps that are not affine, shared covariance groups, missing feedback
 #: components, missing command entries, and per-step noise scaling (``Q_p`` and ``R_f`` factors).
@@ -70,19 +81,41 @@ class Measurement(NamedTuple):
     nis: bool = True
 
 
+class FeedbackPrecision(NamedTuple):
+    """``S_f^-1``, the inverse of one member's feedback innovation covariance
+    ``S_f = J P_pp J^T + R_f``, in the form a kernel had it at no cost: the whitener ``L_f^-1``
+    (``L_f L_f^T = S_f``), or, for uncorrelated feedback noise ``R_f = diag(variance)``, the
+    low-rank form ``S_f^-1 = R_f^-1 - U K U^T`` with ``U = R_f^-1 J`` (N, M) and ``K`` (M, M)."""
+
+    whitener: FloatArray | None = None
+    variance: FloatArray | None = None
+    u: FloatArray | None = None
+    k: FloatArray | None = None
+
+    def solve_and_diagonal(self, innovation: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``S_f^-1 e`` and the diagonal of ``S_f^-1``, both (N,), for ``innovation`` ``e`` (N,)."""
+        if self.whitener is not None:
+            w = self.whitener
+            return (w @ innovation) @ w, np.einsum("ij,ij->j", w, w)
+        assert self.variance is not None and self.u is not None and self.k is not None
+        u = self.u
+        uk = u @ self.k
+        solved = innovation / self.variance - uk @ (u.T @ innovation)
+        return solved, 1.0 / self.variance - (uk * u).sum(axis=1)
+
+
 class Posterior(NamedTuple):
     """Updated means ``x`` (B, n) and covariances ``P`` (G, n, n); ``feedback_nis`` (B,) is each
     member's normalised innovation squared of the feedback rows it used (0 with none).
 
-    ``feedback_whitener`` (1, N, N), when a kernel has it at no cost, is ``L_f^-1`` with
-    ``L_f L_f^T = S_f``, the feedback innovation's covariance, for one covariance group using
-    every feedback row (else None): the innovation gate's test reads it instead of factoring
-    ``S_f`` again."""
+    ``feedback_precision``, when a kernel has it at no cost, is ``S_f^-1`` of the one member of a
+    single covariance group using every feedback row, unscaled (else None): the innovation gate's
+    test reads it instead of forming and inverting ``S_f`` again."""
 
     x: FloatArray
     P: FloatArray
     feedback_nis: FloatArray
-    feedback_whitener: FloatArray | None = None
+    feedback_precision: FeedbackPrecision | None = None
 
 
 class FusedStep(NamedTuple):

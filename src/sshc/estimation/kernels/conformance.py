@@ -13,7 +13,7 @@ over every combination of
   masks differ);
 
 and compares every member's mean, covariance and feedback NIS after a few steps, and, where a
-kernel returns the feedback block's whitener ``L_f^-1``, that it whitens ``S_f = J P_pp J^T + R_f``.
+kernel returns the feedback block's precision ``S_f^-1``, that it inverts ``S_f = J P_pp J^T + R_f``.
 Combinations a kernel does not support (:attr:`~sshc.estimation.kernels.base.Kernel.supports`)
 are reported as such, never silently skipped.
 """
@@ -27,7 +27,7 @@ import numpy as np
 from sshc._validate import FloatArray
 from sshc.estimation.defaults import default_params
 from sshc.estimation.filter import Predicted, condition_step, finish_step, predict_step
-from sshc.estimation.kernels.base import Kernel
+from sshc.estimation.kernels.base import FeedbackPrecision, Kernel
 from sshc.estimation.kernels.reference import ReferenceKernel
 from sshc.estimation.layout import FilterState, initial_filter_state, member_covariance
 from sshc.estimation.plan import FilterPlan, filter_plan
@@ -134,15 +134,16 @@ def _run(
             r_scale = rng.uniform(0.5, 3.0, (b, g.n_joints))
         predicted = predict_step(kernel, plan, state, command, q_scale)
         predicted, posterior = condition_step(kernel, plan, predicted, feedback, valid, r_scale)
-        if posterior.feedback_whitener is not None:
-            _check_whitener(plan, predicted, posterior.feedback_whitener[0])
+        if posterior.feedback_precision is not None:
+            _check_precision(plan, predicted, posterior.feedback_precision)
         state = finish_step(plan, predicted, posterior)
         nis.append(posterior.feedback_nis)
     return state, nis
 
 
-def _check_whitener(plan: FilterPlan, predicted: Predicted, whitener: FloatArray) -> None:
-    """``L_f^-1 S_f L_f^-T = I`` for the one member of a single-group prediction."""
+def _check_precision(plan: FilterPlan, predicted: Predicted, precision: FeedbackPrecision) -> None:
+    """``S_f^-1`` as the kernel gave it times ``S_f`` is the identity, for the one member of a
+    single-group prediction."""
     m = plan.n_controls
     if predicted.linearisation is None:
         assert plan.affine is not None
@@ -151,8 +152,12 @@ def _check_whitener(plan: FilterPlan, predicted: Predicted, whitener: FloatArray
         jac = predicted.linearisation.jacobian[0]
     p_pp = predicted.prior.P[0][:m, :m]
     s_f = jac @ p_pp @ jac.T + plan.r_f[int(predicted.state.group_param[0])]
-    error = float(np.max(np.abs(whitener @ s_f @ whitener.T - np.eye(s_f.shape[0]))))
-    assert error <= 1e-9, f"the kernel's feedback whitener does not whiten S_f (error {error:.3g})"
+    eye = np.eye(s_f.shape[0])
+    inverse = np.column_stack([precision.solve_and_diagonal(column)[0] for column in eye])
+    diagonal = precision.solve_and_diagonal(eye[0])[1]
+    error = float(np.max(np.abs(inverse @ s_f - eye)))
+    error = max(error, float(np.max(np.abs(diagonal - np.diag(inverse)) / np.diag(inverse))))
+    assert error <= 1e-9, f"the kernel's feedback precision is not S_f^-1 (error {error:.3g})"
 
 
 def check_kernel(kernel: Kernel, *, steps: int = 12, tolerance: float = 1e-9) -> list[Conformance]:

@@ -1,6 +1,6 @@
 """The structured kernel (numpy, the default): Eq. 10-16 using the model's structure.
 
-Two forms of the update, chosen per covariance group:
+Two forms of the update, chosen per covariance group (or member):
 
 * **Reduced** (an affine map whose ``W`` determines p on the group's valid joints, every command
   row present). The feedback's likelihood in p is, up to a factor free of the state, that of its
@@ -12,6 +12,9 @@ Two forms of the update, chosen per covariance group:
   ``x + P S^-1 (z - x)`` since ``P = S - R'``).
   ``P+`` is the Schur complement of ``S`` in the joint covariance of the innovation and the
   measurement noise: backward stable, exactly symmetric (``Y^T Y`` is one symmetric product).
+  For one member of a map that is not affine (every row present, ``R_f`` diagonal), the same
+  reduction is made at the linearisation, per step
+  (:func:`~sshc.estimation.kernels.reduced.linearised_single`).
 * **General** (any map, missing rows): ``H = blockdiag(J, I)`` is never formed; ``P H^T`` is
   ``[P[:, :M] J^T, P[:, M:]]``. Missing rows are decoupled (their rows of ``S`` become unit rows,
   their innovation and gain columns zero), which is exactly dropping them, so groups with
@@ -32,36 +35,33 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf, dtrtri
 
 from sshc._validate import FloatArray
-from sshc.estimation.kernels.base import FusedStep, Linearisation, Measurement, Posterior, Prior
+from sshc.estimation.kernels.base import (
+    FeedbackPrecision,
+    FusedStep,
+    Linearisation,
+    Measurement,
+    Posterior,
+    Prior,
+)
+from sshc.estimation.kernels.reduced import (
+    cholesky_lower,
+    group_reduction,
+    inverse_lower,
+    linearised_single,
+    reduced_single,
+    reduced_stack,
+    reduced_z,
+)
 from sshc.estimation.layout import FilterState
-from sshc.estimation.plan import FeedbackReduction, FilterPlan
+from sshc.estimation.plan import FilterPlan
 
 __all__ = ["MEMO_SIZE", "StructuredKernel"]
 
 #: Predicted covariances kept by the factor memo (a cycle of rounding visits a few; a rest model
 #: and a moving one add a few more).
 MEMO_SIZE = 16
-
-
-def _cholesky(s: FloatArray) -> FloatArray:
-    """Lower Cholesky factor of one ``(n, n)`` matrix (its lower triangle is read)."""
-    chol, info = dpotrf(s, lower=1, clean=1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"innovation covariance S is not positive definite (dpotrf info={info})")
-    return chol
-
-
-def _inverse_lower(chol: FloatArray) -> FloatArray:
-    """``L^-1`` of one lower-triangular factor. A triangular inverse and products rather than
-    triangular solves with many right-hand sides: OpenBLAS's threaded ``dtrtrs`` is slow at these
-    sizes on a busy machine, and the inverse is memoised with the factor."""
-    inv, info = dtrtri(chol, lower=1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"triangular inverse failed (dtrtri info={info})")
-    return inv
 
 
 class StructuredKernel:
@@ -106,9 +106,13 @@ class StructuredKernel:
         linearisation: Linearisation | None,
     ) -> Posterior:
         n_groups = prior.P.shape[0]
-        reductions = [self._reduction(plan, state, measurement, g) for g in range(n_groups)]
+        reductions = [group_reduction(plan, state, measurement, g) for g in range(n_groups)]
         if n_groups == 1 and reductions[0] is not None:
-            return self._reduced_single(plan, prior, measurement, reductions[0])
+            return reduced_single(plan, prior, measurement, reductions[0])
+        if n_groups == 1 and linearisation is not None and prior.x.shape[0] == 1:
+            posterior = linearised_single(plan, state, prior, measurement, linearisation)
+            if posterior is not None:
+                return posterior
         x_post = np.empty_like(prior.x)
         p_post = np.empty_like(prior.P)
         nis = np.empty(prior.x.shape[0])
@@ -119,17 +123,17 @@ class StructuredKernel:
             gs = np.array(groups, dtype=np.intp)
             members = np.flatnonzero(np.isin(state.group, gs)) if len(groups) < n_groups else None
             red = reductions[groups[0]] if key is not None else None
-            out: tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]
+            out: tuple[FloatArray, FloatArray, FloatArray, FeedbackPrecision | None]
             if red is not None:
-                out = (*self._reduced_stack(plan, state, prior, measurement, red, gs, members), None)
+                out = (*reduced_stack(plan, state, prior, measurement, red, gs, members), None)
             else:
                 out = self._general(plan, state, prior, measurement, linearisation, gs, members)
             rows = slice(None) if members is None else members
             x_post[rows], nis[rows] = out[0], out[2]
             p_post[gs] = out[1]
         plain = measurement.feedback_valid is None and measurement.r_scale is None
-        whitener = out[3] if len(classes) == 1 and plain else None
-        return Posterior(x_post, p_post, nis, whitener)
+        precision = out[3] if len(classes) == 1 and plain else None
+        return Posterior(x_post, p_post, nis, precision)
 
     def fused_step(
         self,
@@ -162,7 +166,7 @@ class StructuredKernel:
         x_prior = state.x @ plan.transition_t
         _, gain_t, whiten_t, p_post = factors
         if nis:
-            z, residual = self._reduced_z(plan, Measurement(feedback, window), red, None)
+            z, residual = reduced_z(plan, Measurement(feedback, window), red, None)
             nu = z - x_prior
             x = z - nu @ gain_t
             w = nu @ whiten_t
@@ -190,96 +194,6 @@ class StructuredKernel:
             np.minimum(q, plan.limits[1], out=q)
         return FusedStep(new, position, q, Prior(x_prior, entry[0], entry), window, feedback_nis)
 
-    # -- the reduced update ----------------------------------------------------------------
-    @staticmethod
-    def _reduction(
-        plan: FilterPlan, state: FilterState, measurement: Measurement, g: int
-    ) -> FeedbackReduction | None:
-        if plan.affine is None:
-            return None
-        if measurement.window_valid is not None and not measurement.window_valid[g].all():
-            return None
-        valid = None if measurement.feedback_valid is None else measurement.feedback_valid[g]
-        if valid is not None and valid.all():
-            valid = None
-        scale = None if measurement.r_scale is None else measurement.r_scale[g]
-        return plan.reduction(int(state.group_param[g]), valid, scale)
-
-    @staticmethod
-    def _reduced_z(
-        plan: FilterPlan, measurement: Measurement, red: FeedbackReduction, members: Any
-    ) -> tuple[FloatArray, FloatArray]:
-        """``z = [y, window]`` (b, n) and the feedback's unexplained residual (b, N)."""
-        m = plan.n_controls
-        fb = measurement.feedback if members is None else measurement.feedback[members]
-        window = measurement.window if members is None else measurement.window[members]
-        screened = fb @ red.screen.T
-        z = np.empty((fb.shape[0], plan.n_state))
-        np.subtract(screened[:, :m], red.offset, out=z[:, :m])
-        z[:, m:] = window
-        assert plan.affine is not None
-        residual = screened[:, m:]
-        residual -= red.screen[m:] @ plan.affine[0]
-        return z, residual
-
-    def _reduced_single(
-        self, plan: FilterPlan, prior: Prior, measurement: Measurement, red: FeedbackReduction
-    ) -> Posterior:
-        m = plan.n_controls
-        entry = prior.token
-        factors = None if entry is None else entry[1].get(id(red))
-        if factors is None or factors[0] is not red:
-            s = prior.P[0] + red.r_state
-            chol_inv = _inverse_lower(_cholesky(s))
-            y = chol_inv @ red.r_state  # L^-1 R'
-            p_post = red.r_state - y.T @ y
-            p_post = p_post[None]
-            # x+ = z - Y^T L^-1 nu: the map Y^T L^-1 = R' S^-1, transposed for row-wise members.
-            gain_t = np.ascontiguousarray((y.T @ chol_inv).T)
-            whiten_t = np.ascontiguousarray(chol_inv[:m].T)  # first M rows of L^-1: the feedback NIS
-            for value in (p_post, gain_t, whiten_t):
-                value.flags.writeable = False
-            factors = (red, gain_t, whiten_t, p_post)
-            if entry is not None:
-                entry[1][id(red)] = factors
-        _, gain_t, whiten_t, p_post = factors
-        if not measurement.nis:  # the common case of a filter without gating: fewest calls
-            z = np.empty_like(prior.x)
-            np.subtract(measurement.feedback @ red.t_map.T, red.offset, out=z[:, :m])
-            z[:, m:] = measurement.window
-            nu = z - prior.x
-            return Posterior(z - nu @ gain_t, p_post, np.zeros(z.shape[0]))
-        z, residual = self._reduced_z(plan, measurement, red, None)
-        nu = z - prior.x
-        x_post = z - nu @ gain_t
-        w = nu @ whiten_t
-        nis = np.einsum("bi,bi->b", w, w) + np.einsum("bi,bi->b", residual, residual)
-        return Posterior(x_post, p_post, nis)
-
-    def _reduced_stack(
-        self,
-        plan: FilterPlan,
-        state: FilterState,
-        prior: Prior,
-        measurement: Measurement,
-        red: FeedbackReduction,
-        groups: Any,
-        members: Any,
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        m = plan.n_controls
-        s = prior.P[groups] + red.r_state
-        chol = np.linalg.cholesky(s)
-        y = np.linalg.solve(chol, np.broadcast_to(red.r_state, s.shape))
-        p_post = red.r_state - np.swapaxes(y, 1, 2) @ y
-        z, residual = self._reduced_z(plan, measurement, red, members)
-        group = state.group if members is None else state.group[members]
-        local = np.searchsorted(groups, group)  # each member's row in this stack (groups sorted)
-        x_prior = prior.x if members is None else prior.x[members]
-        w = np.linalg.solve(chol[local], (z - x_prior)[:, :, None])[:, :, 0]
-        x_post = z - np.einsum("bij,bi->bj", y[local], w)
-        nis = np.einsum("bi,bi->b", w[:, :m], w[:, :m]) + np.einsum("bi,bi->b", residual, residual)
-        return x_post, p_post, nis
-
     # -- the general update ----------------------------------------------------------------
     @staticmethod
     def _general(
@@ -290,8 +204,8 @@ class StructuredKernel:
         linearisation: Linearisation | None,
         groups: Any,
         members: Any,
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
-        """Means, covariances, feedback NIS and, for one group, ``L_f^-1`` (see :class:`Posterior`)."""
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FeedbackPrecision | None]:
+        """Means, covariances, feedback NIS and, for one group, ``S_f^-1`` (see :class:`Posterior`)."""
         m, n_joints, n, n_meas = plan.n_controls, plan.n_joints, plan.n_state, plan.n_meas
         p = prior.P[groups]
         k = p.shape[0]
@@ -342,7 +256,7 @@ class StructuredKernel:
             ph_t[np.broadcast_to(invalid[:, None, :], ph_t.shape)] = 0.0
             nu[invalid[local]] = 0.0
         if k == 1:  # one factor: LAPACK directly, and L^-1 once for the gain and the innovations
-            chol_inv = _inverse_lower(_cholesky(s[0]))
+            chol_inv = inverse_lower(cholesky_lower(s[0]))
             a = (chol_inv @ ph_t[0].T)[None]  # L^-1 H P, (1, m, n)
         else:
             chol = np.linalg.cholesky(s)
@@ -353,9 +267,9 @@ class StructuredKernel:
         if k == 1:
             u = nu @ chol_inv.T
             x_post: FloatArray = x_prior + u @ a[0]
-            whitener = chol_inv[None, :n_joints, :n_joints]  # L^-1's leading block: S_f leads S
+            whitener = chol_inv[:n_joints, :n_joints]  # L^-1's leading block: S_f leads S
         else:
             u = np.asarray(np.linalg.solve(chol[local], nu[:, :, None])[:, :, 0], dtype=np.float64)
             x_post = x_prior + np.einsum("bmn,bm->bn", a[local], u)
         nis = np.einsum("bi,bi->b", u[:, :n_joints], u[:, :n_joints])
-        return x_post, p_post, nis, whitener
+        return x_post, p_post, nis, None if whitener is None else FeedbackPrecision(whitener)
