@@ -67,6 +67,11 @@ def test_feedback_nis_is_the_kernels_own_with_missing_rows() -> None:
             np.testing.assert_allclose(step.nis_feedback, posterior.feedback_nis, rtol=1e-9, atol=1e-12)
             np.testing.assert_array_equal(step.dof_feedback, [3, 2, 1])
             assert np.isnan(step.standardised[1, 2]) and np.isfinite(step.standardised[0]).all()
+            # the blocks alone (a live monitor's) are the same numbers, bit for bit
+            lean = step_innovations(plan, predicted, np.where(valid, fb, 0.0), valid, totals=False)
+            for name in ("nis_feedback", "nis_commands", "dof_feedback", "dof_commands"):
+                np.testing.assert_array_equal(getattr(lean, name), getattr(step, name))
+            assert np.isnan(lean.nis).all() and np.isnan(lean.log_det).all()
             state = state._replace(
                 x=posterior.x,
                 P=posterior.P,
@@ -198,7 +203,7 @@ def test_diagnose_and_fit_noise_give_one_line_errors(
 
 
 def test_a_runtime_recording_reads_as_a_session(tmp_path: Path) -> None:
-    from sshc.runtime.recording import Recorder
+    from sshc.runtime.recording import DIAGNOSTICS, Recorder
 
     path = tmp_path / "session.csv"
     rec = Recorder(path, {"hand": "paper"}, 2, 3)
@@ -209,7 +214,7 @@ def test_a_runtime_recording_reads_as_a_session(tmp_path: Path) -> None:
             np.full(3, 0.5 * k),
             np.zeros(3),
             np.zeros(2),
-            [0.0] * 6,
+            [0.0] * len(DIAGNOSTICS),
         )
     rec.close({})
     session = read_session(path)
@@ -239,3 +244,22 @@ def test_the_runtime_status_line_reports_a_monitors_live_window() -> None:
     assert line.endswith(live.status) and " | nis f " in line
     with pytest.raises(ValueError, match="no steps kept"):
         monitor.record()
+
+
+def test_diagnose_takes_a_runtime_recordings_own_model_and_live_nis(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from runtime_helpers import config
+    from sshc.runtime.session import build_session
+
+    path = tmp_path / "s.csv"
+    rt = build_session(config(link__kind="kinematic", loop__rate_hz=1000.0, recording__path=str(path)))
+    rt.run(max_ticks=60)
+    rt.shutdown()
+    assert main(["diagnose", str(path), "--no-plot", "--window", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "as run (the controller's own NIS" in out and "| feedback |" in out
+    # the paper's hand does not fit the runtime's 20-joint map: a one-line error naming the option
+    assert main(["diagnose", str(path), "--hand", "paper", "--no-plot"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--hand?" in err and len(err.splitlines()) == 1
