@@ -221,6 +221,7 @@ class BatchedSSHC:
                     kernel, plan, predicted, fb, rows, step.r_scale, nis=wants_nis
                 )
             step.predicted, step.posterior = predicted, posterior
+            step.nis_computed = wants_nis
             step.feedback_used = usable
             for i, hook in hooks["gate"]:
                 states[i], gated = hook(states[i], step)
@@ -238,6 +239,7 @@ class BatchedSSHC:
         except np.linalg.LinAlgError:
             if not self._screens:
                 raise
+            step.nis_computed = False  # no update was made
             new_state = self._finite(self._skipped_update(step), step)
         step.state = new_state
         for i, hook in hooks["after"]:

@@ -117,6 +117,7 @@ def step_innovations(
     *,
     blocks: bool = True,
     totals: bool = True,
+    feedback_nis: FloatArray | None = None,
 ) -> StepInnovations:
     """The innovations of one conditioned step (the ``predicted`` that :func:`condition_step` returned).
 
@@ -127,9 +128,13 @@ def step_innovations(
     group. ``blocks=False`` skips the per-block NIS and the standardised rows (left NaN), which a
     likelihood does not need; ``totals=False`` skips the joint ``S`` of all rows (``nis``,
     ``log_det`` and the standardised rows left NaN), which a live per-block monitor does not need.
+    ``feedback_nis`` ``(B,)``, the feedback block's NIS as the update computed it on the same rows
+    (``Posterior.feedback_nis``), is taken as it is instead of being formed again (``totals=False``).
     """
     if not (blocks or totals):
         raise ValueError("step_innovations: blocks and totals cannot both be off")
+    if feedback_nis is not None and totals:
+        raise ValueError("step_innovations: feedback_nis is taken only with totals=False")
     state, prior = predicted.state, predicted.prior
     m, n_joints = plan.n_controls, plan.n_joints
     b, n_groups = state.size, prior.P.shape[0]
@@ -151,7 +156,7 @@ def step_innovations(
         scale = r_scale[first]
         r_f = r_f * scale[:, :, None] * scale[:, None, :]
     r_c = np.stack([plan.params[int(k)].r_c for k in state.group_param])  # (G, M, M)
-    s_ff = jac @ p[:, :m, :m] @ jac.transpose(0, 2, 1) + r_f
+    s_ff = None if feedback_nis is not None else jac @ p[:, :m, :m] @ jac.transpose(0, 2, 1) + r_f
     s_cc = p[:, m:, m:].copy()
     for j in range(plan.n_slots):
         s_cc[:, m * j : m * (j + 1), m * j : m * (j + 1)] += r_c
@@ -193,7 +198,8 @@ def step_innovations(
             if valid is not None:
                 standardised = np.where(valid[group], standardised, np.nan)
     if blocks:
-        nis_f = _block_nis(s_ff, fv, group, e_f)
+        given = np.asarray(feedback_nis, dtype=np.float64)
+        nis_f = _block_nis(s_ff, fv, group, e_f) if s_ff is not None else given
         nis_c = _block_nis(s_cc, cv, group, e_c)
     else:
         nis_f = nis_c = np.full(b, np.nan)

@@ -77,6 +77,9 @@ class Step:
         True once every feedback (command) entry is known to be finite (saves checking again).
     feedback_used : ndarray of bool, shape (B, N), or None
         The rows the update finally used (after gating), once it is done.
+    nis_computed : bool
+        True when ``posterior.feedback_nis`` holds the feedback block's NIS on those rows (the
+        controller asks the kernel for it when a feature gates; otherwise it may be zeros).
     joint_command : ndarray, shape (B, N), or None
         The output, once formed.
     diagnostics : dict
@@ -98,6 +101,7 @@ class Step:
         self.q_scale: FloatArray | None = None
         self.r_scale: FloatArray | None = None
         self.feedback_used: BoolArray | None = None
+        self.nis_computed = False
         self.predicted: Predicted | None = None
         self.posterior: Posterior | None = None
         self.joint_command: FloatArray | None = None
