@@ -7,12 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sshc._validate import FloatArray
 from sshc.config import ControllerConfig, read_controller_config, write_controller_config
 from sshc.controllers.sshc import BatchedSSHC, SSHController, default_features, feature_set
 from sshc.estimation.defaults import default_params
 from sshc.features.base import Feature
 from sshc.features.rest import RestHold
-from sshc.features.sets import REST_PUSH, rest_features
+from sshc.features.rest_test import cusum_start, cusum_step, push_directions
+from sshc.features.sets import rest_features
 from sshc.plants.batched import BatchedKinematicHand
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
@@ -41,11 +43,17 @@ def test_settings_are_checked_by_name() -> None:
         RestHold(settle=0)
     with pytest.raises(ValueError, match="settle"):
         _controller(RestHold(settle=3))  # shorter than the command window of 5 samples
+    with pytest.raises(ValueError, match="threshold"):
+        RestHold(threshold=0.0)
+    with pytest.raises(ValueError, match="size"):
+        RestHold(size=float("nan"))
+    with pytest.raises(ValueError, match="push_test"):
+        RestHold(push_test=1)
     assert "rest_hold" in [f.name for f in rest_features()]
     assert "rest_hold" not in [f.name for f in default_features()]
 
 
-@pytest.mark.parametrize("features", [(RestHold(),), rest_features()])
+@pytest.mark.parametrize("features", [(RestHold(push_test=False),), rest_features()])
 def test_the_resting_estimate_is_held_exactly_without_push_evidence(features: tuple[Feature, ...]) -> None:
     # Zero command at the paper's noise: after `settle` samples the filter's update no longer moves
     # the position, and the velocity slots are zero, so the output is the same number every step.
@@ -66,17 +74,22 @@ def test_the_resting_estimate_is_held_exactly_without_push_evidence(features: tu
 
 
 def test_a_real_push_still_moves_the_resting_hand() -> None:
-    # Feedback sd 0.05: the push of 0.3 stands out by 6 sd per sample, so the push test restarts at
-    # the mean of at least 10 samples (sd 0.05 / sqrt(10) = 0.016, 0.05 of the push): the hand
-    # keeps the push. Without the push test the rest model holds: the push is not kept.
+    # Feedback sd 0.05: the push of 0.3 stands out by 6 sd per sample (the middle finger alone,
+    # one of the rest model's directions), so the CUSUM fires within a sample or two, and the
+    # estimate then averages the feedback since the onset: after the push's 50 samples its error
+    # has sd about 0.05 / sqrt(3 * 50) ~ 0.004 in p2 (0.013 of the push). The default's push
+    # test restarts at the mean of at least 10 samples. Without a push test the rest model holds.
     along, direction = paper.along(), paper.push_direction_along()
     plant = paper_hand(noise_sd=0.05)
-    kept = run_paired_push_trials(
-        _controller(*default_features(), sd=0.05), plant, along, direction, [[1], [2]]
+    for features in (default_features(), rest_features()):
+        kept = run_paired_push_trials(_controller(*features, sd=0.05), plant, along, direction, [[1], [2]])
+        for row in kept:
+            assert row["fraction"] == pytest.approx(1.0, abs=0.2)
+    rest = run_paired_push_trials(_controller(*rest_features(), sd=0.05), plant, along, direction, [[3]])
+    assert rest[0]["fraction"] == pytest.approx(1.0, abs=0.05)
+    held = run_paired_push_trials(
+        _controller(RestHold(push_test=False), sd=0.05), plant, along, direction, [[1]]
     )
-    for row in kept:
-        assert row["fraction"] == pytest.approx(1.0, abs=0.2)
-    held = run_paired_push_trials(_controller(RestHold(), sd=0.05), plant, along, direction, [[1]])
     assert abs(held[0]["fraction"]) < 0.05
 
 
@@ -84,7 +97,7 @@ def test_while_commanding_nothing_changes_bit_for_bit() -> None:
     # The release scenario never rests for more than `settle` samples: every output is the default's
     # without the rest model, bit for bit. Fig. 5 rests between its trials: identical up to there.
     plant = paper_hand(noise_sd=NOISE_SD)
-    with_rest, without = _controller(*rest_features()), _controller(*feature_set(push=REST_PUSH))
+    with_rest, without = _controller(*rest_features()), _controller(*feature_set(push=False))
     scenario = paper.release(1.0)
     a = simulate(with_rest, plant, scenario, np.random.default_rng(5))
     b = simulate(without, plant, scenario, np.random.default_rng(5))
@@ -133,3 +146,66 @@ def test_a_long_session_is_deterministic_and_finds_its_pushes() -> None:
     assert metrics["detected_fraction"] == 1.0
     assert retained["mean"] == pytest.approx(1.0, abs=0.2)
     assert false["worst"] == 0.0
+
+
+def test_the_push_directions_are_a_joint_alone_of_unit_mahalanobis_length() -> None:
+    g = paper_synergy()
+    jac = np.asarray(g.jacobian(paper.HALF_CLOSED))[None]
+    r_f = 0.3 * np.eye(3)[None]
+    rows = push_directions(jac, r_f)[0]  # (N, M): rows d^T C^-1
+    covariance = 0.3 * np.linalg.inv(jac[0].T @ jac[0])
+    np.testing.assert_allclose(np.einsum("km,mn,kn->k", rows, covariance, rows), 1.0, rtol=1e-12)
+    # Each row's direction d = C row^T: joint n's is where a push of joint n alone puts the hand
+    # on the manifold (the least-squares position of a unit change of that joint).
+    directions = rows @ covariance
+    for n in range(3):
+        moved = np.linalg.lstsq(jac[0], np.eye(3)[n], rcond=None)[0]
+        cosine = directions[n] @ moved / np.linalg.norm(directions[n]) / np.linalg.norm(moved)
+        assert cosine == pytest.approx(1.0, abs=1e-12)
+    # p2 moves the middle finger alone: the middle finger's direction is p2's.
+    assert directions[0][0] == pytest.approx(0.0, abs=1e-12)
+    # A joint the manifold does not move gets no direction.
+    flat = np.concatenate([jac, np.zeros((1, 1, 2))], axis=1)
+    padded = np.pad(r_f, ((0, 0), (0, 1), (0, 1)))
+    padded[0, 3, 3] = 0.3
+    assert np.array_equal(push_directions(flat, padded)[0, 3], np.zeros(2))
+
+
+def test_the_cusum_is_pages_recursion_and_restarts_at_the_mean_since_its_onset() -> None:
+    rng = np.random.default_rng(11)
+    rows = np.array([[[1.0, 0.0]]])  # one direction: t = z_1 - ref_1, both signs
+    size, threshold, steps = 0.5, 4.0, 120
+    z = np.zeros((steps, 1, 2))
+    z[:, 0, 0] = rng.normal(0.0, 1.0, steps) + np.where(np.arange(steps) >= 40, 1.0, 0.0)
+    z[:, 0, 1] = rng.normal(0.0, 1.0, steps)
+    tracks = cusum_start(1, 1, 2)
+    reference: FloatArray = np.zeros((1, 2))
+    up = down = 0.0
+    since: list[np.ndarray] = []
+    fired_at = None
+    testing = np.ones(1, dtype=bool)
+    for k in range(steps):
+        tracks, reference, fired, moved = cusum_step(tracks, rows, z[k], reference, size, threshold, testing)
+        if fired_at is None:
+            t = float(z[k, 0, 0])
+            up = max(0.0, up + size * t - size * size / 2.0)
+            down = max(0.0, down - size * t - size * size / 2.0)
+            since = [] if up == 0.0 else [*since, z[k, 0]]
+            if max(up, down) > threshold:
+                assert bool(fired[0]) and up > down
+                fired_at = k
+                np.testing.assert_allclose(reference[0], np.mean(since, axis=0), rtol=1e-12)
+                absorbed = list(since)
+            else:
+                assert not fired[0] and not moved[0]
+                np.testing.assert_allclose(tracks.value[0], [up, down], rtol=1e-12, atol=1e-15)
+        else:
+            # After the restart the reference is the running mean of every sample since the onset.
+            absorbed.append(z[k, 0])
+            assert bool(moved[0])
+            np.testing.assert_allclose(reference[0], np.mean(absorbed, axis=0), rtol=1e-12)
+    assert fired_at is not None and fired_at >= 40
+    # Members not testing keep everything.
+    again, ref, fired, moved = cusum_step(tracks, rows, z[0], reference, size, threshold, ~testing)
+    assert not fired[0] and not moved[0] and np.array_equal(ref, reference)
+    assert all(np.array_equal(a, b) for a, b in zip(again[:3], tracks[:3], strict=True))

@@ -94,17 +94,29 @@ def test_restart_moves_only_estimates_past_the_quantile_either_way() -> None:
     box = Box(np.array([0.0]), np.array([1.0]))
     grids = stall_grids(box, 0.01)
     settings = StallRestart()
+    assert settings.restart_quantile < 0.5  # the default restarts short of the median
     for direction, start, contact, past, short in ((1.0, 0.2, 0.6, 0.8, 0.5), (-1.0, 0.9, 0.4, 0.2, 0.5)):
-        start_at, moving = np.full((2, 1), start), np.full((2, 1), direction)
-        tracks = advance_tracks(grids, initial_tracks(grids, 2, 3), start_at, moving, box, 0.02)
-        peaked = -0.5 * ((grids[0] - contact) / 0.02) ** 2  # a posterior piled up at the contact
+        start_at, moving = np.full((3, 1), start), np.full((3, 1), direction)
+        tracks = advance_tracks(grids, initial_tracks(grids, 3, 3), start_at, moving, box, 0.02)
+        peaked = -0.5 * ((grids[0] - contact) / 0.05) ** 2  # a posterior piled up at the contact
         tracks = tracks._replace(log_likelihood=(tracks.log_likelihood[0] + peaked,))
-        p = np.array([[past], [short]])
-        ended, moved, which = restart_on_reversal(settings, grids, tracks, p, np.full((2, 1), -direction))
-        assert moved[0, 0] == pytest.approx(contact, abs=0.011)  # had run past the contact: restarted
-        assert moved[1, 0] == short  # had not reached it: left alone
-        assert which.tolist() == [[True], [False]]
+        dirs = tracks.direction[:, 0]
+        at = stall_quantile(grids[0], tracks.log_likelihood[0], dirs, settings.restart_quantile)[0]
+        median = stall_quantile(grids[0], tracks.log_likelihood[0], dirs, 0.5)[0]
+        assert direction * (median - at) > 0.01  # the restart point lies behind the median
+        between = (at + median) / 2.0  # past the restart point, short of the median
+        p = np.array([[past], [short], [between]])
+        ended, moved, which = restart_on_reversal(settings, grids, tracks, p, np.full((3, 1), -direction))
+        assert moved[0, 0] == at  # had run past the median: restarted at the quantile
+        assert moved[1, 0] == short  # had not reached the contact: left alone
+        assert moved[2, 0] == between  # short of the median: left alone
+        assert which.tolist() == [[True], [False], [False]]
         assert np.all(ended.direction == 0.0)
+        # At the median the rule is the former one: restart there once past it.
+        _, moved, which = restart_on_reversal(
+            StallRestart(restart_quantile=0.5), grids, tracks, p, np.full((3, 1), -direction)
+        )
+        assert moved[0, 0] == median and which.tolist() == [[True], [False], [False]]
 
 
 @pytest.mark.parametrize("default", [False, True], ids=["stall_alone", "default_controller"])

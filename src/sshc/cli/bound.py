@@ -57,6 +57,20 @@ def add_parser(subparsers: Any) -> None:
         metavar="X",
         help="feedback noise standard deviation (sqrt(0.3), the paper's)",
     )
+    parser.add_argument(
+        "--controller",
+        choices=("sshc", "sshc_rest"),
+        default="sshc",
+        help="roc: the push test placed on the bound: the default SSHC's (sshc) or the rest "
+        "model's (sshc_rest); tails: sshc_rest adds the rest model's trials beside the default's",
+    )
+    parser.add_argument(
+        "--rest-seconds",
+        type=positive_float,
+        default=60.0,
+        metavar="S",
+        help="roc: length of each rest its false alarms are counted over (60)",
+    )
     add_quiet_argument(parser)
     parser.set_defaults(func=_run)
 
@@ -91,7 +105,8 @@ def format_roc(roc: dict[str, Any]) -> str:
         f"  {'point':18s}{'FA/min':>8s}{'P_D':>7s}{'bound':>7s}{'Bayes':>7s}"
         f"{'retained':>9s}{'Bayes ret':>10s}{'ratio':>7s}"
     )
-    rows = [("sshc (default)", roc["sshc"])] + [
+    name = roc["sshc"].get("controller", "sshc")
+    rows = [(f"{name} (default)", roc["sshc"])] + [
         (f"threshold {p['threshold']:g}", p) for p in roc["sshc_sweep"]
     ]
     lines = [head]
@@ -130,18 +145,22 @@ def _run(args: argparse.Namespace) -> int:
         config = ReproduceConfig(seed=args.seed, trials=trials, noise_sd=args.noise_sd)
         with progress_bar(args.action, args.quiet) as progress:
             if args.action == "roc":
-                data = bound_study.run_roc(config, progress=progress)
+                data = bound_study.run_roc(
+                    config, controller=args.controller, rest_s=args.rest_seconds, progress=progress
+                )
                 fig = bounds.roc_figure(data)
                 text = format_roc(data)
             elif args.action == "tails":
-                data = tails.run_tails(config, progress=progress)
+                names = ("sshc", "sshc_rest") if args.controller == "sshc_rest" else ("sshc",)
+                data = tails.run_tails(config, names, progress=progress)
                 fig = bounds.tails_figure(data)
                 text = format_tails(data)
             else:
                 data = bound_study.run_bound_frontier(config, progress=progress)
                 fig = bounds.bound_frontier_figure(data)
                 text = ""
-        outputs.write_json(f"{name}.json", {"config": {"seed": args.seed, "trials": trials}, **data})
+        header = {"seed": args.seed, "trials": trials, "controller": args.controller}
+        outputs.write_json(f"{name}.json", {"config": header, **data})
         outputs.save_figure(f"{name}.png", fig)
         outputs.commit()
     if text:

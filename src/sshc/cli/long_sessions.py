@@ -22,6 +22,7 @@ import numpy as np
 from sshc.cli.arguments import positive_float, whole_number
 from sshc.cli.data import add_data_arguments, load_hand_task
 from sshc.cli.progress import add_quiet_argument
+from sshc.features.rest import RestHold
 
 __all__ = ["add_parser"]
 
@@ -58,6 +59,7 @@ def _run(args: argparse.Namespace) -> int:
         rest_minutes=tuple(args.rest_minutes),
         push_minutes=args.push_minutes,
         cycles=args.cycles,
+        rest_threshold=args.rest_threshold,
     )
     if args.hand == "paper":
         hand, source = paper_study_hand(), "paper"
@@ -127,6 +129,13 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--cycles", type=whole_number(1), default=8, metavar="N", help="grasp cycles (8)")
     parser.add_argument(
         "--controllers", nargs="+", choices=("sshc_rest", "sshc", "filter"), help="(all three)"
+    )
+    parser.add_argument(
+        "--rest-threshold",
+        type=positive_float,
+        default=RestHold().threshold,
+        metavar="H",
+        help=f"the rest model's push-test threshold, nats ({RestHold().threshold:g})",
     )
     parser.add_argument("--no-sessions", action="store_true", help="no pushed rest nor grasp cycles")
     parser.add_argument("--no-claims", action="store_true", help="no along push nor release trials")

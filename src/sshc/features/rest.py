@@ -11,10 +11,12 @@ the controller does not already know. This feature says so:
   update no longer moves the position estimate: after each step the position is set back to where
   it was when the step began, and the velocity slots to zero (the commands that measure them are
   zero);
-- the only thing that moves a resting estimate is a restart before the prediction (the push test
-  of :mod:`sshc.features.push`, which restarts the estimate where the feedback says the
-  environment has put the hand): compliance comes from the evidence of a persistent displacement,
-  not from a gain that also follows noise.
+- the only thing that moves a resting estimate is the model's own push test
+  (:mod:`sshc.features.rest_test`, ``push_test``): CUSUMs of the feedback projected onto the
+  manifold, along the directions a push of one joint moves it, with the noise
+  ``R_f`` the filter assumes; where one fires, the estimate restarts at the mean of the feedback
+  since the push began and keeps absorbing the samples that follow. Compliance comes from the
+  evidence of a persistent displacement, not from a gain that also follows noise.
 
 The covariance is left as the filter makes it, so when the user commands again the filter is in
 its usual steady state. With a command, or during the first ``settle`` samples of zero command,
@@ -32,7 +34,8 @@ from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
-from sshc.features.base import Step
+from sshc.features.base import Step, clip
+from sshc.features.rest_test import CusumTracks, cusum_start, cusum_step, push_directions
 
 __all__ = ["RestHold", "RestState", "held_state", "resting"]
 
@@ -48,15 +51,33 @@ class RestHold:
     settle : int
         Samples of zero command before the estimate is held (at least the command window's
         ``d_f + d_c + 1`` samples and the servo's settling time).
+    push_test : bool
+        Whether the push test runs (False: the resting estimate never moves).
+    threshold : float
+        CUSUM log-likelihood ratio above which the hand counts as moved, nats.
+    size : float
+        The push the CUSUMs are tuned to, as its per-sample signal-to-noise ratio along its
+        direction (0.55: the paper's 0.3 push of one finger at its noise sd 0.548).
     """
 
     settle: int = 10
+    push_test: bool = True
+    threshold: float = 11.5
+    size: float = 0.55
     name = "rest_hold"
 
     def __post_init__(self) -> None:
         value = self.settle
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"settle: must be an integer >= 1, got {value!r}")
+        if not isinstance(self.push_test, bool):
+            raise ValueError(f"push_test: must be True or False, got {self.push_test!r}")
+        for name in ("threshold", "size"):
+            number = getattr(self, name)
+            if isinstance(number, bool) or not isinstance(number, (int, float, np.floating)):
+                raise ValueError(f"{name}: expected a real number, got {number!r}")
+            if not (np.isfinite(number) and number > 0.0):
+                raise ValueError(f"{name}: must be a finite number > 0, got {number!r}")
 
     def start(self, plan: FilterPlan, positions: FloatArray) -> RestState:
         """No rest yet (a controller starts as if the user had just stopped commanding)."""
@@ -67,12 +88,59 @@ class RestHold:
             )
         size = positions.shape[0]
         zeros = np.zeros(size, dtype=np.int64)
-        return RestState(rest=zeros, held=zeros.copy())
+        k = plan.n_joints
+        return RestState(
+            rest=zeros,
+            held=zeros.copy(),
+            reference=np.zeros((size, plan.n_controls)),
+            directions=np.zeros((size, k, plan.n_controls)),
+            tracks=cusum_start(size, k, plan.n_controls),
+            restarts=zeros.copy(),
+        )
+
+    def restart(self, state: RestState, step: Step) -> RestState:
+        """Count the rest; test the held members' feedback and restart where the hand was moved."""
+        rest, holding = resting(state.rest, step.command, self.settle)
+        state = state._replace(rest=rest)
+        if not self.push_test or not holding.any():
+            return state
+        plan, m = step.plan, step.plan.n_controls
+        x = step.state.x
+        starting = holding & (rest == self.settle + 1)
+        reference, directions, tracks = state.reference, state.directions, state.tracks
+        if starting.any():
+            # The rest begins: the reference is the estimate the hold keeps, the CUSUMs start at 0.
+            reference = np.where(starting[:, None], x[:, :m], reference)
+            rows = np.flatnonzero(starting)
+            jac = np.asarray(plan.synergy.jacobian_batch(x[rows, :m]), dtype=np.float64)
+            params = step.state.group_param[step.state.group]
+            r_f = plan.r_f[np.zeros(rows.size, dtype=np.int64) if plan.size == 1 else params[rows]]
+            directions = directions.copy()
+            directions[rows] = push_directions(jac, r_f)
+            fresh = cusum_start(rows.size, directions.shape[1], m)
+            tracks = CusumTracks(*(_put(old, new, rows) for old, new in zip(tracks, fresh, strict=True)))
+        testing = holding
+        if not (step.feedback_finite and step.feedback_valid is None):
+            # A member with a reading missing or rejected waits (its positions would be noisier).
+            testing = holding & step.usable_feedback().all(axis=1)
+        if testing.any():
+            z = step.evidence().positions
+            tracks, reference, fired, moved = cusum_step(
+                tracks, directions, z, reference, self.size, self.threshold, testing
+            )
+            if moved.any():
+                reference = np.where(moved[:, None], clip(plan.control_box, reference), reference)
+                x = x.copy()
+                x[moved, :m] = reference[moved]
+                step.state = step.state._replace(x=x)
+            if fired.any():
+                step.diagnostics["push_restarts"] = fired
+                state = state._replace(restarts=state.restarts + fired)
+        return state._replace(reference=reference, directions=directions, tracks=tracks)
 
     def after(self, state: RestState, step: Step) -> RestState:
         """Set the estimate of each resting member back to where it was when the step began."""
-        rest, holding = resting(state.rest, step.command, self.settle)
-        state = state._replace(rest=rest)
+        holding = state.rest > self.settle
         if not holding.any():
             return state
         assert step.start_positions is not None
@@ -81,17 +149,46 @@ class RestHold:
         step.diagnostics["rest_hold"] = holding
         return state._replace(held=state.held + holding)
 
-    @staticmethod
-    def summary(state: RestState) -> dict[str, float]:
-        """``rest_held_steps``: member-steps whose estimate the rest model held, summed."""
-        return {"rest_held_steps": float(state.held.sum())}
+    def summary(self, state: RestState) -> dict[str, float]:
+        """``rest_held_steps``: member-steps whose estimate the rest model held, summed; with the
+        push test, ``push_restarts``: how many times it restarted an estimate."""
+        out = {"rest_held_steps": float(state.held.sum())}
+        if self.push_test:
+            out["push_restarts"] = float(state.restarts.sum())
+        return out
 
 
 class RestState(NamedTuple):
-    """``rest`` (B,): samples since the command was last nonzero; ``held`` (B,): steps held."""
+    """The rest model's state of B members.
+
+    Attributes
+    ----------
+    rest : ndarray of int, shape (B,)
+        Samples since the command was last nonzero.
+    held : ndarray of int, shape (B,)
+        Steps whose estimate was held.
+    reference : ndarray, shape (B, M)
+        The held position the push test measures displacements from.
+    directions : ndarray, shape (B, N, M)
+        The push test's directions (:func:`~sshc.features.rest_test.push_directions`), set when a
+        rest begins.
+    tracks : CusumTracks
+    restarts : ndarray of int, shape (B,)
+        How many times the push test restarted each member's estimate.
+    """
 
     rest: IntArray
     held: IntArray
+    reference: FloatArray
+    directions: FloatArray
+    tracks: CusumTracks
+    restarts: IntArray
+
+
+def _put(old: FloatArray, new: FloatArray, rows: IntArray) -> FloatArray:
+    out = old.copy()
+    out[rows] = new
+    return out
 
 
 def resting(rest: IntArray, command: FloatArray, settle: int) -> tuple[IntArray, BoolArray]:

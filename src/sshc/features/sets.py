@@ -14,17 +14,12 @@ from sshc.features.rest import RestHold
 from sshc.features.stall import StallRestart
 
 __all__ = [
-    "REST_PUSH",
     "check_feature_switches",
     "default_features",
     "describe_features",
     "feature_set",
     "rest_features",
 ]
-
-#: The push test beside the rest model: a false restart is a jump nothing undoes, so it asks for
-#: more evidence (``h`` = 16) and measures the noise over more samples (300).
-REST_PUSH = PushRestart(threshold=16.0, noise_window=300)
 
 
 def feature_set(
@@ -70,13 +65,14 @@ def default_features() -> tuple[Feature, ...]:
     return feature_set()
 
 
-def rest_features() -> tuple[Feature, ...]:
-    """The default features with the rest model (:mod:`sshc.features.rest`) and its push test
-    (:data:`REST_PUSH`): a resting hand holds where it was left and yields only to the push test.
+def rest_features(rest: RestHold | None = None) -> tuple[Feature, ...]:
+    """The default features with the rest model (:mod:`sshc.features.rest`, ``rest`` or its
+    defaults) in place of the default's push test: a resting hand holds where it was left and
+    yields only to the rest model's own push test (:mod:`sshc.features.rest_test`).
 
-    Not the default: at the paper's noise it keeps far less of a short push (docs/long-sessions.md).
+    Not the default: at the paper's noise it keeps less of a short push (docs/long-sessions.md).
     """
-    return feature_set(push=REST_PUSH, rest=True)
+    return feature_set(push=False, rest=rest or RestHold())
 
 
 def check_feature_switches(config: object) -> None:

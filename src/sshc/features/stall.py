@@ -22,8 +22,13 @@ way, the posterior of the point ``c`` at which the hand's motion along it stoppe
 
 Free motion leaves the posterior flat ahead of the hand; a stall piles it up at the contact.
 When the command along the coordinate turns the other way, the estimate's coordinate is moved back
-to the posterior's ``restart_quantile`` (the median by default) if it had run past it, and the
-track ends. Nothing else changes: without a reversal the filter runs exactly as without this
+to the posterior's ``restart_quantile`` (0.3 by default) if it had run past it and past the
+posterior's median, and the track ends. Restarting below the median weighs a late release as
+worse than an early one: from the 0.3 quantile the hand starts opening at once in seven trials of
+ten, and a release later than 0.25 s needs the contact to lie beyond the restart point by the
+distance the opening covers in that time. Asking for the median as well keeps a reversal in free
+motion (the posterior piled up just behind the hand) from restarting as often as the quantile
+alone would. Nothing else changes: without a reversal the filter runs exactly as without this
 module. This is what :class:`~sshc.scenarios.bayes_observer.BayesContactObserver` does with the
 object model given; here nothing about the object is known, only that a stall stops a coordinate.
 
@@ -72,12 +77,12 @@ class StallRestart:
     ----------
     restart_quantile : float
         Posterior quantile, counted from where the motion began, that the estimate restarts from
-        when the command reverses; in (0, 1). 0.5: the median.
+        when the command reverses (if it had run past it and past the median); in (0, 1).
     grid_step : float
         Spacing of the contact grid, control-space units.
     """
 
-    restart_quantile: float = 0.5
+    restart_quantile: float = 0.3
     grid_step: float = 0.002
     name = "stall_restart"
 
@@ -286,8 +291,15 @@ def restart_on_reversal(
         rows = reversing[:, i]
         if not rows.any():
             continue
-        s = stall_quantile(grid, tracks.log_likelihood[i], tracks.direction[:, i], settings.restart_quantile)
-        past = rows & (tracks.direction[:, i] * (p[:, i] - s) > 0.0)
+        direction = tracks.direction[:, i]
+        s = stall_quantile(grid, tracks.log_likelihood[i], direction, settings.restart_quantile)
+        # The estimate has run past the stall if it is past the median (and past the restart point).
+        median = (
+            s
+            if settings.restart_quantile == 0.5
+            else stall_quantile(grid, tracks.log_likelihood[i], direction, 0.5)
+        )
+        past = rows & (direction * (p[:, i] - s) > 0.0) & (direction * (p[:, i] - median) > 0.0)
         p[:, i] = np.where(past, s, p[:, i])
         moved[:, i] = past
     return tracks._replace(direction=np.where(reversing, 0.0, tracks.direction)), p, moved

@@ -21,15 +21,24 @@ from sshc._progress import ProgressFn, ticker
 from sshc.controllers.sshc import SSHController
 from sshc.scenarios import paper
 from sshc.scenarios.push_bound import at_false_alarm_rate, bayes_push_observer, detection_bound, push_snr
-from sshc.scenarios.push_roc import along_detections, rest_false_alarms, with_threshold
+from sshc.scenarios.push_roc import (
+    PUSH_TESTS,
+    along_detections,
+    rest_false_alarms,
+    with_rest_model,
+    with_threshold,
+)
 from sshc.scenarios.reproduce import ReproduceConfig, make_controllers, run_frontier
 from sshc.synergy.linear import paper_synergy
 
 __all__ = [
     "BAYES_THRESHOLDS",
+    "REST_THRESHOLDS",
+    "ROC_CONTROLLERS",
     "SSHC_THRESHOLDS",
     "bayes_curve",
     "bound_summary",
+    "roc_controller",
     "run_bound_frontier",
     "run_roc",
     "sshc_point",
@@ -39,6 +48,10 @@ __all__ = [
 BAYES_THRESHOLDS = tuple(float(x) for x in np.round(np.geomspace(2.5, 16.0, 15), 3))
 #: Push-test thresholds (nats) of the SSHC's own curve.
 SSHC_THRESHOLDS = (6.0, 9.0, 12.0, 16.0, 20.0, 25.0)
+#: The rest model's CUSUM thresholds (nats) of its curve.
+REST_THRESHOLDS = (8.0, 9.0, 10.0, 11.0, 11.5, 12.0, 13.0)
+#: The controllers ``run_roc`` can place: the reproduction's SSHC, and it with the rest model.
+ROC_CONTROLLERS = ("sshc", "sshc_rest")
 _PUSH_START, _PUSH_STOP, _ALONG_STEPS = 50, 100, 200  # the along push, samples (1-2 s of 4 s)
 _RETAIN = (_PUSH_STOP + 45, _PUSH_STOP + 55)  # 0.9-1.1 s after the release
 
@@ -147,33 +160,53 @@ def bound_summary(
     return {"sshc": _against_bound(point, curve, snr, n), "bayes": curve}
 
 
-def run_roc(
-    config: ReproduceConfig,
-    *,
-    thresholds: Sequence[float] = SSHC_THRESHOLDS,
-    bayes_trials: int = 4000,
-    progress: ProgressFn | None = None,
-) -> dict[str, Any]:
-    """The bound, the Bayes detector and the default SSHC's push test at its own threshold and at
-    ``thresholds`` (``config.trials`` trials per point)."""
+def roc_controller(config: ReproduceConfig, name: str = "sshc") -> SSHController:
+    """The reproduction's SSHC (``"sshc"``) or it with the rest model (``"sshc_rest"``)."""
+    if name not in ROC_CONTROLLERS:
+        raise ValueError(f"controller: expected one of {ROC_CONTROLLERS}, got {name!r}")
     controller = make_controllers(config)["sshc"]
     if not isinstance(controller, SSHController):
         raise ValueError("run_roc: the reproduction's 'sshc' is not an SSHController")
+    return with_rest_model(controller) if name == "sshc_rest" else controller
+
+
+def run_roc(
+    config: ReproduceConfig,
+    *,
+    controller: str = "sshc",
+    thresholds: Sequence[float] | None = None,
+    rest_s: float = 60.0,
+    bayes_trials: int = 4000,
+    bayes_rest_minutes: float | None = None,
+    progress: ProgressFn | None = None,
+) -> dict[str, Any]:
+    """The bound, the Bayes detector and the SSHC's push test (``controller``, one of
+    :data:`ROC_CONTROLLERS`) at its own threshold and at ``thresholds`` (default
+    :data:`SSHC_THRESHOLDS`, or :data:`REST_THRESHOLDS` for the rest model); ``config.trials``
+    trials per point, false alarms over as many rests of ``rest_s``. The Bayes detector's false
+    alarms are counted over ``bayes_rest_minutes`` (200, or 1000 for the rest model, whose
+    operating points lie at rates of a few alarms per 1000 minutes)."""
+    ctl0 = roc_controller(config, controller)
+    rest_model = controller == "sshc_rest"
+    if thresholds is None:
+        thresholds = REST_THRESHOLDS if rest_model else SSHC_THRESHOLDS
+    if bayes_rest_minutes is None:
+        bayes_rest_minutes = 1000.0 if rest_model else 200.0
     tick = ticker(progress, len(thresholds) + 2)
-    curve = bayes_curve(config.noise_sd, trials=bayes_trials, seed=config.seed)
+    curve = bayes_curve(
+        config.noise_sd, trials=bayes_trials, rest_minutes=bayes_rest_minutes, seed=config.seed
+    )
     tick("bayes detector")
     snr, n = curve["snr_per_sample"], curve["samples"]
-    own = _against_bound(
-        sshc_point(controller, config.noise_sd, trials=config.trials, seed=config.seed), curve, snr, n
-    )
-    own["threshold"] = [
-        getattr(f, "threshold", None) for f in controller.features if f.name == "push_restart"
-    ]
-    tick("sshc")
+    point = sshc_point(ctl0, config.noise_sd, trials=config.trials, seed=config.seed, rest_s=rest_s)
+    own = _against_bound(point, curve, snr, n)
+    own["threshold"] = [getattr(f, "threshold", None) for f in ctl0.features if f.name in PUSH_TESTS]
+    own["controller"] = controller
+    tick(controller)
     sweep = []
     for h in thresholds:
-        ctl = with_threshold(controller, h)
-        point = sshc_point(ctl, config.noise_sd, trials=config.trials, seed=config.seed)
+        ctl = with_threshold(ctl0, h)
+        point = sshc_point(ctl, config.noise_sd, trials=config.trials, seed=config.seed, rest_s=rest_s)
         sweep.append({"threshold": float(h)} | _against_bound(point, curve, snr, n))
         tick(f"sshc threshold {h:g}")
     rates = np.geomspace(0.01, 20.0, 40)
@@ -185,7 +218,13 @@ def run_roc(
         "bayes": curve,
         "sshc": own,
         "sshc_sweep": sweep,
-        "config": {"seed": config.seed, "trials": config.trials, "noise_sd": config.noise_sd},
+        "config": {
+            "seed": config.seed,
+            "trials": config.trials,
+            "noise_sd": config.noise_sd,
+            "controller": controller,
+            "rest_s": rest_s,
+        },
     }
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from sshc._validate import FloatArray, as_nonnegative_int
 from sshc.controllers.sshc import BatchedSSHC, SSHController, describe_features
 from sshc.estimation.defaults import default_params
+from sshc.features.rest import RestHold
 from sshc.features.sets import rest_features
 from sshc.plants.batched import BatchedKinematicHand
 from sshc.plants.kinematic import KinematicHand, paper_hand
@@ -132,7 +133,7 @@ class LongSessionConfig:
 
     ``rest_minutes``: the rest sessions' lengths (none: no rest session); ``push_minutes``: the
     pushed session's (one push per 30 s); ``trials``: members per session (and trials per claim
-    scenario).
+    scenario); ``rest_threshold``: the rest model's push-test threshold (``sshc_rest``).
     """
 
     seed: int = 0
@@ -140,8 +141,10 @@ class LongSessionConfig:
     rest_minutes: tuple[float, ...] = (5.0, 30.0)
     push_minutes: float = 5.0
     cycles: int = 8
+    rest_threshold: float = RestHold().threshold
 
     def __post_init__(self) -> None:
+        RestHold(threshold=self.rest_threshold)  # checks it
         as_nonnegative_int("seed", self.seed)
         if as_nonnegative_int("trials", self.trials) < 1:
             raise ValueError("trials: must be >= 1")
@@ -152,20 +155,28 @@ class LongSessionConfig:
         if as_nonnegative_int("cycles", self.cycles) < 1:
             raise ValueError("cycles: must be >= 1")
 
+    def rest_hold(self) -> RestHold:
+        """The rest model of ``sshc_rest``."""
+        return RestHold(threshold=self.rest_threshold)
+
     def as_dict(self) -> dict[str, object]:
         out = asdict(self)
         g = paper_synergy()
         out["features"] = {
-            name: describe_features(long_controller(name, g, 0.3).features) for name in LONG_CONTROLLERS
+            name: describe_features(long_controller(name, g, 0.3, rest=self.rest_hold()).features)
+            for name in LONG_CONTROLLERS
         }
         return out
 
 
-def long_controller(name: str, synergy: Any, variance: float, size: int = 1) -> BatchedSSHC:
-    """The study's controller ``name`` (:data:`LONG_CONTROLLERS`), ``size`` members."""
+def long_controller(
+    name: str, synergy: Any, variance: float, size: int = 1, *, rest: RestHold | None = None
+) -> BatchedSSHC:
+    """The study's controller ``name`` (:data:`LONG_CONTROLLERS`), ``size`` members; ``rest``: the
+    rest model of ``sshc_rest`` (its defaults if None)."""
     params = default_params(synergy, feedback_variance=variance)
     if name == "sshc_rest":
-        return BatchedSSHC(params, size, features=rest_features())
+        return BatchedSSHC(params, size, features=rest_features(rest))
     if name == "sshc":
         return BatchedSSHC(params, size)
     if name == "filter":
@@ -185,7 +196,7 @@ def rest_metrics(
     hand: StudyHand, controller: str, sd: float, minutes: float, config: LongSessionConfig
 ) -> tuple[dict[str, object], SessionRecord]:
     """Wander and false restarts over ``minutes`` of rest at the hold posture."""
-    ctl = long_controller(controller, hand.synergy, sd**2, config.trials)
+    ctl = long_controller(controller, hand.synergy, sd**2, config.trials, rest=config.rest_hold())
     plant = BatchedKinematicHand(hand.plant(sd), config.trials)
     commands = rest_session(minutes, hand.hold.shape[0])
     record = run_session(ctl, plant, hand.hold, commands, _seeds(config, 1, round(minutes * 60)))
@@ -198,7 +209,7 @@ def pushed_rest_metrics(
     hand: StudyHand, controller: str, sd: float, config: LongSessionConfig
 ) -> dict[str, object]:
     """Rest interrupted by along pushes of 1 s at random times (one per 30 s)."""
-    ctl = long_controller(controller, hand.synergy, sd**2, config.trials)
+    ctl = long_controller(controller, hand.synergy, sd**2, config.trials, rest=config.rest_hold())
     plant = BatchedKinematicHand(hand.plant(sd), config.trials)
     starts = random_push_starts(config.trials, config.push_minutes, config.seed)
     pushes = push_session(starts, hand.push_direction, hand.push_size)
@@ -211,7 +222,7 @@ def session_metrics(
     hand: StudyHand, controller: str, sd: float, config: LongSessionConfig
 ) -> dict[str, object]:
     """Grasp cycles: close on the object, keep closing for a hold time, open, rest; repeated."""
-    ctl = long_controller(controller, hand.synergy, sd**2, config.trials)
+    ctl = long_controller(controller, hand.synergy, sd**2, config.trials, rest=config.rest_hold())
     plant = BatchedKinematicHand(hand.plant(sd), config.trials)
     holds = tuple((paper.RELEASE_HOLD_TIMES * (config.cycles // 4 + 1))[: config.cycles])
     # The cycles rest half way to the object (the open end may hold joints at their limits).
@@ -237,7 +248,7 @@ def claim_metrics(
 ) -> dict[str, object]:
     """The along push (paired, retained fraction) and the release at every hold time (latency),
     as per-trial distributions over ``config.trials`` trials."""
-    ctl = _single(long_controller(controller, hand.synergy, sd**2))
+    ctl = _single(long_controller(controller, hand.synergy, sd**2, rest=config.rest_hold()))
     plant = hand.plant(sd)
     along = run_paired_push_trials(ctl, plant, hand.along, hand.push_direction, _seeds(config, 4))
     fraction = np.array([r["fraction"] for r in along])

@@ -8,7 +8,8 @@ as soon as enough trials never released. For a fraction to keep (``worse="low"``
 low one: ``p05``, and ``worst`` is the smallest.
 
 :func:`run_tails` runs the reproduction's release (every hold time) and along trials with the
-reproduction's controllers and seeds, and returns per-trial values and their tails.
+reproduction's controllers (and its SSHC with the rest model) and seeds, and returns per-trial
+values and their tails.
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ from numpy.typing import ArrayLike
 
 from sshc._progress import ProgressFn, ticker
 from sshc.controllers.base import Controller
+from sshc.controllers.sshc import SSHController
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
+from sshc.scenarios.push_roc import with_rest_model
 from sshc.scenarios.reproduce import SCENARIO_IDS, ReproduceConfig, make_controllers
 from sshc.scenarios.trials import run_paired_push_trials, run_trials, trial_seeds
 
@@ -107,8 +110,12 @@ def run_tails(
     config: ReproduceConfig, names: Sequence[str] = ("sshc",), progress: ProgressFn | None = None
 ) -> dict[str, dict[str, Any]]:
     """``{"release": {CONTROLLER: {"T{T}": ...}}, "along": {CONTROLLER: ...}}`` for the
-    reproduction's controllers ``names`` (``config.trials`` trials each)."""
+    reproduction's controllers ``names`` (``config.trials`` trials each); ``"sshc_rest"`` is its
+    SSHC with the rest model (:func:`~sshc.scenarios.push_roc.with_rest_model`)."""
     controllers = make_controllers(config)
+    sshc = controllers.get("sshc")
+    if isinstance(sshc, SSHController):
+        controllers["sshc_rest"] = with_rest_model(sshc)
     unknown = [n for n in names if n not in controllers]
     if unknown:
         raise ValueError(f"names: unknown controllers {unknown}; expected some of {list(controllers)}")

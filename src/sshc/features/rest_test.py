@@ -1,0 +1,130 @@
+"""Was the resting hand moved? CUSUMs on the feedback projected onto the synergy manifold.
+
+While the hand rests and its estimate is held (:mod:`sshc.features.rest`), every feedback sample
+gives the control-space position ``z_k`` where it puts the hand (:mod:`sshc.features.evidence`),
+of covariance ``C = (J^T R_f^-1 J)^-1`` about where the hand is. Against the held reference
+``p_ref`` the innovation is ``e_k = z_k - p_ref``. A push moves the hand along some direction of
+the manifold; the test weighs the directions a push most plainly takes, a push of one joint (a
+finger pushed) each: the displacement that joint ``n`` alone moved by ``u_n`` leaves on the
+manifold, ``C J^T R_f^-1 u_n`` (none for a joint the manifold does not move). A push along another
+direction is seen by its projections on these.
+
+Each direction is scaled to unit Mahalanobis length (``d^T C^-1 d = 1``), so that its statistic
+``t_k = d^T C^-1 e_k`` has unit variance at rest, and for a push of per-sample signal-to-noise
+ratio ``size`` along ``d`` the log-likelihood ratio of a sample is ``size t_k - size^2 / 2``
+(sign either way). Page's CUSUM of it (:func:`cusum_step`) is the optimal sequential test for a
+change of that size along that direction, the statistic of the Bayes detector of
+:mod:`sshc.scenarios.push_bound`; the test fires when any of the ``2 K`` CUSUMs passes the
+threshold. Where it fires, the hand has been displaced since the CUSUM's last zero (its onset):
+the estimate restarts at the mean of ``z`` since then, and from there keeps absorbing the samples
+that follow (a position held with no process noise: the running mean of the feedback since the
+onset), so that what is applied is the push's accumulated displacement, not its first glimpse.
+
+Pure functions, batch-first (``B`` members, ``M`` controls, ``N`` joints, ``K = N`` directions).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from sshc._validate import BoolArray, FloatArray
+
+__all__ = ["CusumTracks", "cusum_start", "cusum_step", "push_directions"]
+
+
+def push_directions(jacobian: FloatArray, r_f: FloatArray) -> FloatArray:
+    """The test's directions, rows ``d^T C^-1`` of unit Mahalanobis length, shape (B, N, M), from
+    ``jacobian`` (B, N, M) and ``r_f`` (B, N, N): one per joint. A row whose direction no joint
+    feels is zero (its CUSUM never rises)."""
+    r_inv_j = np.linalg.solve(r_f, jacobian)  # R^-1 J, (B, N, M): row n is (J^T R^-1 u_n)^T
+    information = np.einsum("bnm,bnk->bmk", jacobian, r_inv_j)  # C^-1 = J^T R^-1 J
+    covariance = np.linalg.pinv(information)
+    # Joint n: d = C a_n, so d^T C^-1 = a_n^T and d^T C^-1 d = a_n^T C a_n.
+    norm = np.einsum("bnm,bmk,bnk->bn", r_inv_j, covariance, r_inv_j)
+    scale = np.where(norm > 1e-12 * norm.max(axis=1, keepdims=True), norm, np.inf) ** -0.5
+    return np.asarray(r_inv_j * scale[:, :, None])
+
+
+class CusumTracks(NamedTuple):
+    """The CUSUMs of B members, two per direction (the push one way, then the other).
+
+    Attributes
+    ----------
+    value : ndarray, shape (B, 2K)
+        Each CUSUM's log-likelihood ratio (0 at its last zero).
+    onset_sum : ndarray, shape (B, 2K, M)
+        Sum of the positions ``z`` since each CUSUM's last zero.
+    onset_count : ndarray, shape (B, 2K)
+    mean_sum : ndarray, shape (B, M)
+        After a restart, the sum of ``z`` since the onset it restarted from.
+    mean_count : ndarray, shape (B,)
+        How many samples ``mean_sum`` holds (0: no restart since the rest began).
+    """
+
+    value: FloatArray
+    onset_sum: FloatArray
+    onset_count: FloatArray
+    mean_sum: FloatArray
+    mean_count: FloatArray
+
+
+def cusum_start(size: int, n_directions: int, n_controls: int) -> CusumTracks:
+    """B members with every CUSUM at zero and no restart."""
+    k = 2 * n_directions
+    return CusumTracks(
+        np.zeros((size, k)),
+        np.zeros((size, k, n_controls)),
+        np.zeros((size, k)),
+        np.zeros((size, n_controls)),
+        np.zeros(size),
+    )
+
+
+def cusum_step(
+    tracks: CusumTracks,
+    directions: FloatArray,
+    z: FloatArray,
+    reference: FloatArray,
+    size: float,
+    threshold: float,
+    testing: BoolArray,
+) -> tuple[CusumTracks, FloatArray, BoolArray, BoolArray]:
+    """One sample ``z`` (B, M) of the members ``testing`` (B,) against ``reference`` (B, M).
+
+    Returns the new tracks, the new reference (B, M), which members fired (B,) and which moved
+    their reference (B,: fired, or absorbing samples after an earlier restart). Members not
+    testing keep their tracks and reference.
+    """
+    t = np.einsum("bkm,bm->bk", directions, z - reference)
+    llr = np.concatenate([t, -t], axis=1) * size - 0.5 * size * size
+    value = tracks.value + llr
+    quiet = value <= 0.0
+    value = np.where(quiet, 0.0, value)
+    keep = ~quiet
+    onset_sum = np.where(keep[:, :, None], tracks.onset_sum + z[:, None, :], 0.0)
+    onset_count = np.where(keep, tracks.onset_count + 1.0, 0.0)
+    absorbing = testing & (tracks.mean_count > 0.0)
+    mean_sum = np.where(absorbing[:, None], tracks.mean_sum + z, tracks.mean_sum)
+    mean_count = np.where(absorbing, tracks.mean_count + 1.0, tracks.mean_count)
+    top = value.max(axis=1)
+    fired = testing & (top > threshold)
+    if fired.any():
+        which = np.argmax(value, axis=1)
+        rows = np.arange(value.shape[0])
+        mean_sum = np.where(fired[:, None], onset_sum[rows, which], mean_sum)
+        mean_count = np.where(fired, onset_count[rows, which], mean_count)
+        value = np.where(fired[:, None], 0.0, value)
+        onset_sum = np.where(fired[:, None, None], 0.0, onset_sum)
+        onset_count = np.where(fired[:, None], 0.0, onset_count)
+    moved = absorbing | fired
+    new_reference = np.where(moved[:, None], mean_sum / np.maximum(mean_count, 1.0)[:, None], reference)
+    out = CusumTracks(
+        np.where(testing[:, None], value, tracks.value),
+        np.where(testing[:, None, None], onset_sum, tracks.onset_sum),
+        np.where(testing[:, None], onset_count, tracks.onset_count),
+        mean_sum,
+        mean_count,
+    )
+    return out, new_reference, fired, moved
