@@ -20,7 +20,7 @@ from sshc.scenarios.push_bound import (
     known_onset_detection,
     push_snr,
 )
-from sshc.scenarios.push_roc import along_detections, rest_false_alarms, with_threshold
+from sshc.scenarios.push_roc import along_detections, rest_false_alarms, with_rest_model, with_threshold
 from sshc.scenarios.reproduce import ReproduceConfig, make_controllers
 from sshc.scenarios.tails import empirical_quantile, tail_stats
 from sshc.synergy.linear import paper_synergy
@@ -138,6 +138,24 @@ def test_with_threshold_changes_only_the_push_tests_threshold() -> None:
         with_threshold(plain, 20.0)
     with pytest.raises(ValueError, match="reports no 'push_restarts'"):
         rest_false_alarms(plain, NOISE_SD, trials=1, seed=0, duration_s=1.0)
+
+
+def test_the_rest_model_takes_the_place_of_the_push_test_and_its_threshold_sweeps() -> None:
+    controller = make_controllers(ReproduceConfig())["sshc"]
+    assert isinstance(controller, SSHController)
+    rest = with_rest_model(controller)
+    assert "rest_hold" in rest.feature_names and "push_restart" not in rest.feature_names
+    assert rest.params == controller.params
+    swept = with_threshold(rest, 9.0)
+    held = [f for f in swept.features if f.name == "rest_hold"]
+    assert held and all(f.threshold == 9.0 for f in held)  # type: ignore[attr-defined]
+    # Its restarts are the event the bound counts; at sd 0.05 (and R_f saying so) every along push
+    # stands 6 sd out per sample: found at once and kept.
+    precise = make_controllers(ReproduceConfig(noise_sd=0.05))["sshc"]
+    assert isinstance(precise, SSHController)
+    along = along_detections(with_rest_model(precise), 0.05, trials=3, seed=2)
+    assert along.detected.all()
+    np.testing.assert_allclose(along.retained, 1.0, atol=0.1)
 
 
 def test_tails_of_hand_made_distributions() -> None:

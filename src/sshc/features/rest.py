@@ -62,7 +62,7 @@ class RestHold:
 
     settle: int = 10
     push_test: bool = True
-    threshold: float = 11.5
+    threshold: float = 12.0
     size: float = 0.55
     name = "rest_hold"
 
