@@ -9,7 +9,10 @@ keep whole):
 - **rest** (:func:`rest_session`): zero command at the hold posture; the control-space position
   behind the output and the hand's joints once a second, and every push restart;
 - **pushes at rest** (:func:`push_session`): the same with pushes along the manifold at random
-  times (seeded; one per ``push_every_s`` slot), each held ``push_s`` seconds;
+  times (seeded; one per ``push_every_s`` slot), each held ``push_s`` seconds, and each the way
+  that brings the hand back toward where the session began (pushes one way, as long as they
+  are kept, would walk the hand into its joint limits); at the start, and wherever the hand is
+  within half a push of it, the pushes alternate ways from one slot to the next;
 - **grasp cycles** (:func:`grasp_session`): close onto an object held in the whole hand, keep
   closing for a hold time, open, rest; repeated with the release scenario's hold times.
 
@@ -90,6 +93,8 @@ class SessionRecord(NamedTuple):
         The actual joints along the push direction, every step (push sessions).
     watched : ndarray, shape (B, T, J), or None
         The actual ``watch`` joints, every step (grasp cycles).
+    push_signs : ndarray, shape (B, K), or None
+        The way each push went (+1: along ``direction``, -1: against it; push sessions).
     """
 
     time: FloatArray
@@ -98,6 +103,7 @@ class SessionRecord(NamedTuple):
     restarts: BoolArray
     along: FloatArray | None
     watched: FloatArray | None
+    push_signs: FloatArray | None = None
 
 
 def run_session(
@@ -114,8 +120,10 @@ def run_session(
 ) -> SessionRecord:
     """Run ``commands`` (T, M), shared by all members, from rest at ``start`` (M,).
 
-    ``pushes`` hold each member's pushed joints at their position plus ``size * direction`` from
-    each start for ``length`` steps; ``contact`` (N,) places an object (NaN: none); ``watch``
+    ``pushes`` hold each member's pushed joints at their position plus ``size * direction`` times
+    the push's sign from each start for ``length`` steps (the sign brings the hand back toward
+    ``G(start)``, or alternates with the slot where it is within half a push of it); ``contact``
+    (N,) places an object (NaN: none); ``watch``
     joints are recorded every step.
     """
     b = len(seeds)
@@ -133,18 +141,27 @@ def run_session(
     along = None if pushes is None else np.empty((b, n_steps))
     watch = list(watch)
     watched = np.empty((b, n_steps, len(watch))) if watch else None
+    signs = None
     if pushes is not None:
         pushed = np.flatnonzero(np.abs(pushes.direction) > 1e-12)
         offsets = pushes.size * pushes.direction[pushed]
         begin = {int(k) for k in np.unique(pushes.starts)}
         end = {int(k) + pushes.length for k in np.unique(pushes.starts)}
+        signs = np.zeros(pushes.starts.shape)
+        home = np.asarray(g(start), dtype=np.float64) @ pushes.direction
+        alternate = np.where(np.arange(pushes.starts.shape[1]) % 2 == 0, 1.0, -1.0)
     for k in range(n_steps):
         if pushes is not None:
             if k in end:
                 plant.release(np.any(pushes.starts + pushes.length == k, axis=1))
             if k in begin:
                 mask = np.any(pushes.starts == k, axis=1)
-                plant.hold(list(pushed), plant.actual[:, pushed] + offsets, mask)
+                slot = np.argmax(pushes.starts == k, axis=1)
+                away = plant.actual @ pushes.direction - home
+                sign = np.where(np.abs(away) > 0.5 * pushes.size, -np.sign(away), alternate[slot])
+                assert signs is not None
+                signs[mask, slot[mask]] = sign[mask]
+                plant.hold(list(pushed), plant.actual[:, pushed] + sign[:, None] * offsets, mask)
         q = controller.step(feedback, np.broadcast_to(commands[k], (b, g.n_controls)))
         feedback = plant.step(q)
         step = controller.last_step
@@ -160,7 +177,7 @@ def run_session(
             position[:, r] = controller.position
             joints[:, r] = actual
     time = (np.arange(n_rec) + 1) * record_every * DT
-    return SessionRecord(time, position, joints, restarts, along, watched)
+    return SessionRecord(time, position, joints, restarts, along, watched, signs)
 
 
 def rest_session(minutes: float, n_controls: int) -> FloatArray:
@@ -273,11 +290,12 @@ def _window_mean(series: FloatArray, lo: np.ndarray, hi: np.ndarray) -> FloatArr
 
 def push_metrics(record: SessionRecord, pushes: PushSpec) -> dict[str, object]:
     """Per push: detected (a push restart while it was held), and the fraction of it retained 1 s
-    after it ended (the hand's mean along the push over 0.9-1.1 s after, less its mean over the
-    0.2 s before, over ``size``); per trial: false restarts per 5 minutes (restarts with no push
-    held nor ended less than :data:`PUSH_GRACE_S` ago)."""
+    after it ended (the hand's mean along the push, the way it went, over 0.9-1.1 s after, less
+    its mean over the 0.2 s before, over ``size``); per trial: false restarts per 5 minutes
+    (restarts with no push held nor ended less than :data:`PUSH_GRACE_S` ago)."""
     assert record.along is not None
     b, n_steps = record.restarts.shape
+    signs = np.ones(pushes.starts.shape) if record.push_signs is None else record.push_signs
     grace = round(PUSH_GRACE_S / DT)
     during = np.zeros((b, n_steps), dtype=bool)
     detected, retained = [], []
@@ -290,7 +308,7 @@ def push_metrics(record: SessionRecord, pushes: PushSpec) -> dict[str, object]:
         detected.append((record.restarts & held).any(axis=1))
         before = _window_mean(record.along, s - round(0.2 / DT), s)
         after = _window_mean(record.along, e + round(0.9 / DT), e + round(1.1 / DT))
-        retained.append((after - before) / pushes.size)
+        retained.append(signs[:, k] * (after - before) / pushes.size)
     false = (record.restarts & ~during).sum(axis=1)
     minutes = n_steps * DT / 60.0
     det = np.stack(detected, axis=1)
