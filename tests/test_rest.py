@@ -152,7 +152,7 @@ def test_the_push_directions_are_a_joint_alone_of_unit_mahalanobis_length() -> N
     g = paper_synergy()
     jac = np.asarray(g.jacobian(paper.HALF_CLOSED))[None]
     r_f = 0.3 * np.eye(3)[None]
-    rows = push_directions(jac, r_f)[0]  # (N, M): rows d^T C^-1
+    rows, gain = (a[0] for a in push_directions(jac, r_f))  # (N, M): rows d^T C^-1; (M, N)
     covariance = 0.3 * np.linalg.inv(jac[0].T @ jac[0])
     np.testing.assert_allclose(np.einsum("km,mn,kn->k", rows, covariance, rows), 1.0, rtol=1e-12)
     # Each row's direction d = C row^T: joint n's is where a push of joint n alone puts the hand
@@ -162,13 +162,15 @@ def test_the_push_directions_are_a_joint_alone_of_unit_mahalanobis_length() -> N
         moved = np.linalg.lstsq(jac[0], np.eye(3)[n], rcond=None)[0]
         cosine = directions[n] @ moved / np.linalg.norm(directions[n]) / np.linalg.norm(moved)
         assert cosine == pytest.approx(1.0, abs=1e-12)
+    # The gain is the least-squares position change of a joint residual.
+    np.testing.assert_allclose(gain, np.linalg.pinv(jac[0]), atol=1e-12)
     # p2 moves the middle finger alone: the middle finger's direction is p2's.
     assert directions[0][0] == pytest.approx(0.0, abs=1e-12)
     # A joint the manifold does not move gets no direction.
     flat = np.concatenate([jac, np.zeros((1, 1, 2))], axis=1)
     padded = np.pad(r_f, ((0, 0), (0, 1), (0, 1)))
     padded[0, 3, 3] = 0.3
-    assert np.array_equal(push_directions(flat, padded)[0, 3], np.zeros(2))
+    assert np.array_equal(push_directions(flat, padded)[0][0, 3], np.zeros(2))
 
 
 def test_the_cusum_is_pages_recursion_and_restarts_at_the_mean_since_its_onset() -> None:
@@ -185,7 +187,9 @@ def test_the_cusum_is_pages_recursion_and_restarts_at_the_mean_since_its_onset()
     fired_at = None
     testing = np.ones(1, dtype=bool)
     for k in range(steps):
-        tracks, reference, fired, moved = cusum_step(tracks, rows, z[k], reference, size, threshold, testing)
+        tracks, reference, fired, moved = cusum_step(
+            tracks, rows, z[k] - reference, z[k], reference, size, threshold, testing
+        )
         if fired_at is None:
             t = float(z[k, 0, 0])
             up = max(0.0, up + size * t - size * size / 2.0)
@@ -206,6 +210,8 @@ def test_the_cusum_is_pages_recursion_and_restarts_at_the_mean_since_its_onset()
             np.testing.assert_allclose(reference[0], np.mean(absorbed, axis=0), rtol=1e-12)
     assert fired_at is not None and fired_at >= 40
     # Members not testing keep everything.
-    again, ref, fired, moved = cusum_step(tracks, rows, z[0], reference, size, threshold, ~testing)
+    again, ref, fired, moved = cusum_step(
+        tracks, rows, z[0] - reference, z[0], reference, size, threshold, ~testing
+    )
     assert not fired[0] and not moved[0] and np.array_equal(ref, reference)
     assert all(np.array_equal(a, b) for a, b in zip(again[:3], tracks[:3], strict=True))

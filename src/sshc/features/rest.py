@@ -94,6 +94,7 @@ class RestHold:
             held=zeros.copy(),
             reference=np.zeros((size, plan.n_controls)),
             directions=np.zeros((size, k, plan.n_controls)),
+            gain=np.zeros((size, plan.n_controls, plan.n_joints)),
             tracks=cusum_start(size, k, plan.n_controls),
             restarts=zeros.copy(),
         )
@@ -107,7 +108,7 @@ class RestHold:
         plan, m = step.plan, step.plan.n_controls
         x = step.state.x
         starting = holding & (rest == self.settle + 1)
-        reference, directions, tracks = state.reference, state.directions, state.tracks
+        reference, directions, gain, tracks = state.reference, state.directions, state.gain, state.tracks
         if starting.any():
             # The rest begins: the reference is the estimate the hold keeps, the CUSUMs start at 0.
             reference = np.where(starting[:, None], x[:, :m], reference)
@@ -115,8 +116,8 @@ class RestHold:
             jac = np.asarray(plan.synergy.jacobian_batch(x[rows, :m]), dtype=np.float64)
             params = step.state.group_param[step.state.group]
             r_f = plan.r_f[np.zeros(rows.size, dtype=np.int64) if plan.size == 1 else params[rows]]
-            directions = directions.copy()
-            directions[rows] = push_directions(jac, r_f)
+            directions, gain = directions.copy(), gain.copy()
+            directions[rows], gain[rows] = push_directions(jac, r_f)
             fresh = cusum_start(rows.size, directions.shape[1], m)
             tracks = CusumTracks(*(_put(old, new, rows) for old, new in zip(tracks, fresh, strict=True)))
         testing = holding
@@ -125,8 +126,12 @@ class RestHold:
             testing = holding & step.usable_feedback().all(axis=1)
         if testing.any():
             z = step.evidence().positions
+            limits = plan.synergy.joint_limits
+            posture = clip(limits, np.asarray(plan.synergy.evaluate_batch(reference), dtype=np.float64))
+            residual = np.where(testing[:, None], step.feedback - posture, 0.0)
+            innovation = np.einsum("bmn,bn->bm", gain, residual)
             tracks, reference, fired, moved = cusum_step(
-                tracks, directions, z, reference, self.size, self.threshold, testing
+                tracks, directions, innovation, z, reference, self.size, self.threshold, testing
             )
             if moved.any():
                 reference = np.where(moved[:, None], clip(plan.control_box, reference), reference)
@@ -136,7 +141,7 @@ class RestHold:
             if fired.any():
                 step.diagnostics["push_restarts"] = fired
                 state = state._replace(restarts=state.restarts + fired)
-        return state._replace(reference=reference, directions=directions, tracks=tracks)
+        return state._replace(reference=reference, directions=directions, gain=gain, tracks=tracks)
 
     def after(self, state: RestState, step: Step) -> RestState:
         """Set the estimate of each resting member back to where it was when the step began."""
@@ -172,6 +177,8 @@ class RestState(NamedTuple):
     directions : ndarray, shape (B, N, M)
         The push test's directions (:func:`~sshc.features.rest_test.push_directions`), set when a
         rest begins.
+    gain : ndarray, shape (B, M, N)
+        ``C J^T R_f^-1``: a joint-space residual's least-squares position change, set with them.
     tracks : CusumTracks
     restarts : ndarray of int, shape (B,)
         How many times the push test restarted each member's estimate.
@@ -181,6 +188,7 @@ class RestState(NamedTuple):
     held: IntArray
     reference: FloatArray
     directions: FloatArray
+    gain: FloatArray
     tracks: CusumTracks
     restarts: IntArray
 

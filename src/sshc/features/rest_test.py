@@ -3,11 +3,14 @@
 While the hand rests and its estimate is held (:mod:`sshc.features.rest`), every feedback sample
 gives the control-space position ``z_k`` where it puts the hand (:mod:`sshc.features.evidence`),
 of covariance ``C = (J^T R_f^-1 J)^-1`` about where the hand is. Against the held reference
-``p_ref`` the innovation is ``e_k = z_k - p_ref``. A push moves the hand along some direction of
-the manifold; the test weighs the directions a push most plainly takes, a push of one joint (a
-finger pushed) each: the displacement that joint ``n`` alone moved by ``u_n`` leaves on the
-manifold, ``C J^T R_f^-1 u_n`` (none for a joint the manifold does not move). A push along another
-direction is seen by its projections on these.
+``p_ref`` the innovation is the feedback's displacement from the posture the hand holds there,
+projected onto the manifold: ``e_k = K (p'_f - clip(G(p_ref)))`` with ``K = C J^T R_f^-1``
+(:func:`push_directions`), the clip being the joint limits (a joint held at its limit reads as the
+limit, not as a displacement); ``e_k = z_k - p_ref`` wherever ``G(p_ref)`` is inside them. A push
+moves the hand along some direction of the manifold; the test weighs the directions a push most
+plainly takes, a push of one joint (a finger pushed) each: the displacement that joint ``n`` alone
+moved by ``u_n`` leaves on the manifold, ``C J^T R_f^-1 u_n`` (none for a joint the manifold does
+not move). A push along another direction is seen by its projections on these.
 
 Each direction is scaled to unit Mahalanobis length (``d^T C^-1 d = 1``), so that its statistic
 ``t_k = d^T C^-1 e_k`` has unit variance at rest, and for a push of per-sample signal-to-noise
@@ -34,17 +37,19 @@ from sshc._validate import BoolArray, FloatArray
 __all__ = ["CusumTracks", "cusum_start", "cusum_step", "push_directions"]
 
 
-def push_directions(jacobian: FloatArray, r_f: FloatArray) -> FloatArray:
-    """The test's directions, rows ``d^T C^-1`` of unit Mahalanobis length, shape (B, N, M), from
-    ``jacobian`` (B, N, M) and ``r_f`` (B, N, N): one per joint. A row whose direction no joint
-    feels is zero (its CUSUM never rises)."""
+def push_directions(jacobian: FloatArray, r_f: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The test's directions and the innovation's gain, from ``jacobian`` (B, N, M) and ``r_f``
+    (B, N, N): rows ``d^T C^-1`` of unit Mahalanobis length, one per joint, shape (B, N, M) (a row
+    whose direction no joint feels is zero: its CUSUM never rises), and ``K = C J^T R_f^-1``,
+    shape (B, M, N), which takes a joint-space residual to its least-squares position change."""
     r_inv_j = np.linalg.solve(r_f, jacobian)  # R^-1 J, (B, N, M): row n is (J^T R^-1 u_n)^T
     information = np.einsum("bnm,bnk->bmk", jacobian, r_inv_j)  # C^-1 = J^T R^-1 J
     covariance = np.linalg.pinv(information)
     # Joint n: d = C a_n, so d^T C^-1 = a_n^T and d^T C^-1 d = a_n^T C a_n.
     norm = np.einsum("bnm,bmk,bnk->bn", r_inv_j, covariance, r_inv_j)
     scale = np.where(norm > 1e-12 * norm.max(axis=1, keepdims=True), norm, np.inf) ** -0.5
-    return np.asarray(r_inv_j * scale[:, :, None])
+    gain = np.einsum("bmk,bnk->bmn", covariance, r_inv_j)
+    return np.asarray(r_inv_j * scale[:, :, None]), np.asarray(gain)
 
 
 class CusumTracks(NamedTuple):
@@ -85,19 +90,21 @@ def cusum_start(size: int, n_directions: int, n_controls: int) -> CusumTracks:
 def cusum_step(
     tracks: CusumTracks,
     directions: FloatArray,
+    innovation: FloatArray,
     z: FloatArray,
     reference: FloatArray,
     size: float,
     threshold: float,
     testing: BoolArray,
 ) -> tuple[CusumTracks, FloatArray, BoolArray, BoolArray]:
-    """One sample ``z`` (B, M) of the members ``testing`` (B,) against ``reference`` (B, M).
+    """One sample of the members ``testing`` (B,): its ``innovation`` (B, M) against ``reference``
+    (B, M) and its position ``z`` (B, M).
 
     Returns the new tracks, the new reference (B, M), which members fired (B,) and which moved
     their reference (B,: fired, or absorbing samples after an earlier restart). Members not
     testing keep their tracks and reference.
     """
-    t = np.einsum("bkm,bm->bk", directions, z - reference)
+    t = np.einsum("bkm,bm->bk", directions, innovation)
     llr = np.concatenate([t, -t], axis=1) * size - 0.5 * size * size
     value = tracks.value + llr
     quiet = value <= 0.0
