@@ -22,9 +22,9 @@ way, the posterior of the point ``c`` at which the hand's motion along it stoppe
 
 Free motion leaves the posterior flat ahead of the hand; a stall piles it up at the contact.
 When the command along the coordinate turns the other way, the estimate's coordinate is moved back
-to the posterior's ``restart_quantile`` (0.3 by default) if it had run past it and past the
+to the posterior's ``restart_quantile`` (0.2 by default) if it had run past it and past the
 posterior's median, and the track ends. Restarting below the median weighs a late release as
-worse than an early one: from the 0.3 quantile the hand starts opening at once in seven trials of
+worse than an early one: from the 0.2 quantile the hand starts opening at once in eight trials of
 ten, and a release later than 0.25 s needs the contact to lie beyond the restart point by the
 distance the opening covers in that time. Asking for the median as well keeps a reversal in free
 motion (the posterior piled up just behind the hand) from restarting as often as the quantile
@@ -82,7 +82,7 @@ class StallRestart:
         Spacing of the contact grid, control-space units.
     """
 
-    restart_quantile: float = 0.3
+    restart_quantile: float = 0.2
     grid_step: float = 0.002
     name = "stall_restart"
 
