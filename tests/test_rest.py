@@ -13,7 +13,7 @@ from sshc.controllers.sshc import BatchedSSHC, SSHController, default_features, 
 from sshc.estimation.defaults import default_params
 from sshc.features.base import Feature
 from sshc.features.rest import RestHold
-from sshc.features.rest_test import cusum_start, cusum_step, push_directions
+from sshc.features.rest_cusum import cusum_start, cusum_step, push_directions
 from sshc.features.sets import rest_features
 from sshc.plants.batched import BatchedKinematicHand
 from sshc.plants.kinematic import paper_hand

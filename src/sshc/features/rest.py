@@ -12,7 +12,7 @@ the controller does not already know. This feature says so:
   it was when the step began, and the velocity slots to zero (the commands that measure them are
   zero);
 - the only thing that moves a resting estimate is the model's own push test
-  (:mod:`sshc.features.rest_test`, ``push_test``): CUSUMs of the feedback projected onto the
+  (:mod:`sshc.features.rest_cusum`, ``push_test``): CUSUMs of the feedback projected onto the
   manifold, along the directions a push of one joint moves it, with the noise
   ``R_f`` the filter assumes; where one fires, the estimate restarts at the mean of the feedback
   since the push began and keeps absorbing the samples that follow. Compliance comes from the
@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step, clip
-from sshc.features.rest_test import CusumTracks, cusum_start, cusum_step, push_directions
+from sshc.features.rest_cusum import CusumTracks, cusum_start, cusum_step, push_directions
 
 __all__ = ["RestHold", "RestState", "held_state", "resting"]
 
@@ -175,7 +175,7 @@ class RestState(NamedTuple):
     reference : ndarray, shape (B, M)
         The held position the push test measures displacements from.
     directions : ndarray, shape (B, N, M)
-        The push test's directions (:func:`~sshc.features.rest_test.push_directions`), set when a
+        The push test's directions (:func:`~sshc.features.rest_cusum.push_directions`), set when a
         rest begins.
     gain : ndarray, shape (B, M, N)
         ``C J^T R_f^-1``: a joint-space residual's least-squares position change, set with them.

@@ -68,7 +68,7 @@ def default_features() -> tuple[Feature, ...]:
 def rest_features(rest: RestHold | None = None) -> tuple[Feature, ...]:
     """The default features with the rest model (:mod:`sshc.features.rest`, ``rest`` or its
     defaults) in place of the default's push test: a resting hand holds where it was left and
-    yields only to the rest model's own push test (:mod:`sshc.features.rest_test`).
+    yields only to the rest model's own push test (:mod:`sshc.features.rest_cusum`).
 
     Not the default: at the paper's noise it keeps less of a short push (docs/long-sessions.md).
     """
