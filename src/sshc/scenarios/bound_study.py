@@ -28,11 +28,12 @@ from sshc.scenarios.push_roc import (
     with_rest_model,
     with_threshold,
 )
-from sshc.scenarios.reproduce import ReproduceConfig, make_controllers, run_frontier
+from sshc.scenarios.reproduce import ReproduceConfig, _frontier_point, make_controllers, run_frontier
 from sshc.synergy.linear import paper_synergy
 
 __all__ = [
     "BAYES_THRESHOLDS",
+    "REST_FRONTIER_THRESHOLDS",
     "REST_THRESHOLDS",
     "ROC_CONTROLLERS",
     "SSHC_THRESHOLDS",
@@ -50,6 +51,8 @@ BAYES_THRESHOLDS = tuple(float(x) for x in np.round(np.geomspace(2.5, 16.0, 15),
 SSHC_THRESHOLDS = (6.0, 9.0, 12.0, 16.0, 20.0, 25.0)
 #: The rest model's CUSUM thresholds (nats) of its curve.
 REST_THRESHOLDS = (8.0, 9.0, 10.0, 11.0, 11.5, 12.0, 13.0)
+#: The rest model's thresholds on the frontier (its compliance knob: at rest ``Q_p`` does nothing).
+REST_FRONTIER_THRESHOLDS = (8.0, 9.0, 10.0, 12.0)
 #: The controllers ``run_roc`` can place: the reproduction's SSHC, and it with the rest model.
 ROC_CONTROLLERS = ("sshc", "sshc_rest")
 _PUSH_START, _PUSH_STOP, _ALONG_STEPS = 50, 100, 200  # the along push, samples (1-2 s of 4 s)
@@ -241,9 +244,16 @@ def run_bound_frontier(
 ) -> dict[str, Any]:
     """The frontier (:func:`~sshc.scenarios.reproduce.run_frontier`, ``config.trials`` trials per
     point) at each of ``seeds`` for the default SSHC and the paper's filter (``features=()``), with
-    inverse feedback, and the Bayes detector's curve (retained fraction against drift)."""
-    tick = ticker(progress, 2 * len(seeds) + 1)
-    runs: dict[str, list[dict[str, Any]]] = {"sshc": [], "paper_filter": [], "inverse_feedback": []}
+    inverse feedback, the rest model (its push test's threshold swept,
+    :data:`REST_FRONTIER_THRESHOLDS`) and the Bayes detector's curve (retained fraction against
+    drift)."""
+    tick = ticker(progress, 3 * len(seeds) + 1)
+    runs: dict[str, list[dict[str, Any]]] = {
+        "sshc": [],
+        "paper_filter": [],
+        "inverse_feedback": [],
+        "sshc_rest": [],
+    }
     for seed in seeds:
         base = dataclasses.replace(config, seed=seed)
         default = run_frontier(base)
@@ -252,11 +262,22 @@ def run_bound_frontier(
         tick(f"default seed {seed}")
         runs["paper_filter"].append(run_frontier(_paper_filter(base))["sshc"])
         tick(f"paper filter seed {seed}")
+        rest = roc_controller(base, "sshc_rest")
+        points = [_frontier_point(base, with_threshold(rest, h)) for h in REST_FRONTIER_THRESHOLDS]
+        runs["sshc_rest"].append(
+            {
+                "threshold": list(REST_FRONTIER_THRESHOLDS),
+                "retained_fraction": [p[0] for p in points],
+                "drift_rms": [p[1] for p in points],
+            }
+        )
+        tick(f"rest model seed {seed}")
     out: dict[str, Any] = {}
+    knobs = {"inverse_feedback": "cutoff_hz", "sshc_rest": "threshold"}
     for name, curves in runs.items():
         ret = np.array([c["retained_fraction"] for c in curves])
         drift = np.array([c["drift_rms"] for c in curves])
-        knob = "cutoff_hz" if name == "inverse_feedback" else "q_p_scale"
+        knob = knobs.get(name, "q_p_scale")
         out[name] = {
             knob: curves[0][knob],
             "retained_fraction": ret.mean(axis=0).tolist(),
