@@ -251,6 +251,9 @@ def test_ctrl_c_is_one_line_and_leaves_nothing(tmp_path: Path) -> None:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         env=_env(),
+        # A shell that starts the suite in the background ignores SIGINT for it, and Python then
+        # keeps it ignored: give the command the default disposition a terminal's Ctrl-C meets.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     _wait_for_staging(tmp_path, proc)
     proc.send_signal(signal.SIGINT)

@@ -65,12 +65,7 @@ def checked_inputs(
         if fast and (screened or np.abs(value).max() <= MAX_MAGNITUDE):
             out.append(value)  # type: ignore[arg-type]
             continue
-        if isinstance(value, (str, bytes)) or np.iscomplexobj(value):
-            raise ValueError(f"{name}: expected real numbers, got {type(value).__name__}")
-        try:
-            arr = np.array(value, dtype=np.float64)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise ValueError(f"{name}: expected real numbers of shape {(b, dim)}") from exc
+        arr = _real_array(name, value, f"real numbers of shape {(b, dim)}")
         if arr.shape != (b, dim):
             raise ValueError(f"{name}: expected shape {(b, dim)}, got {arr.shape}")
         if not screened and not (np.isfinite(arr).all() and np.all(np.abs(arr) <= MAX_MAGNITUDE)):
@@ -89,14 +84,20 @@ def checked_row(name: str, value: ArrayLike | None, size: int) -> Any:
         return None
     if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,):
         return value[None, :]  # the common case, checked in full below otherwise
-    if isinstance(value, (str, bytes)) or np.iscomplexobj(value):
-        raise ValueError(f"{name}: expected real numbers, got {type(value).__name__}")
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ValueError(f"{name}: expected a real numeric vector, got {type(value).__name__}") from exc
+    arr = _real_array(name, value, f"a real numeric vector, got {type(value).__name__}")
     if arr.ndim != 1:
         raise ValueError(f"{name}: expected a 1-D vector, got an array of shape {arr.shape}")
     if arr.shape[0] != size:
         raise ValueError(f"{name}: expected length {size}, got length {arr.shape[0]}")
     return arr[None, :]
+
+
+def _real_array(name: str, value: ArrayLike, expected: str) -> FloatArray:
+    """``value`` as a float64 array, or a ``ValueError`` naming ``name`` (text and complex numbers
+    are refused, not converted)."""
+    if isinstance(value, (str, bytes)) or np.iscomplexobj(value):
+        raise ValueError(f"{name}: expected real numbers, got {type(value).__name__}")
+    try:
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ValueError(f"{name}: expected {expected}") from exc
