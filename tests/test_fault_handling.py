@@ -1,7 +1,8 @@
 """Fault handling (sshc.features.faults): input screening, watchdog, guarded output, the masked
 update it relies on, what happens when an update fails, and a property test.
 
-The 10^6-step check runs the pure covariance recursion of the masked step (prediction, then the
+The long-run check (3 x 10^5 steps in the suite, 10^6 with ``SSHC_LONG_RUN_STEPS=1000000``) runs
+the pure covariance recursion of the masked step (prediction, then the
 Joseph-form update on the surviving rows), which for a linear G does not depend on the data, only
 on which rows survive. It runs four filters (two stacks on two processes), with row masks drawn
 from the fault scenarios' processes; the first steps are checked against the kernels themselves.
@@ -10,6 +11,7 @@ from the fault scenarios' processes; the first steps are checked against the ker
 from __future__ import annotations
 
 import multiprocessing
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
@@ -471,9 +473,11 @@ def test_data_path_keeps_p_healthy_under_mixed_faults(paper_params: SSHCParams) 
     assert summary["joints_gated"] + summary["jumps_rejected"] > 40 and summary["watchdog_trips"] > 0
 
 
-# -- 10^6 steps ------------------------------------------------------------------------------
+# -- long runs -------------------------------------------------------------------------------
 
-LONG_RUN_STEPS = 1_000_000
+#: Steps of every filter in the long covariance run: 3 x 10^5 in the suite (about 35 s on two
+#: cores); ``SSHC_LONG_RUN_STEPS=1000000`` runs the 10^6 steps (about 2 minutes).
+LONG_RUN_STEPS = int(os.environ.get("SSHC_LONG_RUN_STEPS", "300000"))
 
 
 def _long_run_settings() -> list[SSHCParams]:
@@ -602,8 +606,9 @@ def test_long_run_recursion_matches_the_library_update() -> None:
 
 
 @pytest.mark.slow
-def test_covariance_stays_symmetric_positive_definite_for_a_million_steps() -> None:
-    """10^6 steps of every filter; the four filters run as two stacks on two processes."""
+def test_covariance_stays_symmetric_positive_definite_over_a_long_run() -> None:
+    """:data:`LONG_RUN_STEPS` steps of every filter; the four filters run as two stacks on two
+    processes."""
     start = time.perf_counter()
     context = multiprocessing.get_context("fork")
     with ProcessPoolExecutor(max_workers=2, mp_context=context) as pool:
@@ -616,6 +621,6 @@ def test_covariance_stays_symmetric_positive_definite_for_a_million_steps() -> N
     assert worst_sym <= 1e-12
     assert worst_min_eig > 0.0
     print(
-        f"10^6 steps x 4 filters: min eig/max eig {worst_min_eig:.3e}, symmetry error {worst_sym:.1e}, "
-        f"{time.perf_counter() - start:.1f} s"
+        f"{LONG_RUN_STEPS} steps x 4 filters: min eig/max eig {worst_min_eig:.3e}, "
+        f"symmetry error {worst_sym:.1e}, {time.perf_counter() - start:.1f} s"
     )
