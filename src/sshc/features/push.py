@@ -32,8 +32,6 @@ With a command the test is off: a commanded hand that meets resistance is a stal
 
 from __future__ import annotations
 
-import bisect
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -45,6 +43,8 @@ from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step, clip
 from sshc.features.evidence import FeedbackPositions
+from sshc.features.push_noise import measured_noise_scale, pushed_in, sorted_window, taken_in
+from sshc.features.push_scan import SkipBound, lengths, scan, skip_bound, skipped
 from sshc.synergy.base import Box
 
 __all__ = ["PushRestart", "PushTracks", "initial_push_tracks", "measured_noise_scale", "push_restart"]
@@ -160,6 +160,8 @@ class PushTracks(NamedTuple):
     #: With one member and a full window: its usable second differences (positive, not NaN),
     #: sorted, so that the median is read off (never modified once in a state; None otherwise).
     ordered: list[float] | None = None
+    #: With one member testing: what its last scan lets the next samples skip (None: scan).
+    bound: SkipBound | None = None
 
 
 def initial_push_tracks(settings: PushRestart, size: int, n_controls: int, n_joints: int) -> PushTracks:
@@ -176,106 +178,6 @@ def initial_push_tracks(settings: PushRestart, size: int, n_controls: int, n_joi
         filled=zeros.copy(),
         restarts=zeros.copy(),
     )
-
-
-def _pushed_in(buffer: FloatArray, value: FloatArray, rows: BoolArray) -> FloatArray:
-    # Append `value` (B, ...) as the newest row of `buffer` (B, L, ...) where `rows`.
-    shifted = np.concatenate([buffer[:, 1:], value[:, None]], axis=1)
-    if rows.all():
-        return shifted
-    return np.where(rows.reshape((-1,) + (1,) * (buffer.ndim - 1)), shifted, buffer)
-
-
-_LENGTHS: dict[int, tuple[NDArray[np.int64], FloatArray]] = {}
-
-
-def _lengths(window: int) -> tuple[NDArray[np.int64], FloatArray]:
-    """``j = 1..W`` and ``0.5 j`` as a row ``(1, W)`` (made once per window length)."""
-    out = _LENGTHS.get(window)
-    if out is None:
-        j = np.arange(1, window + 1)
-        half = 0.5 * j[None, :]
-        j.flags.writeable = half.flags.writeable = False
-        out = _LENGTHS[window] = (j, half)
-    return out
-
-
-def _median(values: FloatArray) -> FloatArray:
-    """The median of each row of ``values`` (B, K), as :func:`numpy.median` computes it."""
-    k = values.shape[1]
-    h = k // 2
-    if k % 2:
-        return np.partition(values, h, axis=1)[:, h]
-    part = np.partition(values, (h - 1, h), axis=1)
-    return (part[:, h - 1] + part[:, h]) / 2.0
-
-
-_ASSUMED: dict[int, tuple[FloatArray, FloatArray]] = {}
-
-
-def _assumed_variance(r_f: FloatArray) -> FloatArray:
-    """``R_f``'s mean variance per member, (B,) (remembered for the plan's read-only arrays)."""
-    entry = _ASSUMED.get(id(r_f))
-    if entry is not None and entry[0] is r_f:
-        return entry[1]
-    assumed = np.einsum("bnn->b", r_f) / r_f.shape[1]
-    if not r_f.flags.writeable:
-        if len(_ASSUMED) > 64:
-            _ASSUMED.clear()
-        _ASSUMED[id(r_f)] = (r_f, assumed)
-    return assumed
-
-
-def measured_noise_scale(tracks: PushTracks, r_f: FloatArray, minimum_samples: int = 20) -> FloatArray:
-    """The measured feedback noise variance over ``R_f``'s mean variance, (B,): 1 until
-    ``minimum_samples`` second differences are in, then the median estimate (at least 1e-6).
-
-    ``r_f`` is ``(B, N, N)``, or ``(1, N, N)`` for one shared by every member. NaN (missing) and
-    exactly zero (held or stuck readings) second differences are left out; a member with none
-    left (a noise-free plant at rest) gets the floor."""
-    assumed = _assumed_variance(r_f)
-    size = tracks.filled.shape[0]
-    k = tracks.second_differences.shape[1]
-    if tracks.ordered is not None and k >= minimum_samples:  # one member: its sorted window
-        ordered, n = tracks.ordered, len(tracks.ordered)
-        h = n // 2
-        middle = 0.0 if n == 0 else ordered[h] if n % 2 else (ordered[h - 1] + ordered[h]) / 2.0
-        return np.array([max(middle / (6.0 * _CHI2_1_MEDIAN) / float(assumed[0]), 1e-6)])
-    if tracks.full and k >= minimum_samples:  # every member's window full: one slice, no copy
-        values = tracks.second_differences.reshape(size, -1)
-        usable = values > 0.0  # False for NaN too
-        if usable.all():
-            median = _median(values)
-        else:
-            median = np.array(
-                [np.median(v[u]) if u.any() else 0.0 for v, u in zip(values, usable, strict=True)]
-            )
-        return np.maximum(median / (6.0 * _CHI2_1_MEDIAN) / assumed, 1e-6)
-    median = np.ones(size)
-    # Members that have seen as many samples share one slice (in batched trials, all of them).
-    first = int(tracks.filled[0])
-    groups = [first] if (tracks.filled == first).all() else np.unique(tracks.filled)
-    for filled in groups:
-        if filled == 0:
-            continue
-        rows = tracks.filled == filled
-        values = tracks.second_differences[rows, k - int(filled) :].reshape(int(rows.sum()), -1)
-        usable = values > 0.0  # False for NaN too
-        if usable.all():
-            median[rows] = _median(values)
-            continue
-        # Only the members with a left-out difference need a median of their own length.
-        whole = usable.all(axis=1)
-        out = np.empty(values.shape[0])
-        if whole.any():
-            out[whole] = _median(values[whole])
-        out[~whole] = [
-            np.median(v[u]) if u.any() else 0.0 for v, u in zip(values[~whole], usable[~whole], strict=True)
-        ]
-        median[rows] = out
-    measured = median / (6.0 * _CHI2_1_MEDIAN)
-    scale = np.maximum(measured / assumed, 1e-6)
-    return np.where(tracks.filled >= minimum_samples, scale, 1.0)
 
 
 def push_restart(
@@ -307,49 +209,7 @@ def push_restart(
     (PushTracks, ndarray of shape (B, M), ndarray of bool of shape (B,))
         The new tracks, the positions and which members restarted.
     """
-    size = p.shape[0]
-    # The feedback noise, measured all the time.
-    history = np.concatenate([tracks.feedback[:, 1:], feedback[:, None]], axis=1)
-    # A reading equal bit for bit to the one before is a held or stuck value, not a new sample of
-    # the noise: no second difference is formed across it.
-    if tracks.ordered is not None:  # one member, window full: keep its usable values sorted
-        # The same arithmetic on Python floats (the square as a product: the same rounding).
-        values = [
-            (c - 2.0 * b + a) * (c - 2.0 * b + a) if c != b and b != a else math.nan
-            for a, b, c in zip(
-                tracks.feedback[0, 1].tolist(),
-                tracks.feedback[0, 2].tolist(),
-                feedback[0].tolist(),
-                strict=True,
-            )
-        ]
-        ordered = tracks.ordered.copy()
-        for value in tracks.second_differences[0, 0].tolist():  # leaving the window
-            if value > 0.0:
-                del ordered[bisect.bisect_left(ordered, value)]
-        for value in values:
-            if value > 0.0:
-                bisect.insort(ordered, value)
-        second = np.concatenate([tracks.second_differences[:, 1:], np.array(values)[None, None]], axis=1)
-        tracks = tracks._replace(feedback=history, second_differences=second, ordered=ordered)
-        return _tested(settings, tracks, p, located, command, r_f, box)
-    newest, middle, oldest = history[:, 2], history[:, 1], history[:, 0]
-    d2 = (newest - 2.0 * middle + oldest) ** 2
-    fresh = (newest != middle) & (middle != oldest)
-    d2 = np.where(fresh, d2, np.nan)
-    if tracks.full:  # every member has seen three readings and its window is full
-        second = np.concatenate([tracks.second_differences[:, 1:], d2[:, None]], axis=1)
-        tracks = tracks._replace(feedback=history, second_differences=second)
-    else:
-        seen = np.minimum(tracks.seen + 1, 3)
-        have = seen >= 3
-        second = _pushed_in(tracks.second_differences, d2, have)
-        filled = np.where(have, np.minimum(tracks.filled + 1, second.shape[1]), tracks.filled)
-        full = bool(np.all(filled == second.shape[1]))
-        window = sorted(v for v in second[0].ravel().tolist() if v > 0.0) if full and size == 1 else None
-        tracks = tracks._replace(
-            feedback=history, seen=seen, second_differences=second, filled=filled, full=full, ordered=window
-        )
+    tracks = taken_in(tracks, feedback)  # the feedback noise, measured all the time
     return _tested(settings, tracks, p, located, command, r_f, box)
 
 
@@ -363,59 +223,29 @@ def _tested(
     box: Box,
 ) -> tuple[PushTracks, FloatArray, BoolArray]:
     """The displacement test of :func:`push_restart`, once the noise has taken this sample in."""
+    if p.shape[0] == 1:
+        return _tested_one(settings, tracks, p, located, command, r_f, box)
     size = p.shape[0]
-    if size == 1:  # one member: the same decisions on Python numbers
-        moving = any(v != 0.0 for v in command[0].tolist())
-        rest_now = 0 if moving else int(tracks.rest[0]) + 1
-        testing_now = rest_now > settings.settle
-        rest = np.array([rest_now])
-        restarted = np.zeros(1, dtype=bool)
-        if not testing_now:
-            count = np.zeros(1, dtype=np.int64)
-            return tracks._replace(rest=rest, n_positions=count), p, restarted
-        testing = np.ones(1, dtype=bool)
-        reference = p.copy() if rest_now == settings.settle + 1 else tracks.reference
-        count = tracks.n_positions
-    else:
-        at_rest = ~np.any(command != 0.0, axis=1)
-        rest = np.where(at_rest, tracks.rest + 1, 0)
-        testing = at_rest & (rest > settings.settle)
-        starting = testing & (rest == settings.settle + 1)
-        reference = np.where(starting[:, None], p, tracks.reference)
-        count = np.where(testing, tracks.n_positions, 0)
-        restarted = np.zeros(size, dtype=bool)
-        if not testing.any():
-            return tracks._replace(rest=rest, reference=reference, n_positions=count), p, restarted
-
+    at_rest = ~np.any(command != 0.0, axis=1)
+    rest = np.where(at_rest, tracks.rest + 1, 0)
+    testing = at_rest & (rest > settings.settle)
+    starting = testing & (rest == settings.settle + 1)
+    reference = np.where(starting[:, None], p, tracks.reference)
+    count = np.where(testing, tracks.n_positions, 0)
+    restarted = np.zeros(size, dtype=bool)
+    if not testing.any():
+        return tracks._replace(rest=rest, reference=reference, n_positions=count), p, restarted
     if callable(located):
         located = located()
     window = tracks.positions.shape[1]
-    if size == 1:  # one member, testing: the same numbers with fewer calls
-        positions = np.concatenate([tracks.positions[:, 1:], located.positions[:, None]], axis=1)
-        filled = min(int(count[0]) + 1, window)
-        count = np.array([filled])
-        if filled < settings.min_samples:  # too few samples to test yet
-            out = tracks._replace(rest=rest, reference=reference, positions=positions, n_positions=count)
-            return out, p, restarted
-    else:
-        positions = _pushed_in(tracks.positions, located.positions, testing)
-        count = np.where(testing, np.minimum(count + 1, window), 0)
+    positions = pushed_in(tracks.positions, located.positions, testing)
+    count = np.where(testing, np.minimum(count + 1, window), 0)
     scale = measured_noise_scale(tracks, r_f)
-    info = located.information
-
-    # zbar_j for the last j = 1..W samples, and the log-likelihood ratio of each.
-    newest_first = positions[:, ::-1]
-    j, half_j = _lengths(window)
-    means = np.cumsum(newest_first, axis=1) / j[None, :, None]
-    offset = means - reference[:, None, :]
-    llr = half_j * np.einsum("bjm,bmk,bjk->bj", offset, info, offset) / scale[:, None]
-    if size == 1:  # the usable lengths are min_samples..count: the first largest of those
-        lo = settings.min_samples - 1
-        best = np.array([lo + int(np.argmax(llr[0, lo:filled]))])
-    else:
-        usable = (j[None, :] >= settings.min_samples) & (j[None, :] <= count[:, None]) & testing[:, None]
-        llr = np.where(usable, llr, -np.inf)
-        best = np.argmax(llr, axis=1)
+    means, _, llr = scan(positions, reference, located.information, scale)
+    j, _ = lengths(window)
+    usable = (j[None, :] >= settings.min_samples) & (j[None, :] <= count[:, None]) & testing[:, None]
+    llr = np.where(usable, llr, -np.inf)
+    best = np.argmax(llr, axis=1)
     restarted = llr[np.arange(size), best] > settings.threshold
     if restarted.any():
         moved = clip(box, means[np.arange(size), best])
@@ -427,3 +257,69 @@ def _tested(
         p,
         restarted,
     )
+
+
+_NOT_RESTARTED = np.zeros(1, dtype=bool)
+_NOT_RESTARTED.flags.writeable = False
+
+
+def _tested_one(
+    settings: PushRestart,
+    tracks: PushTracks,
+    p: FloatArray,
+    located: FeedbackPositions | Callable[[], FeedbackPositions],
+    command: FloatArray,
+    r_f: FloatArray,
+    box: Box,
+) -> tuple[PushTracks, FloatArray, BoolArray]:
+    """:func:`_tested` for one member: the same decisions on Python numbers, and the scan skipped
+    where :mod:`sshc.features.push_scan`'s bound shows that it cannot pass the threshold."""
+    moving = any(v != 0.0 for v in command[0].tolist())
+    rest_now = 0 if moving else int(tracks.rest[0]) + 1
+    rest = np.array([rest_now])
+    if rest_now <= settings.settle:  # not testing: the noise window need not be kept sorted
+        return (
+            tracks._replace(rest=rest, n_positions=np.zeros(1, dtype=np.int64), bound=None, ordered=None),
+            p,
+            _NOT_RESTARTED,
+        )
+    reference = p.copy() if rest_now == settings.settle + 1 else tracks.reference
+    if callable(located):
+        located = located()
+    window = tracks.positions.shape[1]
+    positions = np.concatenate([tracks.positions[:, 1:], located.positions[:, None]], axis=1)
+    filled = min(int(tracks.n_positions[0]) + 1, window)
+    count = np.array([filled])
+    if filled < settings.min_samples:  # too few samples to test yet
+        out = tracks._replace(
+            rest=rest, reference=reference, positions=positions, n_positions=count, bound=None
+        )
+        return out, p, _NOT_RESTARTED
+    tracks = sorted_window(tracks)
+    scale = measured_noise_scale(tracks, r_f)
+    info = located.information
+    bound = skipped(
+        tracks.bound,
+        located.positions[0].tolist(),
+        info,
+        float(scale[0]),
+        settings.threshold,
+        settings.min_samples,
+    )
+    if bound is None:
+        means, quadratic, llr = scan(positions, reference, info, scale)
+        lo = settings.min_samples - 1  # the usable lengths are min_samples..count: the first largest
+        best = lo + int(np.argmax(llr[0, lo:filled]))
+        if llr[0, best] > settings.threshold:
+            p = clip(box, means[:, best])
+            out = tracks._replace(
+                rest=rest,
+                reference=p,
+                positions=positions,
+                n_positions=np.zeros(1, dtype=np.int64),
+                bound=None,
+            )
+            return out, p, np.ones(1, dtype=bool)
+        bound = skip_bound(quadratic[0], filled, settings.min_samples, reference[0], info)
+    out = tracks._replace(rest=rest, reference=reference, positions=positions, n_positions=count, bound=bound)
+    return out, p, _NOT_RESTARTED

@@ -1,0 +1,169 @@
+"""The feedback noise the push test measures: squared second differences and their median.
+
+The noise variance is the median of the squared second differences of the joint feedback over
+``noise_window`` samples, divided by ``6 * 0.4549`` (a white-noise sample's second difference has
+variance ``6 sigma^2``; 0.4549 is the median of chi-square with one degree of freedom). NaN
+(missing) differences and those across a reading equal bit for bit to the one before (a held or
+stuck value) are left out. One member keeps its usable values sorted while its test runs, so that
+the median is read off. Used by :mod:`sshc.features.push` on the fields of its ``PushTracks``.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from typing import Any, TypeVar
+
+import numpy as np
+
+from sshc._validate import BoolArray, FloatArray
+
+__all__ = ["CHI2_1_MEDIAN", "measured_noise_scale", "pushed_in", "sorted_window", "taken_in"]
+
+#: Median of the chi-square distribution with one degree of freedom.
+CHI2_1_MEDIAN = 0.45493642311957283
+
+Tracks = TypeVar("Tracks", bound=Any)
+
+
+def pushed_in(buffer: FloatArray, value: FloatArray, rows: BoolArray) -> FloatArray:
+    """``buffer`` (B, L, ...) with ``value`` (B, ...) appended as its newest row where ``rows``."""
+    shifted = np.concatenate([buffer[:, 1:], value[:, None]], axis=1)
+    if rows.all():
+        return shifted
+    return np.where(rows.reshape((-1,) + (1,) * (buffer.ndim - 1)), shifted, buffer)
+
+
+def taken_in(tracks: Tracks, feedback: FloatArray) -> Tracks:
+    """``tracks`` (a ``PushTracks``) with the feedback ``(B, N)`` taken into the noise window
+    (and into its sorted values, where :func:`sorted_window` keeps them)."""
+    # The feedback noise, measured all the time.
+    history = np.concatenate([tracks.feedback[:, 1:], feedback[:, None]], axis=1)
+    # A reading equal bit for bit to the one before is a held or stuck value, not a new sample of
+    # the noise: no second difference is formed across it.
+    if tracks.ordered is not None:  # one member, window full: keep its usable values sorted
+        # The same arithmetic on Python floats (the square as a product: the same rounding).
+        values = [
+            (c - 2.0 * b + a) * (c - 2.0 * b + a) if c != b and b != a else math.nan
+            for a, b, c in zip(
+                tracks.feedback[0, 1].tolist(),
+                tracks.feedback[0, 2].tolist(),
+                feedback[0].tolist(),
+                strict=True,
+            )
+        ]
+        ordered = tracks.ordered.copy()
+        for value in tracks.second_differences[0, 0].tolist():  # leaving the window
+            if value > 0.0:
+                del ordered[bisect.bisect_left(ordered, value)]
+        for value in values:
+            if value > 0.0:
+                bisect.insort(ordered, value)
+        second = np.concatenate([tracks.second_differences[:, 1:], np.array(values)[None, None]], axis=1)
+        tracks = tracks._replace(feedback=history, second_differences=second, ordered=ordered)
+        return tracks
+    newest, middle, oldest = history[:, 2], history[:, 1], history[:, 0]
+    d2 = (newest - 2.0 * middle + oldest) ** 2
+    fresh = (newest != middle) & (middle != oldest)
+    d2 = np.where(fresh, d2, np.nan)
+    if tracks.full:  # every member has seen three readings and its window is full
+        second = np.concatenate([tracks.second_differences[:, 1:], d2[:, None]], axis=1)
+        tracks = tracks._replace(feedback=history, second_differences=second)
+    else:
+        seen = np.minimum(tracks.seen + 1, 3)
+        have = seen >= 3
+        second = pushed_in(tracks.second_differences, d2, have)
+        filled = np.where(have, np.minimum(tracks.filled + 1, second.shape[1]), tracks.filled)
+        full = bool(np.all(filled == second.shape[1]))
+        tracks = tracks._replace(
+            feedback=history, seen=seen, second_differences=second, filled=filled, full=full
+        )
+    return tracks
+
+
+def sorted_window(tracks: Tracks) -> Tracks:
+    """``tracks`` of one member with its full window's usable values kept sorted from now on
+    (:func:`taken_in` then keeps them so, and the median is read off); unchanged otherwise."""
+    if tracks.ordered is not None or not tracks.full or tracks.filled.shape[0] != 1:
+        return tracks
+    return tracks._replace(
+        ordered=sorted(v for v in tracks.second_differences[0].ravel().tolist() if v > 0.0)
+    )
+
+
+def _median(values: FloatArray) -> FloatArray:
+    """The median of each row of ``values`` (B, K), as :func:`numpy.median` computes it."""
+    k = values.shape[1]
+    h = k // 2
+    if k % 2:
+        return np.partition(values, h, axis=1)[:, h]
+    part = np.partition(values, (h - 1, h), axis=1)
+    return (part[:, h - 1] + part[:, h]) / 2.0
+
+
+_ASSUMED: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+
+def _assumed_variance(r_f: FloatArray) -> FloatArray:
+    """``R_f``'s mean variance per member, (B,) (remembered for the plan's read-only arrays)."""
+    entry = _ASSUMED.get(id(r_f))
+    if entry is not None and entry[0] is r_f:
+        return entry[1]
+    assumed = np.einsum("bnn->b", r_f) / r_f.shape[1]
+    if not r_f.flags.writeable:
+        if len(_ASSUMED) > 64:
+            _ASSUMED.clear()
+        _ASSUMED[id(r_f)] = (r_f, assumed)
+    return assumed
+
+
+def measured_noise_scale(tracks: Any, r_f: FloatArray, minimum_samples: int = 20) -> FloatArray:
+    """The measured feedback noise variance over ``R_f``'s mean variance, (B,): 1 until
+    ``minimum_samples`` second differences are in, then the median estimate (at least 1e-6).
+
+    ``r_f`` is ``(B, N, N)``, or ``(1, N, N)`` for one shared by every member. NaN (missing) and
+    exactly zero (held or stuck readings) second differences are left out; a member with none
+    left (a noise-free plant at rest) gets the floor."""
+    assumed = _assumed_variance(r_f)
+    size = tracks.filled.shape[0]
+    k = tracks.second_differences.shape[1]
+    if tracks.ordered is not None and k >= minimum_samples:  # one member: its sorted window
+        ordered, n = tracks.ordered, len(tracks.ordered)
+        h = n // 2
+        middle = 0.0 if n == 0 else ordered[h] if n % 2 else (ordered[h - 1] + ordered[h]) / 2.0
+        return np.array([max(middle / (6.0 * CHI2_1_MEDIAN) / float(assumed[0]), 1e-6)])
+    if tracks.full and k >= minimum_samples:  # every member's window full: one slice, no copy
+        values = tracks.second_differences.reshape(size, -1)
+        usable = values > 0.0  # False for NaN too
+        if usable.all():
+            median = _median(values)
+        else:
+            median = np.array(
+                [np.median(v[u]) if u.any() else 0.0 for v, u in zip(values, usable, strict=True)]
+            )
+        return np.maximum(median / (6.0 * CHI2_1_MEDIAN) / assumed, 1e-6)
+    median = np.ones(size)
+    # Members that have seen as many samples share one slice (in batched trials, all of them).
+    first = int(tracks.filled[0])
+    groups = [first] if (tracks.filled == first).all() else np.unique(tracks.filled)
+    for filled in groups:
+        if filled == 0:
+            continue
+        rows = tracks.filled == filled
+        values = tracks.second_differences[rows, k - int(filled) :].reshape(int(rows.sum()), -1)
+        usable = values > 0.0  # False for NaN too
+        if usable.all():
+            median[rows] = _median(values)
+            continue
+        # Only the members with a left-out difference need a median of their own length.
+        whole = usable.all(axis=1)
+        out = np.empty(values.shape[0])
+        if whole.any():
+            out[whole] = _median(values[whole])
+        out[~whole] = [
+            np.median(v[u]) if u.any() else 0.0 for v, u in zip(values[~whole], usable[~whole], strict=True)
+        ]
+        median[rows] = out
+    measured = median / (6.0 * CHI2_1_MEDIAN)
+    scale = np.maximum(measured / assumed, 1e-6)
+    return np.where(tracks.filled >= minimum_samples, scale, 1.0)

@@ -1,0 +1,137 @@
+"""The push test's scan over the window, and a bound that tells when one member may skip it.
+
+The scan (:func:`scan`) computes, for the last ``j = 1..W`` positions ``z`` of each member,
+``llr_j = j/2 (zbar_j - p_ref)^T I (zbar_j - p_ref) / s`` with ``I = J^T R_f^-1 J`` and ``s`` the
+measured noise scale (:mod:`sshc.features.push`). Written as ``D_j = sum of the newest j (z - p_ref)``
+it is ``|D_j|_I^2 / (2 j s)``, and a sample later ``D_j = D'_{j-1} + e`` (``e`` the newest offset),
+so ``k`` samples after a scan, by the triangle inequality in the ``I`` norm,
+
+    |D_j| <= |D'_{j-k}| + |S_k|,       S_k = the sum of the k newest offsets,
+
+where ``D'`` is the scan's. For ``j >= min_samples`` and ``k < min_samples`` every ``j - k >= 1`` is a
+length the scan saw, so ``max_j llr_j <= (a_k + |S_k| / sqrt(min_samples))^2 / (2 s)`` with
+``a_k = max_i |D'_i| / sqrt(i + k)`` over the lengths ``i`` with ``i + k >= min_samples``. While that
+is below the threshold no length can pass it, and the test decides "not moved" without the scan:
+the decisions, and so every output, are the scan's (tested). The bound holds only while ``I`` and
+``p_ref`` stay those of the scan (an affine map; no restart), which :class:`SkipBound` records.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sshc._validate import FloatArray
+
+__all__ = ["SCAN_SLACK", "SkipBound", "lengths", "scan", "skip_bound", "skipped"]
+
+#: Relative margin the bound keeps below the threshold, for the rounding of the two computations.
+SCAN_SLACK = 1e-9
+
+_LENGTHS: dict[int, tuple[NDArray[np.int64], FloatArray]] = {}
+
+
+def lengths(window: int) -> tuple[NDArray[np.int64], FloatArray]:
+    """``j = 1..W`` and ``0.5 j`` as a row ``(1, W)`` (made once per window length)."""
+    out = _LENGTHS.get(window)
+    if out is None:
+        j = np.arange(1, window + 1)
+        half = 0.5 * j[None, :]
+        j.flags.writeable = half.flags.writeable = False
+        out = _LENGTHS[window] = (j, half)
+    return out
+
+
+def scan(
+    positions: FloatArray, reference: FloatArray, information: FloatArray, scale: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The means ``zbar_j`` (B, W, M), the quadratic forms ``(zbar_j - p_ref)^T I (zbar_j - p_ref)``
+    (B, W) and the ``llr_j`` (B, W) of ``positions`` (B, W, M, oldest first) against ``reference``
+    (B, M), with ``information`` (B, M, M) and the noise ``scale`` (B,)."""
+    window = positions.shape[1]
+    j, half_j = lengths(window)
+    means = np.cumsum(positions[:, ::-1], axis=1) / j[None, :, None]
+    offset = means - reference[:, None, :]
+    quadratic = np.einsum("bjm,bmk,bjk->bj", offset, information, offset)
+    return means, quadratic, half_j * quadratic / scale[:, None]
+
+
+class SkipBound(NamedTuple):
+    """What one member's last scan leaves for skipping the next ones (see the module docstring).
+
+    Attributes
+    ----------
+    peaks : tuple of float
+        ``a_k`` for ``k = 1, 2, ...`` (``min_samples - 1`` of them).
+    since : int
+        Samples taken in since the scan (``k``).
+    total : tuple of float
+        ``S_k``, the sum of their offsets from ``reference`` (M,).
+    reference : tuple of float
+        ``p_ref`` of the scan (M,).
+    information : ndarray, shape (1, M, M)
+        ``I`` of the scan (the object itself: the bound holds only while it is the same).
+    rows : tuple of tuple of float
+        ``I`` as Python floats.
+    """
+
+    peaks: tuple[float, ...]
+    since: int
+    total: tuple[float, ...]
+    reference: tuple[float, ...]
+    information: FloatArray
+    rows: tuple[tuple[float, ...], ...]
+
+
+def skip_bound(
+    quadratic: FloatArray,
+    filled: int,
+    min_samples: int,
+    reference: FloatArray,
+    information: FloatArray,
+) -> SkipBound | None:
+    """The bound after a scan of one member whose ``quadratic`` forms (W,) hold ``filled`` lengths,
+    or None when no later sample could be decided from it (``min_samples`` of 1)."""
+    horizon = min_samples - 1
+    if horizon < 1 or information.flags.writeable:
+        return None  # an information matrix that may change in place cannot be trusted later
+    i = np.arange(1, filled + 1)
+    norms = i * np.sqrt(quadratic[:filled])  # |D_i|_I: the mean's offset times the length
+    k = np.arange(1, horizon + 1)[:, None]
+    ratio = np.where(i[None, :] + k >= min_samples, norms[None, :] / np.sqrt(i[None, :] + k), 0.0)
+    peaks = ratio.max(axis=1)
+    m = reference.shape[0]
+    return SkipBound(
+        tuple(peaks.tolist()),
+        0,
+        (0.0,) * m,
+        tuple(reference.tolist()),
+        information,
+        tuple(tuple(row) for row in information[0].tolist()),
+    )
+
+
+def skipped(
+    bound: SkipBound | None,
+    position: list[float],
+    information: FloatArray,
+    scale: float,
+    threshold: float,
+    min_samples: int,
+) -> SkipBound | None:
+    """The bound one sample on, if it shows that no length can pass ``threshold`` at this sample
+    (the scan may be skipped), else None (scan). ``position`` is the newest ``z`` (M,)."""
+    if bound is None or information is not bound.information or bound.since + 1 > len(bound.peaks):
+        return None
+    total = tuple(t + z - r for t, z, r in zip(bound.total, position, bound.reference, strict=True))
+    norm2 = 0.0
+    for row, t in zip(bound.rows, total, strict=True):
+        norm2 += t * sum(a * b for a, b in zip(row, total, strict=True))
+    k = bound.since + 1
+    reach = bound.peaks[k - 1] + math.sqrt(max(norm2, 0.0) / min_samples)
+    if reach * reach >= 2.0 * scale * threshold * (1.0 - SCAN_SLACK):
+        return None
+    return bound._replace(since=k, total=total)
