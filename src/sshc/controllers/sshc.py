@@ -33,7 +33,7 @@ from sshc.estimation.kernels.base import Posterior
 from sshc.estimation.layout import FilterState, expand, initial_filter_state
 from sshc.estimation.model import SSHCParams
 from sshc.estimation.plan import FilterPlan, filter_plan
-from sshc.features.base import HOOKS, Feature, Step
+from sshc.features.base import HOOKS, Feature, Step, constant_mask
 from sshc.features.sets import default_features, describe_features, feature_set
 from sshc.synergy.base import SynergyMap
 
@@ -210,7 +210,7 @@ class BatchedSSHC:
                     done.window,
                     None,
                     None,
-                    np.zeros(self.size, dtype=bool),
+                    constant_mask((self.size,), False),
                     None,
                 )
                 posterior = Posterior(done.state.x, done.state.P, done.feedback_nis)

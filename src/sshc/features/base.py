@@ -37,7 +37,7 @@ from sshc.estimation.plan import FilterPlan
 from sshc.features.evidence import FeedbackPositions, feedback_evidence
 from sshc.synergy.base import Box
 
-__all__ = ["HOOKS", "Feature", "Step", "clip"]
+__all__ = ["HOOKS", "Feature", "Step", "clip", "constant_mask"]
 
 #: The hooks, in the order the controller calls them within a step.
 HOOKS = ("screen", "restart", "noise", "gate", "after", "guard")
@@ -97,7 +97,7 @@ class Step:
         self.feedback_valid: BoolArray | None = None
         self.feedback_finite = False
         self.command_finite = False
-        self.hold: BoolArray = np.zeros(state.size, dtype=bool)
+        self.hold: BoolArray = constant_mask((state.size,), False)
         self.q_scale: FloatArray | None = None
         self.r_scale: FloatArray | None = None
         self.feedback_used: BoolArray | None = None
@@ -119,7 +119,7 @@ class Step:
         if self.feedback_finite:
             if self.feedback_valid is not None:
                 return self.feedback_valid.copy()
-            return np.ones(self.feedback.shape, dtype=bool)
+            return constant_mask(self.feedback.shape, True)
         finite = np.isfinite(self.feedback)
         return finite if self.feedback_valid is None else finite & self.feedback_valid
 
@@ -130,6 +130,23 @@ class Step:
             valid = None if plain else self.usable_feedback()
             self._evidence = feedback_evidence(self.plan, self.state, self.feedback, valid)
         return self._evidence
+
+
+_MASKS: dict[tuple[tuple[int, ...], bool], BoolArray] = {}
+
+
+def constant_mask(shape: tuple[int, ...], value: bool) -> BoolArray:
+    """A read-only boolean array of ``shape`` filled with ``value`` (made once per shape): the
+    masks of a plain step, which the features read and never write."""
+    key = (shape, value)
+    out = _MASKS.get(key)
+    if out is None:
+        if len(_MASKS) > 64:
+            _MASKS.clear()
+        out = np.full(shape, value, dtype=bool)
+        out.flags.writeable = False
+        _MASKS[key] = out
+    return out
 
 
 def clip(box: Box, x: FloatArray) -> FloatArray:

@@ -68,6 +68,8 @@ class FaultState(NamedTuple):
     runs_clear: bool = True
     #: Some member holding.
     any_holding: bool = False
+    #: Steps screened (every member steps together): the ``steps`` count.
+    steps: int = 0
 
 
 def gate_inputs(step: Step, b: int, used: BoolArray | None = None) -> tuple[FloatArray, FloatArray]:

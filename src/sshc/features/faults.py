@@ -106,7 +106,7 @@ class FaultHandling:
             holding=np.zeros(size, dtype=bool),
             recent=np.repeat(positions[:, None, :], plan.params[0].d_c + 1, axis=1),
             last_output=np.zeros((size, n)),
-            counts={k: np.zeros(size, dtype=np.int64) for k in COUNTERS},
+            counts={k: np.zeros(size, dtype=np.int64) for k in COUNTERS if k != "steps"},
             last_accepted=np.full((size, n), np.nan),
             jump_limit=(
                 np.full((plan.size, n), np.inf)
@@ -126,15 +126,15 @@ class FaultHandling:
     def screen(self, state: FaultState, step: Step) -> FaultState:
         """Decide which feedback rows and command components the filter may use."""
         counts = state.counts
-        counts["steps"] += 1
         q_f, v_c = step.feedback, step.command
         if state.quiet and state.all_alive and self.stuck_samples is None and self._plain(state, step):
             # Every reading plausible, no jump, every command valid, no component timed out: what
             # the general path below finds in this case, in one pass.
             step.feedback_finite = step.command_finite = True
             if self.gating is not None:
-                state = state._replace(last_accepted=q_f.copy())
-            return state
+                return state._replace(last_accepted=q_f.copy(), steps=state.steps + 1)
+            return state._replace(steps=state.steps + 1)
+        state = state._replace(steps=state.steps + 1)
         finite_f = np.isfinite(q_f)
         valid = finite_f & (q_f >= state.lower) & (q_f <= state.upper)
         if not valid.all():
@@ -358,8 +358,9 @@ class FaultHandling:
     def summary(state: FaultState) -> dict[str, float]:
         """Counts since the start, summed over members, each also as ``*_rate`` per member-step."""
         # Integer counts: a Python sum of a few members' counts is exact and cheaper than numpy's.
-        out = {k: float(sum(v.tolist()) if v.shape[0] <= 64 else v.sum()) for k, v in state.counts.items()}
-        steps = out["steps"]
+        steps = float(state.steps * state.since_valid.shape[0])
+        out = {"steps": steps}
+        out |= {k: float(sum(v.tolist()) if v.shape[0] <= 64 else v.sum()) for k, v in state.counts.items()}
         for key, rate in _RATE_KEYS:
             out[rate] = out[key] / steps if steps else 0.0
         return out

@@ -142,11 +142,22 @@ class StallRestart:
         command = (
             step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
         )
+        if not state.active and _at_rest(command):
+            # No track and none beginning: the free courses matter only to tracks, and a track
+            # that begins sets its own, so advancing them would change nothing that is read.
+            return state
         box = step.plan.control_box
         tracks = advance_tracks(state.grids, state.tracks, step.start_positions, command, box, step.plan.dt)
         if tracks.direction is state.tracks.direction:  # no track began
             return state._replace(tracks=tracks)
         return state._replace(tracks=tracks, active=bool(tracks.direction.any()))
+
+
+def _at_rest(command: FloatArray) -> bool:
+    """Whether every command component is zero."""
+    if command.shape[0] == 1:
+        return not any(c != 0.0 for c in command[0].tolist())
+    return not bool(np.any(command != 0.0))
 
 
 def _reverses(direction: FloatArray, command: FloatArray) -> bool:
