@@ -82,7 +82,8 @@ class FeedbackReduction(NamedTuple):
     ``y = T p'_f - offset`` ``(M,)`` measures p with covariance ``r_y``; ``r_state`` is
     ``blockdiag(R_y, R_c, ..., R_c)`` ``(n, n)``, the covariance of ``[y, command window]``.
     ``screen`` ``(M + N, N)`` stacks ``T`` above ``C``, where ``|C (p'_f - q0)|^2`` is the part of
-    the feedback's normalised innovation that no p explains (the least-squares residual).
+    the feedback's normalised innovation that no p explains (the least-squares residual), and
+    ``residual_offset`` ``(N,)`` is ``C q0``.
     """
 
     t_map: FloatArray
@@ -90,6 +91,7 @@ class FeedbackReduction(NamedTuple):
     r_y: FloatArray
     r_state: FloatArray
     screen: FloatArray
+    residual_offset: FloatArray
 
 
 @dataclass(frozen=True, eq=False)
@@ -228,7 +230,8 @@ class FilterPlan:
         for j in range(self.n_slots):
             lo = m * (1 + j)
             r_state[lo : lo + m, lo : lo + m] = r_c
-        out = FeedbackReduction(t_map, t_map @ origin, r_y, r_state, np.concatenate([t_map, c_map]))
+        screen = np.concatenate([t_map, c_map])
+        out = FeedbackReduction(t_map, t_map @ origin, r_y, r_state, screen, screen[m:] @ origin)
         for value in out:
             value.flags.writeable = False
         return out

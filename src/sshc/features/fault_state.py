@@ -51,7 +51,8 @@ class FaultState(NamedTuple):
     joint_run: IntArray
     block_run: IntArray
     holding: BoolArray
-    recent: FloatArray
+    #: The output positions (B, M) of the last ``d_c + 1`` steps, oldest first.
+    recent: tuple[FloatArray, ...]
     last_output: FloatArray
     counts: dict[str, IntArray]
     lower: FloatArray

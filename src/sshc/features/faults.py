@@ -104,7 +104,7 @@ class FaultHandling:
             joint_run=np.zeros((size, n), dtype=np.int64),
             block_run=np.zeros(size, dtype=np.int64),
             holding=np.zeros(size, dtype=bool),
-            recent=np.repeat(positions[:, None, :], plan.params[0].d_c + 1, axis=1),
+            recent=(positions.copy(),) * (plan.params[0].d_c + 1),
             last_output=np.zeros((size, n)),
             counts={k: np.zeros(size, dtype=np.int64) for k in COUNTERS if k != "steps"},
             last_accepted=np.full((size, n), np.nan),
@@ -315,7 +315,7 @@ class FaultHandling:
         m, d_f, n_slots = plan.n_controls, plan.params[0].d_f, plan.n_slots
         x = step.state.x.copy()
         slots = x[:, m:].reshape(x.shape[0], n_slots, m)
-        target = state.recent[:, 0]
+        target = state.recent[0]
         held = slots.copy()
         held[:, d_f:] = 0.0
         position = target - plan.dt * held[:, :d_f].sum(axis=1)
@@ -336,10 +336,10 @@ class FaultHandling:
         if ok is not None and not ok.all():
             state.counts["output_faults"] += ~ok
             q = np.where(ok[:, None], q, state.last_output)
-            position = np.where(ok[:, None], position, state.recent[:, -1])
+            position = np.where(ok[:, None], position, state.recent[-1])
             step.joint_command, step.position = q, position
-        recent = np.concatenate([state.recent[:, 1:], position[:, None]], axis=1)
-        return state._replace(recent=recent, last_output=q.copy())
+        # The positions are the step's own arrays, never written after the step: kept, not copied.
+        return state._replace(recent=(*state.recent[1:], position), last_output=q.copy())
 
     @staticmethod
     def with_alive(state: FaultState, joints: object, members: object, alive: bool) -> FaultState:

@@ -19,6 +19,7 @@ the decisions, and so every output, are the scan's (tested). The bound holds onl
 from __future__ import annotations
 
 import math
+import operator
 from typing import NamedTuple
 
 import numpy as np
@@ -114,6 +115,10 @@ def skip_bound(
     )
 
 
+def _add_offset(total: float, position: float, reference: float) -> float:
+    return total + position - reference
+
+
 def skipped(
     bound: SkipBound | None,
     position: list[float],
@@ -126,10 +131,8 @@ def skipped(
     (the scan may be skipped), else None (scan). ``position`` is the newest ``z`` (M,)."""
     if bound is None or information is not bound.information or bound.since + 1 > len(bound.peaks):
         return None
-    total = tuple(t + z - r for t, z, r in zip(bound.total, position, bound.reference, strict=True))
-    norm2 = 0.0
-    for row, t in zip(bound.rows, total, strict=True):
-        norm2 += t * sum(a * b for a, b in zip(row, total, strict=True))
+    total = tuple(map(_add_offset, bound.total, position, bound.reference))
+    norm2 = sum(t * sum(map(operator.mul, row, total)) for t, row in zip(total, bound.rows, strict=True))
     k = bound.since + 1
     reach = bound.peaks[k - 1] + math.sqrt(max(norm2, 0.0) / min_samples)
     if reach * reach >= 2.0 * scale * threshold * (1.0 - SCAN_SLACK):

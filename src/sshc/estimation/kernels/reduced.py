@@ -77,9 +77,8 @@ def reduced_z(
     z = np.empty((fb.shape[0], plan.n_state))
     np.subtract(screened[:, :m], red.offset, out=z[:, :m])
     z[:, m:] = window
-    assert plan.affine is not None
     residual = screened[:, m:]
-    residual -= red.screen[m:] @ plan.affine[0]
+    residual -= red.residual_offset
     return z, residual
 
 
