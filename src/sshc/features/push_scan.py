@@ -13,7 +13,7 @@ length the scan saw, so ``max_j llr_j <= (a_k + |S_k| / sqrt(min_samples))^2 / (
 ``a_k = max_i |D'_i| / sqrt(i + k)`` over the lengths ``i`` with ``i + k >= min_samples``. While that
 is below the threshold no length can pass it, and the test decides "not moved" without the scan:
 the decisions, and so every output, are the scan's (tested). The bound holds only while ``I`` and
-``p_ref`` stay those of the scan (an affine map; no restart), which :class:`SkipBound` records.
+``p_ref`` stay those of the scan (no restart; ``I`` the same bits), which :class:`SkipBound` records.
 """
 
 from __future__ import annotations
@@ -73,8 +73,9 @@ class SkipBound(NamedTuple):
         ``S_k``, the sum of their offsets from ``reference`` (M,).
     reference : tuple of float
         ``p_ref`` of the scan (M,).
-    information : ndarray, shape (1, M, M)
-        ``I`` of the scan (the object itself: the bound holds only while it is the same).
+    information : bytes
+        ``I`` of the scan, its bytes (the bound holds only while ``I`` is the same: always for an
+        affine map, between breakpoints for piecewise-linear ROC tables).
     rows : tuple of tuple of float
         ``I`` as Python floats.
     """
@@ -83,7 +84,7 @@ class SkipBound(NamedTuple):
     since: int
     total: tuple[float, ...]
     reference: tuple[float, ...]
-    information: FloatArray
+    information: bytes
     rows: tuple[tuple[float, ...], ...]
 
 
@@ -97,8 +98,8 @@ def skip_bound(
     """The bound after a scan of one member whose ``quadratic`` forms (W,) hold ``filled`` lengths,
     or None when no later sample could be decided from it (``min_samples`` of 1)."""
     horizon = min_samples - 1
-    if horizon < 1 or information.flags.writeable:
-        return None  # an information matrix that may change in place cannot be trusted later
+    if horizon < 1:
+        return None
     i = np.arange(1, filled + 1)
     norms = i * np.sqrt(quadratic[:filled])  # |D_i|_I: the mean's offset times the length
     k = np.arange(1, horizon + 1)[:, None]
@@ -110,7 +111,7 @@ def skip_bound(
         0,
         (0.0,) * m,
         tuple(reference.tolist()),
-        information,
+        information.tobytes(),
         tuple(tuple(row) for row in information[0].tolist()),
     )
 
@@ -129,7 +130,7 @@ def skipped(
 ) -> SkipBound | None:
     """The bound one sample on, if it shows that no length can pass ``threshold`` at this sample
     (the scan may be skipped), else None (scan). ``position`` is the newest ``z`` (M,)."""
-    if bound is None or information is not bound.information or bound.since + 1 > len(bound.peaks):
+    if bound is None or bound.since + 1 > len(bound.peaks) or information.tobytes() != bound.information:
         return None
     total = tuple(map(_add_offset, bound.total, position, bound.reference))
     norm2 = sum(t * sum(map(operator.mul, row, total)) for t, row in zip(total, bound.rows, strict=True))
