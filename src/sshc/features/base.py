@@ -86,6 +86,29 @@ class Step:
         Per-step records features add (``str -> ndarray of shape (B,)``).
     """
 
+    __slots__ = (
+        "_evidence",
+        "command",
+        "command_finite",
+        "diagnostics",
+        "feedback",
+        "feedback_finite",
+        "feedback_used",
+        "feedback_valid",
+        "hold",
+        "initial_state",
+        "joint_command",
+        "nis_computed",
+        "plan",
+        "position",
+        "posterior",
+        "predicted",
+        "q_scale",
+        "r_scale",
+        "start_positions",
+        "state",
+    )
+
     def __init__(
         self, plan: FilterPlan, state: FilterState, feedback: FloatArray, command: FloatArray
     ) -> None:

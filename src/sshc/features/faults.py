@@ -36,7 +36,7 @@ import numpy as np
 
 from sshc._validate import BoolArray, FloatArray, as_positive
 from sshc.estimation.plan import FilterPlan
-from sshc.features.base import Step
+from sshc.features.base import Step, constant_mask
 from sshc.features.fault_state import COUNTERS, FaultState, frozen_covariance, gate_inputs
 from sshc.features.gating import (
     Gating,
@@ -224,7 +224,9 @@ class FaultHandling:
 
     def noise(self, state: FaultState, step: Step) -> FloatArray | None:
         """No position process noise for members that use no feedback this step."""
-        if step.feedback_valid is None and not step.hold.any():
+        if step.feedback_valid is None and (
+            step.hold is constant_mask((step.size,), False) or not step.hold.any()
+        ):
             return None
         blind = step.hold | ~np.any(step.usable_feedback(), axis=1)
         if not blind.any():
@@ -298,6 +300,14 @@ class FaultHandling:
 
     def after(self, state: FaultState, step: Step) -> FaultState:
         """Start a hold: move the estimate to where the servo has brought the hand."""
+        none = constant_mask((step.size,), False)
+        if (
+            not step.diagnostics
+            and not state.any_holding
+            and step.hold is none
+            and (step.predicted is None or step.predicted.model_fault is none)
+        ):
+            return state  # a plain step: nothing to count, no hold before or now
         for key, counter in (("estimator_fault", "estimator_faults"), ("update_skipped", "updates_skipped")):
             if key in step.diagnostics:
                 state.counts[counter] += step.diagnostics[key]

@@ -26,6 +26,7 @@ lock-out of 25 samples delayed the release from 0.16 s to 0.24-0.26 s, and one o
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
@@ -235,11 +236,21 @@ _INFO: dict[bytes, tuple[FloatArray, FloatArray, bool] | None] = {}
 def passes_precision_test(gating: Gating, innovation: FloatArray, precision: FeedbackPrecision) -> bool:
     """:func:`passes_first_test` with every row used, from ``S_f^-1`` as the update had it
     (:class:`~sshc.estimation.kernels.base.FeedbackPrecision`): the leave-one-out residual of joint
-    i is ``(S_f^-1 e)_i / sqrt((S_f^-1)_ii)``."""
+    i is ``(S_f^-1 e)_i / sqrt((S_f^-1)_ii)``.
+
+    Compared squared, with a margin of :data:`PRECISION_SLACK` for the rounding: True only where
+    the first test passes for certain; a False sends the step to the gate's own test, which decides
+    on the first test's numbers."""
     solved, diagonal = precision.solve_and_diagonal(innovation)
-    if not (np.all(np.isfinite(solved)) and np.all(diagonal > 0.0)):
+    # A finite sum means every entry is finite (a huge one that overflows it answers False: safe).
+    if not (math.isfinite(float(solved.sum())) and float(diagonal.min()) > 0.0):
         return False
-    return not bool(np.any(np.abs(solved) > gating.joint_threshold * np.sqrt(diagonal)))
+    limit = gating.joint_threshold**2 * (1.0 - PRECISION_SLACK)
+    return bool(np.all(solved * solved <= limit * diagonal))
+
+
+#: Relative margin of :func:`passes_precision_test` below the gate's threshold.
+PRECISION_SLACK = 1e-9
 
 
 def passes_first_test(gating: Gating, innovation: FloatArray, s_f: FloatArray, used: BoolArray) -> bool:
