@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from sshc.controllers.sshc import BatchedSSHC, SSHController
 from sshc.estimation.defaults import default_params
@@ -25,6 +26,7 @@ from sshc.features.stall import (
     settled_tracks,
     stall_grids,
 )
+from sshc.synergy.base import SynergyMap
 from sshc.synergy.linear import paper_synergy
 
 STEPS = 700
@@ -166,3 +168,90 @@ def test_stall_state_read_through_the_controller_is_settled() -> None:
     for _ in range(10):
         ctl.step(np.array([0.5, 0.5, -0.5]), np.array([0.5, 0.0]))
     assert ctl.feature_state("stall_restart").tracks.pending == ()
+
+
+def _rests_and_pushes(synergy: SynergyMap, sd: float, seed: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Feedback around the middle of the control box with pushes of one joint, and commands
+    with long rests."""
+    rng = np.random.default_rng(seed)
+    n, m = synergy.n_joints, synergy.n_controls
+    t = np.arange(steps)
+    command = 0.4 * np.sin(2 * np.pi * t / 120.0)[:, None] * np.ones(m)
+    command[(t // 300) % 2 == 1] = 0.0
+    box = synergy.control_box
+    posture = np.asarray(synergy(0.5 * (box.lower + box.upper)), dtype=np.float64)
+    feedback = posture + rng.normal(0.0, sd, (steps, n))
+    for start in range(350, steps, 600):
+        feedback[start : start + 60, int(rng.integers(n))] += 6.0 * sd
+    return feedback, command
+
+
+def test_skipping_the_push_scan_changes_no_decision(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The bound of sshc.features.push_scan lets one member skip the scan; with the scan at every
+    # sample instead, every output is the same, on an affine map and on the ROC tables.
+    import sshc.features.push as push
+    from sshc.synergy.builtin import builtin_roc_synergy
+    from sshc.synergy.limited import JointLimitedSynergy
+
+    cases = [
+        (default_params(paper_synergy(), feedback_variance=0.3), 0.55),
+        (
+            default_params(
+                JointLimitedSynergy(builtin_roc_synergy(("Power Grasp", "Tip Grasp"))), feedback_variance=4e-4
+            ),
+            0.02,
+        ),
+    ]
+    for params, sd in cases:
+        n = params.synergy.n_joints
+        feedback, command = _rests_and_pushes(params.synergy, sd, 11, 2400)
+        scans = {"skipping": 0, "scanning": 0}
+        outputs = {}
+        for mode in scans:
+            calls = {"scan": 0}
+
+            def counted(*args: object, _calls: dict[str, int] = calls, _scan: object = push.scan) -> object:
+                _calls["scan"] += 1
+                return _scan(*args)  # type: ignore[operator]
+
+            monkeypatch.setattr(push, "scan", counted)
+            if mode == "scanning":
+                monkeypatch.setattr(push, "skipped", lambda *args: None)
+            ctl = SSHController(params)
+            outputs[mode] = (
+                np.array([ctl.step(feedback[k], command[k]) for k in range(2400)]),
+                ctl.summary(),
+            )
+            scans[mode] = calls["scan"]
+            monkeypatch.undo()
+        assert np.array_equal(outputs["skipping"][0], outputs["scanning"][0])
+        assert outputs["skipping"][1] == outputs["scanning"][1]
+        assert outputs["skipping"][1]["push_restarts"] > 0  # the pushes were found
+        assert scans["skipping"] < 0.5 * scans["scanning"], (scans, n)  # and most scans were skipped
+
+
+def test_the_precision_test_passes_only_where_the_first_test_does() -> None:
+    from sshc.estimation.kernels.base import FeedbackPrecision
+    from sshc.features.gating import passes_precision_test
+
+    gating = Gating()
+    rng = np.random.default_rng(8)
+    agree = 0
+    for trial in range(400):
+        n, m = int(rng.integers(2, 12)), int(rng.integers(1, 4))
+        jac = rng.normal(size=(n, m))
+        a = rng.normal(size=(m, m))
+        p_pp = a @ a.T + 0.05 * np.eye(m)
+        variance = rng.uniform(0.1, 2.0, n)
+        s_f = jac @ p_pp @ jac.T + np.diag(variance)
+        u = jac / variance[:, None]
+        k = np.linalg.inv(np.linalg.inv(p_pp) + jac.T @ u)  # Woodbury: S_f^-1 = R^-1 - U K U^T
+        low_rank = FeedbackPrecision(None, variance, u, k)
+        whitener = FeedbackPrecision(np.linalg.inv(np.linalg.cholesky(s_f)))
+        innovation = rng.normal(scale=float(rng.uniform(0.5, 3.0)), size=n) * np.sqrt(np.diag(s_f))
+        exact = passes_first_test(gating, innovation, s_f, np.ones(n, dtype=bool))
+        for precision in (low_rank, whitener):
+            quick = passes_precision_test(gating, innovation, precision)
+            assert not quick or exact, trial  # never passes what the first test gates
+            agree += quick == exact
+    assert agree >= 0.99 * 800  # and disagrees only within the rounding margin
