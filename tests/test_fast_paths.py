@@ -255,3 +255,29 @@ def test_the_precision_test_passes_only_where_the_first_test_does() -> None:
             assert not quick or exact, trial  # never passes what the first test gates
             agree += quick == exact
     assert agree >= 0.99 * 800  # and disagrees only within the rounding margin
+
+
+def test_stall_samples_located_together_are_those_located_one_by_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    # On a map that is not affine the stall posterior locates its evidence samples together, when
+    # it is formed; located at every step instead, every output is the same bit for bit.
+    from sshc.features.base import Step
+    from sshc.synergy.builtin import builtin_roc_synergy
+    from sshc.synergy.limited import JointLimitedSynergy
+
+    synergy = JointLimitedSynergy(builtin_roc_synergy(("Power Grasp", "Tip Grasp")))
+    params = default_params(synergy, feedback_variance=4e-4)
+    feedback, command = _rests_and_pushes(synergy, 0.02, 12, 1500)
+    feedback[rng_rows(1500, 0.03, 13)] = np.nan  # missing readings: located on fewer rows
+    outputs = []
+    for one_by_one in (False, True):
+        if one_by_one:
+            monkeypatch.setattr(Step, "has_evidence", property(lambda self: True))
+        ctl = SSHController(params)
+        outputs.append((np.array([ctl.step(feedback[k], command[k]) for k in range(1500)]), ctl.summary()))
+    assert np.array_equal(outputs[0][0], outputs[1][0])
+    assert outputs[0][1] == outputs[1][1] and outputs[0][1]["stall_restarts"] > 0
+
+
+def rng_rows(steps: int, fraction: float, seed: int) -> np.ndarray:
+    """A random mask of (steps, 20) entries, ``fraction`` of them set."""
+    return np.random.default_rng(seed).random((steps, 20)) < fraction

@@ -149,10 +149,18 @@ class Step:
     def evidence(self) -> FeedbackPositions:
         """Where the usable feedback puts each member's hand on the manifold (computed once)."""
         if self._evidence is None:
-            plain = self.feedback_valid is None and (self.feedback_finite or np.isfinite(self.feedback).all())
-            valid = None if plain else self.usable_feedback()
-            self._evidence = feedback_evidence(self.plan, self.state, self.feedback, valid)
+            self._evidence = feedback_evidence(self.plan, self.state, self.feedback, self.evidence_rows())
         return self._evidence
+
+    def evidence_rows(self) -> BoolArray | None:
+        """The feedback rows :meth:`evidence` locates the hand from (None: all)."""
+        plain = self.feedback_valid is None and (self.feedback_finite or np.isfinite(self.feedback).all())
+        return None if plain else self.usable_feedback()
+
+    @property
+    def has_evidence(self) -> bool:
+        """Whether :meth:`evidence` has been computed this step."""
+        return self._evidence is not None
 
 
 _MASKS: dict[tuple[tuple[int, ...], bool], BoolArray] = {}

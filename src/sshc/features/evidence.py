@@ -16,12 +16,13 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.layout import FilterState
 from sshc.estimation.plan import FilterPlan
 
-__all__ = ["FeedbackPositions", "feedback_evidence", "feedback_positions"]
+__all__ = ["FeedbackPositions", "evidence_from", "feedback_evidence", "feedback_positions"]
 
 
 class FeedbackPositions(NamedTuple):
@@ -54,10 +55,19 @@ def _positions(
         try:
             covariance = np.asarray(np.linalg.inv(information), dtype=np.float64)
         except np.linalg.LinAlgError:  # some member has a coordinate that no joint feels
-            covariance = np.asarray(np.linalg.pinv(information), dtype=np.float64)
+            covariance = np.stack([_inverse(info) for info in information])
     score = (residual[:, None, :] @ r_inv_j)[:, 0]  # J^T R_f^-1 e, (B, M)
     step = (covariance @ score[:, :, None])[:, :, 0]
     return FeedbackPositions(p + step, information, covariance)
+
+
+def _inverse(information: FloatArray) -> FloatArray:
+    """One member's covariance: the inverse, or the pseudo-inverse where it is singular (as the
+    member alone gets it)."""
+    try:
+        return np.asarray(np.linalg.inv(information), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        return np.asarray(np.linalg.pinv(information), dtype=np.float64)
 
 
 _INFORMATION: dict[int, tuple[object, FloatArray, dict[int, tuple[FloatArray, FloatArray]]]] = {}
@@ -125,8 +135,17 @@ def _general(
 ) -> FeedbackPositions:
     m = plan.n_controls
     p = np.ascontiguousarray(state.x[:, :m])
+    return evidence_from(plan, p, state.group_param[state.group], feedback, valid)
+
+
+def evidence_from(
+    plan: FilterPlan, p: FloatArray, params: NDArray[np.intp], feedback: FloatArray, valid: BoolArray | None
+) -> FeedbackPositions:
+    """:class:`FeedbackPositions` of ``feedback`` ``(B, N)`` on the rows of ``valid`` (None: all),
+    linearised at ``p`` ``(B, M)``, member ``b`` with parameter set ``params[b]``: the general form of
+    :func:`feedback_evidence`, whatever the map. Each member's numbers are those it gets alone, so
+    samples of several steps may be stacked on the leading axis and located in one call."""
     value, jac = plan.linearise(p)
-    params = state.group_param[state.group]
     residual = feedback - value
     use = np.isfinite(residual) & np.isfinite(jac).all(axis=2)
     if valid is not None:

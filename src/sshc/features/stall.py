@@ -39,7 +39,7 @@ coordinates, ``N`` joints, ``S_i`` grid points of coordinate ``i``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step, clip
-from sshc.features.evidence import FeedbackPositions
+from sshc.features.evidence import FeedbackPositions, evidence_from
 from sshc.synergy.base import Box
 
 __all__ = [
@@ -110,7 +110,20 @@ class StallRestart:
         if not state.active:  # no track: no evidence to gather, nothing can reverse
             return state
         m = step.plan.n_controls
-        tracks = _gathered(state.grids, state.tracks, step.evidence())
+        if step.plan.affine is None and not step.has_evidence:
+            # Linearising a map that is not affine costs more than the evidence's other numbers:
+            # the samples are located together when the posteriors are formed.
+            x = step.state.x
+            later = Unlocated(
+                step.plan,
+                np.ascontiguousarray(x[:, :m]),
+                step.state.group_param[step.state.group],
+                step.feedback.copy(),
+                step.evidence_rows(),
+            )
+            tracks = _gathered(state.grids, state.tracks, later)
+        else:
+            tracks = _gathered(state.grids, state.tracks, step.evidence())
         x = step.state.x
         command = (
             step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
@@ -167,6 +180,43 @@ def _reverses(direction: FloatArray, command: FloatArray) -> bool:
     return bool(np.any(direction * command < 0.0))
 
 
+class Unlocated(NamedTuple):
+    """A feedback sample whose positions are still to be found
+    (:func:`~sshc.features.evidence.evidence_from`'s arguments for its B members)."""
+
+    plan: FilterPlan
+    p: FloatArray
+    params: NDArray[np.intp]
+    feedback: FloatArray
+    valid: BoolArray | None
+
+
+def _located(pending: tuple[tuple[Any, ...], ...]) -> tuple[tuple[FloatArray, FloatArray, FloatArray], ...]:
+    """The pending samples with every :class:`Unlocated` one located, all of them in one call."""
+    later = [k for k, sample in enumerate(pending) if isinstance(sample[1], Unlocated)]
+    if not later:
+        return pending
+    samples = [pending[k][1] for k in later]
+    b = samples[0].p.shape[0]
+    plan = samples[0].plan
+    valid = None
+    if any(s.valid is not None for s in samples):
+        every = np.ones(samples[0].feedback.shape, dtype=bool)
+        valid = np.concatenate([every if s.valid is None else s.valid for s in samples])
+    located = evidence_from(
+        plan,
+        np.concatenate([s.p for s in samples]),
+        np.concatenate([s.params for s in samples]),
+        np.concatenate([s.feedback for s in samples]),
+        valid,
+    )
+    out = list(pending)
+    for i, k in enumerate(later):
+        rows = slice(i * b, (i + 1) * b)
+        out[k] = (pending[k][0], located.positions[rows], located.covariance[rows])
+    return tuple(out)
+
+
 class StallTracks(NamedTuple):
     """The stall posteriors of B members.
 
@@ -183,14 +233,15 @@ class StallTracks(NamedTuple):
         without the evidence still ``pending`` (:func:`settled_tracks` adds it).
     pending : tuple of (free (B, M), positions (B, M), covariance (B, M, M))
         Evidence samples gathered since the posteriors were last formed, oldest first: each its
-        free course ``f_k`` and the feedback's positions and covariance.
+        free course ``f_k`` and the feedback's positions and covariance, or ``(f_k, Unlocated)``
+        for a sample to be located when the posteriors are formed.
     """
 
     direction: FloatArray
     start: FloatArray
     free: FloatArray
     log_likelihood: tuple[FloatArray, ...]
-    pending: tuple[tuple[FloatArray, FloatArray, FloatArray], ...] = ()
+    pending: tuple[tuple[Any, ...], ...] = ()
 
 
 def stall_grids(box: Box, step: float) -> tuple[FloatArray, ...]:
@@ -226,8 +277,14 @@ def condition_tracks(
     return _gathered(grids, tracks, located)
 
 
-def _gathered(grids: tuple[FloatArray, ...], tracks: StallTracks, located: FeedbackPositions) -> StallTracks:
-    sample = (tracks.free[:, 0], located.positions, located.covariance)
+def _gathered(
+    grids: tuple[FloatArray, ...], tracks: StallTracks, located: FeedbackPositions | Unlocated
+) -> StallTracks:
+    sample: tuple[Any, ...]
+    if isinstance(located, Unlocated):
+        sample = (tracks.free[:, 0], located)
+    else:
+        sample = (tracks.free[:, 0], located.positions, located.covariance)
     tracks = tracks._replace(pending=(*tracks.pending, sample))
     return settled_tracks(grids, tracks) if len(tracks.pending) >= PENDING else tracks
 
@@ -241,9 +298,10 @@ def settled_tracks(grids: tuple[FloatArray, ...], tracks: StallTracks) -> StallT
     the tracks have been settled)."""
     if not tracks.pending:
         return tracks
-    free = np.stack([sample[0] for sample in tracks.pending])  # (K, B, M)
-    positions = np.stack([sample[1] for sample in tracks.pending])
-    variance = np.einsum("kbmm->kbm", np.stack([sample[2] for sample in tracks.pending]))
+    pending = _located(tracks.pending)
+    free = np.stack([sample[0] for sample in pending])  # (K, B, M)
+    positions = np.stack([sample[1] for sample in pending])
+    variance = np.einsum("kbmm->kbm", np.stack([sample[2] for sample in pending]))
     felt = variance > 0.0  # a coordinate no joint feels gathers nothing
     precision = np.where(felt, 1.0 / np.where(felt, variance, 1.0), 0.0)
     out = list(tracks.log_likelihood)
