@@ -43,7 +43,13 @@ from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step, clip
 from sshc.features.evidence import FeedbackPositions
-from sshc.features.push_noise import measured_noise_scale, pushed_in, sorted_window, taken_in
+from sshc.features.push_noise import (
+    measured_noise_scale,
+    pushed_in,
+    second_differences_of,
+    sorted_window,
+    taken_in,
+)
 from sshc.features.push_scan import SkipBound, lengths, scan, skip_bound, skipped
 from sshc.synergy.base import Box
 
@@ -136,14 +142,17 @@ class PushTracks(NamedTuple):
     positions : ndarray, shape (B, W, M)
         The last ``W`` positions ``z``, oldest first; the newest ``n_positions`` rows are valid.
     n_positions : ndarray of int, shape (B,)
-    feedback : ndarray, shape (B, 3, N)
-        The last three feedback vectors, oldest first (``seen`` of them valid).
+    feedback : ndarray, shape (B, K + 2, N)
+        The last ``K + 2`` feedback vectors, oldest first (the newest ``seen`` valid): the
+        readings of the ``K`` second differences the noise is measured over.
     seen : ndarray of int, shape (B,)
-    second_differences : ndarray, shape (B, K, N)
-        Squared second differences of the feedback, oldest first (``filled`` rows valid).
-    filled : ndarray of int, shape (B,)
     restarts : ndarray of int, shape (B,)
         How many times each member's estimate was restarted.
+    second_differences : ndarray, shape (B, K, N)
+        (Read-only property.) Squared second differences of the feedback, oldest first
+        (``filled`` rows valid).
+    filled : ndarray of int, shape (B,)
+        (Read-only property.)
     """
 
     rest: IntArray
@@ -152,8 +161,6 @@ class PushTracks(NamedTuple):
     n_positions: IntArray
     feedback: FloatArray
     seen: IntArray
-    second_differences: FloatArray
-    filled: IntArray
     restarts: IntArray
     #: Every member has seen three readings and filled its window of second differences.
     full: bool = False
@@ -162,6 +169,16 @@ class PushTracks(NamedTuple):
     ordered: list[float] | None = None
     #: With one member testing: what its last scan lets the next samples skip (None: scan).
     bound: SkipBound | None = None
+
+    @property
+    def second_differences(self) -> FloatArray:
+        """The squared second differences of the feedback ``(B, K, N)``, oldest first."""
+        return second_differences_of(self.feedback)
+
+    @property
+    def filled(self) -> IntArray:
+        """How many of the second differences are valid ``(B,)``."""
+        return np.clip(self.seen - 2, 0, self.feedback.shape[1] - 2)
 
 
 def initial_push_tracks(settings: PushRestart, size: int, n_controls: int, n_joints: int) -> PushTracks:
@@ -172,10 +189,8 @@ def initial_push_tracks(settings: PushRestart, size: int, n_controls: int, n_joi
         reference=np.zeros((size, n_controls)),
         positions=np.zeros((size, settings.window, n_controls)),
         n_positions=zeros.copy(),
-        feedback=np.zeros((size, 3, n_joints)),
+        feedback=np.zeros((size, settings.noise_window + 2, n_joints)),
         seen=zeros.copy(),
-        second_differences=np.zeros((size, settings.noise_window, n_joints)),
-        filled=zeros.copy(),
         restarts=zeros.copy(),
     )
 

@@ -18,7 +18,14 @@ import numpy as np
 
 from sshc._validate import BoolArray, FloatArray
 
-__all__ = ["CHI2_1_MEDIAN", "measured_noise_scale", "pushed_in", "sorted_window", "taken_in"]
+__all__ = [
+    "CHI2_1_MEDIAN",
+    "measured_noise_scale",
+    "pushed_in",
+    "second_differences_of",
+    "sorted_window",
+    "taken_in",
+]
 
 #: Median of the chi-square distribution with one degree of freedom.
 CHI2_1_MEDIAN = 0.45493642311957283
@@ -34,51 +41,42 @@ def pushed_in(buffer: FloatArray, value: FloatArray, rows: BoolArray) -> FloatAr
     return np.where(rows.reshape((-1,) + (1,) * (buffer.ndim - 1)), shifted, buffer)
 
 
-def taken_in(tracks: Tracks, feedback: FloatArray) -> Tracks:
-    """``tracks`` (a ``PushTracks``) with the feedback ``(B, N)`` taken into the noise window
-    (and into its sorted values, where :func:`sorted_window` keeps them)."""
-    # The feedback noise, measured all the time.
-    history = np.concatenate([tracks.feedback[:, 1:], feedback[:, None]], axis=1)
-    # A reading equal bit for bit to the one before is a held or stuck value, not a new sample of
-    # the noise: no second difference is formed across it.
-    if tracks.ordered is not None:  # one member, window full: keep its usable values sorted
-        # The same arithmetic on Python floats (the square as a product: the same rounding).
-        values = [
-            (c - 2.0 * b + a) * (c - 2.0 * b + a) if c != b and b != a else math.nan
-            for a, b, c in zip(
-                tracks.feedback[0, 1].tolist(),
-                tracks.feedback[0, 2].tolist(),
-                feedback[0].tolist(),
-                strict=True,
-            )
-        ]
-        ordered = tracks.ordered.copy()
-        for value in tracks.second_differences[0, 0].tolist():  # leaving the window
-            if value > 0.0:
-                del ordered[bisect.bisect_left(ordered, value)]
-        for value in values:
-            if value > 0.0:
-                bisect.insort(ordered, value)
-        second = np.concatenate([tracks.second_differences[:, 1:], np.array(values)[None, None]], axis=1)
-        tracks = tracks._replace(feedback=history, second_differences=second, ordered=ordered)
-        return tracks
-    newest, middle, oldest = history[:, 2], history[:, 1], history[:, 0]
+def second_differences_of(readings: FloatArray) -> FloatArray:
+    """The squared second differences ``(B, K, N)`` of the readings ``(B, K + 2, N)`` (oldest
+    first); NaN across a reading equal bit for bit to the one before it."""
+    newest, middle, oldest = readings[:, 2:], readings[:, 1:-1], readings[:, :-2]
     d2 = (newest - 2.0 * middle + oldest) ** 2
     fresh = (newest != middle) & (middle != oldest)
-    d2 = np.where(fresh, d2, np.nan)
-    if tracks.full:  # every member has seen three readings and its window is full
-        second = np.concatenate([tracks.second_differences[:, 1:], d2[:, None]], axis=1)
-        tracks = tracks._replace(feedback=history, second_differences=second)
-    else:
-        seen = np.minimum(tracks.seen + 1, 3)
-        have = seen >= 3
-        second = pushed_in(tracks.second_differences, d2, have)
-        filled = np.where(have, np.minimum(tracks.filled + 1, second.shape[1]), tracks.filled)
-        full = bool(np.all(filled == second.shape[1]))
-        tracks = tracks._replace(
-            feedback=history, seen=seen, second_differences=second, filled=filled, full=full
-        )
-    return tracks
+    return np.where(fresh, d2, np.nan)
+
+
+def _squared(a: float, b: float, c: float) -> float:
+    """:func:`second_differences_of` of one joint's readings ``a, b, c`` on Python floats (the square
+    as a product: the same rounding)."""
+    return (c - 2.0 * b + a) * (c - 2.0 * b + a) if c != b and b != a else math.nan
+
+
+def taken_in(tracks: Tracks, feedback: FloatArray) -> Tracks:
+    """``tracks`` (a ``PushTracks``) with the feedback ``(B, N)`` taken into the readings the noise
+    is measured from (and into the sorted values, where :func:`sorted_window` keeps them). The
+    second differences are formed only when they are read."""
+    readings = np.concatenate([tracks.feedback[:, 1:], feedback[:, None]], axis=1)
+    if tracks.ordered is not None:  # one member, window full: keep its usable values sorted
+        old = tracks.feedback[0]
+        leaving = map(_squared, old[0].tolist(), old[1].tolist(), old[2].tolist())
+        entering = map(_squared, old[-2].tolist(), old[-1].tolist(), feedback[0].tolist())
+        ordered = tracks.ordered.copy()
+        for value in leaving:
+            if value > 0.0:
+                del ordered[bisect.bisect_left(ordered, value)]
+        for value in entering:
+            if value > 0.0:
+                bisect.insort(ordered, value)
+        return tracks._replace(feedback=readings, ordered=ordered)
+    if tracks.full:  # every member has its window of readings full
+        return tracks._replace(feedback=readings)
+    seen = np.minimum(tracks.seen + 1, readings.shape[1])
+    return tracks._replace(feedback=readings, seen=seen, full=bool(np.all(seen == readings.shape[1])))
 
 
 def sorted_window(tracks: Tracks) -> Tracks:
@@ -125,15 +123,16 @@ def measured_noise_scale(tracks: Any, r_f: FloatArray, minimum_samples: int = 20
     exactly zero (held or stuck readings) second differences are left out; a member with none
     left (a noise-free plant at rest) gets the floor."""
     assumed = _assumed_variance(r_f)
-    size = tracks.filled.shape[0]
-    k = tracks.second_differences.shape[1]
+    size = tracks.seen.shape[0]
+    k = tracks.feedback.shape[1] - 2
     if tracks.ordered is not None and k >= minimum_samples:  # one member: its sorted window
         ordered, n = tracks.ordered, len(tracks.ordered)
         h = n // 2
         middle = 0.0 if n == 0 else ordered[h] if n % 2 else (ordered[h - 1] + ordered[h]) / 2.0
         return np.array([max(middle / (6.0 * CHI2_1_MEDIAN) / float(assumed[0]), 1e-6)])
+    window = tracks.second_differences
     if tracks.full and k >= minimum_samples:  # every member's window full: one slice, no copy
-        values = tracks.second_differences.reshape(size, -1)
+        values = window.reshape(size, -1)
         usable = values > 0.0  # False for NaN too
         if usable.all():
             median = _median(values)
@@ -144,13 +143,14 @@ def measured_noise_scale(tracks: Any, r_f: FloatArray, minimum_samples: int = 20
         return np.maximum(median / (6.0 * CHI2_1_MEDIAN) / assumed, 1e-6)
     median = np.ones(size)
     # Members that have seen as many samples share one slice (in batched trials, all of them).
-    first = int(tracks.filled[0])
-    groups = [first] if (tracks.filled == first).all() else np.unique(tracks.filled)
+    counts = tracks.filled
+    first = int(counts[0])
+    groups = [first] if (counts == first).all() else np.unique(counts)
     for filled in groups:
         if filled == 0:
             continue
-        rows = tracks.filled == filled
-        values = tracks.second_differences[rows, k - int(filled) :].reshape(int(rows.sum()), -1)
+        rows = counts == filled
+        values = window[rows, k - int(filled) :].reshape(int(rows.sum()), -1)
         usable = values > 0.0  # False for NaN too
         if usable.all():
             median[rows] = _median(values)
@@ -166,4 +166,4 @@ def measured_noise_scale(tracks: Any, r_f: FloatArray, minimum_samples: int = 20
         median[rows] = out
     measured = median / (6.0 * CHI2_1_MEDIAN)
     scale = np.maximum(measured / assumed, 1e-6)
-    return np.where(tracks.filled >= minimum_samples, scale, 1.0)
+    return np.where(counts >= minimum_samples, scale, 1.0)
