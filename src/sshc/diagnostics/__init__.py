@@ -2,6 +2,7 @@
 
 - :mod:`~sshc.diagnostics.innovations`: the innovations and their covariance, per step and block;
 - :mod:`~sshc.diagnostics.consistency`: windowed chi-square bounds on the NIS, whiteness;
+- :mod:`~sshc.diagnostics.noise_likelihood`: the noise's log-likelihood over four log-factors;
 - :mod:`~sshc.diagnostics.fitting`: maximum-likelihood noise with standard errors;
 - :mod:`~sshc.diagnostics.simulate`: sessions drawn from the SSHC's own model.
 """

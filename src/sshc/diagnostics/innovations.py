@@ -36,6 +36,7 @@ __all__ = [
 ]
 
 _LOG_2PI = math.log(2.0 * math.pi)
+_ONE_GROUP = np.zeros(1, dtype=np.intp)  # the first member of the one group: member 0
 
 
 class StepInnovations(NamedTuple):
@@ -139,24 +140,33 @@ def step_innovations(
     m, n_joints = plan.n_controls, plan.n_joints
     b, n_groups = state.size, prior.P.shape[0]
     group = state.group
-    first = np.zeros(n_groups, dtype=np.intp)
-    first[group[::-1]] = np.arange(b)[::-1]
+    if n_groups == 1:
+        first = _ONE_GROUP
+    else:
+        first = np.zeros(n_groups, dtype=np.intp)
+        first[group[::-1]] = np.arange(b)[::-1]
     p = prior.P
     x = prior.x
-    if predicted.linearisation is None:
-        assert plan.affine is not None
-        origin, weights = plan.affine
-        value: FloatArray = x[:, :m] @ weights.T + origin
-        jac: FloatArray = np.broadcast_to(weights, (n_groups, n_joints, m))
+    s_ff = e_f = jac = None
+    if feedback_nis is None:  # the feedback block's S and e (not needed when its NIS is given)
+        if predicted.linearisation is None:
+            assert plan.affine is not None
+            origin, weights = plan.affine
+            value: FloatArray = x[:, :m] @ weights.T + origin
+            jac = np.broadcast_to(weights, (n_groups, n_joints, m))
+        else:
+            value = predicted.linearisation.value
+            jac = predicted.linearisation.jacobian[first]
+        r_f = plan.r_f[state.group_param]  # (G, N, N)
+        if r_scale is not None:
+            scale = r_scale[first]
+            r_f = r_f * scale[:, :, None] * scale[:, None, :]
+        s_ff = jac @ p[:, :m, :m] @ jac.transpose(0, 2, 1) + r_f
+        e_f = feedback - value
+    if n_groups == 1:
+        r_c = plan.params[int(state.group_param[0])].r_c[None]  # (1, M, M)
     else:
-        value = predicted.linearisation.value
-        jac = predicted.linearisation.jacobian[first]
-    r_f = plan.r_f[state.group_param]  # (G, N, N)
-    if r_scale is not None:
-        scale = r_scale[first]
-        r_f = r_f * scale[:, :, None] * scale[:, None, :]
-    r_c = np.stack([plan.params[int(k)].r_c for k in state.group_param])  # (G, M, M)
-    s_ff = None if feedback_nis is not None else jac @ p[:, :m, :m] @ jac.transpose(0, 2, 1) + r_f
+        r_c = np.stack([plan.params[int(k)].r_c for k in state.group_param])  # (G, M, M)
     s_cc = p[:, m:, m:].copy()
     for j in range(plan.n_slots):
         s_cc[:, m * j : m * (j + 1), m * j : m * (j + 1)] += r_c
@@ -164,7 +174,6 @@ def step_innovations(
     if predicted.model_fault.any():
         base = np.ones((b, n_joints), dtype=bool) if fb_valid is None else fb_valid
         fb_valid = base & ~predicted.model_fault[:, None]
-    e_f = feedback - value
     e_c = predicted.window - x[:, m:]
     fv, cv = _per_group_rows(fb_valid, first), _per_group_rows(predicted.window_valid, first)
     dof_f = np.full(b, n_joints) if fv is None else fv.sum(axis=1)[group]
@@ -173,6 +182,7 @@ def step_innovations(
     log_det = np.full(n_groups, np.nan)
     standardised = np.full((b, n_joints + e_c.shape[1]), np.nan)
     if totals:
+        assert s_ff is not None and e_f is not None and jac is not None
         s_fc = jac @ p[:, :m, m:]
         s = np.concatenate(
             [
@@ -199,7 +209,7 @@ def step_innovations(
                 standardised = np.where(valid[group], standardised, np.nan)
     if blocks:
         given = np.asarray(feedback_nis, dtype=np.float64)
-        nis_f = _block_nis(s_ff, fv, group, e_f) if s_ff is not None else given
+        nis_f = _block_nis(s_ff, fv, group, e_f) if s_ff is not None and e_f is not None else given
         nis_c = _block_nis(s_cc, cv, group, e_c)
     else:
         nis_f = nis_c = np.full(b, np.nan)

@@ -55,9 +55,11 @@ def last_innovations(controller: Any, *, totals: bool = True) -> StepInnovations
             zero,
             np.zeros(1),
         )
-    fb = step.feedback if step.feedback_used is None else np.where(step.feedback_used, step.feedback, 0.0)
     # The update's own feedback NIS, where it computed one on these rows: no second solve.
     known = None if totals or not getattr(step, "nis_computed", False) else step.posterior.feedback_nis
+    fb = step.feedback
+    if known is None and step.feedback_used is not None:
+        fb = np.where(step.feedback_used, fb, 0.0)
     return step_innovations(
         b.plan, step.predicted, fb, step.feedback_used, step.r_scale, totals=totals, feedback_nis=known
     )

@@ -147,7 +147,7 @@ class KinematicHand:
         cmd = as_vector("command", command, self.n_joints)
         self._commands.append(cmd)
         window = list(self._commands)[: self.boxcar]  # oldest boxcar commands = extra pure delay
-        servo = np.mean(window, axis=0)
+        servo = np.add.reduce(np.array(window), axis=0) / len(window)  # np.mean's sum and division
         # The object stops a closing joint at its contact position: beyond it means
         # (position - contact) * direction > 0.
         beyond = (servo - self.contact) * self.closing_direction > 0.0

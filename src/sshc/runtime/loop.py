@@ -15,11 +15,12 @@ recorded, in the status line and in the summary.
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -30,10 +31,12 @@ from sshc.runtime.protocols import CommandSource, HandLink
 from sshc.runtime.recording import Recorder
 from sshc.runtime.timing import TickStats, TimingSummary, next_deadline
 
-__all__ = ["Runtime", "TickRecord", "format_summary", "one_blas_thread", "status_line"]
+__all__ = ["Runtime", "TickRecord", "format_summary", "frozen_gc", "one_blas_thread", "status_line"]
 
 #: How many times the final posture is sent at shutdown (datagrams can be lost).
 SHUTDOWN_REPEATS = 3
+#: Idle work (formatting the recording's rows) stops this long before the next deadline, s.
+IDLE_MARGIN_S = 2e-4
 _NO_NIS = [math.nan] * len(NIS_COLUMNS)
 
 
@@ -48,6 +51,19 @@ def one_blas_thread() -> contextlib.AbstractContextManager[object]:
     except ImportError:
         return contextlib.nullcontext()
     return threadpool_limits(limits=1)
+
+
+@contextlib.contextmanager
+def frozen_gc() -> Iterator[None]:
+    """Collect once, then move every object alive to the collector's permanent generation
+    (:func:`gc.freeze`) while the loop runs: the collections the loop's garbage triggers then
+    no longer walk the start-up objects (the modules, the configuration, the controller)."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 class TickRecord(NamedTuple):
@@ -77,6 +93,12 @@ class Runtime:
     outlet : object with ``push(command, position, latency, watchdog)``, optional
     track_nis : bool
         Track the controller's innovation diagnostics (if it says what its last step did).
+    spin_s : float
+        Sleep until this long before each deadline, then wait for it on the clock (0: sleep
+        until the deadline).
+    freeze_gc : bool
+        Run the loop with the start-up objects frozen out of the garbage collector
+        (:func:`frozen_gc`).
     """
 
     def __init__(
@@ -90,6 +112,8 @@ class Runtime:
         outlet: Any = None,
         stats_capacity: int = 1 << 17,
         track_nis: bool = True,
+        spin_s: float = 0.0,
+        freeze_gc: bool = True,
     ) -> None:
         g = controller.synergy
         if source.n_controls != g.n_controls:
@@ -100,8 +124,12 @@ class Runtime:
             raise ValueError(f"link: has {link.n_joints} joints, the synergy map has N={g.n_joints}")
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz: must be finite and > 0, got {rate_hz}")
+        if not (math.isfinite(spin_s) and spin_s >= 0):
+            raise ValueError(f"spin_s: must be finite and >= 0, got {spin_s}")
         self.controller, self.source, self.link = controller, source, link
         self.period = 1.0 / rate_hz
+        self.spin_s, self.freeze_gc = float(spin_s), bool(freeze_gc)
+        self._m, self._n = g.n_controls, g.n_joints
         self.recorder, self.outlet = recorder, outlet
         self.stats = TickStats(stats_capacity)
         self.errors: Counter[str] = Counter()
@@ -130,17 +158,16 @@ class Runtime:
 
     def tick(self, *, jitter: float = 0.0, overrun_check: float | None = None) -> TickRecord:
         """One controller step now; the joint command sent is finite and within the limits."""
-        g = self.controller.synergy
         t0 = time.perf_counter()
-        command = self._read(self.source, t0, g.n_controls, "source")
-        feedback = self._read(self.link, t0, g.n_joints, "link")
+        command = self._read(self.source, t0, self._m, "source")
+        feedback = self._read(self.link, t0, self._n, "link")
         stepped = False
         try:
             out = np.asarray(self.controller.step(feedback, command), dtype=np.float64)
             stepped = True
-            if out.shape != (g.n_joints,) or not np.all(np.isfinite(out)):
+            if out.shape != (self._n,) or not np.isfinite(out).all():
                 raise FloatingPointError("controller output not finite")
-            out = np.clip(out, self.lower, self.upper)
+            out = np.minimum(np.maximum(out, self.lower), self.upper)  # finite: as np.clip
             self.last_safe = out
         except Exception:
             self.errors["controller"] += 1
@@ -163,21 +190,21 @@ class Runtime:
                 advance()
             except Exception:
                 self.errors["plant"] += 1
-        counts = self.controller.summary()
-        watchdog = counts.get("watchdog_steps", 0) > self._counts.get("watchdog_steps", 0)
-        hold = counts.get("hold_steps", 0) > self._counts.get("hold_steps", 0)
+        counts, before = self.controller.summary(), self._counts
+        watchdog = counts.get("watchdog_steps", 0) > before.get("watchdog_steps", 0)
+        hold = counts.get("hold_steps", 0) > before.get("hold_steps", 0)
         if watchdog and not self.watchdog_active:
             self.watchdog_trips += 1
         self.watchdog_active = watchdog
         position = np.asarray(self.controller.position, dtype=np.float64)
         record = TickRecord(command, feedback, out, position, latency, watchdog, hold)
-        overrun = overrun_check is not None and t1 > overrun_check
         if self.recorder is not None:
+            overrun = overrun_check is not None and t1 > overrun_check
             diag = [
                 float(watchdog),
                 float(hold),
-                counts.get("feedback_missing", 0) - self._counts.get("feedback_missing", 0),
-                counts.get("commands_missing", 0) - self._counts.get("commands_missing", 0),
+                counts.get("feedback_missing", 0) - before.get("feedback_missing", 0),
+                counts.get("commands_missing", 0) - before.get("commands_missing", 0),
                 float(self.source.counts.n_dropped),
                 float(self.link.counts.n_dropped),
                 *nis,
@@ -217,8 +244,12 @@ class Runtime:
         """Tick on deadlines until ``stop`` is set, ``until()`` is true, ``duration_s`` (if > 0)
         has passed or ``max_ticks`` (if > 0) ticks ran; return the timing so far. BLAS runs
         on one thread meanwhile (:func:`one_blas_thread`)."""
-        with one_blas_thread():
-            return self._run(duration_s, max_ticks, stop, until, status, status_interval_s)
+        with one_blas_thread(), frozen_gc() if self.freeze_gc else contextlib.nullcontext():
+            try:
+                return self._run(duration_s, max_ticks, stop, until, status, status_interval_s)
+            finally:
+                if self.recorder is not None:
+                    self.recorder.drain()  # the rows kept for idle time, now
 
     def _run(
         self,
@@ -230,32 +261,40 @@ class Runtime:
         status_interval_s: float,
     ) -> TimingSummary:
         stop = threading.Event() if stop is None else stop
-        period = self.period
-        t0 = time.perf_counter()
+        period, spin, stats = self.period, self.spin_s, self.stats
+        clock, sleep = time.perf_counter, time.sleep
+        idle = getattr(self.recorder, "idle", None)
+        t0 = clock()
         self.started = t0
         k, deadline = 0, t0
-        next_status = t0 + status_interval_s
+        next_status, status_mark = t0 + status_interval_s, 0
         end = t0 + duration_s if duration_s > 0 else math.inf
         while not stop.is_set() and not self.stopped:
-            now = time.perf_counter()
+            now = clock()
             if deadline > now:
-                time.sleep(deadline - now)
-                now = time.perf_counter()
+                if idle is not None:  # the recording's rows, in the time left before the deadline
+                    idle(deadline - IDLE_MARGIN_S)
+                    now = clock()
+                if deadline - now > spin:
+                    sleep(deadline - now - spin)
+                    now = clock()
+                while now < deadline:  # the last ``spin`` seconds on the clock
+                    now = clock()
             if now >= end or (until is not None and until()):
                 break
             start, jitter = now, now - deadline
             next_due = t0 + (k + 1) * period
             record = self.tick(jitter=jitter, overrun_check=next_due)
-            done = time.perf_counter()
+            done = clock()
             j, deadline = next_deadline(t0, period, k, done)
-            self.stats.add(start, record.latency, jitter, overrun=done > next_due, missed=j - k - 1)
+            stats.add(start, record.latency, jitter, overrun=done > next_due, missed=j - k - 1)
             k = j
-            if max_ticks and self.stats.ticks >= max_ticks:
+            if max_ticks and stats.ticks >= max_ticks:
                 break
             if status is not None and done >= next_status:
-                status(status_line(self))
-                next_status = done + status_interval_s
-        return self.stats.summary(period)
+                status(status_line(self, newest=stats.ticks - status_mark))
+                next_status, status_mark = done + status_interval_s, stats.ticks
+        return stats.summary(period)
 
     def shutdown(self, summary: dict[str, Any] | None = None) -> None:
         """Zero velocity: send the last safe posture (repeated); close the recording and devices."""
@@ -313,9 +352,11 @@ class Runtime:
         return out
 
 
-def status_line(rt: Runtime) -> str:
-    """``rate | latency p99 | overruns | dropped | watchdog`` of the session so far."""
-    s = rt.stats.summary(rt.period)
+def status_line(rt: Runtime, *, newest: int | None = None) -> str:
+    """``rate | latency p99 | overruns | dropped | watchdog`` of the session so far; the latency
+    p99 over the ``newest`` ticks (None: every tick kept; the loop's live line: the ticks since
+    the line before)."""
+    s = rt.stats.live(rt.period, newest)
     dropped = rt.source.counts.n_dropped + rt.link.counts.n_dropped
     state = (
         "HOLD"

@@ -2,14 +2,16 @@
 
 Line 1 is ``# sshc-recording {json}`` (the format version, the configuration, the joint and
 column names); line 2 the column names; then one row per tick, floats written with ``repr`` so
-that they read back bit for bit (``nan`` for a missing input). The file is flushed at least every
-``flush_s`` seconds, so a crash loses at most that much; a clean close adds ``# end {json}``
-with the session's summary. ``numpy.loadtxt(path, delimiter=",", skiprows=2)`` and
-``pandas.read_csv(path, comment="#")`` both read it.
+that they read back bit for bit (``nan`` for a missing input). A tick's row is kept as numbers
+and formatted later, in the loop's idle time (:meth:`Recorder.idle`) or at the latest when the
+file is flushed, at least every ``flush_s`` seconds, so a crash loses at most that much; a clean
+close adds ``# end {json}`` with the session's summary. ``numpy.loadtxt(path, delimiter=",",
+skiprows=2)`` and ``pandas.read_csv(path, comment="#")`` both read it.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import time
@@ -59,7 +61,13 @@ def column_names(n_controls: int, n_joints: int) -> list[str]:
 
 
 class Recorder:
-    """Writes a recording; ``path`` must not exist (a session is never overwritten)."""
+    """Writes a recording; ``path`` must not exist (a session is never overwritten).
+
+    :meth:`write` keeps a tick's numbers in a preallocated block of ``capacity`` rows;
+    :meth:`idle` formats kept rows while there is time, :meth:`drain` all of them. Rows are
+    formatted (all of them) and the file flushed when ``flush_s`` has passed since the last
+    flush, and when the block is full.
+    """
 
     def __init__(
         self,
@@ -69,6 +77,7 @@ class Recorder:
         n_joints: int,
         *,
         flush_s: float = 1.0,
+        capacity: int = 1024,
     ) -> None:
         self.path = Path(path)
         self.columns = column_names(n_controls, n_joints)
@@ -86,6 +95,12 @@ class Recorder:
         self.flush_s = float(flush_s)
         self._flushed = time.monotonic()
         self.rows = 0
+        # Column slices of one row: scalars, cmd, fb, out, pos, diagnostics.
+        edges = np.cumsum([0, len(SCALARS), n_controls, n_joints, n_joints, n_controls, len(DIAGNOSTICS)])
+        self._slices = [slice(int(a), int(b)) for a, b in itertools.pairwise(edges)]
+        self._block = np.empty((max(int(capacity), 1), len(self.columns)))
+        self._head, self._kept = 0, 0  # the block's rows head..head+kept are not yet formatted
+        self._line = ",".join(["%r"] * len(self.columns)) + "\n"
 
     def write(
         self,
@@ -101,18 +116,58 @@ class Recorder:
             return
         if len(diagnostics) != len(DIAGNOSTICS):
             raise ValueError(f"diagnostics: expected {len(DIAGNOSTICS)} values, got {len(diagnostics)}")
-        values = [*scalars, *cmd.tolist(), *fb.tolist(), *out.tolist(), *pos.tolist(), *diagnostics]
-        self._fh.write(",".join(map(repr, values)) + "\n")
+        end = self._head + self._kept
+        if end == self._block.shape[0]:  # the block is full up to its end
+            if self._head:
+                self._block[: self._kept] = self._block[self._head : end]
+                self._head, end = 0, self._kept
+            else:
+                self.drain()
+                end = 0
+        row = self._block[end]
+        s = self._slices
+        row[s[0]], row[s[1]], row[s[2]] = scalars, cmd, fb
+        row[s[3]], row[s[4]], row[s[5]] = out, pos, diagnostics
+        self._kept += 1
         self.rows += 1
         now = time.monotonic()
         if now - self._flushed >= self.flush_s:
+            self.drain()
             self._fh.flush()
             self._flushed = now
 
+    def idle(self, until: float) -> None:
+        """Format kept rows, oldest first, while ``time.perf_counter()`` is before ``until``."""
+        if not self._kept or self._fh is None:
+            return
+        clock, line, head = time.perf_counter, self._line, self._head
+        rows = self._block
+        lines = []
+        n = 0
+        while n < self._kept and clock() < until:
+            lines.append(line % tuple(rows[head + n].tolist()))
+            n += 1
+        if n:
+            self._fh.write("".join(lines))
+            self._taken(n)
+
+    def drain(self) -> None:
+        """Format every kept row."""
+        if self._kept and self._fh is not None:
+            head, end = self._head, self._head + self._kept
+            line = self._line
+            self._fh.write("".join([line % tuple(r) for r in self._block[head:end].tolist()]))
+            self._taken(self._kept)
+
+    def _taken(self, n: int) -> None:
+        self._kept -= n
+        self._head = self._head + n if self._kept else 0
+
     def close(self, summary: dict[str, Any] | None = None) -> None:
-        """Write the end line (when given a summary) and close; safe to call twice."""
+        """Write the kept rows and the end line (when given a summary) and close; safe to call twice."""
         if self._fh is None:
             return
+        self.drain()
         if summary is not None:
             self._fh.write(f"# end {json.dumps(summary, allow_nan=True, default=float)}\n")
         self._fh.close()

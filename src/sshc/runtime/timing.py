@@ -21,7 +21,7 @@ import numpy as np
 
 from sshc._validate import FloatArray
 
-__all__ = ["TickStats", "TimingSummary", "next_deadline", "summarise"]
+__all__ = ["LiveTiming", "TickStats", "TimingSummary", "next_deadline", "summarise"]
 
 
 class TimingSummary(NamedTuple):
@@ -52,6 +52,14 @@ class TimingSummary(NamedTuple):
             f" p99 {self.jitter_p99 * ms:7.3f} max {self.jitter_max * ms:7.3f} ms"
             f"  overruns {self.overruns}  missed {self.missed}"
         )
+
+
+class LiveTiming(NamedTuple):
+    """What the live status line shows: the session's rate, a latency p99 (s), the overruns."""
+
+    rate_hz: float
+    latency_p99: float
+    overruns: int
 
 
 def next_deadline(t0: float, period: float, k: int, now: float) -> tuple[int, float]:
@@ -127,9 +135,30 @@ class TickStats:
         w = min(self.ticks, self.capacity)
         return self._latency[:w].copy(), self._jitter[:w].copy()
 
+    def _elapsed(self, period: float) -> float:
+        return 0.0 if self.started is None or self.last is None else self.last - self.started + period
+
+    def newest_latency(self, n: int | None = None) -> FloatArray:
+        """The newest ``n`` stored latencies (None: all stored), a view where the ring allows."""
+        w = min(self.ticks, self.capacity)
+        n = w if n is None else max(0, min(int(n), w))
+        i = self.ticks % self.capacity if self.ticks >= self.capacity else w
+        if n <= i:
+            return self._latency[i - n : i]
+        return np.concatenate([self._latency[self.capacity - (n - i) :], self._latency[:i]])
+
+    def live(self, period: float, newest: int | None = None) -> LiveTiming:
+        """The rate so far, the latency p99 over the ``newest`` ticks (None: all stored), the
+        overruns; without copying the rings (the status line's, cheap at any session length)."""
+        lat = self.newest_latency(newest)
+        elapsed = self._elapsed(period)
+        rate = self.ticks / elapsed if elapsed > 0 else float("nan")
+        p99 = float(np.percentile(lat, 99)) if lat.size else float("nan")
+        return LiveTiming(rate, p99, self.overruns)
+
     def summary(self, period: float) -> TimingSummary:
         """The session so far (rate over the span of tick starts, one period added per tick)."""
         lat, jit = self.window()
-        elapsed = 0.0 if self.started is None or self.last is None else self.last - self.started + period
+        elapsed = self._elapsed(period)
         s = summarise(lat, jit, self.ticks, elapsed, overruns=self.overruns, missed=self.missed)
         return s._replace(latency_max=self.latency_max, jitter_max=self.jitter_max) if self.ticks else s
