@@ -13,7 +13,7 @@ controller's counts, the recording. "tick, other" is the rest of :meth:`Runtime.
 "loop" is the schedule's own work per tick (the loop's thread CPU time outside the ticks,
 sleeps excluded). ``--udp`` runs the vMPL link and a LibEMG source over loopback with the
 simulated vMPL and a sender in other processes. ``--profile`` prints a cProfile of the ticks.
-Garbage-collector pauses during the run are reported per generation.
+Garbage-collector pauses from the first tick on are reported per generation.
 """
 
 from __future__ import annotations
@@ -151,6 +151,8 @@ def _measure(rt: Any, rate: float, ticks: int, profile: bool, status_line: Any) 
     started: list[float] = [0.0]
 
     def on_gc(phase: str, info: dict[str, int]) -> None:
+        if not tick_wall:  # before the first tick (the loop's own start-up collection)
+            return
         if phase == "start":
             started[0] = time.perf_counter()
         else:
