@@ -25,8 +25,8 @@ __all__ = ["PlantLink", "SteppablePlant", "VmplLink", "guard_command"]
 
 def guard_command(q: FloatArray, fallback: FloatArray, lower: FloatArray, upper: FloatArray) -> FloatArray:
     """``q`` with non-finite entries replaced by ``fallback`` and everything clipped to the limits."""
-    safe = np.where(np.isfinite(q), q, fallback)
-    return np.clip(safe, lower, upper)
+    safe = q if np.isfinite(q).all() else np.where(np.isfinite(q), q, fallback)
+    return np.minimum(np.maximum(safe, lower), upper)  # as np.clip (finite bounds)
 
 
 class VmplLink:

@@ -2,7 +2,8 @@
 
 :class:`Runtime` holds one session: :meth:`Runtime.tick` is one controller step (callable on its
 own, e.g. by tests), :meth:`Runtime.run` schedules ticks on absolute deadlines
-``t_0 + k / rate`` of ``time.perf_counter`` (monotonic), sleeping only until the next deadline.
+``t_0 + k / rate`` of ``time.perf_counter`` (monotonic); before sleeping until the next deadline
+it formats the recording's rows in the time left (:meth:`~sshc.runtime.recording.Recorder.idle`).
 Nothing in a tick waits for a peer: sources and links return what has arrived, NaN if nothing
 fresh. An exception from a device or the controller is counted and never leaves the loop; the
 joint command sent is always finite and within the joint limits (the last safe one if need be).

@@ -8,6 +8,7 @@ a caller can decode from the newest back until one is valid.
 
 from __future__ import annotations
 
+import select
 import socket
 from collections.abc import Callable
 from typing import TypeVar
@@ -85,6 +86,8 @@ class UdpEndpoint:
         self.max_packets = int(max_packets)
         self._buffers = [bytearray(MAX_DATAGRAM + 1) for _ in range(self.max_packets)]
         self._views = [memoryview(b) for b in self._buffers]
+        self._poll = select.poll()
+        self._poll.register(self.sock, select.POLLIN)
         self.send_errors = 0
 
     @property
@@ -101,6 +104,8 @@ class UdpEndpoint:
 
         The views are valid until the next :meth:`drain`.
         """
+        if not self._poll.poll(0):  # nothing queued: no read, no exception
+            return []
         sizes: list[int] = []
         recv = self.sock.recv_into
         for view in self._views:

@@ -87,7 +87,7 @@ def encode_command(angles: ArrayLike) -> bytes:
     q = np.asarray(angles, dtype=np.float64)
     if q.shape != (N_MPL_JOINTS,):
         raise ValueError(f"angles: expected shape ({N_MPL_JOINTS},), got {q.shape}")
-    if not np.all(np.isfinite(q)) or np.any(np.abs(q) > 1e6):
+    if not float(np.abs(q).max()) <= 1e6:  # false for NaN too
         raise ValueError("angles: every angle must be finite and below 1e6 rad")
     return q.astype(_F32).tobytes()
 
@@ -155,8 +155,10 @@ def decode_percepts(data: bytes | memoryview) -> Percepts:
         raise DecodeError("size", f"percepts: {n} bytes, expected one of {PERCEPT_BYTES}")
     with np.errstate(invalid="ignore"):  # a signalling NaN warns on the cast
         joints = np.frombuffer(data, dtype=_F32, count=3 * N_MPL_JOINTS).astype(np.float64)
+        finite = np.isfinite(joints)
+        if not finite.all():
+            joints[~finite] = math.nan
         joints = joints.reshape(N_MPL_JOINTS, 3)
-        joints[~np.isfinite(joints)] = math.nan
         contacts = fingertips = None
         if n > _BASE:
             contacts = np.frombuffer(data, dtype=_U16, count=N_CONTACTS, offset=_BASE).astype(np.float64)
@@ -165,4 +167,5 @@ def decode_percepts(data: bytes | memoryview) -> Percepts:
             tips = np.frombuffer(data, dtype=_F32, count=extra, offset=_BASE + 2 * N_CONTACTS)
             fingertips = tips.astype(np.float64)
             fingertips[~np.isfinite(fingertips)] = math.nan
-    return Percepts(joints[:, 0].copy(), joints[:, 1].copy(), joints[:, 2].copy(), contacts, fingertips)
+    angles, velocity, torque = joints.T.copy()  # each (27,), contiguous
+    return Percepts(angles, velocity, torque, contacts, fingertips)
