@@ -56,10 +56,10 @@ def one_blas_thread() -> contextlib.AbstractContextManager[object]:
 
 @contextlib.contextmanager
 def frozen_gc() -> Iterator[None]:
-    """Collect once, then move every object alive to the collector's permanent generation
-    (:func:`gc.freeze`) while the loop runs: the collections the loop's garbage triggers then
-    no longer walk the start-up objects (the modules, the configuration, the controller)."""
-    gc.collect()
+    """Move every object tracked so far to the collector's permanent generation
+    (:func:`gc.freeze`, no collection: no pause) while the loop runs: the collections the loop's
+    garbage triggers then no longer walk the start-up objects (the modules, the configuration,
+    the controller); :func:`gc.unfreeze` gives them back afterwards."""
     gc.freeze()
     try:
         yield
