@@ -47,6 +47,10 @@ DIAGNOSTICS = (
 )
 
 
+#: Kept rows beyond which :meth:`Recorder.idle` formats one even without time left.
+BACKLOG = 16
+
+
 def column_names(n_controls: int, n_joints: int) -> list[str]:
     """Columns: scalars, ``cmd_m`` (the command the controller got), ``fb_j`` (its feedback),
     ``out_j`` (the joint command sent), ``pos_m`` (its control-space estimate), diagnostics."""
@@ -137,13 +141,16 @@ class Recorder:
             self._flushed = now
 
     def idle(self, until: float) -> None:
-        """Format kept rows, oldest first, while ``time.perf_counter()`` is before ``until``."""
+        """Format kept rows, oldest first, while ``time.perf_counter()`` is before ``until``; with
+        no time left and :data:`BACKLOG` rows kept, one row anyway (the backlog stays bounded)."""
         if not self._kept or self._fh is None:
             return
         clock, line, head = time.perf_counter, self._line, self._head
         rows = self._block
         lines = []
-        n = 0
+        n = 1 if self._kept >= BACKLOG else 0
+        if n:
+            lines.append(line % tuple(rows[head].tolist()))
         while n < self._kept and clock() < until:
             lines.append(line % tuple(rows[head + n].tolist()))
             n += 1
