@@ -26,7 +26,7 @@ __all__ = ["PlantLink", "SteppablePlant", "VmplLink", "guard_command"]
 def guard_command(q: FloatArray, fallback: FloatArray, lower: FloatArray, upper: FloatArray) -> FloatArray:
     """``q`` with non-finite entries replaced by ``fallback`` and everything clipped to the limits."""
     safe = q if np.isfinite(q).all() else np.where(np.isfinite(q), q, fallback)
-    return np.minimum(np.maximum(safe, lower), upper)  # as np.clip (finite bounds)
+    return np.clip(safe, lower, upper)
 
 
 class VmplLink:

@@ -168,7 +168,7 @@ class Runtime:
             stepped = True
             if out.shape != (self._n,) or not np.isfinite(out).all():
                 raise FloatingPointError("controller output not finite")
-            out = np.minimum(np.maximum(out, self.lower), self.upper)  # finite: as np.clip
+            out = np.clip(out, self.lower, self.upper)
             self.last_safe = out
         except Exception:
             self.errors["controller"] += 1
