@@ -167,20 +167,32 @@ def settled_tracks(grids: tuple[FloatArray, ...], tracks: StallTracks) -> StallT
         active = (direction != 0.0)[None, :] & felt[:, :, i]  # (K, B)
         if not active.any():
             continue
+        # Contacts behind a track's start have log-likelihood -inf, and stay so: only the grid
+        # points some member still holds possible are added to.
+        alive = np.flatnonzero((out[i] > -np.inf).any(axis=0))
+        if alive.size == 0:
+            continue
+        lo, hi = int(alive[0]), int(alive[-1]) + 1
+        points = grid[lo:hi]
         up = direction > 0.0
         f = free[:, :, i, None]
         moving = direction != 0.0  # the rows whose values count (the others add 0)
         if up[moving].all():
-            predicted = np.minimum(f, grid)  # (K, B, S)
+            predicted = np.minimum(f, points)  # (K, B, S)
         elif not up[moving].any():
-            predicted = np.maximum(f, grid)
+            predicted = np.maximum(f, points)
         else:
-            predicted = np.where(up[None, :, None], np.minimum(f, grid), np.maximum(f, grid))
+            predicted = np.where(up[None, :, None], np.minimum(f, points), np.maximum(f, points))
         term = -0.5 * precision[:, :, i, None] * (positions[:, :, i, None] - predicted) ** 2
         if not active.all():
             term = np.where(active[:, :, None], term, 0.0)
         # One sample after another: a sum over the leading axis adds its rows in order.
-        out[i] = np.add.reduce(np.concatenate([out[i][None], term]), axis=0)
+        summed = np.add.reduce(np.concatenate([out[i][None, :, lo:hi], term]), axis=0)
+        if lo == 0 and hi == grid.size:
+            out[i] = summed
+        else:
+            out[i] = out[i].copy()
+            out[i][:, lo:hi] = summed
     return tracks._replace(log_likelihood=tuple(out), pending=())
 
 
