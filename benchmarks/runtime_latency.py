@@ -64,10 +64,14 @@ def in_process(rate: float, ticks: int):
     return summary, rt
 
 
-def over_udp(rate: float, ticks: int):
+def udp_session(changes: dict[str, object]):
+    """A runtime over loopback UDP: a simulated vMPL and a LibEMG-style sender in child
+    processes, and the session configured with ``changes``. Returns the runtime and the
+    processes (terminate them when done)."""
     from sshc.runtime.session import build_session
 
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    rate = changes.get("loop.rate_hz", 50.0)
     sim_port, fb_port, emg_port = _free_port(), _free_port(), _free_port()
     sim = subprocess.Popen(
         [
@@ -93,7 +97,7 @@ def over_udp(rate: float, ticks: int):
     try:
         c = _config(
             **{
-                "loop.rate_hz": rate,
+                **changes,
                 "source.kind": "libemg",
                 "source.listen": f"127.0.0.1:{emg_port}",
                 "source.hold_s": 0.1,
@@ -102,11 +106,22 @@ def over_udp(rate: float, ticks: int):
             }
         )
         rt = build_session(c)
-        time.sleep(3.0)  # let the simulator start
+    except BaseException:
+        for p in (sender, sim):
+            p.terminate()
+            p.wait(10)
+        raise
+    time.sleep(3.0)  # let the simulator start
+    return rt, [sender, sim]
+
+
+def over_udp(rate: float, ticks: int):
+    rt, procs = udp_session({"loop.rate_hz": rate})
+    try:
         summary = rt.run(max_ticks=ticks)
         rt.shutdown()
     finally:
-        for p in (sender, sim):
+        for p in procs:
             p.terminate()
             p.wait(10)
     return summary, rt

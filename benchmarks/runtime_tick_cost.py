@@ -22,7 +22,6 @@ import argparse
 import gc
 import os
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -30,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from runtime_latency import _SENDER, ROOT, _config, _free_port, _profile
+from runtime_latency import _config, _profile, udp_session
 
 
 class Timed:
@@ -62,42 +61,7 @@ def _session(rate: float, ticks: int, workdir: str, udp: bool) -> tuple[Any, lis
     if not udp:
         c = _config(**{"link.kind": "kinematic", **record})
         return build_session(c, source=ScriptedSource(_profile(ticks + 10))), []
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
-    sim_port, fb_port, emg_port = _free_port(), _free_port(), _free_port()
-    sim = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "from sshc.cli.main import main; raise SystemExit(main())",
-            "vmpl-sim",
-            "--quiet",
-            "--listen",
-            f"127.0.0.1:{sim_port}",
-            "--send-to",
-            f"127.0.0.1:{fb_port}",
-            "--rate",
-            str(rate),
-            "--object",
-            "none",
-        ],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    sender = subprocess.Popen([sys.executable, "-c", _SENDER, str(emg_port), "50"])
-    c = _config(
-        **{
-            **record,
-            "source.kind": "libemg",
-            "source.listen": f"127.0.0.1:{emg_port}",
-            "source.hold_s": 0.1,
-            "link.command_to": f"127.0.0.1:{sim_port}",
-            "link.percepts_on": f"127.0.0.1:{fb_port}",
-        }
-    )
-    rt = build_session(c)
-    time.sleep(3.0)  # let the simulator start
-    return rt, [sender, sim]
+    return udp_session(record)
 
 
 def measure(rate: float, ticks: int, *, udp: bool, profile: bool, loop: dict[str, Any]) -> None:
