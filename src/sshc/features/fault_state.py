@@ -73,6 +73,9 @@ class FaultState(NamedTuple):
     steps: int = 0
 
 
+_S_F: dict[int, tuple[FloatArray, tuple[int, int], FloatArray]] = {}
+
+
 def gate_inputs(step: Step, b: int, used: BoolArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Member ``b``'s feedback innovation (0 off ``used``; None: every row) and its covariance
     ``S_f = J P_pp J^T + R_f`` at the prediction."""
@@ -86,9 +89,20 @@ def gate_inputs(step: Step, b: int, used: BoolArray | None = None) -> tuple[Floa
     else:
         value, jac = predicted.linearisation.value[b], predicted.linearisation.jacobian[b]
     g = int(predicted.state.group[b])
-    p_pp = predicted.prior.P[g][:m, :m]
-    r_f = plan.r_f[int(predicted.state.group_param[g])]
-    s_f = jac @ p_pp @ jac.T + r_f
+    k = int(predicted.state.group_param[g])
+    prior_p = predicted.prior.P
+    cached = _S_F.get(id(prior_p)) if predicted.linearisation is None else None
+    if cached is not None and cached[0] is prior_p and cached[1] == (g, k):
+        s_f = cached[2]
+    else:
+        s_f = jac @ prior_p[g][:m, :m] @ jac.T + plan.r_f[k]
+        if predicted.linearisation is None and not prior_p.flags.writeable:
+            # A settled covariance is the factor memo's own read-only array, the same object
+            # step after step: its S_f (of an affine map) is formed once.
+            if len(_S_F) > 16:
+                _S_F.clear()
+            s_f.flags.writeable = False
+            _S_F[id(prior_p)] = (prior_p, (g, k), s_f)
     innovation = step.feedback[b] - value
     if used is not None:
         innovation = np.where(used, innovation, 0.0)
