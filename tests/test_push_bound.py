@@ -218,7 +218,14 @@ def test_the_bound_figures_keep_the_print_font_size() -> None:
         "retained_fraction_range": [[0.4, 0.6], [0.6, 0.8]],
         "drift_rms_range": [[0.1, 0.2], [0.1, 0.2]],
     }
-    frontier = {"sshc": curve, "paper_filter": curve, "bayes": bayes, "config": {"seeds": [0, 1, 2]}}
+    rest = {k: v for k, v in curve.items() if k != "q_p_scale"} | {"threshold": [9.0, 12.0]}
+    frontier = {
+        "sshc": curve,
+        "sshc_rest": rest,
+        "paper_filter": curve,
+        "bayes": bayes,
+        "config": {"seeds": [0, 1, 2]},
+    }
     release = {"T0.5": {"latency_s": [0.1, 0.2, None], "p95": None, "never": 1.0}}
     tails = {
         "release": {"sshc": release},

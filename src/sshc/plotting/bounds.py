@@ -102,12 +102,14 @@ def tails_figure(tails: Mapping[str, Any], controller: str = "sshc") -> Figure:
 @paper_style
 def bound_frontier_figure(frontier: Mapping[str, Any]) -> Figure:
     """Drift under noise against the retained fraction: the default SSHC and the paper's filter
-    over their ``Q_p`` sweeps, inverse feedback over its cutoff (mean over seeds, bars: range), and
-    the Bayes detector's curve over its threshold."""
+    over their ``Q_p`` sweeps, the rest model over its push test's threshold (each point labelled
+    with it), inverse feedback over its cutoff (mean over seeds, bars: range), and the Bayes
+    detector's curve over its threshold."""
     fig = paper_figure(SINGLE_COLUMN, 3.1)
     ax = fig.subplots()
     styles = {
         "sshc": ("o-", PALETTE[0], "SSHC (default)"),
+        "sshc_rest": ("D-", PALETTE[3], "SSHC, rest model"),
         "paper_filter": ("^-", PALETTE[4], "paper's filter"),
         "inverse_feedback": ("s--", PALETTE[1], "inverse feedback"),
     }
@@ -129,6 +131,8 @@ def bound_frontier_figure(frontier: Mapping[str, Any]) -> Figure:
             capsize=1.5,
             label=label,
         )
+        for h, xi, yi in zip(data.get("threshold", ()), x, y, strict=False):
+            ax.annotate(f"{h:g}", (xi, yi), xytext=(3, 3), textcoords="offset points", color=colour)
     bayes = frontier["bayes"]
     ax.plot(
         bayes["retained_fraction"],
@@ -141,8 +145,10 @@ def bound_frontier_figure(frontier: Mapping[str, Any]) -> Figure:
     ax.set_yscale("symlog", linthresh=1e-3)
     ax.set_xlabel("retained fraction of a push along the manifold")
     ax.set_ylabel("drift RMS of a 10 s hold (normalised)")
-    seeds = frontier.get("config", {}).get("seeds", [])
-    ax.set_title(f"Compliance against drift ({len(seeds)} seeds)")
+    config = frontier.get("config", {})
+    seeds, trials = config.get("seeds", []), config.get("trials")
+    per_point = f", {trials} trials per point" if trials else ""
+    ax.set_title(f"Compliance against drift ({len(seeds)} seeds{per_point})")
     ax.grid(alpha=0.3, lw=0.5)
     fig.legend(loc="outside lower center", ncols=2, frameon=False)
     return fig

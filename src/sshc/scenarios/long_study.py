@@ -200,7 +200,8 @@ def rest_metrics(
     plant = BatchedKinematicHand(hand.plant(sd), config.trials)
     commands = rest_session(minutes, hand.hold.shape[0])
     record = run_session(ctl, plant, hand.hold, commands, _seeds(config, 1, round(minutes * 60)))
-    start_joints = np.asarray(hand.synergy(hand.hold), dtype=np.float64)
+    # The hand starts at the hold posture within its joint limits (the MPL's holds some beyond).
+    start_joints = hand.plant(sd).joint_range.clip(np.asarray(hand.synergy(hand.hold), dtype=np.float64))
     at = sorted({t for t in (60.0, 120.0, 300.0, 600.0) if t < minutes * 60.0} | {minutes * 60.0})
     return wander_metrics(record, hand.hold, start_joints, at), record
 
