@@ -148,6 +148,22 @@ def test_a_long_session_is_deterministic_and_finds_its_pushes() -> None:
     assert false["worst"] == 0.0
 
 
+def test_a_push_is_detected_while_the_feedback_shows_it() -> None:
+    # Pushes held over steps 10-14 and 40-44; the feedback, one sample late, shows them over
+    # 11-15 and 41-45. A restart at the first's step 10 is before the feedback showed it (and a
+    # false restart: no push was seen yet, but it lies inside the push); one at the second's 45
+    # is the last sample that shows it.
+    n_steps, length = 200, 5
+    restarts = np.zeros((2, n_steps), dtype=bool)
+    restarts[0, 10] = True
+    restarts[1, 45] = True
+    along = np.zeros((2, n_steps))
+    starts = np.array([[10, 40], [10, 40]])
+    record = SessionRecord(np.zeros(4), np.zeros((2, 4, 2)), np.zeros((2, 4, 3)), restarts, along, None)
+    metrics = push_metrics(record, PushSpec(starts, length, np.array([1.0, 0.0, 0.0]), 0.3))
+    assert metrics["detected_fraction"] == 0.25  # of four pushes, the second trial's second
+
+
 def test_the_push_directions_are_a_joint_alone_of_unit_mahalanobis_length() -> None:
     g = paper_synergy()
     jac = np.asarray(g.jacobian(paper.HALF_CLOSED))[None]

@@ -289,7 +289,9 @@ def _window_mean(series: FloatArray, lo: np.ndarray, hi: np.ndarray) -> FloatArr
 
 
 def push_metrics(record: SessionRecord, pushes: PushSpec) -> dict[str, object]:
-    """Per push: detected (a push restart while it was held), and the fraction of it retained 1 s
+    """Per push: detected (a push restart while the feedback showed it: the feedback is one sample
+    late, so from the step after the push began to its release's step, inclusive, as the claims'
+    ``along`` push counts it), and the fraction of it retained 1 s
     after it ended (the hand's mean along the push, the way it went, over 0.9-1.1 s after, less
     its mean over the 0.2 s before, over ``size``); per trial: false restarts per 5 minutes
     (restarts with no push held nor ended less than :data:`PUSH_GRACE_S` ago)."""
@@ -304,8 +306,8 @@ def push_metrics(record: SessionRecord, pushes: PushSpec) -> dict[str, object]:
         e = s + pushes.length
         steps = np.arange(n_steps)[None, :]
         during |= (steps >= s[:, None]) & (steps < (e + grace)[:, None])
-        held = (steps >= s[:, None]) & (steps < e[:, None])
-        detected.append((record.restarts & held).any(axis=1))
+        shown = (steps > s[:, None]) & (steps <= e[:, None])
+        detected.append((record.restarts & shown).any(axis=1))
         before = _window_mean(record.along, s - round(0.2 / DT), s)
         after = _window_mean(record.along, e + round(0.9 / DT), e + round(1.1 / DT))
         retained.append(signs[:, k] * (after - before) / pushes.size)
