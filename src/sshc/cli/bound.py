@@ -4,9 +4,9 @@
   point and a threshold sweep); writes ``roc.json`` and ``roc.png``;
 - ``tails``: per-trial release latencies (every hold time) and along retained fractions with
   their p95 / worst; writes ``tails.json`` and ``tails.png``;
-- ``frontier``: drift against compliance for the default SSHC, the paper's filter and inverse
-  feedback over three seeds, with the Bayes detector's curve; writes ``frontier_bound.json`` and
-  ``frontier_bound.png``.
+- ``frontier``: drift against compliance for the default SSHC, the paper's filter, the rest model
+  (over its push test's threshold) and inverse feedback over three seeds, with the Bayes
+  detector's curve; writes ``frontier_bound.json`` and ``frontier_bound.png``.
 """
 
 from __future__ import annotations
