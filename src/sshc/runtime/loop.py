@@ -8,9 +8,8 @@ Nothing in a tick waits for a peer: sources and links return what has arrived, N
 fresh. An exception from a device or the controller is counted and never leaves the loop; the
 joint command sent is always finite and within the joint limits (the last safe one if need be).
 :meth:`Runtime.shutdown` sends the last safe posture with zero velocity (the command the
-controller last produced, repeated) and closes the recording. A controller that says what its last
-step did has its innovation diagnostics tracked per tick (:class:`~sshc.diagnostics.live.NisTracker`):
-recorded, in the status line and in the summary.
+controller last produced, repeated) and closes the recording. The innovation diagnostics of a
+controller that says what its last step did are tracked per tick (:class:`~sshc.diagnostics.live.NisTracker`).
 """
 
 from __future__ import annotations
