@@ -44,6 +44,7 @@ from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step, clip
 from sshc.features.evidence import FeedbackPositions
 from sshc.features.push_noise import (
+    kept_differences,
     measured_noise_scale,
     pushed_in,
     second_differences_of,
@@ -170,10 +171,14 @@ class PushTracks(NamedTuple):
     #: With one member testing: what its last scan lets the next samples skip (None: scan).
     bound: SkipBound | None = None
 
+    #: While members of a batch test: their second differences, kept step by step (None: formed
+    #: from ``feedback`` when read).
+    differences: FloatArray | None = None
+
     @property
     def second_differences(self) -> FloatArray:
         """The squared second differences of the feedback ``(B, K, N)``, oldest first."""
-        return second_differences_of(self.feedback)
+        return second_differences_of(self.feedback) if self.differences is None else self.differences
 
     @property
     def filled(self) -> IntArray:
@@ -249,7 +254,9 @@ def _tested(
     count = np.where(testing, tracks.n_positions, 0)
     restarted = np.zeros(size, dtype=bool)
     if not testing.any():
+        tracks = kept_differences(tracks, False)
         return tracks._replace(rest=rest, reference=reference, n_positions=count), p, restarted
+    tracks = kept_differences(tracks, True)  # read at every step while members test
     if callable(located):
         located = located()
     window = tracks.positions.shape[1]

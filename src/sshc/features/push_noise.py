@@ -73,10 +73,22 @@ def taken_in(tracks: Tracks, feedback: FloatArray) -> Tracks:
             if value > 0.0:
                 bisect.insort(ordered, value)
         return tracks._replace(feedback=readings, ordered=ordered)
+    kept = tracks.differences
+    if kept is not None:  # kept while members test: the newest difference appended
+        kept = np.concatenate([kept[:, 1:], second_differences_of(readings[:, -3:])], axis=1)
     if tracks.full:  # every member has its window of readings full
-        return tracks._replace(feedback=readings)
+        return tracks._replace(feedback=readings, differences=kept)
     seen = np.minimum(tracks.seen + 1, readings.shape[1])
-    return tracks._replace(feedback=readings, seen=seen, full=bool(np.all(seen == readings.shape[1])))
+    full = bool(np.all(seen == readings.shape[1]))
+    return tracks._replace(feedback=readings, seen=seen, full=full, differences=kept)
+
+
+def kept_differences(tracks: Tracks, keep: bool) -> Tracks:
+    """``tracks`` with its second differences kept from now on (``keep``: :func:`taken_in` appends
+    each new one instead of their being formed from the readings at every read) or no longer."""
+    if keep == (tracks.differences is not None):
+        return tracks
+    return tracks._replace(differences=second_differences_of(tracks.feedback) if keep else None)
 
 
 def sorted_window(tracks: Tracks) -> Tracks:
