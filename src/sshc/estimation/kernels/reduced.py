@@ -26,6 +26,7 @@ __all__ = [
     "group_reduction",
     "inverse_lower",
     "linearised_single",
+    "reduced_factors",
     "reduced_single",
     "reduced_stack",
     "reduced_z",
@@ -82,6 +83,26 @@ def reduced_z(
     return z, residual
 
 
+def reduced_factors(prior_p: FloatArray, red: FeedbackReduction, entry: Any) -> Any:
+    """``(red, gain_t, whiten_t, p_post)``: the reduced update's factors for one predicted
+    covariance ``prior_p`` (1, n, n), read-only, remembered in the memo's ``entry`` (if any)."""
+    m = red.offset.shape[-1]
+    s = prior_p[0] + red.r_state
+    chol_inv = inverse_lower(cholesky_lower(s))
+    y = chol_inv @ red.r_state  # L^-1 R'
+    p_post = red.r_state - y.T @ y
+    p_post = p_post[None]
+    # x+ = z - Y^T L^-1 nu: the map Y^T L^-1 = R' S^-1, transposed for row-wise members.
+    gain_t = np.ascontiguousarray((y.T @ chol_inv).T)
+    whiten_t = np.ascontiguousarray(chol_inv[:m].T)  # first M rows of L^-1: the feedback NIS
+    for value in (p_post, gain_t, whiten_t):
+        value.flags.writeable = False
+    factors = (red, gain_t, whiten_t, p_post)
+    if entry is not None:
+        entry[1][id(red)] = factors
+    return factors
+
+
 def reduced_single(
     plan: FilterPlan, prior: Prior, measurement: Measurement, red: FeedbackReduction
 ) -> Posterior:
@@ -90,19 +111,7 @@ def reduced_single(
     entry = prior.token
     factors = None if entry is None else entry[1].get(id(red))
     if factors is None or factors[0] is not red:
-        s = prior.P[0] + red.r_state
-        chol_inv = inverse_lower(cholesky_lower(s))
-        y = chol_inv @ red.r_state  # L^-1 R'
-        p_post = red.r_state - y.T @ y
-        p_post = p_post[None]
-        # x+ = z - Y^T L^-1 nu: the map Y^T L^-1 = R' S^-1, transposed for row-wise members.
-        gain_t = np.ascontiguousarray((y.T @ chol_inv).T)
-        whiten_t = np.ascontiguousarray(chol_inv[:m].T)  # first M rows of L^-1: the feedback NIS
-        for value in (p_post, gain_t, whiten_t):
-            value.flags.writeable = False
-        factors = (red, gain_t, whiten_t, p_post)
-        if entry is not None:
-            entry[1][id(red)] = factors
+        factors = reduced_factors(prior.P, red, entry)
     _, gain_t, whiten_t, p_post = factors
     if not measurement.nis:  # the common case of a filter without gating: fewest calls
         z = np.empty_like(prior.x)

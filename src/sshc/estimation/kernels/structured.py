@@ -50,6 +50,7 @@ from sshc.estimation.kernels.reduced import (
     group_reduction,
     inverse_lower,
     linearised_single,
+    reduced_factors,
     reduced_single,
     reduced_stack,
     reduced_z,
@@ -62,6 +63,22 @@ __all__ = ["MEMO_SIZE", "StructuredKernel"]
 #: Predicted covariances kept by the factor memo (a cycle of rounding visits a few; a rest model
 #: and a moving one add a few more).
 MEMO_SIZE = 16
+
+
+def _memo_entry(plan: FilterPlan, p: FloatArray, k: int, scale: float, key: Any) -> Any:
+    """The memo's entry for a previous covariance ``p`` (n, n) of parameter set ``k`` with ``Q_p``
+    scaled by ``scale``: the predicted covariance (1, n, n), read-only, and its factors (none yet)."""
+    prior = plan.transition @ p @ plan.transition_t + plan.q[k]
+    if scale != 1.0:
+        m = plan.n_controls
+        prior[:m, :m] += (scale - 1.0) * plan.q_p[k]
+    prior = prior[None]
+    prior.flags.writeable = False
+    entry = (prior, {})
+    if len(plan.memo) >= MEMO_SIZE:
+        plan.memo.pop(next(iter(plan.memo)))
+    plan.memo[key] = entry
+    return entry
 
 
 class StructuredKernel:
@@ -81,15 +98,7 @@ class StructuredKernel:
             key = (state.P.tobytes(), k, scale)
             entry = plan.memo.get(key)
             if entry is None:
-                p = f @ state.P[0] @ f_t + plan.q[k]
-                if scale != 1.0:
-                    p[:m, :m] += (scale - 1.0) * plan.q_p[k]
-                p = p[None]
-                p.flags.writeable = False
-                entry = (p, {})
-                if len(plan.memo) >= MEMO_SIZE:
-                    plan.memo.pop(next(iter(plan.memo)))
-                plan.memo[key] = entry
+                entry = _memo_entry(plan, state.P[0], k, scale, key)
             return Prior(x, entry[0], entry)
         p = f @ state.P @ f_t
         p += plan.q[state.group_param]
@@ -153,16 +162,29 @@ class StructuredKernel:
         per-stage bookkeeping, which at the paper's size costs more than the arithmetic."""
         if state.P.shape[0] != 1 or plan.affine is None:
             return None
-        entry = plan.memo.get((state.P.tobytes(), int(state.group_param[0]), 1.0))
-        red = plan.reduction(int(state.group_param[0]))
-        factors = None if entry is None or red is None else entry[1].get(id(red))
-        if entry is None or factors is None or factors[0] is not red:
+        k = int(state.group_param[0])
+        red = plan.reduction(k)
+        if red is None:
             return None
         windows = np.concatenate((state.commands[:, 1:], command[:, None]), axis=1)
         b, m = windows.shape[0], plan.n_controls
         window = windows.reshape(b, -1)
         if not math.isfinite(window.sum()):
             return None
+        key = (state.P.tobytes(), k, 1.0)
+        entry = plan.memo.get(key)
+        factors = None if entry is None else entry[1].get(id(red))
+        if factors is None or factors[0] is not red:
+            # Not yet in the memo: the prediction's and the update's factors as predict() and
+            # reduced_single() form them (and remember), for a covariance that stays finite.
+            try:
+                if entry is None:
+                    entry = _memo_entry(plan, state.P[0], k, 1.0, key)
+                factors = reduced_factors(entry[0], red, entry)
+            except np.linalg.LinAlgError:
+                return None
+            if not math.isfinite(factors[3].sum()):
+                return None
         x_prior = state.x @ plan.transition_t
         _, gain_t, whiten_t, p_post = factors
         if nis:
