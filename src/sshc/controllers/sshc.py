@@ -99,6 +99,8 @@ class BatchedSSHC:
             for hook in HOOKS
         }
         self._screens = bool(self._hooks["screen"])
+        self._gates = bool(self._hooks["gate"])
+        self._unmasked = constant_mask((self.size,), False)
         fused = getattr(self.kernel, "fused_step", None)
         self._fused = fused if callable(fused) else None
         self.reset()
@@ -170,6 +172,10 @@ class BatchedSSHC:
         Either way a ``ValueError`` leaves the state as it was.
         """
         fb, cmd = checked_inputs(feedback, command, self.size, self.synergy, screened=self._screens)
+        return self._stepped(fb, cmd)
+
+    def _stepped(self, fb: FloatArray, cmd: FloatArray) -> FloatArray:
+        """:meth:`step` on inputs :func:`~sshc.controllers.inputs.checked_inputs` has passed."""
         plan, kernel, hooks = self.plan, self.kernel, self._hooks
         if self._fused is not None and not self.features:  # the filter alone: the kernel's whole step
             done = self._fused(plan, self._state, fb, cmd)
@@ -196,7 +202,7 @@ class BatchedSSHC:
         rows = None if step.feedback_finite and step.feedback_valid is None else usable
         if rows is not None and usable.all():
             rows = None
-        wants_nis = bool(hooks["gate"])
+        wants_nis = self._gates
         done = None
         if self._fused is not None and rows is None and step.q_scale is None and step.r_scale is None:
             # The kernel's whole step where it applies: the same numbers as the stages below.
@@ -210,7 +216,7 @@ class BatchedSSHC:
                     done.window,
                     None,
                     None,
-                    constant_mask((self.size,), False),
+                    self._unmasked,
                     None,
                 )
                 posterior = Posterior(done.state.x, done.state.P, done.feedback_nis)
@@ -373,9 +379,12 @@ class SSHController:
 
     def step(self, feedback: ArrayLike | None, command: ArrayLike | None) -> FloatArray:
         """Consume ``p'_f[k]`` (N,) and ``v_c[k]`` (M,); return ``p'_c[k]`` (N,)."""
-        g = self.synergy
+        g, batch = self.synergy, self.batch
         rows = checked_row("feedback", feedback, g.n_joints), checked_row("command", command, g.n_controls)
-        return self.batch.step(*rows)[0]
+        if batch._screens and rows[0] is not None and rows[1] is not None:
+            # float64 rows of the right length: all that checked_inputs asks with fault handling
+            return batch._stepped(*rows)[0]
+        return batch.step(*rows)[0]
 
     def batched_copies(self, size: int) -> BatchedSSHC:
         """``size`` copies of this controller at rest, stepped together."""

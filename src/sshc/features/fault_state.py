@@ -71,6 +71,8 @@ class FaultState(NamedTuple):
     any_holding: bool = False
     #: Steps screened (every member steps together): the ``steps`` count.
     steps: int = 0
+    #: ``lower``, ``upper`` and the rows of ``jump_limit`` as Python floats (one member's screen).
+    bounds: tuple[list[float], list[float], tuple[list[float], ...]] = ([], [], ())
 
 
 _S_F: dict[int, tuple[FloatArray, tuple[int, int], FloatArray]] = {}

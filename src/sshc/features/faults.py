@@ -95,6 +95,13 @@ class FaultHandling:
         size = positions.shape[0]
         m, n = plan.n_controls, plan.n_joints
         limits = plan.synergy.joint_limits
+        jump_limit = (
+            np.full((plan.size, n), np.inf)
+            if self.gating is None
+            else self.gating.joint_threshold * np.sqrt(2.0 * np.stack([np.diag(r) for r in plan.r_f]))
+        )
+        lower = np.nan_to_num(limits.lower - self.feedback_margin, neginf=-np.inf)
+        upper = np.nan_to_num(limits.upper + self.feedback_margin, posinf=np.inf)
         return FaultState(
             since_valid=np.zeros((size, m), dtype=np.int64),
             timed_out=np.zeros((size, m), dtype=bool),
@@ -108,13 +115,10 @@ class FaultHandling:
             last_output=np.zeros((size, n)),
             counts={k: np.zeros(size, dtype=np.int64) for k in COUNTERS if k != "steps"},
             last_accepted=np.full((size, n), np.nan),
-            jump_limit=(
-                np.full((plan.size, n), np.inf)
-                if self.gating is None
-                else self.gating.joint_threshold * np.sqrt(2.0 * np.stack([np.diag(r) for r in plan.r_f]))
-            ),
-            lower=np.nan_to_num(limits.lower - self.feedback_margin, neginf=-np.inf),
-            upper=np.nan_to_num(limits.upper + self.feedback_margin, posinf=np.inf),
+            jump_limit=jump_limit,
+            lower=lower,
+            upper=upper,
+            bounds=(lower.tolist(), upper.tolist(), tuple(row.tolist() for row in jump_limit)),
             watchdog_steps=max(1, math.ceil(self.watchdog_s / plan.dt - 1e-9)),
             quiet=True,
             all_alive=True,
@@ -202,16 +206,14 @@ class FaultHandling:
         and at most ``max_command``: the screen then leaves everything in."""
         q_f, v_c = step.feedback, step.command
         if q_f.shape[0] == 1:  # one member: the same comparisons on Python floats, fewer calls
-            q = q_f[0].tolist()
-            for x, lo, hi in zip(q, state.lower.tolist(), state.upper.tolist(), strict=True):
-                if not lo <= x <= hi:
+            # Without gating the jump limits are infinite: no difference exceeds them.
+            lower, upper, limits = state.bounds
+            s = step.state
+            limit = limits[0] if len(limits) == 1 else limits[int(s.group_param[s.group[0]])]
+            last = state.last_accepted[0].tolist()
+            for x, lo, hi, y, d in zip(q_f[0].tolist(), lower, upper, last, limit, strict=True):
+                if not lo <= x <= hi or abs(x - y) > d:
                     return False
-            if self.gating is not None:
-                row = int(step.state.group_param[step.state.group[0]])
-                last, limit = state.last_accepted[0].tolist(), state.jump_limit[row].tolist()
-                for x, y, d in zip(q, last, limit, strict=True):
-                    if abs(x - y) > d:
-                        return False
             top = self.max_command
             return all(abs(v) <= top for v in v_c[0].tolist())
         if not (bool(np.all(q_f >= state.lower)) and bool(np.all(q_f <= state.upper))):

@@ -117,7 +117,7 @@ class PushRestart:
         tracks, moved_to, restarted = push_restart(
             self, tracks, x[:, :m], step.evidence, feedback, command, r_f, plan.control_box
         )
-        if restarted.any():
+        if restarted is not _NOT_RESTARTED and restarted.any():
             x = x.copy()
             x[:, :m] = moved_to
             step.state = step.state._replace(x=x)
@@ -283,6 +283,9 @@ def _tested(
 
 _NOT_RESTARTED = np.zeros(1, dtype=bool)
 _NOT_RESTARTED.flags.writeable = False
+#: One member's zero count (of ``rest`` and ``n_positions``), shared: the counts are never written.
+_NO_COUNT = np.zeros(1, dtype=np.int64)
+_NO_COUNT.flags.writeable = False
 
 
 def _tested_one(
@@ -296,12 +299,21 @@ def _tested_one(
 ) -> tuple[PushTracks, FloatArray, BoolArray]:
     """:func:`_tested` for one member: the same decisions on Python numbers, and the scan skipped
     where :mod:`sshc.features.push_scan`'s bound shows that it cannot pass the threshold."""
-    moving = any(v != 0.0 for v in command[0].tolist())
-    rest_now = 0 if moving else int(tracks.rest[0]) + 1
-    rest = np.array([rest_now])
+    rest_now = int(tracks.rest[0]) + 1
+    for v in command[0].tolist():
+        if v != 0.0:
+            rest_now = 0
+            break
+    if (
+        rest_now == 0
+        and tracks.rest is tracks.n_positions is _NO_COUNT
+        and tracks.bound is tracks.ordered is None
+    ):
+        return tracks, p, _NOT_RESTARTED  # moving on: nothing to reset
+    rest = _NO_COUNT if rest_now == 0 else np.array([rest_now])
     if rest_now <= settings.settle:  # not testing: the noise window need not be kept sorted
         return (
-            tracks._replace(rest=rest, n_positions=np.zeros(1, dtype=np.int64), bound=None, ordered=None),
+            tracks._replace(rest=rest, n_positions=_NO_COUNT, bound=None, ordered=None),
             p,
             _NOT_RESTARTED,
         )

@@ -209,6 +209,25 @@ def stall_quantile(
     return np.where(up, grid[index], grid[::-1][index])
 
 
+def _moved_on(
+    free: FloatArray, direction: list[float], command: list[float], box: Box, dt: float
+) -> FloatArray:
+    """One member's free courses (1, D + 1, M) one step on: :func:`advance_tracks`'s
+    ``clip(box, f + v dt)`` where a track runs (``f`` elsewhere) on Python floats, ``min`` and
+    ``max`` taking the bound where the value equals it as :func:`~sshc.features.base.clip` does
+    (the command and the courses are finite)."""
+    newest = [
+        f if di == 0.0 else min(hi, max(lo, f + ci * dt))
+        for f, di, ci, lo, hi in zip(
+            free[0, -1].tolist(), direction, command, box.lower.tolist(), box.upper.tolist(), strict=True
+        )
+    ]
+    out = np.empty_like(free)
+    out[:, :-1] = free[:, 1:]
+    out[0, -1] = newest
+    return out
+
+
 def advance_tracks(
     grids: tuple[FloatArray, ...],
     tracks: StallTracks,
@@ -221,8 +240,12 @@ def advance_tracks(
     every free course on by this step's command (clipped to the box)."""
     if tracks.direction.shape[0] == 1:  # one member: the same tests on Python floats
         d, c = tracks.direction[0].tolist(), command[0].tolist()
-        any_starting = any(di == 0.0 and ci != 0.0 for di, ci in zip(d, c, strict=True))
-        all_moving = all(di != 0.0 for di in d)
+        for di, ci in zip(d, c, strict=True):
+            if di == 0.0 and ci != 0.0:
+                break
+        else:  # nothing starts: the free course moved on as below, on Python floats
+            return tracks._replace(free=_moved_on(tracks.free, d, c, box, dt))
+        any_starting, all_moving = True, False
     else:
         any_starting = bool(np.any((tracks.direction == 0.0) & (command != 0.0)))
         all_moving = bool(np.all(tracks.direction != 0.0))

@@ -23,6 +23,7 @@ from sshc.estimation.plan import REDUCED_MAX_CONDITION, REDUCED_MAX_VARIANCE, Fe
 
 __all__ = [
     "cholesky_lower",
+    "feedback_nis",
     "group_reduction",
     "inverse_lower",
     "linearised_single",
@@ -103,6 +104,23 @@ def reduced_factors(prior_p: FloatArray, red: FeedbackReduction, entry: Any) -> 
     return factors
 
 
+def _squares(row: list[float]) -> float:
+    total = 0.0
+    for v in row:
+        total += v * v
+    return total
+
+
+def feedback_nis(w: FloatArray, residual: FloatArray) -> FloatArray:
+    """The reduced update's feedback NIS ``|w|^2 + |residual|^2`` per member, (b,), from the
+    whitened position innovations ``w`` (b, M) and the residual (b, N - M): numpy's ``einsum``
+    sums. One member whose two rows have at most two entries each takes them on Python floats:
+    ``einsum`` adds so few products one after another from 0, so the bits are the same (tested)."""
+    if w.shape[0] == 1 and w.shape[1] <= 2 and residual.shape[1] <= 2:
+        return np.array([_squares(w[0].tolist()) + _squares(residual[0].tolist())])
+    return np.einsum("bi,bi->b", w, w) + np.einsum("bi,bi->b", residual, residual)
+
+
 def reduced_single(
     plan: FilterPlan, prior: Prior, measurement: Measurement, red: FeedbackReduction
 ) -> Posterior:
@@ -122,9 +140,7 @@ def reduced_single(
     z, residual = reduced_z(plan, measurement, red, None)
     nu = z - prior.x
     x_post = z - nu @ gain_t
-    w = nu @ whiten_t
-    nis = np.einsum("bi,bi->b", w, w) + np.einsum("bi,bi->b", residual, residual)
-    return Posterior(x_post, p_post, nis)
+    return Posterior(x_post, p_post, feedback_nis(nu @ whiten_t, residual))
 
 
 def reduced_stack(

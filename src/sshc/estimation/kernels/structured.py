@@ -55,6 +55,7 @@ from sshc.estimation.kernels.reduced import (
     reduced_stack,
     reduced_z,
 )
+from sshc.estimation.kernels.reduced import feedback_nis as reduced_feedback_nis
 from sshc.estimation.layout import FilterState
 from sshc.estimation.plan import FilterPlan
 
@@ -191,8 +192,7 @@ class StructuredKernel:
             z, residual = reduced_z(plan, Measurement(feedback, window), red, None)
             nu = z - x_prior
             x = z - nu @ gain_t
-            w = nu @ whiten_t
-            feedback_nis = np.einsum("bi,bi->b", w, w) + np.einsum("bi,bi->b", residual, residual)
+            feedback_nis = reduced_feedback_nis(nu @ whiten_t, residual)
         else:
             z = np.empty_like(x_prior)
             np.subtract(feedback @ red.t_map.T, red.offset, out=z[:, :m])
