@@ -14,6 +14,7 @@ import pytest
 
 from sshc.controllers.sshc import BatchedSSHC, SSHController
 from sshc.estimation.defaults import default_params
+from sshc.estimation.kernels.reduced import feedback_nis
 from sshc.features.evidence import FeedbackPositions
 from sshc.features.gating import Gating, gate_feedback, passes_first_test
 from sshc.features.push import PushRestart, initial_push_tracks, measured_noise_scale, push_restart
@@ -26,8 +27,8 @@ from sshc.features.stall import (
     settled_tracks,
     stall_grids,
 )
-from sshc.synergy.base import SynergyMap
-from sshc.synergy.linear import paper_synergy
+from sshc.synergy.base import Box, SynergyMap
+from sshc.synergy.linear import LinearSynergy, paper_synergy
 
 STEPS = 700
 #: The median of chi-square with one degree of freedom (scipy.stats.chi2(1).median()).
@@ -281,3 +282,66 @@ def test_stall_samples_located_together_are_those_located_one_by_one(monkeypatch
 def rng_rows(steps: int, fraction: float, seed: int) -> np.ndarray:
     """A random mask of (steps, 20) entries, ``fraction`` of them set."""
     return np.random.default_rng(seed).random((steps, 20)) < fraction
+
+
+def test_the_fused_step_of_an_unsettled_covariance_is_the_composed_step_bit_for_bit() -> None:
+    # A covariance not in the memo: the fused step forms its factors as predict and condition do.
+    rng = np.random.default_rng(11)
+    for n, m, clear in ((3, 2, False), (6, 3, True), (4, 1, True)):
+        synergy = LinearSynergy(
+            rng.normal(scale=0.3, size=n),
+            rng.normal(scale=0.5, size=(n, m)),
+            Box.uniform(m, -1.0, 1.0),
+            Box.uniform(n, -3.0, 3.0),
+        )
+        params = default_params(synergy, feedback_variance=0.2)
+        for features in ((), None):
+            kw = {} if features is None else {"features": features}
+            fused, composed = SSHController(params, **kw), SSHController(params, **kw)
+            composed.batch._fused = None
+            command = 0.5 * np.sin(np.arange(300)[:, None] / np.array([17.0, 23.0, 31.0])[:m])
+            feedback = rng.normal(0.0, 0.5, (300, n))
+            for k in range(300):
+                if clear:
+                    fused.batch.plan.memo.clear()
+                a = fused.step(feedback[k], command[k])
+                assert np.array_equal(a, composed.step(feedback[k], command[k])), (n, k)
+                assert np.array_equal(fused.state.x, composed.state.x), (n, k)
+                assert np.array_equal(fused.state.P, composed.state.P), (n, k)
+
+
+def test_the_nis_of_one_member_on_python_floats_is_einsums() -> None:
+    rng = np.random.default_rng(12)
+    for m, r in ((1, 0), (1, 1), (2, 1), (2, 2), (1, 2), (3, 1), (2, 4)):
+        for _ in range(400):
+            w = rng.normal(size=(1, m)) * 10.0 ** rng.uniform(-8, 8)
+            residual = rng.normal(size=(1, r)) * 10.0 ** rng.uniform(-8, 8)
+            expected = np.einsum("bi,bi->b", w, w) + np.einsum("bi,bi->b", residual, residual)
+            assert np.array_equal(feedback_nis(w, residual), expected), (m, r)
+
+
+def test_one_members_free_course_on_python_floats_is_the_batchs() -> None:
+    box = paper_synergy().control_box
+    grids = stall_grids(box, 0.002)
+    rng = np.random.default_rng(13)
+    for _ in range(300):
+        tracks = initial_tracks(grids, 2, 3)
+        direction = rng.choice([-1.0, 0.0, 1.0], size=(2, 2))
+        free = rng.uniform(-1.2, 1.2, size=(2, 4, 2))
+        free[rng.random((2, 4, 2)) < 0.2] = 0.0
+        tracks = tracks._replace(direction=direction, free=np.clip(free, box.lower, box.upper))
+        # a command that starts no track in the second member; some that hit the box exactly
+        command = np.where(direction != 0.0, rng.normal(0.0, 50.0, (2, 2)), 0.0)
+        command[rng.random((2, 2)) < 0.2] = -0.0
+        p = rng.uniform(-1.0, 1.0, (2, 2))
+        both = advance_tracks(grids, tracks, p, command, box, 0.01)
+        one = advance_tracks(
+            grids,
+            tracks._replace(direction=direction[1:], free=tracks.free[1:]),
+            p[1:],
+            command[1:],
+            box,
+            0.01,
+        )
+        assert np.array_equal(one.free, both.free[1:])
+        assert np.array_equal(np.signbit(one.free), np.signbit(both.free[1:]))

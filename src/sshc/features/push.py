@@ -48,6 +48,7 @@ from sshc.features.push_noise import (
     measured_noise_scale,
     pushed_in,
     second_differences_of,
+    sorted_noise_scale,
     sorted_window,
     taken_in,
 )
@@ -330,18 +331,19 @@ def _tested_one(
         )
         return out, p, _NOT_RESTARTED
     tracks = sorted_window(tracks)
-    scale = measured_noise_scale(tracks, r_f)
+    one = sorted_noise_scale(tracks, r_f)
+    scale = measured_noise_scale(tracks, r_f) if one is None else None
     info = located.information
     bound = skipped(
         tracks.bound,
         located.positions[0].tolist(),
         info,
-        float(scale[0]),
+        float(scale[0]) if scale is not None else one,
         settings.threshold,
         settings.min_samples,
     )
     if bound is None:
-        means, quadratic, llr = scan(positions, reference, info, scale)
+        means, quadratic, llr = scan(positions, reference, info, np.array([one]) if scale is None else scale)
         lo = settings.min_samples - 1  # the usable lengths are min_samples..count: the first largest
         best = lo + int(np.argmax(llr[0, lo:filled]))
         if llr[0, best] > settings.threshold:

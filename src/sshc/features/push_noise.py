@@ -23,6 +23,7 @@ __all__ = [
     "measured_noise_scale",
     "pushed_in",
     "second_differences_of",
+    "sorted_noise_scale",
     "sorted_window",
     "taken_in",
 ]
@@ -63,8 +64,8 @@ def taken_in(tracks: Tracks, feedback: FloatArray) -> Tracks:
     readings = np.concatenate([tracks.feedback[:, 1:], feedback[:, None]], axis=1)
     if tracks.ordered is not None:  # one member, window full: keep its usable values sorted
         old = tracks.feedback[0]
-        leaving = map(_squared, old[0].tolist(), old[1].tolist(), old[2].tolist())
-        entering = map(_squared, old[-2].tolist(), old[-1].tolist(), feedback[0].tolist())
+        leaving = map(_squared, *old[:3].tolist())
+        entering = map(_squared, *old[-2:].tolist(), feedback[0].tolist())
         ordered = tracks.ordered.copy()
         for value in leaving:
             if value > 0.0:
@@ -111,20 +112,33 @@ def _median(values: FloatArray) -> FloatArray:
     return (part[:, h - 1] + part[:, h]) / 2.0
 
 
-_ASSUMED: dict[int, tuple[FloatArray, FloatArray]] = {}
+_ASSUMED: dict[int, tuple[FloatArray, tuple[FloatArray, float]]] = {}
 
 
-def _assumed_variance(r_f: FloatArray) -> FloatArray:
-    """``R_f``'s mean variance per member, (B,) (remembered for the plan's read-only arrays)."""
+def _assumed_variance(r_f: FloatArray) -> tuple[FloatArray, float]:
+    """``R_f``'s mean variance per member, (B,), and the first as a Python float (remembered for
+    the plan's read-only arrays)."""
     entry = _ASSUMED.get(id(r_f))
     if entry is not None and entry[0] is r_f:
         return entry[1]
     assumed = np.einsum("bnn->b", r_f) / r_f.shape[1]
+    out = (assumed, float(assumed[0]))
     if not r_f.flags.writeable:
         if len(_ASSUMED) > 64:
             _ASSUMED.clear()
-        _ASSUMED[id(r_f)] = (r_f, assumed)
-    return assumed
+        _ASSUMED[id(r_f)] = (r_f, out)
+    return out
+
+
+def sorted_noise_scale(tracks: Any, r_f: FloatArray, minimum_samples: int = 20) -> float | None:
+    """:func:`measured_noise_scale` of one member whose window is kept sorted
+    (:func:`sorted_window`), as a Python float; None for any other tracks."""
+    if tracks.ordered is None or tracks.feedback.shape[1] - 2 < minimum_samples:
+        return None
+    ordered, n = tracks.ordered, len(tracks.ordered)
+    h = n // 2
+    middle = 0.0 if n == 0 else ordered[h] if n % 2 else (ordered[h - 1] + ordered[h]) / 2.0
+    return max(middle / (6.0 * CHI2_1_MEDIAN) / _assumed_variance(r_f)[1], 1e-6)
 
 
 def measured_noise_scale(tracks: Any, r_f: FloatArray, minimum_samples: int = 20) -> FloatArray:
@@ -134,14 +148,12 @@ def measured_noise_scale(tracks: Any, r_f: FloatArray, minimum_samples: int = 20
     ``r_f`` is ``(B, N, N)``, or ``(1, N, N)`` for one shared by every member. NaN (missing) and
     exactly zero (held or stuck readings) second differences are left out; a member with none
     left (a noise-free plant at rest) gets the floor."""
-    assumed = _assumed_variance(r_f)
+    one = sorted_noise_scale(tracks, r_f, minimum_samples)
+    if one is not None:
+        return np.array([one])
+    assumed = _assumed_variance(r_f)[0]
     size = tracks.seen.shape[0]
     k = tracks.feedback.shape[1] - 2
-    if tracks.ordered is not None and k >= minimum_samples:  # one member: its sorted window
-        ordered, n = tracks.ordered, len(tracks.ordered)
-        h = n // 2
-        middle = 0.0 if n == 0 else ordered[h] if n % 2 else (ordered[h - 1] + ordered[h]) / 2.0
-        return np.array([max(middle / (6.0 * CHI2_1_MEDIAN) / float(assumed[0]), 1e-6)])
     window = tracks.second_differences
     if tracks.full and k >= minimum_samples:  # every member's window full: one slice, no copy
         values = window.reshape(size, -1)
