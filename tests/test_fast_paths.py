@@ -15,6 +15,7 @@ import pytest
 from sshc.controllers.sshc import BatchedSSHC, SSHController
 from sshc.estimation.defaults import default_params
 from sshc.estimation.kernels.reduced import feedback_nis
+from sshc.features.base import replaced
 from sshc.features.evidence import FeedbackPositions
 from sshc.features.gating import Gating, gate_feedback, passes_first_test
 from sshc.features.push import PushRestart, initial_push_tracks, measured_noise_scale, push_restart
@@ -345,3 +346,14 @@ def test_one_members_free_course_on_python_floats_is_the_batchs() -> None:
         )
         assert np.array_equal(one.free, both.free[1:])
         assert np.array_equal(np.signbit(one.free), np.signbit(both.free[1:]))
+
+
+def test_a_replaced_state_is_the_named_tuples_replace() -> None:
+    params = default_params(paper_synergy(), feedback_variance=0.3)
+    ctl = SSHController(params)
+    for name in ctl.feature_names:
+        state = ctl.batch._feature_states[ctl.feature_names.index(name)]
+        for field in state._fields:
+            new = replaced(state, **{field: "changed"})
+            assert type(new) is type(state)
+            assert new == state._replace(**{field: "changed"})

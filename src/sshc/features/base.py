@@ -25,7 +25,7 @@ Hooks are optional: the controller asks a feature which it has. Features talk th
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -37,7 +37,7 @@ from sshc.estimation.plan import FilterPlan
 from sshc.features.evidence import FeedbackPositions, feedback_evidence
 from sshc.synergy.base import Box
 
-__all__ = ["HOOKS", "Feature", "Step", "clip", "constant_mask"]
+__all__ = ["HOOKS", "Feature", "Step", "clip", "constant_mask", "replaced"]
 
 #: The hooks, in the order the controller calls them within a step.
 HOOKS = ("screen", "restart", "noise", "gate", "after", "guard")
@@ -67,6 +67,8 @@ class Step:
         Feedback rows the filter and the restarts may use (None: all).
     hold : ndarray of bool, shape (B,)
         Members whose output is held this step (no command anywhere; feedback not used).
+    no_hold : ndarray of bool, shape (B,)
+        The read-only all-False mask ``hold`` starts as (:func:`constant_mask`), for identity tests.
     initial_state : FilterState
         The filter's state when the step began.
     state : FilterState
@@ -99,6 +101,7 @@ class Step:
         "initial_state",
         "joint_command",
         "nis_computed",
+        "no_hold",
         "plan",
         "position",
         "posterior",
@@ -121,6 +124,7 @@ class Step:
         self.feedback_finite = False
         self.command_finite = False
         self.hold: BoolArray = constant_mask((state.size,), False)
+        self.no_hold = self.hold
         self.q_scale: FloatArray | None = None
         self.r_scale: FloatArray | None = None
         self.feedback_used: BoolArray | None = None
@@ -184,3 +188,20 @@ def clip(box: Box, x: FloatArray) -> FloatArray:
     """``x`` ``(..., M)`` clipped into ``box``: :meth:`Box.clip`'s values (``numpy.clip``'s, NaN
     kept, a bound where ``x`` equals it) in two ufunc calls instead of its wrapper's several."""
     return np.minimum(box.upper, np.maximum(box.lower, x))
+
+
+Record = TypeVar("Record", bound=tuple[Any, ...])
+_FIELDS: dict[type, dict[str, int]] = {}
+
+
+def replaced(record: Record, **changes: Any) -> Record:
+    """``record._replace(**changes)`` for a NamedTuple ``record``, in fewer calls: the hooks make
+    several such copies of their states at every step."""
+    cls = type(record)
+    index = _FIELDS.get(cls)
+    if index is None:
+        index = _FIELDS[cls] = {name: i for i, name in enumerate(cls._fields)}  # type: ignore[attr-defined]
+    values = list(record)
+    for name, value in changes.items():
+        values[index[name]] = value
+    return tuple.__new__(cls, values)

@@ -36,7 +36,7 @@ import numpy as np
 
 from sshc._validate import BoolArray, FloatArray, as_positive
 from sshc.estimation.plan import FilterPlan
-from sshc.features.base import Step, constant_mask
+from sshc.features.base import Step, replaced
 from sshc.features.fault_state import COUNTERS, FaultState, frozen_covariance, gate_inputs
 from sshc.features.gating import (
     Gating,
@@ -136,7 +136,7 @@ class FaultHandling:
             # the general path below finds in this case, in one pass.
             step.feedback_finite = step.command_finite = True
             if self.gating is not None:
-                return state._replace(last_accepted=q_f.copy(), steps=state.steps + 1)
+                return replaced(state, last_accepted=q_f.copy(), steps=state.steps + 1)
             return state._replace(steps=state.steps + 1)
         state = state._replace(steps=state.steps + 1)
         finite_f = np.isfinite(q_f)
@@ -219,16 +219,14 @@ class FaultHandling:
         if not (bool(np.all(q_f >= state.lower)) and bool(np.all(q_f <= state.upper))):
             return False
         if self.gating is not None:
-            limit = state.jump_limit[step.state.group_param[step.state.group]]
-            if bool(np.any(np.abs(q_f - state.last_accepted) > limit)):
+            jump_limit = state.jump_limit[step.state.group_param[step.state.group]]
+            if bool(np.any(np.abs(q_f - state.last_accepted) > jump_limit)):
                 return False
         return bool(np.all(np.abs(v_c) <= self.max_command))
 
     def noise(self, state: FaultState, step: Step) -> FloatArray | None:
         """No position process noise for members that use no feedback this step."""
-        if step.feedback_valid is None and (
-            step.hold is constant_mask((step.size,), False) or not step.hold.any()
-        ):
+        if step.feedback_valid is None and (step.hold is step.no_hold or not step.hold.any()):
             return None
         blind = step.hold | ~np.any(step.usable_feedback(), axis=1)
         if not blind.any():
@@ -302,7 +300,7 @@ class FaultHandling:
 
     def after(self, state: FaultState, step: Step) -> FaultState:
         """Start a hold: move the estimate to where the servo has brought the hand."""
-        none = constant_mask((step.size,), False)
+        none = step.no_hold
         if (
             not step.diagnostics
             and not state.any_holding
@@ -351,7 +349,7 @@ class FaultHandling:
             position = np.where(ok[:, None], position, state.recent[-1])
             step.joint_command, step.position = q, position
         # The positions are the step's own arrays, never written after the step: kept, not copied.
-        return state._replace(recent=(*state.recent[1:], position), last_output=q.copy())
+        return replaced(state, recent=(*state.recent[1:], position), last_output=q.copy())
 
     @staticmethod
     def with_alive(state: FaultState, joints: object, members: object, alive: bool) -> FaultState:

@@ -331,14 +331,17 @@ def _tested_one(
         )
         return out, p, _NOT_RESTARTED
     tracks = sorted_window(tracks)
-    one = sorted_noise_scale(tracks, r_f)
-    scale = measured_noise_scale(tracks, r_f) if one is None else None
+    one = sorted_noise_scale(tracks, r_f)  # a Python float where the window is kept sorted
+    scale = None
+    if one is None:
+        scale = measured_noise_scale(tracks, r_f)
+        one = float(scale[0])
     info = located.information
     bound = skipped(
         tracks.bound,
         located.positions[0].tolist(),
         info,
-        float(scale[0]) if scale is not None else one,
+        one,
         settings.threshold,
         settings.min_samples,
     )

@@ -17,6 +17,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from sshc._validate import BoolArray, FloatArray
+from sshc.features.base import replaced
 
 __all__ = [
     "CHI2_1_MEDIAN",
@@ -73,12 +74,12 @@ def taken_in(tracks: Tracks, feedback: FloatArray) -> Tracks:
         for value in entering:
             if value > 0.0:
                 bisect.insort(ordered, value)
-        return tracks._replace(feedback=readings, ordered=ordered)
+        return replaced(tracks, feedback=readings, ordered=ordered)
     kept = tracks.differences
     if kept is not None:  # kept while members test: the newest difference appended
         kept = np.concatenate([kept[:, 1:], second_differences_of(readings[:, -3:])], axis=1)
     if tracks.full:  # every member has its window of readings full
-        return tracks._replace(feedback=readings, differences=kept)
+        return replaced(tracks, feedback=readings, differences=kept)
     seen = np.minimum(tracks.seen + 1, readings.shape[1])
     full = bool(np.all(seen == readings.shape[1]))
     return tracks._replace(feedback=readings, seen=seen, full=full, differences=kept)

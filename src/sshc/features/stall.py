@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
-from sshc.features.base import Step
+from sshc.features.base import Step, replaced
 from sshc.features.stall_tracks import (
     PENDING,
     StallTracks,
@@ -136,7 +136,7 @@ class StallRestart:
             step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
         )
         if not _reverses(tracks.direction, command):
-            return state._replace(tracks=tracks)
+            return replaced(state, tracks=tracks)
         tracks, moved, which = restart_on_reversal(self, state.grids, tracks, x[:, :m], command)
         active = bool(tracks.direction.any())
         if which.any():
@@ -169,7 +169,7 @@ class StallRestart:
         box = step.plan.control_box
         tracks = advance_tracks(state.grids, state.tracks, step.start_positions, command, box, step.plan.dt)
         if tracks.direction is state.tracks.direction:  # no track began
-            return state._replace(tracks=tracks)
+            return replaced(state, tracks=tracks)
         return state._replace(tracks=tracks, active=bool(tracks.direction.any()))
 
 

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
-from sshc.features.base import clip
+from sshc.features.base import clip, replaced
 from sshc.features.evidence import FeedbackPositions, evidence_from
 from sshc.synergy.base import Box
 
@@ -142,7 +142,7 @@ def gathered(
         sample = (tracks.free[:, 0], located)
     else:
         sample = (tracks.free[:, 0], located.positions, located.covariance)
-    tracks = tracks._replace(pending=(*tracks.pending, sample))
+    tracks = replaced(tracks, pending=(*tracks.pending, sample))
     return settled_tracks(grids, tracks) if len(tracks.pending) >= PENDING else tracks
 
 
@@ -244,7 +244,7 @@ def advance_tracks(
             if di == 0.0 and ci != 0.0:
                 break
         else:  # nothing starts: the free course moved on as below, on Python floats
-            return tracks._replace(free=_moved_on(tracks.free, d, c, box, dt))
+            return replaced(tracks, free=_moved_on(tracks.free, d, c, box, dt))
         any_starting, all_moving = True, False
     else:
         any_starting = bool(np.any((tracks.direction == 0.0) & (command != 0.0)))

@@ -75,7 +75,7 @@ def _memo_entry(plan: FilterPlan, p: FloatArray, k: int, scale: float, key: Any)
         prior[:m, :m] += (scale - 1.0) * plan.q_p[k]
     prior = prior[None]
     prior.flags.writeable = False
-    entry = (prior, {})
+    entry: tuple[FloatArray, dict[int, Any]] = (prior, {})
     if len(plan.memo) >= MEMO_SIZE:
         plan.memo.pop(next(iter(plan.memo)))
     plan.memo[key] = entry
@@ -173,7 +173,7 @@ class StructuredKernel:
         if not math.isfinite(window.sum()):
             return None
         key = (state.P.tobytes(), k, 1.0)
-        entry = plan.memo.get(key)
+        entry: Any = plan.memo.get(key)
         factors = None if entry is None else entry[1].get(id(red))
         if factors is None or factors[0] is not red:
             # Not yet in the memo: the prediction's and the update's factors as predict() and
