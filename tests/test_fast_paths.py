@@ -313,7 +313,7 @@ def test_the_fused_step_of_an_unsettled_covariance_is_the_composed_step_bit_for_
 
 def test_the_nis_of_one_member_on_python_floats_is_einsums() -> None:
     rng = np.random.default_rng(12)
-    for m, r in ((1, 0), (1, 1), (2, 1), (2, 2), (1, 2), (3, 1), (2, 4)):
+    for m, r in ((1, 0), (1, 1), (2, 1), (2, 2), (2, 3), (1, 3), (3, 3), (4, 4), (2, 5), (5, 1)):
         for _ in range(400):
             w = rng.normal(size=(1, m)) * 10.0 ** rng.uniform(-8, 8)
             residual = rng.normal(size=(1, r)) * 10.0 ** rng.uniform(-8, 8)

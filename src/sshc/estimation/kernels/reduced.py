@@ -105,19 +105,42 @@ def reduced_factors(prior_p: FloatArray, red: FeedbackReduction, entry: Any) -> 
 
 
 def _squares(row: list[float]) -> float:
-    total = 0.0
-    for v in row:
-        total += v * v
-    return total
+    """The sum of squares of up to four numbers in ``einsum``'s order: two lanes, the even entries
+    in one and the odd in the other, added at the end."""
+    if len(row) < 3:
+        return sum([v * v for v in row], 0.0)
+    if len(row) == 3:
+        return (row[0] * row[0] + row[2] * row[2]) + row[1] * row[1]
+    return (row[0] * row[0] + row[2] * row[2]) + (row[1] * row[1] + row[3] * row[3])
+
+
+def _einsum_widths() -> frozenset[int]:
+    """The widths (up to four) at which :func:`_squares` gives ``einsum``'s bits on this build, on
+    a fixed set of rows (the order is the SIMD loop's; a build that adds otherwise keeps einsum)."""
+    rows = np.random.default_rng(0).normal(size=(256, 4)) * np.logspace(-6, 6, 256)[:, None]
+    widths = set()
+    for width in range(5):
+        block = rows[:, :width]
+        expected = np.einsum("bi,bi->b", block, block).tolist()
+        if all(_squares(row) == e for row, e in zip(block.tolist(), expected, strict=True)):
+            widths.add(width)
+    return frozenset(widths)
+
+
+_PYTHON_WIDTHS: frozenset[int] | None = None
 
 
 def feedback_nis(w: FloatArray, residual: FloatArray) -> FloatArray:
     """The reduced update's feedback NIS ``|w|^2 + |residual|^2`` per member, (b,), from the
-    whitened position innovations ``w`` (b, M) and the residual (b, N - M): numpy's ``einsum``
-    sums. One member whose two rows have at most two entries each takes them on Python floats:
-    ``einsum`` adds so few products one after another from 0, so the bits are the same (tested)."""
-    if w.shape[0] == 1 and w.shape[1] <= 2 and residual.shape[1] <= 2:
-        return np.array([_squares(w[0].tolist()) + _squares(residual[0].tolist())])
+    whitened position innovations ``w`` (b, M) and the residual (b, N): numpy's ``einsum`` sums.
+    One member with rows of at most four entries takes them on Python floats in ``einsum``'s
+    order, where this build's ``einsum`` is found to add in it (the same bits, tested)."""
+    global _PYTHON_WIDTHS
+    if w.shape[0] == 1 and w.shape[1] <= 4 and residual.shape[1] <= 4:
+        if _PYTHON_WIDTHS is None:
+            _PYTHON_WIDTHS = _einsum_widths()
+        if w.shape[1] in _PYTHON_WIDTHS and residual.shape[1] in _PYTHON_WIDTHS:
+            return np.array([_squares(w[0].tolist()) + _squares(residual[0].tolist())])
     return np.einsum("bi,bi->b", w, w) + np.einsum("bi,bi->b", residual, residual)
 
 
