@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
-from sshc.features.base import Step, clip
+from sshc.features.base import Step, clip, replaced
 from sshc.features.evidence import FeedbackPositions
 from sshc.features.push_noise import (
     kept_differences,
@@ -360,5 +360,5 @@ def _tested_one(
             )
             return out, p, np.ones(1, dtype=bool)
         bound = skip_bound(quadratic[0], filled, settings.min_samples, reference[0], info)
-    out = tracks._replace(rest=rest, reference=reference, positions=positions, n_positions=count, bound=bound)
-    return out, p, _NOT_RESTARTED
+    kept = {"rest": rest, "reference": reference, "positions": positions, "n_positions": count}
+    return replaced(tracks, bound=bound, **kept), p, _NOT_RESTARTED
