@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sshc._validate import FloatArray
+from sshc.features.base import replaced
 
 __all__ = ["SCAN_SLACK", "SkipBound", "lengths", "scan", "skip_bound", "skipped"]
 
@@ -78,6 +79,9 @@ class SkipBound(NamedTuple):
         affine map, between breakpoints for piecewise-linear ROC tables).
     rows : tuple of tuple of float
         ``I`` as Python floats.
+    source : ndarray or None
+        ``I`` itself where it is read-only (an affine map's, the same object at every sample): the
+        same object has the same bytes.
     """
 
     peaks: tuple[float, ...]
@@ -86,6 +90,7 @@ class SkipBound(NamedTuple):
     reference: tuple[float, ...]
     information: bytes
     rows: tuple[tuple[float, ...], ...]
+    source: FloatArray | None = None
 
 
 def skip_bound(
@@ -113,6 +118,7 @@ def skip_bound(
         tuple(reference.tolist()),
         information.tobytes(),
         tuple(tuple(row) for row in information[0].tolist()),
+        None if information.flags.writeable else information,
     )
 
 
@@ -130,12 +136,14 @@ def skipped(
 ) -> SkipBound | None:
     """The bound one sample on, if it shows that no length can pass ``threshold`` at this sample
     (the scan may be skipped), else None (scan). ``position`` is the newest ``z`` (M,)."""
-    if bound is None or bound.since + 1 > len(bound.peaks) or information.tobytes() != bound.information:
+    if bound is None or bound.since + 1 > len(bound.peaks):
+        return None
+    if information is not bound.source and information.tobytes() != bound.information:
         return None
     total = tuple(map(_add_offset, bound.total, position, bound.reference))
-    norm2 = sum(t * sum(map(operator.mul, row, total)) for t, row in zip(total, bound.rows, strict=True))
+    norm2 = sum([t * sum(map(operator.mul, row, total)) for t, row in zip(total, bound.rows, strict=True)])
     k = bound.since + 1
     reach = bound.peaks[k - 1] + math.sqrt(max(norm2, 0.0) / min_samples)
     if reach * reach >= 2.0 * scale * threshold * (1.0 - SCAN_SLACK):
         return None
-    return bound._replace(since=k, total=total)
+    return replaced(bound, since=k, total=total)
