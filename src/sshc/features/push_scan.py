@@ -19,6 +19,7 @@ the decisions, and so every output, are the scan's (tested). The bound holds onl
 from __future__ import annotations
 
 import math
+import operator
 from typing import NamedTuple
 
 import numpy as np
@@ -121,6 +122,10 @@ def skip_bound(
     )
 
 
+def _add_offset(total: float, position: float, reference: float) -> float:
+    return total + position - reference
+
+
 def skipped(
     bound: SkipBound | None,
     position: list[float],
@@ -135,10 +140,8 @@ def skipped(
         return None
     if information is not bound.source and information.tobytes() != bound.information:
         return None
-    offsets = zip(bound.total, position, bound.reference, strict=True)
-    total = tuple([t + z - r for t, z, r in offsets])  # S_k one sample on
-    rows = zip(total, bound.rows, strict=True)
-    norm2 = sum([t * sum([a * b for a, b in zip(row, total, strict=True)]) for t, row in rows])
+    total = tuple(map(_add_offset, bound.total, position, bound.reference))
+    norm2 = sum(t * sum(map(operator.mul, row, total)) for t, row in zip(total, bound.rows, strict=True))
     k = bound.since + 1
     reach = bound.peaks[k - 1] + math.sqrt(max(norm2, 0.0) / min_samples)
     if reach * reach >= 2.0 * scale * threshold * (1.0 - SCAN_SLACK):
