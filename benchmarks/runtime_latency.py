@@ -147,6 +147,7 @@ def step_costs(n: int = 3000) -> list[tuple[str, np.ndarray]]:
 def _step_costs(n: int) -> list[tuple[str, np.ndarray]]:
     from sshc import SSHController, default_params
     from sshc.runtime.config import build_controller, build_synergy
+    from sshc.runtime.idle import IDLE_SETTLE_MIN
     from sshc.synergy.limited import JointLimitedSynergy
 
     c = _config()
@@ -155,20 +156,28 @@ def _step_costs(n: int) -> list[tuple[str, np.ndarray]]:
     fb = g.joint_limits.clip(np.asarray(g(np.array([0.3])))) + rng.normal(0, 0.05, (n, 20))
     cmd = 0.2 * np.sin(np.arange(n) / 50.0)[:, None]
     out = []
-    for name, ctl in (
-        ("runtime controller (the default SSHController)", build_controller(c, g)),
+    for name, ctl, between in (
+        ("runtime controller (the default SSHController)", build_controller(c, g), False),
+        ("  the same, deferred work settled between steps", build_controller(c, g), True),
         (
             "filter alone (SSHController, features=())",
             SSHController(default_params(JointLimitedSynergy(g), feedback_variance=0.05**2), features=()),
+            False,
         ),
     ):
         ctl.reset()
-        times = np.empty(n)
+        times, settles = np.empty(n), []
         for k in range(n):
             t0 = time.perf_counter()
             ctl.step(fb[k], cmd[k])
             times[k] = time.perf_counter() - t0
+            if between and ctl.deferred_work() >= IDLE_SETTLE_MIN:  # as the loop does in idle time
+                t1 = time.perf_counter()
+                ctl.settle()
+                settles.append(time.perf_counter() - t1)
         out.append((name, times))
+        if between:
+            out.append((f"  the settles themselves ({len(settles)})", np.array(settles)))
     return out
 
 
@@ -233,13 +242,15 @@ def main(argv: list[str] | None = None) -> int:
                     f" {s.latency_p99 * 1e3:7.3f} {s.latency_max * 1e3:7.3f} {s.jitter_p99 * 1e3:8.3f}"
                     f" {s.jitter_max * 1e3:7.3f} {s.overruns:8d} {s.missed:6d}"
                 )
+                if rt.settler is not None:
+                    print(f"{'':10s} idle settles {rt.settler.summary()}")
                 if name == "udp":
                     print(f"{'':10s} source {rt.source.counts.as_dict()}")
                     print(f"{'':10s} link {rt.link.counts.as_dict()}")
         print("\nController step (3000 steps, 1 control dimension, 20 joints)")
         for name, times in step_costs():
             p = np.percentile(times, [50, 99]) * 1e3
-            print(f"  {name:40s} p50 {p[0]:.3f} ms  p99 {p[1]:.3f} ms  max {times.max() * 1e3:.3f} ms")
+            print(f"  {name:48s} p50 {p[0]:.3f} ms  p99 {p[1]:.3f} ms  max {times.max() * 1e3:.3f} ms")
     if args.faults:
         faults(args.rates)
     print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")

@@ -228,3 +228,17 @@ def test_the_nis_tracker_can_be_switched_off_and_replay_follows(tmp_path) -> Non
     assert rec.end is not None and "nis" not in rec.end
     result = replay(rec)
     assert result.identical and result.nis_compared
+
+
+def test_the_loop_settles_the_controllers_deferred_work_in_idle_time_and_replay_follows(tmp_path) -> None:
+    path = tmp_path / "s.csv"
+    c = config(link__kind="kinematic", loop__rate_hz=500.0, controller__dt_s=0.02, recording__path=str(path))
+    rt = build_session(c)
+    rt.run(max_ticks=300)
+    rt.shutdown()
+    settles = rt.summary()["idle_settles"]
+    assert settles["settles"] > 0 and settles["estimate_s"] > 0.0
+    rec = read_recording(path)
+    assert rec.end is not None and rec.end["idle_settles"]["settles"] == settles["settles"]
+    result = replay(rec)  # replay steps without a loop, settling only when a step must
+    assert result.identical and result.first_mismatch == -1

@@ -153,6 +153,24 @@ class BatchedSSHC:
                 return settled(state) if callable(settled) else state
         raise KeyError(f"no feature named {name!r}; this controller has {list(self.feature_names)}")
 
+    def deferred_work(self) -> int:
+        """How much work the features have put off (evidence samples waiting; 0: none)."""
+        total = 0
+        for feature, state in zip(self.features, self._feature_states, strict=True):
+            deferred = getattr(feature, "deferred", None)
+            if callable(deferred):
+                total += int(deferred(state))
+        return total
+
+    def settle(self) -> None:
+        """Do the features' deferred work now. The outputs are the same bits whether it is done
+        here or when a step needs it; a real-time loop calls this in its idle time, after the
+        joint command is sent, so that the step itself rarely does it."""
+        for k, feature in enumerate(self.features):
+            deferred, settled = getattr(feature, "deferred", None), getattr(feature, "settled", None)
+            if callable(deferred) and callable(settled) and deferred(self._feature_states[k]):
+                self._feature_states[k] = settled(self._feature_states[k])
+
     def summary(self) -> dict[str, float]:
         """What the features report (counts of faults handled, restarts), summed over members."""
         out: dict[str, float] = {}
@@ -364,6 +382,14 @@ class SSHController:
 
     def summary(self) -> dict[str, float]:
         return self.batch.summary()
+
+    def deferred_work(self) -> int:
+        """See :meth:`BatchedSSHC.deferred_work`."""
+        return self.batch.deferred_work()
+
+    def settle(self) -> None:
+        """See :meth:`BatchedSSHC.settle`."""
+        self.batch.settle()
 
     def declare_dead(self, joints: ArrayLike) -> None:
         self.batch.declare_dead(joints)

@@ -152,6 +152,12 @@ class StallRestart:
         return state._replace(tracks=settled_tracks(state.grids, state.tracks))
 
     @staticmethod
+    def deferred(state: StallState) -> int:
+        """Evidence samples gathered and not yet added to the posteriors (:meth:`settled` adds
+        them; when they are added changes no number, only when the work is done)."""
+        return len(state.tracks.pending)
+
+    @staticmethod
     def summary(state: StallState) -> dict[str, float]:
         """``stall_restarts``: how many reversals restarted an estimate, summed over members."""
         return {"stall_restarts": float(state.restarts.sum())}

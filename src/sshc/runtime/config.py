@@ -53,6 +53,8 @@ class LoopSection:
     status_interval_s: float = 1.0
     #: Track the controller's innovation diagnostics per tick (recorded, status, summary).
     nis: bool = True
+    #: Do the controller's deferred work in the loop's idle time (sshc.runtime.idle).
+    settle_idle: bool = True
 
 
 @dataclass(frozen=True)

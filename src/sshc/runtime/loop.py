@@ -3,7 +3,8 @@
 :class:`Runtime` holds one session: :meth:`Runtime.tick` is one controller step (callable on its
 own, e.g. by tests), :meth:`Runtime.run` schedules ticks on absolute deadlines
 ``t_0 + k / rate`` of ``time.perf_counter`` (monotonic); before sleeping until the next deadline
-it formats the recording's rows in the time left (:meth:`~sshc.runtime.recording.Recorder.idle`).
+it does the controller's deferred work if it fits (:mod:`sshc.runtime.idle`) and formats the
+recording's rows in the time left (:meth:`~sshc.runtime.recording.Recorder.idle`).
 Nothing in a tick waits for a peer: sources and links return what has arrived, NaN if nothing
 fresh. An exception from a device or the controller is counted and never leaves the loop; the
 joint command sent is always finite and within the joint limits (the last safe one if need be).
@@ -27,11 +28,15 @@ import numpy as np
 
 from sshc._validate import FloatArray
 from sshc.diagnostics.live import NIS_COLUMNS, NisTracker
+from sshc.runtime.idle import IdleSettler
 from sshc.runtime.protocols import CommandSource, HandLink
 from sshc.runtime.recording import Recorder
+from sshc.runtime.status import format_summary, status_line
 from sshc.runtime.timing import TickStats, TimingSummary, next_deadline
 
 __all__ = ["Runtime", "TickRecord", "format_summary", "frozen_gc", "one_blas_thread", "status_line"]
+
+# status_line and format_summary live in sshc.runtime.status; they are importable from here too.
 
 #: How many times the final posture is sent at shutdown (datagrams can be lost).
 SHUTDOWN_REPEATS = 3
@@ -99,6 +104,8 @@ class Runtime:
     freeze_gc : bool
         Run the loop with the start-up objects frozen out of the garbage collector
         (:func:`frozen_gc`).
+    settle_idle : bool
+        Do the controller's deferred work in idle time (:class:`~sshc.runtime.idle.IdleSettler`).
     """
 
     def __init__(
@@ -114,6 +121,7 @@ class Runtime:
         track_nis: bool = True,
         spin_s: float = 0.0,
         freeze_gc: bool = True,
+        settle_idle: bool = True,
     ) -> None:
         g = controller.synergy
         if source.n_controls != g.n_controls:
@@ -138,6 +146,7 @@ class Runtime:
         self.last_safe = np.clip(np.asarray(g(controller.position), dtype=np.float64), self.lower, self.upper)
         self._counts = controller.summary()
         self.nis = NisTracker.attach(controller) if track_nis else None
+        self.settler = IdleSettler.attach(controller) if settle_idle else None
         self.watchdog_active = False
         self.watchdog_trips = 0
         self.stopped = False
@@ -264,6 +273,7 @@ class Runtime:
         period, spin, stats = self.period, self.spin_s, self.stats
         clock, sleep = time.perf_counter, time.sleep
         idle = getattr(self.recorder, "idle", None)
+        settler = self.settler
         t0 = clock()
         self.started = t0
         k, deadline = 0, t0
@@ -272,6 +282,12 @@ class Runtime:
         while not stop.is_set() and not self.stopped:
             now = clock()
             if deadline > now:
+                if settler is not None:  # the controller's deferred work, if it fits
+                    try:
+                        settler.run(deadline - IDLE_MARGIN_S)
+                    except Exception:
+                        self.errors["settle"] += 1
+                    now = clock()
                 if idle is not None:  # the recording's rows, in the time left before the deadline
                     idle(deadline - IDLE_MARGIN_S)
                     now = clock()
@@ -349,52 +365,11 @@ class Runtime:
         }
         if self.nis is not None:
             out["nis"] = self.nis.summary()
+        if self.settler is not None:
+            out["idle_settles"] = self.settler.summary()
         return out
 
-
-def status_line(rt: Runtime, *, newest: int | None = None) -> str:
-    """``rate | latency p99 | overruns | dropped | watchdog`` of the session so far; the latency
-    p99 over the ``newest`` ticks (None: every tick kept; the loop's live line: the ticks since
-    the line before)."""
-    s = rt.stats.live(rt.period, newest)
-    dropped = rt.source.counts.n_dropped + rt.link.counts.n_dropped
-    state = (
-        "HOLD"
-        if rt._last_tick is not None and rt._last_tick.hold
-        else ("ACTIVE" if rt.watchdog_active else "ok")
-    )
-    live = rt.nis.live if rt.nis is not None else getattr(rt.controller, "live", None)
-    nis = f" | {live.status}" if live is not None else ""
-    return (
-        f"{s.rate_hz:7.1f} Hz | latency p99 {s.latency_p99 * 1e3:6.3f} ms | overruns {s.overruns}"
-        f" | dropped {dropped} | stale cmd {rt.source.counts.stale_ticks} fb {rt.link.counts.stale_ticks}"
-        f" | watchdog {state}{nis}"
-    )
-
-
-def format_summary(summary: dict[str, Any]) -> str:
-    """The end-of-session summary as a few lines of text."""
-    t = summary["timing"]
-    lines = [
-        f"ticks {int(t['ticks'])} at {t['rate_hz']:.1f} Hz; latency p50 {t['latency_p50'] * 1e3:.3f}"
-        f" p99 {t['latency_p99'] * 1e3:.3f} max {t['latency_max'] * 1e3:.3f} ms; jitter p99"
-        f" {t['jitter_p99'] * 1e3:.3f} max {t['jitter_max'] * 1e3:.3f} ms; overruns {int(t['overruns'])},"
-        f" missed ticks {int(t['missed'])}",
-        "source: " + ", ".join(f"{k} {v}" for k, v in summary["source"].items()),
-        "link:   " + ", ".join(f"{k} {v}" for k, v in summary["link"].items()),
-        "controller: " + ", ".join(f"{k} {int(v)}" for k, v in summary["controller"].items()),
-        f"watchdog trips {summary['watchdog_trips']}; errors {summary['errors'] or 'none'}",
-    ]
-    nis = summary.get("nis")
-    if nis is not None:
-        blocks = []
-        for name in ("feedback", "commands"):
-            b = nis[name]
-            blocks.append(
-                f"{name} {b['fraction_outside']:.3f} of {b['windows']} windows outside"
-                f" ({b['above']} above, {b['below']} below)"
-            )
-        lines.append(
-            f"NIS ({nis['window']}-tick windows, {100 * (1 - nis['alpha']):g} % bounds): " + "; ".join(blocks)
-        )
-    return "\n".join(lines)
+    @property
+    def last_tick(self) -> TickRecord | None:
+        """The last tick's record (None before the first)."""
+        return self._last_tick

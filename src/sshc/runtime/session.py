@@ -128,6 +128,7 @@ def build_session(
             recorder=recorder,
             outlet=outlet,
             track_nis=config.loop.nis,
+            settle_idle=config.loop.settle_idle,
         )
     except Exception:
         for device in made:
