@@ -91,6 +91,10 @@ def test_the_idle_settler_settles_only_with_enough_waiting_and_time() -> None:
     settler.estimate = 10.0  # a settle that would not fit before the deadline
     settler.run(time.perf_counter() + 1.0)
     assert ctl.settled == 1 and settler.postponed == 1
+    while settler.estimate > 0.5:  # a stale estimate shrinks while settles are postponed
+        settler.run(time.perf_counter() + 0.5)
+    settler.run(time.perf_counter() + 0.5)
+    assert ctl.settled == 2 and settler.postponed > 1
     assert IdleSettler.attach(object()) is None
     with pytest.raises(ValueError, match="minimum"):
         IdleSettler(ctl, minimum=0)

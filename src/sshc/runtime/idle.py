@@ -4,8 +4,8 @@ A controller may put work off (the stall restart gathers its evidence and adds i
 posteriors in runs, :mod:`sshc.features.stall_tracks`); it says how much is waiting
 (``deferred_work()``) and does it on request (``settle()``), with the same numbers whenever it is
 done. :class:`IdleSettler` asks for it after the joint command is sent, once enough is waiting
-and only if the time it took before still fits before the next deadline; otherwise the step does
-it when it must, as without a loop.
+and only if the time it took before (a running estimate) still fits before the next deadline;
+otherwise the step does it when it must, as without a loop.
 """
 
 from __future__ import annotations
@@ -15,11 +15,17 @@ from typing import Any
 
 __all__ = ["IDLE_SETTLE_MIN", "IdleSettler"]
 
-#: Waiting samples before the idle time settles them (the step itself settles 32,
+#: Waiting samples before the idle time settles them (the step itself settles at 32,
 #: :data:`sshc.features.stall_tracks.PENDING`): early enough that the step rarely has to.
-IDLE_SETTLE_MIN = 12
+IDLE_SETTLE_MIN = 24
 #: Weight of the newest duration in the running estimate of what a settle costs.
 _NEWEST = 0.25
+#: A settle that took longer than this times the estimate counts as this much (one preempted
+#: settle does not hold the estimate up for long).
+_CLIP = 2.0
+#: Each postponement shrinks the estimate by this factor, so that a stale high estimate (a settle
+#: the machine interrupted) is tried again after a few ticks.
+_DECAY = 0.97
 
 
 class IdleSettler:
@@ -58,10 +64,14 @@ class IdleSettler:
         start = time.perf_counter()
         if start + self.estimate > until:
             self.postponed += 1
+            self.estimate *= _DECAY
             return
         self._settle()
         took = time.perf_counter() - start
-        self.estimate = took if self.settles == 0 else self.estimate + _NEWEST * (took - self.estimate)
+        if self.settles == 0:
+            self.estimate = took
+        else:
+            self.estimate += _NEWEST * (min(took, _CLIP * self.estimate) - self.estimate)
         self.settles += 1
 
     def summary(self) -> dict[str, float]:
