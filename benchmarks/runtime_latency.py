@@ -5,8 +5,12 @@ Run from the repository root (it needs ../shared/data for the MPL synergy tables
     PYTHONPATH=src python benchmarks/runtime_latency.py [--ticks 10000] [--faults]
 
 * in process: scripted source -> controller -> the kinematic MPL hand (no sockets);
-* loopback UDP: LibEMG-style text from another process -> controller -> vMPL datagrams to
-  ``sshc vmpl-sim`` in another process (free-running at the loop's rate), percepts back;
+* loopback UDP: LibEMG-style text from another process (at 50 Hz) -> controller -> vMPL
+  datagrams to ``sshc vmpl-sim`` in another process (free-running at the loop's rate), percepts
+  back;
+
+either way the command closes the hand on the grasp's object and opens it again once every
+:data:`CYCLE_S` seconds, whatever the rate;
 * the controller's step beside the filter alone (:class:`sshc.SSHController` without safeguards);
 * ``--faults``: the faults on the wire of :mod:`sshc.runtime.wire_faults` and what the loop did.
 
@@ -35,7 +39,7 @@ port, rate = int(sys.argv[1]), float(sys.argv[2])
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 t0, k = time.perf_counter(), 0
 while True:
-    v = 0.3 * math.sin(0.5 * k / rate)
+    v = 0.3 * math.sin(2 * math.pi * k / rate / float(sys.argv[3]))
     s.sendto(("[%s] %r\n" % (repr(v), time.time())).encode(), ("127.0.0.1", port))
     k += 1
     time.sleep(max(0.0, t0 + k / rate - time.perf_counter()))
@@ -48,9 +52,14 @@ def _config(**changes: object):
     return override(default_config(), {"synergy.file": str(ROC), "loop.status": False, **changes})
 
 
-def _profile(ticks: int) -> np.ndarray:
-    t = np.arange(ticks)
-    return (0.3 * np.sin(2 * np.pi * t / 400.0))[:, None]  # one close-open cycle per 400 ticks
+#: One close-open cycle of the scripted command, s: the hand closes on the object and opens again
+#: in the same time at every rate.
+CYCLE_S = 8.0
+
+
+def _profile(ticks: int, rate: float) -> np.ndarray:
+    t = np.arange(ticks) / rate
+    return (0.3 * np.sin(2 * np.pi * t / CYCLE_S))[:, None]
 
 
 def in_process(rate: float, ticks: int):
@@ -58,7 +67,7 @@ def in_process(rate: float, ticks: int):
     from sshc.runtime.sources import ScriptedSource
 
     c = _config(**{"link.kind": "kinematic", "loop.rate_hz": rate})
-    rt = build_session(c, source=ScriptedSource(_profile(ticks + 10)))
+    rt = build_session(c, source=ScriptedSource(_profile(ticks + 10, rate)))
     summary = rt.run(max_ticks=ticks)
     rt.shutdown()
     return summary, rt
@@ -87,13 +96,13 @@ def udp_session(changes: dict[str, object]):
             "--rate",
             str(rate),
             "--object",
-            "none",
+            "grasp",
         ],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    sender = subprocess.Popen([sys.executable, "-c", _SENDER, str(emg_port), "50"])
+    sender = subprocess.Popen([sys.executable, "-c", _SENDER, str(emg_port), "50", str(CYCLE_S)])
     try:
         c = _config(
             **{

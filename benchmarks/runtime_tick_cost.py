@@ -60,7 +60,7 @@ def _session(rate: float, ticks: int, workdir: str, udp: bool) -> tuple[Any, lis
     record = {"recording.path": os.path.join(workdir, "session.csv"), "loop.rate_hz": rate}
     if not udp:
         c = _config(**{"link.kind": "kinematic", **record})
-        return build_session(c, source=ScriptedSource(_profile(ticks + 10))), []
+        return build_session(c, source=ScriptedSource(_profile(ticks + 10, rate))), []
     return udp_session(record)
 
 
