@@ -5,8 +5,12 @@ Run from the repository root (it needs ../shared/data for the MPL synergy tables
     PYTHONPATH=src python benchmarks/runtime_latency.py [--ticks 10000] [--faults]
 
 * in process: scripted source -> controller -> the kinematic MPL hand (no sockets);
-* loopback UDP: LibEMG-style text from another process -> controller -> vMPL datagrams to
-  ``sshc vmpl-sim`` in another process (free-running at the loop's rate), percepts back;
+* loopback UDP: LibEMG-style text from another process (at 50 Hz) -> controller -> vMPL
+  datagrams to ``sshc vmpl-sim`` in another process (free-running at the loop's rate), percepts
+  back;
+
+either way the command closes the hand on the grasp's object and opens it again once every
+:data:`CYCLE_S` seconds, whatever the rate;
 * the controller's step beside the filter alone (:class:`sshc.SSHController` without safeguards);
 * ``--faults``: the faults on the wire of :mod:`sshc.runtime.wire_faults` and what the loop did.
 
@@ -35,7 +39,7 @@ port, rate = int(sys.argv[1]), float(sys.argv[2])
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 t0, k = time.perf_counter(), 0
 while True:
-    v = 0.3 * math.sin(0.5 * k / rate)
+    v = 0.3 * math.sin(2 * math.pi * k / rate / float(sys.argv[3]))
     s.sendto(("[%s] %r\n" % (repr(v), time.time())).encode(), ("127.0.0.1", port))
     k += 1
     time.sleep(max(0.0, t0 + k / rate - time.perf_counter()))
@@ -48,9 +52,14 @@ def _config(**changes: object):
     return override(default_config(), {"synergy.file": str(ROC), "loop.status": False, **changes})
 
 
-def _profile(ticks: int) -> np.ndarray:
-    t = np.arange(ticks)
-    return (0.3 * np.sin(2 * np.pi * t / 400.0))[:, None]  # one close-open cycle per 400 ticks
+#: One close-open cycle of the scripted command, s: the hand closes on the object and opens again
+#: in the same time at every rate.
+CYCLE_S = 8.0
+
+
+def _profile(ticks: int, rate: float) -> np.ndarray:
+    t = np.arange(ticks) / rate
+    return (0.3 * np.sin(2 * np.pi * t / CYCLE_S))[:, None]
 
 
 def in_process(rate: float, ticks: int):
@@ -58,7 +67,7 @@ def in_process(rate: float, ticks: int):
     from sshc.runtime.sources import ScriptedSource
 
     c = _config(**{"link.kind": "kinematic", "loop.rate_hz": rate})
-    rt = build_session(c, source=ScriptedSource(_profile(ticks + 10)))
+    rt = build_session(c, source=ScriptedSource(_profile(ticks + 10, rate)))
     summary = rt.run(max_ticks=ticks)
     rt.shutdown()
     return summary, rt
@@ -87,13 +96,13 @@ def udp_session(changes: dict[str, object]):
             "--rate",
             str(rate),
             "--object",
-            "none",
+            "grasp",
         ],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    sender = subprocess.Popen([sys.executable, "-c", _SENDER, str(emg_port), "50"])
+    sender = subprocess.Popen([sys.executable, "-c", _SENDER, str(emg_port), "50", str(CYCLE_S)])
     try:
         c = _config(
             **{
@@ -147,6 +156,7 @@ def step_costs(n: int = 3000) -> list[tuple[str, np.ndarray]]:
 def _step_costs(n: int) -> list[tuple[str, np.ndarray]]:
     from sshc import SSHController, default_params
     from sshc.runtime.config import build_controller, build_synergy
+    from sshc.runtime.idle import IDLE_SETTLE_MIN
     from sshc.synergy.limited import JointLimitedSynergy
 
     c = _config()
@@ -155,20 +165,28 @@ def _step_costs(n: int) -> list[tuple[str, np.ndarray]]:
     fb = g.joint_limits.clip(np.asarray(g(np.array([0.3])))) + rng.normal(0, 0.05, (n, 20))
     cmd = 0.2 * np.sin(np.arange(n) / 50.0)[:, None]
     out = []
-    for name, ctl in (
-        ("runtime controller (the default SSHController)", build_controller(c, g)),
+    for name, ctl, between in (
+        ("runtime controller (the default SSHController)", build_controller(c, g), False),
+        ("  the same, deferred work settled between steps", build_controller(c, g), True),
         (
             "filter alone (SSHController, features=())",
             SSHController(default_params(JointLimitedSynergy(g), feedback_variance=0.05**2), features=()),
+            False,
         ),
     ):
         ctl.reset()
-        times = np.empty(n)
+        times, settles = np.empty(n), []
         for k in range(n):
             t0 = time.perf_counter()
             ctl.step(fb[k], cmd[k])
             times[k] = time.perf_counter() - t0
+            if between and ctl.deferred_work() >= IDLE_SETTLE_MIN:  # as the loop does in idle time
+                t1 = time.perf_counter()
+                ctl.settle()
+                settles.append(time.perf_counter() - t1)
         out.append((name, times))
+        if between:
+            out.append((f"  the settles themselves ({len(settles)})", np.array(settles)))
     return out
 
 
@@ -233,13 +251,15 @@ def main(argv: list[str] | None = None) -> int:
                     f" {s.latency_p99 * 1e3:7.3f} {s.latency_max * 1e3:7.3f} {s.jitter_p99 * 1e3:8.3f}"
                     f" {s.jitter_max * 1e3:7.3f} {s.overruns:8d} {s.missed:6d}"
                 )
+                if rt.settler is not None:
+                    print(f"{'':10s} idle settles {rt.settler.summary()}")
                 if name == "udp":
                     print(f"{'':10s} source {rt.source.counts.as_dict()}")
                     print(f"{'':10s} link {rt.link.counts.as_dict()}")
         print("\nController step (3000 steps, 1 control dimension, 20 joints)")
         for name, times in step_costs():
             p = np.percentile(times, [50, 99]) * 1e3
-            print(f"  {name:40s} p50 {p[0]:.3f} ms  p99 {p[1]:.3f} ms  max {times.max() * 1e3:.3f} ms")
+            print(f"  {name:48s} p50 {p[0]:.3f} ms  p99 {p[1]:.3f} ms  max {times.max() * 1e3:.3f} ms")
     if args.faults:
         faults(args.rates)
     print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
