@@ -17,7 +17,7 @@ __all__ = ["IDLE_SETTLE_MIN", "IdleSettler"]
 
 #: Waiting samples before the idle time settles them (the step itself settles at 32,
 #: :data:`sshc.features.stall_tracks.PENDING`): early enough that the step rarely has to.
-IDLE_SETTLE_MIN = 24
+IDLE_SETTLE_MIN = 8
 #: Weight of the newest duration in the running estimate of what a settle costs.
 _NEWEST = 0.25
 #: A settle that took longer than this times the estimate counts as this much (one preempted
