@@ -157,11 +157,12 @@ def test_unknown_controllers_and_plants_fall_back_to_the_loop() -> None:
         safe, paper_hand(), _short(paper.free(), 20), lambda t: {"n": float(len(t.time))}, SEEDS
     )
     assert rows == [{"n": 20.0}] * 3
-    # Controllers on other maps than a LinearSynergy stay unbatched.
+    # The baselines on other maps than a LinearSynergy stay unbatched; the SSHC batches itself on
+    # any map (tests/test_batched_nonaffine.py).
     limited = JointLimitedSynergy(g)
     assert batched_controller(IntegratorController(limited), 2) is None
     assert batched_controller(InverseFeedbackController(limited), 2) is None
-    assert batched_controller(SSHController(default_params(limited, feedback_variance=0.3)), 2) is None
+    assert batched_controller(SSHController(default_params(limited, feedback_variance=0.3)), 2) is not None
     ctl = batched_controller(make_controllers(ReproduceConfig())["integrator"], 3)
     assert ctl is not None
     with pytest.raises(ValueError, match="seeds"):

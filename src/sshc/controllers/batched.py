@@ -5,7 +5,8 @@ Each batched controller runs, per member, the arithmetic of its single counterpa
 :class:`~sshc.controllers.inverse_feedback.InverseFeedbackController`) on arrays ``feedback`` (B, N)
 and ``command`` (B, M), and agrees with it to rounding. :func:`batched_controller` makes the batched
 version of a single controller, or returns None for a controller it does not know (the caller then
-loops over the single one); it batches controllers on a linear map only.
+loops over the single one). A controller that batches itself (the SSHC) is batched on any map; the
+two baselines only on an affine one.
 
 The batched SSHC is :class:`~sshc.controllers.sshc.BatchedSSHC` itself (a single SSHC is a batch
 of one): members that share ``Q`` and ``R`` (a batch of trials of one controller) share one
@@ -174,13 +175,19 @@ def batched_controller(controller: object, size: int) -> BatchedController | Non
     """B copies of ``controller`` (at rest) as one batched controller, or None if it cannot batch.
 
     A controller batches itself with its own ``batched_copies(size)`` method (the SSHC, the
-    contact oracle; a subclass that does not define its own is not batched); the two baselines
-    are known here. Only controllers on an affine map are
-    batched: a piecewise map's Jacobian (ROC tables) jumps at its breakpoints, where members equal
-    only to rounding could linearise on different pieces.
+    contact oracle; a subclass that does not define its own is not batched), on any map: the
+    SSHC's copies (:class:`~sshc.controllers.sshc.BatchedSSHC`) linearise a map that is not affine
+    member by member, at each member's own estimate. A piecewise map (ROC tables) has Jacobians
+    that jump at its breakpoints, so members equal only to rounding could linearise on different
+    pieces; a member and its single run differ by rounding (the single run takes the kernel's
+    one-member paths) and, like any decision the features take on a threshold, that could split
+    them, but measured on the MPL's ROC tables the batched members stay within rounding of their
+    single runs across the breakpoints (docs/long-sessions.md; ``tests/test_batched_nonaffine.py``).
+    The two baselines known here are batched on an affine map only (where their batched arithmetic
+    is measured against the single one); on any other map the caller loops over the single one.
     """
     synergy = getattr(controller, "synergy", None)
-    if not isinstance(synergy, SynergyMap) or synergy.affine() is None:
+    if not isinstance(synergy, SynergyMap):
         return None
     # A class says how to batch itself; only its own method counts: a subclass may change the
     # behaviour its parent's batched copies have.
@@ -188,6 +195,8 @@ def batched_controller(controller: object, size: int) -> BatchedController | Non
     if callable(copies):
         out: BatchedController = copies(controller, size)
         return out
+    if synergy.affine() is None:
+        return None
     if type(controller) is IntegratorController and isinstance(controller, IntegratorController):
         return BatchedIntegrator(controller.synergy, size, controller.dt)
     if type(controller) is InverseFeedbackController and isinstance(controller, InverseFeedbackController):
