@@ -183,8 +183,10 @@ def batched_controller(controller: object, size: int) -> BatchedController | Non
     one-member paths) and, like any decision the features take on a threshold, that could split
     them, but measured on the MPL's ROC tables the batched members stay within rounding of their
     single runs across the breakpoints (docs/long-sessions.md; ``tests/test_batched_nonaffine.py``).
-    The two baselines known here are batched on an affine map only (where their batched arithmetic
-    is measured against the single one); on any other map the caller loops over the single one.
+    The contact oracle integrates the command alone, so a rounding difference in ``G`` never enters
+    its state. The two baselines known here are batched on an affine map only (where their batched
+    arithmetic is measured against the single one); on any other map the caller loops over the
+    single one.
     """
     synergy = getattr(controller, "synergy", None)
     if not isinstance(synergy, SynergyMap):
