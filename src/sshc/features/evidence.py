@@ -51,6 +51,8 @@ def _positions(
     covariance: FloatArray
     if information.shape[1] == 1 and bool(np.all(information > 0.0)):
         covariance = 1.0 / information  # one coordinate: inv's own numbers, without its overhead
+    elif not information.any():  # no joint used at all (a held step): the pseudo-inverse's zeros
+        covariance = np.zeros_like(information)
     else:
         try:
             covariance = np.asarray(np.linalg.inv(information), dtype=np.float64)
@@ -64,6 +66,8 @@ def _positions(
 def _inverse(information: FloatArray) -> FloatArray:
     """One member's covariance: the inverse, or the pseudo-inverse where it is singular (as the
     member alone gets it)."""
+    if not information.any():  # what pinv gives for no information, without its SVD
+        return np.zeros_like(information)
     try:
         return np.asarray(np.linalg.inv(information), dtype=np.float64)
     except np.linalg.LinAlgError:
