@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike
 from sshc._validate import FloatArray, as_positive
 from sshc.controllers.base import start_position
 from sshc.controllers.inputs import checked_features, checked_inputs, checked_row
+from sshc.controllers.recovery import finite_or_kept, skipped_update
 from sshc.estimation.filter import (
     Predicted,
     condition_step,
@@ -30,7 +31,7 @@ from sshc.estimation.filter import (
 )
 from sshc.estimation.kernels import Kernel, get_kernel
 from sshc.estimation.kernels.base import Posterior
-from sshc.estimation.layout import FilterState, expand, initial_filter_state
+from sshc.estimation.layout import FilterState, initial_filter_state
 from sshc.estimation.model import SSHCParams
 from sshc.estimation.plan import FilterPlan, filter_plan
 from sshc.features.base import HOOKS, Feature, Step, constant_mask
@@ -40,8 +41,6 @@ from sshc.synergy.base import SynergyMap
 __all__ = ["BatchedSSHC", "SSHController", "default_features", "describe_features", "feature_set"]
 
 # The feature sets are re-exported here: building a controller is where they are asked for.
-
-
 _DEFAULT: Any = object()
 
 
@@ -200,7 +199,9 @@ class BatchedSSHC:
             if done is not None:
                 new = done.state
                 # Its covariance is the memo's, from a step that passed this check in full.
-                self._state = new if math.isfinite(new.x.sum()) else self._finite(new, None)
+                if not math.isfinite(new.x.sum()):
+                    new = finite_or_kept(new, self._state, None, screened=self._screens)
+                self._state = new
                 self._position = done.position
                 return done.joint_command
         states = list(self._feature_states)
@@ -255,16 +256,20 @@ class BatchedSSHC:
                     step.predicted, step.posterior, step.feedback_used = predicted, posterior, gated
             if done is not None:
                 # Its covariance is the memo's, from a step that passed the check in full.
-                new_state = (
-                    done.state if math.isfinite(done.state.x.sum()) else self._finite(done.state, step)
-                )
+                new_state = done.state
+                if not math.isfinite(new_state.x.sum()):
+                    new_state = finite_or_kept(new_state, self._state, step, screened=self._screens)
             else:
-                new_state = self._finite(finish_step(plan, predicted, posterior), step)
+                new_state = finite_or_kept(
+                    finish_step(plan, predicted, posterior), self._state, step, screened=self._screens
+                )
         except np.linalg.LinAlgError:
             if not self._screens:
                 raise
             step.nis_computed = False  # no update was made
-            new_state = self._finite(self._skipped_update(step), step)
+            new_state = finite_or_kept(
+                skipped_update(plan, step, self._state), self._state, step, screened=self._screens
+            )
         step.state = new_state
         for i, hook in hooks["after"]:
             states[i] = hook(states[i], step)
@@ -284,35 +289,6 @@ class BatchedSSHC:
         self._position = step.position
         self.last_step = step
         return step.joint_command
-
-    def _skipped_update(self, step: Step) -> FilterState:
-        """An update that could not be factored: the prediction, its covariance inflated 5 %."""
-        predicted = step.predicted
-        if predicted is None:  # the prediction itself failed: keep the state, report the fault
-            step.diagnostics["estimator_fault"] = np.ones(self.size, dtype=bool)
-            return self._state
-        posterior = Posterior(predicted.prior.x.copy(), 1.05 * predicted.prior.P, np.zeros(self.size))
-        step.diagnostics["update_skipped"] = np.ones(self.size, dtype=bool)
-        return finish_step(self.plan, predicted, posterior)
-
-    def _finite(self, new: FilterState, step: Step | None) -> FilterState:
-        """Members whose new state is not finite keep their old mean and covariance."""
-        # A sum is finite only if every entry is (or, rarely, huge entries overflow: checked below).
-        if math.isfinite(new.x.sum()) and math.isfinite(new.P.sum()):
-            return new
-        bad_x = ~np.isfinite(new.x).all(axis=1)
-        bad_p = np.asarray(~np.isfinite(new.P).reshape(new.P.shape[0], -1).all(axis=1))
-        bad: np.ndarray = bad_x | bad_p[new.group]
-        if not bad.any():
-            return new
-        if not self._screens or step is None:
-            raise ValueError("step: the inputs made the estimate non-finite; the state is left as it was")
-        step.diagnostics["estimator_fault"] = bad
-        old = self._state
-        new, old = expand(new), expand(old)
-        x = np.where(bad[:, None], old.x, new.x)
-        p = np.where(bad[:, None, None], old.P, new.P)
-        return new._replace(x=x, P=p)
 
     def declare_dead(self, joints: ArrayLike, members: ArrayLike | None = None) -> None:
         """Leave the sensors of ``joints`` out (of ``members``, default all) until declared alive."""
