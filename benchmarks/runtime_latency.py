@@ -193,36 +193,44 @@ def _step_costs(n: int) -> list[tuple[str, np.ndarray]]:
 def faults(rates: list[float]) -> None:
     from sshc.runtime.wire_faults import FAULTS, run_wire_fault
 
-    print("\nFaults on the wire (loopback UDP; fault from 0.6 s for 1.0 s of a 2.5 s session)")
+    print(
+        "\nFaults on the wire (loopback UDP, the sender and the vMPL in processes of their own;"
+        " fault from 0.6 s for 1.0 s of a 2.5 s session)"
+    )
     header = (
-        f"{'fault':15s} {'rate':>6s} {'ticks':>5s} {'Hz':>6s} {'p99 ms':>7s} {'max ms':>7s} {'overr':>5s}"
+        f"{'fault':15s} {'rate':>6s} {'load':>5s} {'ticks':>5s} {'Hz':>6s} {'p99 ms':>7s} {'max ms':>7s}"
+        f" {'overr':>5s}"
         f" {'wd tick':>7s} {'hold':>4s} {'stale fb':>8s} {'cmd drop':>8s} {'fb drop':>7s}"
         f" {'superseded':>10s} {'sent bad':>8s} {'rss kB':>6s}"
     )
     print(header)
     for rate in rates:
         for fault in FAULTS:
+            load = os.getloadavg()[0]
             with tempfile.TemporaryDirectory() as tmp:
                 r = run_wire_fault(_config(), fault, rate_hz=rate, workdir=tmp)
             t = r.timing
             bad = r.sim_commands["dropped"] + r.sim_out_of_limits
             wd = f"{r.watchdog_first_tick - r.fault_ticks[0]:+d}" if r.watchdog_first_tick >= 0 else "-"
             print(
-                f"{fault:15s} {rate:6.0f} {t.ticks:5d} {t.rate_hz:6.1f} {t.latency_p99 * 1e3:7.3f}"
-                f" {t.latency_max * 1e3:7.3f} {t.overruns:5d} {wd:>7s} {r.hold_ticks_in_fault:4d}"
+                f"{fault:15s} {rate:6.0f} {load:5.2f} {t.ticks:5d} {t.rate_hz:6.1f}"
+                f" {t.latency_p99 * 1e3:7.3f} {t.latency_max * 1e3:7.3f} {t.overruns:5d} {wd:>7s}"
+                f" {r.hold_ticks_in_fault:4d}"
                 f" {r.stale_feedback_ticks:8d} {r.source['dropped']:8d} {r.link['dropped']:7d}"
                 f" {r.source['superseded'] + r.link['superseded']:10d} {bad:8d} {r.rss_growth // 1024:6d}"
             )
             if fault == "flood":
                 print(
-                    f"{'':15s} flood: {r.flood_sent} packets sent; drops by reason: source "
+                    f"{'':15s} flood: {r.flood_sent} packets sent in {r.flood_s:.2f} s;"
+                    " drops by reason: source "
                     + str({k: v for k, v in r.source.items() if k.startswith("dropped_")})
                     + ", link "
                     + str({k: v for k, v in r.link.items() if k.startswith("dropped_")})
                 )
     print(
         "wd tick: ticks from the fault's start to the watchdog acting; hold: ticks held in the fault;"
-        " stale fb: ticks without fresh feedback; sent bad: non-finite or out-of-limit commands the vMPL got"
+        " stale fb: ticks without fresh feedback; sent bad: non-finite or out-of-limit commands the vMPL got;"
+        " load: the 1-minute load average at the session's start"
     )
 
 

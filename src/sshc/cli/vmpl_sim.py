@@ -76,11 +76,11 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=_run)
 
 
-def _seconds(text: str, what: str, where: str) -> float:
+def _seconds(part: str, what: str, where: str, text: str) -> float:
     try:
-        value = float(text)
+        value = float(part)
     except ValueError:
-        raise ValueError(f"{where}: {what} {text!r} is not a number of seconds") from None
+        raise ValueError(f"{where}: {what} {part!r} is not a number of seconds, in {text!r}") from None
     if not math.isfinite(value):
         raise ValueError(f"{where}: {what} must be finite, got {text!r}")
     return value
@@ -96,8 +96,8 @@ def parse_silences(texts: Sequence[str], where: str = "--silent") -> tuple[tuple
         start_text, sep, duration_text = str(text).partition(":")
         if not sep:
             raise ValueError(f"{where}: expected START:DURATION in seconds, got {text!r}")
-        start = _seconds(start_text, "START", where)
-        duration = _seconds(duration_text, "DURATION", where)
+        start = _seconds(start_text, "START", where, text)
+        duration = _seconds(duration_text, "DURATION", where, text)
         if start < 0:
             raise ValueError(f"{where}: START must be >= 0, got {text!r}")
         if duration <= 0:
