@@ -1,12 +1,16 @@
 """Faults on the wire (loopback UDP): a silent decoder, a silent hand, a flood of 10^5 packets.
 
-No timing is asserted: what the loop did is read from its recording and counters (the
-benchmark, benchmarks/runtime_latency.py --faults, prints the rates and latencies).
+The decoder and the hand run in processes of their own. No timing is asserted: what the loop did
+is read from its recording and counters, what the hand got from its JSON summary (the benchmark,
+benchmarks/runtime_latency.py --faults, prints the rates and latencies).
 """
 
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,6 +29,7 @@ def _sent_is_safe(result) -> None:
     out = result.recording.block("out")
     assert np.all(np.isfinite(out))
     assert result.sim_out_of_limits == 0 and result.sim_commands["dropped"] == 0
+    assert result.sim_commands["accepted"] > 0  # the vMPL's own counts, from its summary
     assert not result.errors
     for counts in (result.source, result.link):
         assert counts["received"] == counts["accepted"] + counts["superseded"] + counts["dropped"]
@@ -74,6 +79,29 @@ def test_a_flood_is_counted_dropped_and_neither_stalls_nor_grows(tmp_path) -> No
     assert r.source["dropped"] > 0 and r.link["dropped"] > 0
     assert r.recording.data.shape[0] >= 100  # the loop kept ticking through it
     assert r.rss_growth < 8 * 2**20
+
+
+def _running_peers() -> list[str]:
+    """Command lines of this process's children that still run (multiprocessing's fork server
+    and resource tracker aside)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == os.getpid() and fields[0] != "Z" and "from multiprocessing." not in cmdline:
+            found.append(cmdline)
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_peers_that_are_not_heard_in_time_are_a_clear_error_and_all_ended(tmp_path) -> None:
+    with pytest.raises(RuntimeError, match=r"^no .* within 0\.001 s$"):
+        run_wire_fault(CFG, "flood", workdir=tmp_path, startup_timeout_s=1e-3)
+    assert not multiprocessing.active_children()
+    assert _running_peers() == []
 
 
 @pytest.mark.parametrize("fault", ["nonsense"])

@@ -13,14 +13,12 @@ from __future__ import annotations
 import contextlib
 import io
 import multiprocessing
-import os
 import select
 import subprocess
 import sys
 import time
 from collections.abc import Sequence
 from multiprocessing.connection import Connection
-from pathlib import Path
 from typing import IO, Protocol
 
 __all__ = ["Peer", "Peers", "ScriptPeer", "VmplPeer", "wait_heard"]
@@ -45,16 +43,12 @@ class ScriptPeer:
     """``python -c SCRIPT ARGS...`` with a pipe to its stdin and, if asked, from its stdout."""
 
     def __init__(self, name: str, script: str, args: Sequence[str], *, stdout: bool = False) -> None:
-        import sshc
-
-        path = [str(Path(sshc.__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")]
         self.name = name
         self.proc = subprocess.Popen(
             [sys.executable, "-c", script, *args],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE if stdout else subprocess.DEVNULL,
             stderr=subprocess.PIPE,
-            env={**os.environ, "PYTHONPATH": os.pathsep.join(p for p in path if p)},
             text=True,
         )
         self._ended: tuple[str, str] | None = None
