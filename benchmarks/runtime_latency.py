@@ -86,8 +86,7 @@ def udp_session(changes: dict[str, object]):
         [
             sys.executable,
             "-c",
-            "from sshc.cli.main import main; raise SystemExit(main())",
-            "vmpl-sim",
+            "from sshc.cli.vmpl_sim import main; raise SystemExit(main())",
             "--quiet",
             "--listen",
             f"127.0.0.1:{sim_port}",

@@ -2,8 +2,8 @@
 
 The runtime (:class:`~sshc.runtime.libemg.LibEmgSource` -> the controller ->
 :class:`~sshc.runtime.links.VmplLink`) runs in this process; its peers run in their own
-processes, as a lab's decoder and hand do: a LibEMG-style sender (``str(array) + " " + time`` at
-50 Hz) and ``sshc vmpl-sim`` (free-running at 50 Hz). Faults:
+processes, as a lab's decoder and hand do (:mod:`~sshc.runtime.peers`): a LibEMG-style sender
+(``str(array) + " " + time`` at 50 Hz) and ``sshc vmpl-sim`` (free-running at 50 Hz). Faults:
 
 * ``decoder-silent``: the sender stops for ``fault_s``;
 * ``hand-silent``: the vMPL sends no percepts for ``fault_s`` (it still moves; ``--silent``);
@@ -186,6 +186,8 @@ def run_wire_fault(
     A flood still sending at ``total_s`` (a loaded machine sends it slower than ``fault_s``)
     makes the session go on until it has ended and :data:`FLOOD_TAIL_S` more, so that each of
     its datagrams was either read by the loop or dropped by the kernel when the session ends.
+    A script that calls this must do so under ``if __name__ == "__main__":``, as for any
+    ``multiprocessing`` child: the vMPL's process imports the script's main module.
 
     Parameters
     ----------
