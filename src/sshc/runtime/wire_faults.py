@@ -48,13 +48,14 @@ PEER_RATE_HZ = 50.0
 # argv: host port text quiet_from quiet_to rate; stdin: the session's start (time.time()).
 # Sends ``text`` (numpy's str() of the prediction, made by the caller) and the time from its
 # start (so that it can be seen to be up); the quiet window counts from the session's start.
+# It stops by itself if its parent is gone.
 _SENDER = r"""
-import select, socket, sys, time
+import os, select, socket, sys, time
 host, port, text = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 quiet, period = (float(sys.argv[4]), float(sys.argv[5])), 1.0 / float(sys.argv[6])
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-start, t0, k = None, time.perf_counter(), 0
-while True:
+start, t0, k, parent = None, time.perf_counter(), 0, os.getppid()
+while os.getppid() == parent:
     if start is None and select.select([sys.stdin], [], [], 0)[0]:
         start = float(sys.stdin.readline())
     if start is None or not quiet[0] <= time.time() - start < quiet[1]:
@@ -118,6 +119,10 @@ class WireFaultResult(NamedTuple):
     recording: Recording
     flood_s: float = 0.0  # how long the flood took to send its packets, s
 
+
+#: The simulated vMPL stops by itself this long after a session should have ended, s (it is
+#: stopped before; this bounds its life if this process dies without ending it).
+LIFETIME_MARGIN_S = 120.0
 
 #: How long a session goes on after a late flood has ended, s: its last datagrams are read.
 FLOOD_TAIL_S = 0.1
@@ -231,6 +236,7 @@ def run_wire_fault(
                     *("--object", "none", "--noise-sd", "0.05", "--seed", "1", "--config", str(sim_config)),
                     *silent,
                     *("--silent-origin", "command"),
+                    *("--duration", repr(startup_timeout_s + total_s + LIFETIME_MARGIN_S)),
                 ]
             )
             host, cmd_port, fb_port = "127.0.0.1", str(source.address[1]), str(link.address[1])
