@@ -189,6 +189,10 @@ def _step_costs(n: int) -> list[tuple[str, np.ndarray]]:
     return out
 
 
+#: Where the fault sessions' fault starts, s (run_wire_fault's default).
+FAULT_START_S = 0.6
+
+
 def faults(rates: list[float]) -> None:
     from sshc.runtime.wire_faults import FAULTS, run_wire_fault
 
@@ -199,7 +203,7 @@ def faults(rates: list[float]) -> None:
     header = (
         f"{'fault':15s} {'rate':>6s} {'load':>5s} {'ticks':>5s} {'Hz':>6s} {'p99 ms':>7s} {'max ms':>7s}"
         f" {'overr':>5s}"
-        f" {'wd tick':>7s} {'hold':>4s} {'stale fb':>8s} {'cmd drop':>8s} {'fb drop':>7s}"
+        f" {'wd tick/s':>11s} {'hold':>4s} {'stale fb':>8s} {'cmd drop':>8s} {'fb drop':>7s}"
         f" {'superseded':>10s} {'sent bad':>8s} {'rss kB':>6s}"
     )
     print(header)
@@ -207,13 +211,16 @@ def faults(rates: list[float]) -> None:
         for fault in FAULTS:
             load = os.getloadavg()[0]
             with tempfile.TemporaryDirectory() as tmp:
-                r = run_wire_fault(_config(), fault, rate_hz=rate, workdir=tmp)
+                r = run_wire_fault(_config(), fault, rate_hz=rate, workdir=tmp, fault_start_s=FAULT_START_S)
             t = r.timing
             bad = r.sim_commands["dropped"] + r.sim_out_of_limits
-            wd = f"{r.watchdog_first_tick - r.fault_ticks[0]:+d}" if r.watchdog_first_tick >= 0 else "-"
+            wd = "-"
+            if r.watchdog_first_tick >= 0:  # in ticks, and in the recording's seconds
+                wd_s = r.recording.column("t_s")[r.watchdog_first_tick] - FAULT_START_S
+                wd = f"{r.watchdog_first_tick - r.fault_ticks[0]:+d}/{wd_s:.2f}s"
             print(
                 f"{fault:15s} {rate:6.0f} {load:5.2f} {t.ticks:5d} {t.rate_hz:6.1f}"
-                f" {t.latency_p99 * 1e3:7.3f} {t.latency_max * 1e3:7.3f} {t.overruns:5d} {wd:>7s}"
+                f" {t.latency_p99 * 1e3:7.3f} {t.latency_max * 1e3:7.3f} {t.overruns:5d} {wd:>11s}"
                 f" {r.hold_ticks_in_fault:4d}"
                 f" {r.stale_feedback_ticks:8d} {r.source['dropped']:8d} {r.link['dropped']:7d}"
                 f" {r.source['superseded'] + r.link['superseded']:10d} {bad:8d} {r.rss_growth // 1024:6d}"
@@ -227,7 +234,8 @@ def faults(rates: list[float]) -> None:
                     + str({k: v for k, v in r.link.items() if k.startswith("dropped_")})
                 )
     print(
-        "wd tick: ticks from the fault's start to the watchdog acting; hold: ticks held in the fault;"
+        "wd tick/s: ticks (and seconds) from the fault's start to the watchdog acting;"
+        " hold: ticks held in the fault;"
         " stale fb: ticks without fresh feedback; sent bad: non-finite or out-of-limit commands the vMPL got;"
         " load: the 1-minute load average at the session's start"
     )
