@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_triangular
 
+from sshc.cli.bound import format_bound, format_roc
 from sshc.scenarios import paper
+from sshc.scenarios.bound_study import _against_bound, bank_curve, bayes_curve
 from sshc.scenarios.push_bank import bank_templates, bayes_bank_observer, whitened_push
 from sshc.scenarios.push_bound import bayes_push_observer, push_snr
 from sshc.synergy.base import Box
@@ -143,3 +145,26 @@ def test_a_map_whose_feedback_does_not_fix_the_posture_is_refused() -> None:
         whitened_push(paper_synergy(), np.zeros(3), 0.3, NOISE_SD)
     with pytest.raises(ValueError, match="noise_sd"):
         bank_templates(paper_synergy(), 0.3, 0.0)
+
+
+def test_the_bank_curve_is_reproducible_and_read_beside_the_direction_known_one() -> None:
+    settings: dict[str, Any] = {"trials": 40, "rest_minutes": 1.0, "seed": 2, "thresholds": (4.0, 8.0)}
+    bank = bank_curve(NOISE_SD, **settings)
+    assert bank == bank_curve(NOISE_SD, **settings)
+    assert bank["templates"] == 6 and len(bank["retained_fraction"]) == 2
+    assert bank["snr_per_sample"] == pytest.approx(paper.PUSH_SIZE / NOISE_SD, rel=1e-12)
+    known = bayes_curve(NOISE_SD, **settings)
+    point = {"false_alarms_per_min": 1.0, "detection": 0.5, "retained_fraction": 0.4}
+    curve = {"false_alarms_per_min": [0.1, 10.0], "detection": [0.2, 0.6], "retained_fraction": [0.4, 0.8]}
+    other = curve | {"retained_fraction": [0.2, 0.4]}
+    out = _against_bound(point, curve, known["snr_per_sample"], known["samples"], other)
+    # Halfway in log(rate): 0.6 and 0.3; the ratios are the point's 0.4 over each.
+    assert out["bayes_retained_fraction"] == pytest.approx(0.6) and out[
+        "bank_retained_fraction"
+    ] == pytest.approx(0.3)
+    assert out["retained_ratio_to_bayes"] == pytest.approx(0.4 / 0.6)
+    assert out["retained_ratio_to_bank"] == pytest.approx(0.4 / 0.3)
+    line = format_bound({"sshc": out})
+    assert "bank's 0.300 (ratio 1.33)" in line
+    table = format_roc({"sshc": out, "sshc_sweep": [out | {"threshold": 9.0}]}).splitlines()
+    assert len(table) == 3 and "bank ret" in table[0] and table[1].split()[-2:] == ["0.300", "1.33"]

@@ -208,6 +208,7 @@ def test_the_bound_figures_keep_the_print_font_size() -> None:
     roc = {
         "bound": {"false_alarms_per_min": rates, "detection": [0.5, 0.8, 0.95]},
         "bayes": bayes,
+        "bayes_bank": bayes,
         "sshc": point,
         "sshc_sweep": [point],
     }
@@ -224,6 +225,7 @@ def test_the_bound_figures_keep_the_print_font_size() -> None:
         "sshc_rest": rest,
         "paper_filter": curve,
         "bayes": bayes,
+        "bayes_bank": bayes,
         "config": {"seeds": [0, 1, 2]},
     }
     release = {"T0.5": {"latency_s": [0.1, 0.2, None], "p95": None, "never": 1.0}}

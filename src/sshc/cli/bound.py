@@ -1,7 +1,8 @@
 """``sshc bound roc|tails|frontier``: the SSHC measured against the best achievable, one command each.
 
-- ``roc``: the push-detection bound, the Bayes detector and the SSHC's push test (its operating
-  point and a threshold sweep); writes ``roc.json`` and ``roc.png``;
+- ``roc``: the push-detection bound, the Bayes detectors (told the push's direction; told only
+  that one joint is pushed) and the SSHC's push test (its operating point and a threshold sweep);
+  writes ``roc.json`` and ``roc.png``;
 - ``tails``: per-trial release latencies (every hold time) and along retained fractions with
   their p95 / worst; writes ``tails.json`` and ``tails.png``;
 - ``frontier``: drift against compliance for the default SSHC, the paper's filter, the rest model
@@ -100,10 +101,11 @@ def format_tails(tails: dict[str, Any]) -> str:
 
 
 def format_roc(roc: dict[str, Any]) -> str:
-    """The SSHC's points against the bound and the Bayes detector at the same false-alarm rate."""
+    """The SSHC's points against the bound and the two Bayes detectors at the same false-alarm
+    rate: told the push's direction (``Bayes``), told only that one joint is pushed (``bank``)."""
     head = (
-        f"  {'point':18s}{'FA/min':>8s}{'P_D':>7s}{'bound':>7s}{'Bayes':>7s}"
-        f"{'retained':>9s}{'Bayes ret':>10s}{'ratio':>7s}"
+        f"  {'point':18s}{'FA/min':>8s}{'P_D':>7s}{'bound':>7s}{'Bayes':>7s}{'bank':>7s}"
+        f"{'retained':>9s}{'Bayes ret':>10s}{'ratio':>7s}{'bank ret':>9s}{'ratio':>7s}"
     )
     name = roc["sshc"].get("controller", "sshc")
     rows = [(f"{name} (default)", roc["sshc"])] + [
@@ -114,20 +116,24 @@ def format_roc(roc: dict[str, Any]) -> str:
         lines.append(
             f"  {label:18s}{p['false_alarms_per_min']:>8.3f}{p['detection']:>7.3f}"
             f"{_cell(p['bound_detection']):>7s}"
-            f"{_cell(p['bayes_detection']):>7s}{p['retained_fraction']:>9.3f}"
+            f"{_cell(p['bayes_detection']):>7s}{_cell(p.get('bank_detection')):>7s}"
+            f"{p['retained_fraction']:>9.3f}"
             f"{_cell(p['bayes_retained_fraction']):>10s}{_cell(p['retained_ratio_to_bayes'], 2):>7s}"
+            f"{_cell(p.get('bank_retained_fraction')):>9s}{_cell(p.get('retained_ratio_to_bank'), 2):>7s}"
         )
     return "\n".join(lines)
 
 
 def format_bound(bound: dict[str, Any]) -> str:
-    """One line: the SSHC's push test against the bound and the Bayes detector (:func:`bound_summary`)."""
+    """One line: the SSHC's push test against the bound and the Bayes detectors (:func:`bound_summary`)."""
     p = bound["sshc"]
     return (
         f"[bound] along push: SSHC {p['false_alarms_per_min']:.2f} false alarms/min, detects "
         f"{p['detection']:.2f} (bound {_cell(p['bound_detection'])}, Bayes detector "
-        f"{_cell(p['bayes_detection'])}); retained {p['retained_fraction']:.3f} against the Bayes "
-        f"detector's {_cell(p['bayes_retained_fraction'])} (ratio {_cell(p['retained_ratio_to_bayes'], 2)})"
+        f"{_cell(p['bayes_detection'])}, bank {_cell(p.get('bank_detection'))}); retained "
+        f"{p['retained_fraction']:.3f} against the Bayes detector's {_cell(p['bayes_retained_fraction'])} "
+        f"(ratio {_cell(p['retained_ratio_to_bayes'], 2)}) and the bank's "
+        f"{_cell(p.get('bank_retained_fraction'))} (ratio {_cell(p.get('retained_ratio_to_bank'), 2)})"
     )
 
 

@@ -16,7 +16,8 @@ __all__ = ["bound_frontier_figure", "roc_figure", "tails_figure"]
 @paper_style
 def roc_figure(roc: Mapping[str, Any]) -> Figure:
     """Detection probability of the ``along`` push against false alarms per minute at rest: the
-    analytic bound, the Bayes detector, the SSHC's threshold sweep and its operating point."""
+    analytic bound, the Bayes detectors (told the direction; told only that one joint is pushed,
+    if ``roc`` has ``bayes_bank``), the SSHC's threshold sweep and its operating point."""
     fig = paper_figure(SINGLE_COLUMN, 3.3)
     ax = fig.subplots()
     bound, bayes = roc["bound"], roc["bayes"]
@@ -29,8 +30,20 @@ def roc_figure(roc: Mapping[str, Any]) -> Figure:
         "o-",
         ms=2.5,
         color=PALETTE[2],
-        label="Bayes detector (CUSUM)",
+        label="Bayes detector, told the direction",
     )
+    bank = roc.get("bayes_bank")
+    if bank is not None:
+        fa = np.asarray(bank["false_alarms_per_min"], dtype=float)
+        keep = fa > 0
+        ax.plot(
+            fa[keep],
+            np.asarray(bank["detection"])[keep],
+            "v-",
+            ms=2.5,
+            color=PALETTE[3],
+            label="Bayes detector, told one joint",
+        )
     sweep = roc.get("sshc_sweep", [])
     if sweep:
         x = [max(p["false_alarms_per_min"], 1e-3) for p in sweep]
@@ -104,7 +117,7 @@ def bound_frontier_figure(frontier: Mapping[str, Any]) -> Figure:
     """Drift under noise against the retained fraction: the default SSHC and the paper's filter
     over their ``Q_p`` sweeps, the rest model over its push test's threshold (each point labelled
     with it), inverse feedback over its cutoff (mean over seeds, bars: range), and the Bayes
-    detector's curve over its threshold."""
+    detectors' curves over their thresholds (told the push; told only one joint, if present)."""
     fig = paper_figure(SINGLE_COLUMN, 3.1)
     ax = fig.subplots()
     styles = {
@@ -142,6 +155,16 @@ def bound_frontier_figure(frontier: Mapping[str, Any]) -> Figure:
         ms=3,
         label="Bayes detector (told the push)",
     )
+    bank = frontier.get("bayes_bank")
+    if bank is not None:
+        ax.plot(
+            bank["retained_fraction"],
+            bank["drift_rms"],
+            "v-",
+            color=PALETTE[5],
+            ms=3,
+            label="Bayes detector (told one joint)",
+        )
     ax.set_yscale("symlog", linthresh=1e-3)
     ax.set_xlabel("retained fraction of a push along the manifold")
     ax.set_ylabel("drift RMS of a 10 s hold (normalised)")

@@ -1,18 +1,20 @@
 """The SSHC against the best achievable: its push test on the ROC bound, and the frontier's bound.
 
-- :func:`run_roc`: the analytic detection bound and the Bayes detector
-  (:mod:`sshc.scenarios.push_bound`) for the ``along`` push, and the SSHC's push test
-  (:mod:`sshc.scenarios.push_roc`) at its own threshold and over a sweep of it;
-- :func:`bound_summary`: the SSHC's operating point alone, with the bound and the Bayes
-  detector's retained fraction at its false-alarm rate (what ``sshc reproduce`` reports);
+- :func:`run_roc`: the analytic detection bound and two Bayes detectors for the ``along`` push,
+  one told the push's direction (:mod:`sshc.scenarios.push_bound`), one told only that it moves
+  one joint (:mod:`sshc.scenarios.push_bank`, what the rest model assumes), and the SSHC's push
+  test (:mod:`sshc.scenarios.push_roc`) at its own threshold and over a sweep of it;
+- :func:`bound_summary`: the SSHC's operating point alone, with the bound and both Bayes
+  detectors' retained fractions at its false-alarm rate (what ``sshc reproduce`` reports);
 - :func:`run_bound_frontier`: the drift-against-compliance frontier for the default SSHC, the
-  paper's filter and inverse feedback over several seeds, and the Bayes detector's curve.
+  paper's filter and inverse feedback over several seeds, and both Bayes detectors' curves.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -20,7 +22,14 @@ import numpy as np
 from sshc._progress import ProgressFn, ticker
 from sshc.controllers.sshc import SSHController
 from sshc.scenarios import paper
-from sshc.scenarios.push_bound import at_false_alarm_rate, bayes_push_observer, detection_bound, push_snr
+from sshc.scenarios.push_bank import bank_templates, bayes_bank_observer, whitened_push
+from sshc.scenarios.push_bound import (
+    ObserverRuns,
+    at_false_alarm_rate,
+    bayes_push_observer,
+    detection_bound,
+    push_snr,
+)
 from sshc.scenarios.push_roc import (
     PUSH_TESTS,
     along_detections,
@@ -32,11 +41,13 @@ from sshc.scenarios.reproduce import ReproduceConfig, _frontier_point, make_cont
 from sshc.synergy.linear import paper_synergy
 
 __all__ = [
+    "BANK_THRESHOLDS",
     "BAYES_THRESHOLDS",
     "REST_FRONTIER_THRESHOLDS",
     "REST_THRESHOLDS",
     "ROC_CONTROLLERS",
     "SSHC_THRESHOLDS",
+    "bank_curve",
     "bayes_curve",
     "bound_summary",
     "roc_controller",
@@ -47,6 +58,8 @@ __all__ = [
 
 #: CUSUM thresholds (nats) of the Bayes detector's curve.
 BAYES_THRESHOLDS = tuple(float(x) for x in np.round(np.geomspace(2.5, 16.0, 15), 3))
+#: CUSUM thresholds (nats) of the bank detector's curve (it fires more often at a threshold).
+BANK_THRESHOLDS = tuple(float(x) for x in np.round(np.geomspace(2.5, 19.0, 15), 3))
 #: Push-test thresholds (nats) of the SSHC's own curve.
 SSHC_THRESHOLDS = (6.0, 9.0, 12.0, 16.0, 20.0, 25.0)
 #: The rest model's CUSUM thresholds (nats) of its curve.
@@ -66,26 +79,21 @@ def _along_geometry(noise_sd: float) -> tuple[float, int]:
     return snr, _PUSH_STOP - _PUSH_START
 
 
-def bayes_curve(
-    noise_sd: float,
+def _observer_curve(
+    observe: Callable[..., ObserverRuns],
+    snr: float,
     *,
-    trials: int = 2000,
-    rest_minutes: float = 200.0,
-    seed: int = 0,
-    thresholds: Sequence[float] = BAYES_THRESHOLDS,
+    trials: int,
+    rest_minutes: float,
+    rng: np.random.Generator,
+    thresholds: Sequence[float],
 ) -> dict[str, Any]:
-    """The Bayes detector on the ``along`` push: per threshold, false alarms per minute (over
-    ``rest_minutes`` of rest in 20 s runs), detection probability and mean retained fraction
-    (``trials`` pushes) and the drift RMS of a 10 s hold (joint space, the paper's three fingers)."""
-    snr, n = _along_geometry(noise_sd)
+    """An observer's curve on the ``along`` push (``observe(thresholds, trials=, n_steps=, push=,
+    seed=, retain_window=)``, its push of per-sample ``snr``): see :func:`bayes_curve`."""
     # Rests of 20 s each, as many as make up ``rest_minutes``.
     runs = max(round(rest_minutes * 3.0), 1)
-    rng = np.random.default_rng([seed, 30])
-    rest = bayes_push_observer(
-        snr, thresholds, trials=runs, n_steps=round(20.0 / paper.DT), push=None, seed=rng
-    )
-    pushes = bayes_push_observer(
-        snr,
+    rest = observe(thresholds, trials=runs, n_steps=round(20.0 / paper.DT), push=None, seed=rng)
+    pushes = observe(
         thresholds,
         trials=trials,
         n_steps=_ALONG_STEPS,
@@ -93,10 +101,11 @@ def bayes_curve(
         seed=rng,
         retain_window=_RETAIN,
     )
-    hold = bayes_push_observer(snr, thresholds, trials=max(trials // 4, 1), n_steps=500, push=None, seed=rng)
+    hold = observe(thresholds, trials=max(trials // 4, 1), n_steps=500, push=None, seed=rng)
     fa = rest.false_alarms.sum(axis=1) / (runs / 3.0)
     # The push moves one finger: the RMS over the hand's three fingers is sqrt(1/3) of its own.
     drift = hold.drift_rms.mean(axis=1) * paper.PUSH_SIZE / np.sqrt(3.0)
+    n = _PUSH_STOP - _PUSH_START
     return {
         "snr_per_sample": snr,
         "samples": n,
@@ -109,6 +118,54 @@ def bayes_curve(
         "trials": trials,
         "rest_minutes": runs / 3.0,
     }
+
+
+def bayes_curve(
+    noise_sd: float,
+    *,
+    trials: int = 2000,
+    rest_minutes: float = 200.0,
+    seed: int = 0,
+    thresholds: Sequence[float] = BAYES_THRESHOLDS,
+) -> dict[str, Any]:
+    """The Bayes detector told the push's size and direction, on the ``along`` push: per
+    threshold, false alarms per minute (over ``rest_minutes`` of rest in 20 s runs), detection
+    probability and mean retained fraction (``trials`` pushes) and the drift RMS of a 10 s hold
+    (joint space, the paper's three fingers)."""
+    snr, _ = _along_geometry(noise_sd)
+    return _observer_curve(
+        functools.partial(bayes_push_observer, snr),
+        snr,
+        trials=trials,
+        rest_minutes=rest_minutes,
+        rng=np.random.default_rng([seed, 30]),
+        thresholds=thresholds,
+    )
+
+
+def bank_curve(
+    noise_sd: float,
+    *,
+    trials: int = 2000,
+    rest_minutes: float = 200.0,
+    seed: int = 0,
+    thresholds: Sequence[float] = BANK_THRESHOLDS,
+) -> dict[str, Any]:
+    """As :func:`bayes_curve` for the Bayes detector told the push's size and that it moves one
+    joint, either way, but not which (:mod:`sshc.scenarios.push_bank`: the bank of the paper's
+    hand's one-joint pushes at the push posture), on its own random stream."""
+    g = paper_synergy()
+    templates = bank_templates(g, paper.PUSH_SIZE, noise_sd, paper.HALF_CLOSED)
+    truth = whitened_push(g, paper.push_direction_along(), paper.PUSH_SIZE, noise_sd, paper.HALF_CLOSED)
+    curve = _observer_curve(
+        functools.partial(bayes_bank_observer, templates, truth),
+        float(np.linalg.norm(truth)),
+        trials=trials,
+        rest_minutes=rest_minutes,
+        rng=np.random.default_rng([seed, 31]),
+        thresholds=thresholds,
+    )
+    return curve | {"templates": int(templates.shape[0])}
 
 
 def sshc_point(
@@ -130,37 +187,43 @@ def sshc_point(
     }
 
 
-def _against_bound(point: dict[str, Any], curve: dict[str, Any], snr: float, n: int) -> dict[str, Any]:
+def _ratio(value: float, reference: float) -> float:
+    return value / reference if np.isfinite(reference) and reference > 0 else float("nan")
+
+
+def _against_bound(
+    point: dict[str, Any], curve: dict[str, Any], snr: float, n: int, bank: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """``point`` with the bound's and each Bayes detector's detection and retained fraction at its
+    false-alarm rate, and its retained fraction's ratio to each (``bayes``: told the direction;
+    ``bank``: told only that one joint is pushed)."""
     rate = point["false_alarms_per_min"]
-    bayes_retained = at_false_alarm_rate(curve["false_alarms_per_min"], curve["retained_fraction"], rate)
-    return point | {
-        "bound_detection": float(detection_bound(snr, n, rate, paper.DT)),
-        "bayes_detection": at_false_alarm_rate(curve["false_alarms_per_min"], curve["detection"], rate),
-        "bayes_retained_fraction": bayes_retained,
-        "retained_ratio_to_bayes": point["retained_fraction"] / bayes_retained
-        if np.isfinite(bayes_retained) and bayes_retained > 0
-        else float("nan"),
-    }
+    out = dict(point)
+    out["bound_detection"] = float(detection_bound(snr, n, rate, paper.DT))
+    for key, ref in (("bayes", curve), ("bank", bank)):
+        if ref is None:
+            continue
+        retained = at_false_alarm_rate(ref["false_alarms_per_min"], ref["retained_fraction"], rate)
+        out[f"{key}_detection"] = at_false_alarm_rate(ref["false_alarms_per_min"], ref["detection"], rate)
+        out[f"{key}_retained_fraction"] = retained
+        out[f"retained_ratio_to_{key}"] = _ratio(point["retained_fraction"], retained)
+    return out
 
 
 def bound_summary(
     config: ReproduceConfig, *, bayes_trials: int = 1000, rest_s: float = 10.0
 ) -> dict[str, Any]:
     """The default SSHC's operating point (``config.trials`` pushes and rests of ``rest_s``)
-    against the bound and the Bayes detector."""
+    against the bound and the two Bayes detectors (told the direction; told only one joint)."""
     controller = make_controllers(config)["sshc"]
     if not isinstance(controller, SSHController):
         raise ValueError("bound_summary: the reproduction's 'sshc' is not an SSHController")
-    curve = bayes_curve(
-        config.noise_sd,
-        trials=bayes_trials,
-        rest_minutes=50.0,
-        seed=config.seed,
-        thresholds=BAYES_THRESHOLDS[::2],
-    )
+    settings: dict[str, Any] = {"trials": bayes_trials, "rest_minutes": 50.0, "seed": config.seed}
+    curve = bayes_curve(config.noise_sd, thresholds=BAYES_THRESHOLDS[::2], **settings)
+    bank = bank_curve(config.noise_sd, thresholds=BANK_THRESHOLDS[::2], **settings)
     snr, n = curve["snr_per_sample"], curve["samples"]
     point = sshc_point(controller, config.noise_sd, trials=config.trials, seed=config.seed, rest_s=rest_s)
-    return {"sshc": _against_bound(point, curve, snr, n), "bayes": curve}
+    return {"sshc": _against_bound(point, curve, snr, n, bank), "bayes": curve, "bayes_bank": bank}
 
 
 def roc_controller(config: ReproduceConfig, name: str = "sshc") -> SSHController:
@@ -183,10 +246,10 @@ def run_roc(
     bayes_rest_minutes: float | None = None,
     progress: ProgressFn | None = None,
 ) -> dict[str, Any]:
-    """The bound, the Bayes detector and the SSHC's push test (``controller``, one of
+    """The bound, the two Bayes detectors and the SSHC's push test (``controller``, one of
     :data:`ROC_CONTROLLERS`) at its own threshold and at ``thresholds`` (default
     :data:`SSHC_THRESHOLDS`, or :data:`REST_THRESHOLDS` for the rest model); ``config.trials``
-    trials per point, false alarms over as many rests of ``rest_s``. The Bayes detector's false
+    trials per point, false alarms over as many rests of ``rest_s``. The Bayes detectors' false
     alarms are counted over ``bayes_rest_minutes`` (200, or 1000 for the rest model, whose
     operating points lie at rates of a few alarms per 1000 minutes)."""
     ctl0 = roc_controller(config, controller)
@@ -195,14 +258,19 @@ def run_roc(
         thresholds = REST_THRESHOLDS if rest_model else SSHC_THRESHOLDS
     if bayes_rest_minutes is None:
         bayes_rest_minutes = 1000.0 if rest_model else 200.0
-    tick = ticker(progress, len(thresholds) + 2)
-    curve = bayes_curve(
-        config.noise_sd, trials=bayes_trials, rest_minutes=bayes_rest_minutes, seed=config.seed
-    )
+    tick = ticker(progress, len(thresholds) + 3)
+    settings: dict[str, Any] = {
+        "trials": bayes_trials,
+        "rest_minutes": bayes_rest_minutes,
+        "seed": config.seed,
+    }
+    curve = bayes_curve(config.noise_sd, **settings)
     tick("bayes detector")
+    bank = bank_curve(config.noise_sd, **settings)
+    tick("bank detector")
     snr, n = curve["snr_per_sample"], curve["samples"]
     point = sshc_point(ctl0, config.noise_sd, trials=config.trials, seed=config.seed, rest_s=rest_s)
-    own = _against_bound(point, curve, snr, n)
+    own = _against_bound(point, curve, snr, n, bank)
     own["threshold"] = [getattr(f, "threshold", None) for f in ctl0.features if f.name in PUSH_TESTS]
     own["controller"] = controller
     tick(controller)
@@ -210,7 +278,7 @@ def run_roc(
     for h in thresholds:
         ctl = with_threshold(ctl0, h)
         point = sshc_point(ctl, config.noise_sd, trials=config.trials, seed=config.seed, rest_s=rest_s)
-        sweep.append({"threshold": float(h)} | _against_bound(point, curve, snr, n))
+        sweep.append({"threshold": float(h)} | _against_bound(point, curve, snr, n, bank))
         tick(f"sshc threshold {h:g}")
     rates = np.geomspace(0.01, 20.0, 40)
     return {
@@ -219,6 +287,7 @@ def run_roc(
             "detection": detection_bound(snr, n, rates, paper.DT).tolist(),
         },
         "bayes": curve,
+        "bayes_bank": bank,
         "sshc": own,
         "sshc_sweep": sweep,
         "config": {
@@ -246,7 +315,7 @@ def run_bound_frontier(
     point) at each of ``seeds`` for the default SSHC and the paper's filter (``features=()``), with
     inverse feedback, the rest model (its push test's threshold swept,
     :data:`REST_FRONTIER_THRESHOLDS`) and the Bayes detector's curve (retained fraction against
-    drift)."""
+    drift), and the bank detector's (told one joint is pushed, not which)."""
     tick = ticker(progress, 3 * len(seeds) + 1)
     runs: dict[str, list[dict[str, Any]]] = {
         "sshc": [],
@@ -287,6 +356,7 @@ def run_bound_frontier(
             "per_seed": curves,
         }
     out["bayes"] = bayes_curve(config.noise_sd, trials=bayes_trials, seed=config.seed)
-    tick("bayes detector")
+    out["bayes_bank"] = bank_curve(config.noise_sd, trials=bayes_trials, seed=config.seed)
+    tick("bayes detectors")
     out["config"] = {"seeds": list(seeds), "trials": config.trials, "noise_sd": config.noise_sd}
     return out
