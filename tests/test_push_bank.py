@@ -100,8 +100,12 @@ def test_the_bank_is_deterministic_and_keeps_a_push_it_detects() -> None:
     kwargs: dict[str, Any] = {"trials": 200, "n_steps": 200, "push": (50, 100), "retain_window": (145, 155)}
     first = bayes_bank_observer(bank, v, (6.0, 40.0), seed=4, **kwargs)
     again = bayes_bank_observer(bank, v, (6.0, 40.0), seed=np.random.default_rng(4), **kwargs)
+    # The paper's index pushed open is its thumb pushed closed: a template twice is one CUSUM.
+    np.testing.assert_array_equal(bank[1], bank[5])
+    once = bayes_bank_observer(bank[[0, 1, 2, 3, 4]], v, (6.0, 40.0), seed=4, **kwargs)
     for name in first._fields:
         np.testing.assert_array_equal(getattr(first, name), getattr(again, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(first, name), getattr(once, name), err_msg=name)
     # No alarm at 40 nats: the hand never moves. At 6, a detected push is mostly kept.
     assert not first.detected[1].any() and np.all(first.retained[1] == 0.0)
     found = first.detected[0]

@@ -141,6 +141,9 @@ def bayes_bank_observer(
     if not 0 <= lo < hi <= n_steps:
         raise ValueError(f"retain_window: expected 0 <= start < stop <= {n_steps}, got {retain_window!r}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    # A template twice is one CUSUM twice (on the paper's hand, the index pushed open is the thumb
+    # pushed closed): keep each once, in the order given.
+    v = v[np.sort(np.unique(v, axis=0, return_index=True)[1])]
     k_templates, m = v.shape
     shape = (h.shape[0], trials)
     half = 0.5 * np.einsum("km,km->k", v, v)  # (K,)
