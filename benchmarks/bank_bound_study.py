@@ -7,6 +7,10 @@ the one told only its size and that it moves one joint, either way (the bank,
 Prints, per seed and per false-alarm rate asked, each detector's detection probability and mean
 retained fraction there (interpolated in log rate), the Neyman-Pearson bound's detection, and for
 each controller point ``RATE:RETAINED`` given the point's retained fraction over each detector's.
+With ``--controller-rests N`` it also counts the rest model's (``sshc_rest``) false alarms over
+N rests of 5 minutes per seed (in runs of 100: the first those of ``sshc bound roc --controller
+sshc_rest --rest-seconds 300 --seed S``, the k-th on seed ``S + 1000 k``) and reads the detectors
+at its rate.
 
     PYTHONPATH=src:benchmarks python benchmarks/bank_bound_study.py --seeds 0 7 11 \\
         --rest-minutes 6000 --trials 8000 --rates 0.006 0.008 --point 0.008:0.366
@@ -22,8 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from sshc.scenarios.bound_study import bank_curve, bayes_curve
+from sshc.scenarios.bound_study import bank_curve, bayes_curve, roc_controller
 from sshc.scenarios.push_bound import at_false_alarm_rate, detection_bound
+from sshc.scenarios.push_roc import rest_false_alarms
+from sshc.scenarios.reproduce import ReproduceConfig
 
 #: Thresholds (nats) spanning about 0.001 to 1 false alarm per minute for both detectors.
 THRESHOLDS = tuple(float(x) for x in np.round(np.geomspace(7.0, 19.0, 13), 3))
@@ -46,18 +52,42 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 7, 11])
     parser.add_argument("--trials", type=int, default=8000, help="pushes per threshold")
-    parser.add_argument("--rest-minutes", type=float, default=6000.0, help="rest per threshold")
+    parser.add_argument(
+        "--rest-minutes", type=float, default=6000.0, help="rest per threshold (0: no curves)"
+    )
     parser.add_argument("--noise-sd", type=float, default=math.sqrt(0.3))
     parser.add_argument("--rates", type=float, nargs="+", default=[0.006, 0.008, 0.01, 0.2])
     parser.add_argument(
         "--point", type=_point, action="append", default=[], metavar="RATE:RETAINED", help="a controller's"
     )
+    parser.add_argument("--controller-rests", type=int, default=0, metavar="N", help="rest model's rests")
     parser.add_argument("--json", default=None, metavar="FILE", help="write the curves here")
     args = parser.parse_args()
     settings = {"trials": args.trials, "rest_minutes": args.rest_minutes, "thresholds": THRESHOLDS}
     curves: dict[str, Any] = {}
     for seed in args.seeds:
         start = time.process_time()
+        rates = list(args.rates)
+        if args.controller_rests > 0:
+            alarms = 0
+            controller = roc_controller(ReproduceConfig(seed=seed, noise_sd=args.noise_sd), "sshc_rest")
+            for run in range(math.ceil(args.controller_rests / 100)):
+                counts = rest_false_alarms(
+                    controller,
+                    args.noise_sd,
+                    trials=min(100, args.controller_rests - 100 * run),
+                    seed=seed + 1000 * run,
+                    duration_s=300.0,
+                )
+                alarms += int(counts.sum())
+            rate = alarms / (5.0 * args.controller_rests)
+            rests = args.controller_rests
+            print(
+                f"seed {seed}: the rest model, {alarms} false alarms in {rests} 5-min rests: {rate:.4f}/min"
+            )
+            rates.append(rate)
+        if args.rest_minutes <= 0.0:
+            continue
         known = bayes_curve(args.noise_sd, seed=seed, **settings)
         bank = bank_curve(args.noise_sd, seed=seed, **settings)
         curves[str(seed)] = {"bayes": known, "bayes_bank": bank}
@@ -75,7 +105,7 @@ def main() -> None:
                 f"{bank['detection'][i]:>7.3f}{bank['retained_fraction'][i]:>7.3f}"
             )
         print(f"  {'FA/min':>9s}{'bound P_D':>10s}{'known P_D':>10s}{'ret':>7s}{'bank P_D':>9s}{'ret':>7s}")
-        for rate in args.rates:
+        for rate in rates:
             kd, kr = _read(known, rate)
             bd, br = _read(bank, rate)
             bound = float(detection_bound(snr, n, rate))
