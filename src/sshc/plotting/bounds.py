@@ -22,28 +22,17 @@ def roc_figure(roc: Mapping[str, Any]) -> Figure:
     ax = fig.subplots()
     bound, bayes = roc["bound"], roc["bayes"]
     ax.plot(bound["false_alarms_per_min"], bound["detection"], "-", color="k", label="bound (told the onset)")
-    fa = np.asarray(bayes["false_alarms_per_min"], dtype=float)
-    keep = fa > 0
-    ax.plot(
-        fa[keep],
-        np.asarray(bayes["detection"])[keep],
-        "o-",
-        ms=2.5,
-        color=PALETTE[2],
-        label="Bayes detector, told the direction",
+    detectors = (
+        ("bayes", "o-", PALETTE[2], "told the direction"),
+        ("bayes_bank", "v-", PALETTE[3], "told one joint"),
     )
-    bank = roc.get("bayes_bank")
-    if bank is not None:
-        fa = np.asarray(bank["false_alarms_per_min"], dtype=float)
-        keep = fa > 0
-        ax.plot(
-            fa[keep],
-            np.asarray(bank["detection"])[keep],
-            "v-",
-            ms=2.5,
-            color=PALETTE[3],
-            label="Bayes detector, told one joint",
-        )
+    for key, marker, colour, told in detectors:
+        if key not in roc:
+            continue
+        fa = np.asarray(roc[key]["false_alarms_per_min"], dtype=float)
+        keep = fa > 0  # a rate of 0 has no place on the log axis
+        detection = np.asarray(roc[key]["detection"])[keep]
+        ax.plot(fa[keep], detection, marker, ms=2.5, color=colour, label=f"Bayes detector, {told}")
     sweep = roc.get("sshc_sweep", [])
     if sweep:
         x = [max(p["false_alarms_per_min"], 1e-3) for p in sweep]
