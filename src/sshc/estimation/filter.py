@@ -108,7 +108,7 @@ def predict_step(
     if q_scale is not None and (q_scale == 1.0).all():
         q_scale = None
     state = FilterState(state.x, state.P, windows, state.group, state.group_param)
-    if q_scale is not None:
+    if q_scale is not None and state.P.shape[0] != state.size:
         state = split_groups(state, _key_rows(q_scale))
     prior = kernel.predict(plan, state, _per_group(state, q_scale))
     linearisation = None
@@ -151,8 +151,8 @@ def condition_step(
     if r_scale is not None and (r_scale == 1.0).all():
         r_scale = None
     state = predicted.state
-    keys = _key_rows(feedback_valid, predicted.window_valid, r_scale)
-    if keys is not None and state.shared:
+    keys = _key_rows(feedback_valid, predicted.window_valid, r_scale) if state.shared else None
+    if keys is not None:
         split = split_groups(state, keys)
         if split.P.shape[0] != state.P.shape[0]:
             old_group = np.zeros(split.P.shape[0], dtype=np.intp)

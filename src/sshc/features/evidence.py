@@ -110,6 +110,11 @@ def feedback_evidence(
     """:class:`FeedbackPositions` of ``feedback`` ``(B, N)`` on the rows of ``valid`` ``(B, N)``
     (None: all), seen from the state's current estimates."""
     b, m = state.size, plan.n_controls
+    if valid is not None and not valid.any():
+        # No row in use (a held step, a blackout): the general form's numbers, without its
+        # calls; its zeroed Jacobian gives zero information, covariance and step.
+        none = np.zeros((b, m, m))
+        return FeedbackPositions(state.x[:, :m] + 0.0, none, none.copy())
     if plan.affine is not None and valid is None and plan.size == 1:
         red = plan.reduction(0)
         if red is not None:

@@ -49,6 +49,20 @@ from sshc.features.gating import (
 #: Each counter but ``steps`` and the key of its rate in :meth:`FaultHandling.summary`.
 _RATE_KEYS = tuple((k, f"{k}_rate") for k in COUNTERS if k != "steps")
 
+
+def _count(counts: dict[str, np.ndarray], key: str, mask: BoolArray, *, once: bool = False) -> None:
+    """Add to each member's ``counts[key]`` its True entries of ``mask`` (B, ...), or with ``once``
+    1 if it has any. One member: a single count without an axis (the same integers)."""
+    if mask.shape[0] == 1:
+        hits = np.count_nonzero(mask)
+        if hits:
+            counts[key] += 1 if once else hits
+    elif once:
+        counts[key] += mask.reshape(mask.shape[0], -1).any(axis=1)
+    else:
+        counts[key] += np.count_nonzero(mask.reshape(mask.shape[0], -1), axis=1)
+
+
 # FaultState and COUNTERS live in fault_state and are re-exported: they are what this feature keeps.
 __all__ = ["COUNTERS", "FaultHandling", "FaultState"]
 
@@ -142,8 +156,8 @@ class FaultHandling:
         finite_f = np.isfinite(q_f)
         valid = finite_f & (q_f >= state.lower) & (q_f <= state.upper)
         if not valid.all():
-            counts["feedback_missing"] += np.count_nonzero(~finite_f, axis=1)
-            counts["feedback_rejected"] += np.count_nonzero(finite_f & ~valid, axis=1)
+            _count(counts, "feedback_missing", ~finite_f)
+            _count(counts, "feedback_rejected", finite_f & ~valid)
         if self.gating is not None:
             group = step.state.group_param[step.state.group]
             limit = state.jump_limit[group]
@@ -151,14 +165,14 @@ class FaultHandling:
             # after a rejected jump, a gap or a dead spell is always taken.
             jump = valid & (np.abs(q_f - state.last_accepted) > limit)
             if jump.any():
-                counts["jumps_rejected"] += np.count_nonzero(jump, axis=1)
+                _count(counts, "jumps_rejected", jump)
                 valid = valid & ~jump
             state = state._replace(last_accepted=np.where(valid & state.alive, q_f, np.nan))
         if self.stuck_samples is not None:
             repeats = np.where(finite_f & (q_f == state.last_reading), state.repeats + 1, 0)
             state = state._replace(repeats=repeats, last_reading=np.where(valid, q_f, np.nan))
             stuck = repeats >= self.stuck_samples - 1
-            counts["stuck_samples"] += np.count_nonzero(stuck, axis=1)
+            _count(counts, "stuck_samples", stuck)
             valid &= ~stuck
         valid &= state.alive
 
@@ -173,13 +187,13 @@ class FaultHandling:
             timed_out = state.timed_out
         else:
             missing = np.isnan(v_c)
-            counts["commands_missing"] += np.count_nonzero(missing, axis=1)
-            counts["commands_rejected"] += np.count_nonzero(~missing & ~command_ok, axis=1)
+            _count(counts, "commands_missing", missing)
+            _count(counts, "commands_rejected", ~(missing | command_ok))
             since = np.where(command_ok, 0, state.since_valid + 1)
             timed_out = since >= state.watchdog_steps
             entering = timed_out & ~state.timed_out
-            counts["watchdog_trips"] += np.count_nonzero(entering, axis=1)
-            counts["watchdog_steps"] += timed_out.any(axis=1)
+            _count(counts, "watchdog_trips", entering)
+            _count(counts, "watchdog_steps", timed_out, once=True)
             used = np.where(command_ok, v_c, np.nan)
             used[timed_out] = 0.0
             step.command = used
@@ -193,7 +207,7 @@ class FaultHandling:
                     future[cancel] = 0.0
                 step.state = step.state._replace(commands=commands)
         hold = np.array(timed_out.all(axis=1), dtype=bool)
-        counts["hold_steps"] += hold
+        _count(counts, "hold_steps", hold, once=True)
         valid &= ~hold[:, None]
         step.feedback_valid = None if valid.all() else valid
         step.hold = hold

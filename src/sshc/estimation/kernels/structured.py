@@ -116,6 +116,16 @@ class StructuredKernel:
         linearisation: Linearisation | None,
     ) -> Posterior:
         n_groups = prior.P.shape[0]
+        plain_noise = linearisation is None and measurement.r_scale is None
+        if n_groups == 1 and prior.token is not None and plain_noise:
+            # Rows whose general factors the memo holds for this covariance (so no reduction).
+            valid = _valid_rows(plan, measurement, 0)
+            factors = prior.token[1].get(("general", int(state.group_param[0]), valid.tobytes()))
+            if factors is not None:
+                x, p, nis, precision = self._general(
+                    plan, state, prior, measurement, None, _ONE_GROUP, None, factors
+                )
+                return Posterior(x, p, nis, precision if measurement.feedback_valid is None else None)
         reductions = [group_reduction(plan, state, measurement, g) for g in range(n_groups)]
         if n_groups == 1 and reductions[0] is not None:
             return reduced_single(plan, prior, measurement, reductions[0])
@@ -226,9 +236,11 @@ class StructuredKernel:
         linearisation: Linearisation | None,
         groups: Any,
         members: Any,
+        factors: Any = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, FeedbackPrecision | None]:
-        """Means, covariances, feedback NIS and, for one group, ``S_f^-1`` (see :class:`Posterior`)."""
-        m, n_joints, n, n_meas = plan.n_controls, plan.n_joints, plan.n_state, plan.n_meas
+        """Means, covariances, feedback NIS and, for one group, ``S_f^-1`` (see :class:`Posterior`);
+        ``factors`` are the memo's for these rows, if the caller has them."""
+        m, n_joints, n_meas = plan.n_controls, plan.n_joints, plan.n_meas
         p = prior.P[groups]
         k = p.shape[0]
         group = state.group if members is None else state.group[members]
@@ -247,44 +259,29 @@ class StructuredKernel:
             value = linearisation.value[rows]
             order = np.argsort(local)  # member of each group, in group order
             jac = linearisation.jacobian[rows][order]
-        ph_t = np.empty((k, n, n_meas))
-        ph_t[:, :, :n_joints] = p[:, :, :m] @ np.swapaxes(jac, 1, 2)
-        ph_t[:, :, n_joints:] = p[:, :, m:]
-        s = np.empty((k, n_meas, n_meas))
-        s[:, :n_joints] = jac @ ph_t[:, :m]
-        s[:, n_joints:] = ph_t[:, m:]
-        r = plan.r[state.group_param[groups]]
-        if measurement.r_scale is not None:
-            d = np.ones((k, n_meas))
-            d[:, :n_joints] = measurement.r_scale[groups]
-            r = r * d[:, :, None] * d[:, None, :]
-        s += r
         fb = measurement.feedback if members is None else measurement.feedback[members]
         window = measurement.window if members is None else measurement.window[members]
         nu = np.empty((b, n_meas))
         np.subtract(fb, value, out=nu[:, :n_joints])
         np.subtract(window, x_prior[:, m:], out=nu[:, n_joints:])
-        valid = np.ones((k, n_meas), dtype=bool)
-        if measurement.feedback_valid is not None:
-            valid[:, :n_joints] = measurement.feedback_valid[groups]
-        if measurement.window_valid is not None:
-            valid[:, n_joints:] = measurement.window_valid[groups]
-        if not valid.all():
-            # Decoupled rows: a unit row and column in S, no gain, no innovation = dropped rows.
-            invalid = ~valid
-            s[invalid[:, :, None] | invalid[:, None, :]] = 0.0
-            diag = s.reshape(k, -1)[:, :: n_meas + 1]
-            diag[invalid] = 1.0
-            ph_t[np.broadcast_to(invalid[:, None, :], ph_t.shape)] = 0.0
-            nu[invalid[local]] = 0.0
-        if k == 1:  # one factor: LAPACK directly, and L^-1 once for the gain and the innovations
-            chol_inv = inverse_lower(cholesky_lower(s[0]))
-            a = (chol_inv @ ph_t[0].T)[None]  # L^-1 H P, (1, m, n)
-        else:
-            chol = np.linalg.cholesky(s)
-            a = np.linalg.solve(chol, np.swapaxes(ph_t, 1, 2))  # L^-1 H P, (k, m, n)
-        post = p - np.swapaxes(a, 1, 2) @ a
-        p_post = 0.5 * (post + np.swapaxes(post, 1, 2))
+        valid = _valid_rows(plan, measurement, groups)
+        every_row = bool(valid.all())
+        if not every_row:
+            nu[~valid[local]] = 0.0  # a dropped row has no innovation
+        # One group of an affine map with a predicted covariance from the memo: its factors
+        # depend on nothing but that covariance and the rows, so they are remembered with it.
+        entry: Any = prior.token if k == 1 and linearisation is None and measurement.r_scale is None else None
+        if factors is None:
+            key = None if entry is None else ("general", int(state.group_param[groups[0]]), valid.tobytes())
+            factors = None if key is None else entry[1].get(key)
+            if factors is None:
+                factors = _general_factors(plan, state, p, jac, measurement, groups, valid, every_row)
+                if key is not None:
+                    for array in factors:
+                        if array is not None:
+                            array.flags.writeable = False
+                    entry[1][key] = factors
+        chol_inv, chol, a, p_post = factors
         whitener = None
         if k == 1:
             u = nu @ chol_inv.T
@@ -295,3 +292,64 @@ class StructuredKernel:
             x_post = x_prior + np.einsum("bmn,bm->bn", a[local], u)
         nis = np.einsum("bi,bi->b", u[:, :n_joints], u[:, :n_joints])
         return x_post, p_post, nis, None if whitener is None else FeedbackPrecision(whitener)
+
+
+_ONE_GROUP = np.zeros(1, dtype=np.intp)
+_ONE_GROUP.flags.writeable = False
+
+
+def _valid_rows(plan: FilterPlan, measurement: Measurement, groups: Any) -> Any:
+    """The measurement rows ``(k, N + L M)`` the groups ``groups`` use (an index or an array)."""
+    n_joints = plan.n_joints
+    k = 1 if isinstance(groups, int) else len(groups)
+    valid = np.ones((k, plan.n_meas), dtype=bool)
+    if measurement.feedback_valid is not None:
+        valid[:, :n_joints] = measurement.feedback_valid[groups]
+    if measurement.window_valid is not None:
+        valid[:, n_joints:] = measurement.window_valid[groups]
+    return valid
+
+
+def _general_factors(
+    plan: FilterPlan,
+    state: FilterState,
+    p: FloatArray,
+    jac: FloatArray,
+    measurement: Measurement,
+    groups: Any,
+    valid: Any,
+    every_row: bool,
+) -> tuple[FloatArray | None, FloatArray | None, FloatArray, FloatArray]:
+    """The general update's factors for the covariances ``p`` (k, n, n) on the rows ``valid``
+    (k, m): ``L^-1`` (one group) or ``L`` (several), ``A = L^-1 H P`` (k, m, n) and ``P+``."""
+    m, n_joints, n, n_meas = plan.n_controls, plan.n_joints, plan.n_state, plan.n_meas
+    k = p.shape[0]
+    ph_t = np.empty((k, n, n_meas))
+    ph_t[:, :, :n_joints] = p[:, :, :m] @ np.swapaxes(jac, 1, 2)
+    ph_t[:, :, n_joints:] = p[:, :, m:]
+    s = np.empty((k, n_meas, n_meas))
+    s[:, :n_joints] = jac @ ph_t[:, :m]
+    s[:, n_joints:] = ph_t[:, m:]
+    r = plan.r[state.group_param[groups]]
+    if measurement.r_scale is not None:
+        d = np.ones((k, n_meas))
+        d[:, :n_joints] = measurement.r_scale[groups]
+        r = r * d[:, :, None] * d[:, None, :]
+    s += r
+    if not every_row:
+        # Decoupled rows: a unit row and column in S, no gain, no innovation = dropped rows.
+        invalid = ~valid
+        s[invalid[:, :, None] | invalid[:, None, :]] = 0.0
+        diag = s.reshape(k, -1)[:, :: n_meas + 1]
+        diag[invalid] = 1.0
+        ph_t[np.broadcast_to(invalid[:, None, :], ph_t.shape)] = 0.0
+    chol_inv = chol = None
+    if k == 1:  # one factor: LAPACK directly, and L^-1 once for the gain and the innovations
+        chol_inv = inverse_lower(cholesky_lower(s[0]))
+        a = (chol_inv @ ph_t[0].T)[None]  # L^-1 H P, (1, m, n)
+    else:
+        chol = np.linalg.cholesky(s)
+        a = np.linalg.solve(chol, np.swapaxes(ph_t, 1, 2))  # L^-1 H P, (k, m, n)
+    post = p - np.swapaxes(a, 1, 2) @ a
+    p_post = 0.5 * (post + np.swapaxes(post, 1, 2))
+    return chol_inv, chol, a, p_post
