@@ -80,8 +80,8 @@ def _key_rows(*arrays: np.ndarray | None) -> list[bytes] | None:
 
 def _per_group(state: FilterState, values: np.ndarray | None) -> np.ndarray | None:
     """Each group's value: that of its first member (members of a group share it by construction)."""
-    if values is None:
-        return None
+    if values is None or state.size == 1:  # one member: its own group's
+        return values
     first = np.zeros(state.P.shape[0], dtype=np.intp)
     first[state.group[::-1]] = np.arange(state.size)[::-1]
     return values[first]

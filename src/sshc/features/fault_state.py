@@ -1,6 +1,6 @@
 """What :class:`~sshc.features.faults.FaultHandling` remembers between steps, what it counts,
-and the two pieces of the step it reads or changes: a member's feedback innovation for the gate,
-and the covariance kept while a member is blind."""
+the pieces of the step it reads or changes (a member's feedback innovation for the gate, the
+covariance kept while a member is blind, the screen of a hold going on), and how it counts."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.layout import FilterState, expand
-from sshc.features.base import Step
+from sshc.features.base import Step, replaced
 
-__all__ = ["COUNTERS", "FaultState", "frozen_covariance", "gate_inputs"]
+__all__ = ["COUNTERS", "FaultState", "count", "frozen_covariance", "gate_inputs", "held_on"]
 
 IntArray = NDArray[np.int64]
 
@@ -120,3 +120,41 @@ def frozen_covariance(new: FilterState, old: FilterState, blind: BoolArray) -> F
     new_e, old_e = expand(new), expand(old)
     p = np.where(blind[:, None, None], old_e.P, new_e.P)
     return new_e._replace(P=p)
+
+
+def count(counts: dict[str, np.ndarray], key: str, mask: BoolArray, *, once: bool = False) -> None:
+    """Add to each member's ``counts[key]`` its True entries of ``mask`` (B, ...), or with ``once``
+    1 if it has any. One member: a single count without an axis (the same integers)."""
+    if mask.shape[0] == 1:
+        hits = np.count_nonzero(mask)
+        if hits:
+            counts[key] += 1 if once else hits
+    elif once:
+        counts[key] += mask.reshape(mask.shape[0], -1).any(axis=1)
+    else:
+        counts[key] += np.count_nonzero(mask.reshape(mask.shape[0], -1), axis=1)
+
+
+def held_on(max_command: float, state: FaultState, step: Step, valid: BoolArray) -> FaultState | None:
+    """The fault handling's command screen of one member whose every component had timed out
+    and has no valid value again (a hold going on), or None if a component is valid: what the
+    general path finds, without its masks. Every component counts one more sample without a
+    value and stays timed out (nothing enters the time-out, nothing to cancel); the command is
+    zero; the member holds (``valid``, its feedback rows, all left out)."""
+    command = step.command[0].tolist()
+    top = max_command
+    if any(abs(v) <= top for v in command):  # NaN and inf fail this
+        return None
+    counts = state.counts
+    missing = sum(1 for v in command if v != v)
+    if missing:
+        counts["commands_missing"] += missing
+    if missing < len(command):
+        counts["commands_rejected"] += len(command) - missing
+    counts["watchdog_steps"] += 1
+    counts["hold_steps"] += 1
+    step.command = np.zeros((1, len(command)))
+    valid[:] = False
+    step.feedback_valid = valid
+    step.hold = np.ones(1, dtype=bool)
+    return replaced(state, since_valid=state.since_valid + 1, quiet=False)

@@ -37,7 +37,7 @@ import numpy as np
 from sshc._validate import BoolArray, FloatArray, as_positive
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step, replaced
-from sshc.features.fault_state import COUNTERS, FaultState, frozen_covariance, gate_inputs
+from sshc.features.fault_state import COUNTERS, FaultState, count, frozen_covariance, gate_inputs, held_on
 from sshc.features.gating import (
     Gating,
     gate_feedback,
@@ -48,19 +48,6 @@ from sshc.features.gating import (
 
 #: Each counter but ``steps`` and the key of its rate in :meth:`FaultHandling.summary`.
 _RATE_KEYS = tuple((k, f"{k}_rate") for k in COUNTERS if k != "steps")
-
-
-def _count(counts: dict[str, np.ndarray], key: str, mask: BoolArray, *, once: bool = False) -> None:
-    """Add to each member's ``counts[key]`` its True entries of ``mask`` (B, ...), or with ``once``
-    1 if it has any. One member: a single count without an axis (the same integers)."""
-    if mask.shape[0] == 1:
-        hits = np.count_nonzero(mask)
-        if hits:
-            counts[key] += 1 if once else hits
-    elif once:
-        counts[key] += mask.reshape(mask.shape[0], -1).any(axis=1)
-    else:
-        counts[key] += np.count_nonzero(mask.reshape(mask.shape[0], -1), axis=1)
 
 
 # FaultState and COUNTERS live in fault_state and are re-exported: they are what this feature keeps.
@@ -156,8 +143,8 @@ class FaultHandling:
         finite_f = np.isfinite(q_f)
         valid = finite_f & (q_f >= state.lower) & (q_f <= state.upper)
         if not valid.all():
-            _count(counts, "feedback_missing", ~finite_f)
-            _count(counts, "feedback_rejected", finite_f & ~valid)
+            count(counts, "feedback_missing", ~finite_f)
+            count(counts, "feedback_rejected", finite_f & ~valid)
         if self.gating is not None:
             group = step.state.group_param[step.state.group]
             limit = state.jump_limit[group]
@@ -165,17 +152,21 @@ class FaultHandling:
             # after a rejected jump, a gap or a dead spell is always taken.
             jump = valid & (np.abs(q_f - state.last_accepted) > limit)
             if jump.any():
-                _count(counts, "jumps_rejected", jump)
+                count(counts, "jumps_rejected", jump)
                 valid = valid & ~jump
             state = state._replace(last_accepted=np.where(valid & state.alive, q_f, np.nan))
         if self.stuck_samples is not None:
             repeats = np.where(finite_f & (q_f == state.last_reading), state.repeats + 1, 0)
             state = state._replace(repeats=repeats, last_reading=np.where(valid, q_f, np.nan))
             stuck = repeats >= self.stuck_samples - 1
-            _count(counts, "stuck_samples", stuck)
+            count(counts, "stuck_samples", stuck)
             valid &= ~stuck
         valid &= state.alive
 
+        if v_c.shape[0] == 1 and state.timed_out.all():
+            held = held_on(self.max_command, state, step, valid)
+            if held is not None:
+                return held
         command_ok = np.isfinite(v_c) & (np.abs(v_c) <= self.max_command)
         if command_ok.all() and not state.timed_out.any():
             hold = np.zeros(step.size, dtype=bool)
@@ -187,13 +178,13 @@ class FaultHandling:
             timed_out = state.timed_out
         else:
             missing = np.isnan(v_c)
-            _count(counts, "commands_missing", missing)
-            _count(counts, "commands_rejected", ~(missing | command_ok))
+            count(counts, "commands_missing", missing)
+            count(counts, "commands_rejected", ~(missing | command_ok))
             since = np.where(command_ok, 0, state.since_valid + 1)
             timed_out = since >= state.watchdog_steps
             entering = timed_out & ~state.timed_out
-            _count(counts, "watchdog_trips", entering)
-            _count(counts, "watchdog_steps", timed_out, once=True)
+            count(counts, "watchdog_trips", entering)
+            count(counts, "watchdog_steps", timed_out, once=True)
             used = np.where(command_ok, v_c, np.nan)
             used[timed_out] = 0.0
             step.command = used
@@ -207,7 +198,7 @@ class FaultHandling:
                     future[cancel] = 0.0
                 step.state = step.state._replace(commands=commands)
         hold = np.array(timed_out.all(axis=1), dtype=bool)
-        _count(counts, "hold_steps", hold, once=True)
+        count(counts, "hold_steps", hold, once=True)
         valid &= ~hold[:, None]
         step.feedback_valid = None if valid.all() else valid
         step.hold = hold
@@ -242,6 +233,10 @@ class FaultHandling:
         """No position process noise for members that use no feedback this step."""
         if step.feedback_valid is None and (step.hold is step.no_hold or not step.hold.any()):
             return None
+        valid = step.feedback_valid
+        if valid is not None and not valid.any():  # no member uses a row (a hold, a blackout)
+            step.diagnostics["blind"] = np.ones(step.size, dtype=bool)
+            return np.zeros(step.size)
         blind = step.hold | ~np.any(step.usable_feedback(), axis=1)
         if not blind.any():
             return None
@@ -332,7 +327,7 @@ class FaultHandling:
         if not state.any_holding and not step.hold.any():
             return state  # no hold before or now: nothing to begin
         entering = step.hold & ~state.holding
-        state = state._replace(holding=step.hold.copy(), any_holding=bool(step.hold.any()))
+        state = replaced(state, holding=step.hold.copy(), any_holding=bool(step.hold.any()))
         if not entering.any():
             return state
         plan = step.plan
