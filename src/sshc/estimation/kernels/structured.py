@@ -123,7 +123,7 @@ class StructuredKernel:
             factors = prior.token[1].get(("general", int(state.group_param[0]), valid.tobytes()))
             if factors is not None:
                 x, p, nis, precision = self._general(
-                    plan, state, prior, measurement, None, _ONE_GROUP, None, factors
+                    plan, state, prior, measurement, None, _ONE_GROUP, None, (valid, factors)
                 )
                 return Posterior(x, p, nis, precision if measurement.feedback_valid is None else None)
         reductions = [group_reduction(plan, state, measurement, g) for g in range(n_groups)]
@@ -236,22 +236,21 @@ class StructuredKernel:
         linearisation: Linearisation | None,
         groups: Any,
         members: Any,
-        factors: Any = None,
+        known: Any = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, FeedbackPrecision | None]:
         """Means, covariances, feedback NIS and, for one group, ``S_f^-1`` (see :class:`Posterior`);
-        ``factors`` are the memo's for these rows, if the caller has them."""
+        ``known`` is ``(valid rows, the memo's factors for them)`` if the caller has them."""
         m, n_joints, n_meas = plan.n_controls, plan.n_joints, plan.n_meas
-        p = prior.P[groups]
-        k = p.shape[0]
+        k = len(groups)
         group = state.group if members is None else state.group[members]
-        local = np.searchsorted(groups, group)
         x_prior = prior.x if members is None else prior.x[members]
         b = x_prior.shape[0]
+        local = np.zeros(b, dtype=np.intp) if k == 1 else np.searchsorted(groups, group)
+        jac: Any = None
         if linearisation is None:
             assert plan.affine is not None
             origin, weights = plan.affine
             value = x_prior[:, :m] @ weights.T + origin
-            jac = np.broadcast_to(weights, (k, n_joints, m))
         else:
             if k != b:
                 raise ValueError("the general update of a non-affine map needs one covariance per member")
@@ -264,7 +263,11 @@ class StructuredKernel:
         nu = np.empty((b, n_meas))
         np.subtract(fb, value, out=nu[:, :n_joints])
         np.subtract(window, x_prior[:, m:], out=nu[:, n_joints:])
-        valid = _valid_rows(plan, measurement, groups)
+        factors: Any = None
+        if known is None:
+            valid = _valid_rows(plan, measurement, groups)
+        else:
+            valid, factors = known
         every_row = bool(valid.all())
         if not every_row:
             nu[~valid[local]] = 0.0  # a dropped row has no innovation
@@ -275,13 +278,16 @@ class StructuredKernel:
             key = None if entry is None else ("general", int(state.group_param[groups[0]]), valid.tobytes())
             factors = None if key is None else entry[1].get(key)
             if factors is None:
+                if jac is None:
+                    jac = np.broadcast_to(plan.affine[1], (k, n_joints, m))  # type: ignore[index]
+                p = prior.P[groups]
                 factors = _general_factors(plan, state, p, jac, measurement, groups, valid, every_row)
                 if key is not None:
                     for array in factors:
                         if array is not None:
                             array.flags.writeable = False
                     entry[1][key] = factors
-        chol_inv, chol, a, p_post = factors
+        chol_inv, chol, a, p_post = factors[0], factors[1], factors[2], factors[3]
         whitener = None
         if k == 1:
             u = nu @ chol_inv.T
