@@ -100,8 +100,9 @@ class BatchedSSHC:
         self._screens = bool(self._hooks["screen"])
         self._gates = bool(self._hooks["gate"])
         self._unmasked = constant_mask((self.size,), False)
-        fused = getattr(self.kernel, "fused_step", None)
+        fused, held = getattr(self.kernel, "fused_step", None), getattr(self.kernel, "fused_held_step", None)
         self._fused = fused if callable(fused) else None
+        self._fused_held = held if callable(held) else None
         self.reset()
 
     @property
@@ -223,21 +224,17 @@ class BatchedSSHC:
             rows = None
         wants_nis = self._gates
         done = None
-        if self._fused is not None and rows is None and step.q_scale is None and step.r_scale is None:
+        if self._fused is not None and step.r_scale is None:
             # The kernel's whole step where it applies: the same numbers as the stages below.
-            done = self._fused(plan, step.state, fb, step.command, nis=wants_nis)
+            if rows is None and step.q_scale is None:
+                done = self._fused(plan, step.state, fb, step.command, nis=wants_nis)
+            elif self._fused_held is not None:  # rows left out, Q_p scaled: a held step
+                done = self._fused_held(plan, step.state, fb, step.command, rows, step.q_scale)
         try:
             if done is not None:
                 s = step.state
-                predicted = Predicted(
-                    FilterState(s.x, s.P, done.state.commands, s.group, s.group_param),
-                    done.prior,
-                    done.window,
-                    None,
-                    None,
-                    self._unmasked,
-                    None,
-                )
+                windows = FilterState(s.x, s.P, done.state.commands, s.group, s.group_param)
+                predicted = Predicted(windows, done.prior, done.window, None, None, self._unmasked, None)
                 posterior = Posterior(done.state.x, done.state.P, done.feedback_nis)
             else:
                 predicted = predict_step(kernel, plan, step.state, step.command, step.q_scale)
@@ -273,7 +270,7 @@ class BatchedSSHC:
         step.state = new_state
         for i, hook in hooks["after"]:
             states[i] = hook(states[i], step)
-        if done is not None and step.state is done.state:  # Eq. 18-19 as the fused step formed them
+        if done is not None and step.state.x is done.state.x:  # Eq. 18-19 as the fused step formed them
             step.position, step.joint_command = done.position, done.joint_command
         else:
             step.position = output_positions(plan, step.state.x)

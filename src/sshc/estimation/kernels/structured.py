@@ -45,6 +45,7 @@ from sshc.estimation.kernels.base import (
     Posterior,
     Prior,
 )
+from sshc.estimation.kernels.fused_held import fused_held_step
 from sshc.estimation.kernels.reduced import (
     cholesky_lower,
     group_reduction,
@@ -225,6 +226,9 @@ class StructuredKernel:
             np.maximum(q, plan.limits[0], out=q)
             np.minimum(q, plan.limits[1], out=q)
         return FusedStep(new, position, q, Prior(x_prior, entry[0], entry), window, feedback_nis)
+
+    #: One member's whole step with the general update from the memo (a held step).
+    fused_held_step = staticmethod(fused_held_step)
 
     # -- the general update ----------------------------------------------------------------
     @staticmethod
