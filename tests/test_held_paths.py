@@ -122,3 +122,18 @@ def test_no_rows_locate_the_hand_where_the_general_form_does() -> None:
             general = evidence_from(plan, p, moved.group_param[moved.group], feedback, none)
             for a, b in zip(fast, general, strict=True):
                 assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
+
+
+def test_the_held_step_whole_is_the_stages_step_bit_for_bit() -> None:
+    # The kernel's whole held step against predict, condition and finish (both with the memo).
+    params = default_params(paper_synergy(), feedback_variance=0.3)
+    streams = _held_streams(params.n_joints, params.n_controls, 5)
+    whole, stages = SSHController(params), SSHController(params)
+    stages.batch._fused = None  # every step through the stages
+    feedback, command, no_feedback, no_command = streams
+    for k in range(STEPS):
+        fb, cmd = None if no_feedback[k] else feedback[k], None if no_command[k] else command[k]
+        assert np.array_equal(whole.step(fb, cmd), stages.step(fb, cmd)), k
+        assert np.array_equal(whole.state.x, stages.state.x), k
+        assert np.array_equal(whole.state.P, stages.state.P), k
+    assert whole.summary() == stages.summary()
