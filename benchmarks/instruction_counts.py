@@ -1,0 +1,115 @@
+"""Instructions per step of the default controller and the filter alone, counted by valgrind.
+
+Run from the repository root (needs ``valgrind`` with its headers and a C compiler)::
+
+    PYTHONPATH=src:benchmarks python benchmarks/instruction_counts.py held --size paper --steps 100
+    PYTHONPATH=src:benchmarks python benchmarks/instruction_counts.py plain --size paper --steps 1000
+    PYTHONPATH=src:benchmarks python benchmarks/instruction_counts.py features --size paper --steps 1000
+
+It runs itself under ``valgrind --tool=callgrind`` with collection off, and switches it on (client
+requests, through a small helper compiled on the fly) around the counted steps of each phase,
+then prints thousands of instructions per step. ``held``: the phases of
+:mod:`held_step_cost` (motion, rest, the holds, no feedback), 50 untimed steps of each before its
+counted ones, after a cycle of warm-up. ``plain``: the default controller and the filter alone in
+the benchmark's motion and rest streams (seed 1) after 1000 steps of warm-up; ``features``: each
+default feature alone on the filter, likewise. Counts are deterministic (string hashing fixed):
+the same code and streams give the same figures on a busy machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import glob
+import os
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+HELPER = r"""
+#include <valgrind/callgrind.h>
+void counted_start(void) { CALLGRIND_ZERO_STATS; CALLGRIND_TOGGLE_COLLECT; }
+void counted_stop(const char *name) { CALLGRIND_TOGGLE_COLLECT; CALLGRIND_DUMP_STATS_AT(name); }
+"""
+
+
+def _phases(kind: str, size: str, steps: int, lib: ctypes.CDLL) -> None:
+    """Step the controllers, collection on around each phase's ``steps`` counted steps."""
+    from held_step_cost import PHASE_STEPS, PHASES, phase_inputs
+    from sshc_bench.models import make_controller, make_params, motion_stream, rest_lead, rest_stream
+
+    params = make_params(size, 0)
+    if kind == "held":
+        ctl = make_controller(params, default=True)
+        feedback, command, _ = phase_inputs(size, 2)
+        cycle = PHASE_STEPS * len(PHASES)
+        for k in range(cycle):  # a cycle of warm-up
+            ctl.step(feedback[k], command[k])
+        for i, name in enumerate(PHASES):
+            start = cycle + i * PHASE_STEPS
+            for k in range(start, start + PHASE_STEPS - steps):
+                ctl.step(feedback[k], command[k])
+            lib.counted_start()
+            for k in range(start + PHASE_STEPS - steps, start + PHASE_STEPS):
+                ctl.step(feedback[k], command[k])
+            lib.counted_stop(name.encode())
+        return
+    runs: list[tuple[str, dict[str, object]]]
+    if kind == "plain":
+        runs = [("default", {"default": True}), ("filter alone", {"default": False})]
+    else:
+        names = ("fault_handling", "stall_restart", "push_restart")
+        runs = [(name, {"default": True, "only": name}) for name in names]
+    for label, kwargs in runs:
+        for stream in ("motion", "rest"):
+            ctl = make_controller(params, **kwargs)  # type: ignore[arg-type]
+            rng = np.random.default_rng(1)
+            lead = 1000 if stream == "motion" else max(rest_lead(params), 1000)
+            make = motion_stream if stream == "motion" else rest_stream
+            inputs = make(params, lead + steps, rng)
+            for k in range(lead):
+                ctl.step(inputs.feedback[k], inputs.command[k])
+            lib.counted_start()
+            for k in range(lead, lead + steps):
+                ctl.step(inputs.feedback[k], inputs.command[k])
+            lib.counted_stop(f"{label}, {stream}".encode())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("kind", choices=("held", "plain", "features"))
+    parser.add_argument("--size", default="paper")
+    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--inner", help=argparse.SUPPRESS)  # the helper's path, under valgrind
+    args = parser.parse_args()
+    if args.inner:
+        _phases(args.kind, args.size, args.steps, ctypes.CDLL(args.inner))
+        return
+    if args.kind == "held" and not 1 <= args.steps <= 150:
+        parser.error("--steps: at most the 150 steps of a phase for 'held'")
+    with tempfile.TemporaryDirectory() as tmp:
+        source, lib = os.path.join(tmp, "counted.c"), os.path.join(tmp, "counted.so")
+        with open(source, "w") as f:
+            f.write(HELPER)
+        subprocess.run(["cc", "-O2", "-shared", "-fPIC", "-o", lib, source], check=True)
+        out = os.path.join(tmp, "callgrind.out")
+        command = [
+            "valgrind", "--tool=callgrind", "--collect-atstart=no", f"--callgrind-out-file={out}",
+            os.path.realpath(sys.executable), __file__, args.kind, "--size", args.size,
+            "--steps", str(args.steps), "--inner", lib,
+        ]  # fmt: skip
+        env = os.environ | {"PYTHONHASHSEED": "0"}  # the same dictionaries' layouts in every run
+        subprocess.run(command, check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        print(f"{args.kind}, {args.size}: thousands of instructions per step over {args.steps} steps")
+        for path in sorted(glob.glob(out + ".*"), key=lambda p: int(p.rsplit(".", 1)[1])):
+            with open(path) as f:
+                text = f.read().splitlines()
+            name = next(line for line in text if line.startswith("desc: Trigger")).split(": ")[-1]
+            total = next(line for line in text if line.startswith(("summary:", "totals:"))).split()[1]
+            print(f"{name:>24}: {int(total) / args.steps / 1000:8.1f}")
+
+
+if __name__ == "__main__":
+    main()
