@@ -19,6 +19,7 @@ import sys
 import time
 from collections.abc import Sequence
 from multiprocessing.connection import Connection
+from multiprocessing.context import BaseContext
 from typing import IO, Protocol
 
 __all__ = ["Peer", "Peers", "ScriptPeer", "VmplPeer", "wait_heard"]
@@ -103,8 +104,15 @@ class VmplPeer:
     """``sshc vmpl-sim ARGV`` in a child of the fork server (started on first use)."""
 
     def __init__(self, argv: Sequence[str], name: str = "the simulated vMPL") -> None:
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(list(PRELOAD))  # no effect once the server runs
+        # Where there is no fork server (Windows), a spawned child imports the package itself:
+        # slower to start, the same child.
+        ctx: BaseContext
+        if "forkserver" in multiprocessing.get_all_start_methods():
+            server = multiprocessing.get_context("forkserver")
+            server.set_forkserver_preload(list(PRELOAD))  # no effect once the server runs
+            ctx = server
+        else:
+            ctx = multiprocessing.get_context("spawn")
         self.name = name
         self._recv, send = ctx.Pipe(duplex=False)
         self.proc = ctx.Process(target=_vmpl_child, args=(list(argv), send), daemon=True)
