@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sshc.controllers.sshc import SSHController, feature_set
+from sshc.controllers.sshc import BatchedSSHC, SSHController, feature_set
 from sshc.estimation.defaults import default_params
 from sshc.estimation.model import SSHCParams
 from sshc.features.faults import FaultHandling
@@ -94,6 +94,10 @@ def test_settings_are_validated() -> None:
         ({"nis_false_alarm": 1.0}, "nis_false_alarm"),
         ({"readmit_after": 0}, "readmit_after"),
         ({"huber": 1}, "huber"),
+        ({"after_restart_s": -0.1}, "after_restart_s"),
+        ({"after_restart_s": float("nan")}, "after_restart_s"),
+        ({"after_restart_s": "1"}, "after_restart_s"),
+        ({"after_restart_s": True}, "after_restart_s"),
     ]:
         with pytest.raises(ValueError, match=message):
             Gating(**kwargs)  # type: ignore[arg-type]
@@ -181,3 +185,83 @@ def test_default_params_gate_nothing_on_clean_noise() -> None:
     summary = ctl.summary()
     # 1500 joint samples at 6.3e-5 each: 0.1 expected rejections; the block gate at 1e-4 per step.
     assert summary["joints_gated"] <= 2 and summary["blocks_gated"] <= 2
+
+
+def _reversing_motion(steps: int, seed: int, variance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Commands sweeping both coordinates back and forth across the box (5 % noise on them) and
+    the feedback of a hand that follows them, clipped to the box, ``d_f + d_c = 4`` samples late."""
+    rng = np.random.default_rng(seed)
+    box = G.control_box
+    dt = 0.02
+    t = np.arange(steps)[:, None] * dt
+    period = rng.uniform(2.0, 4.0, size=2)
+    amplitude = np.pi * (box.upper - box.lower) / period
+    command = amplitude * np.sin(2.0 * np.pi * t / period + rng.uniform(0.0, 0.5 * np.pi, size=2))
+    command = command + 0.05 * amplitude * rng.standard_normal(command.shape)
+    position = np.empty_like(command)
+    p = box.clip(np.zeros(2))
+    for k in range(steps):
+        p = box.clip(p + dt * command[k])
+        position[k] = p
+    seen = position[np.maximum(np.arange(steps) - 4, 0)]
+    feedback = G.evaluate_batch(seen) + rng.normal(0.0, np.sqrt(variance), (steps, G.n_joints))
+    return feedback, command
+
+
+def _gates_after_restarts(gating: Gating, feedback: np.ndarray, command: np.ndarray) -> tuple[int, int, int]:
+    """(steps whose gate left a joint out within the grace after a stall restart, steps whose gate
+    left one out later, stall restarts) of the default controller with ``gating``."""
+    params = default_params(G, feedback_variance=0.0004)
+    ctl = SSHController(params, features=feature_set(faults=FaultHandling(gating=gating)))
+    grace = int(np.ceil(Gating().after_restart_s / params.dt - 1e-9))
+    last_restart, within, later, restarts, seen = -(10**9), 0, 0, 0, 0.0
+    for k in range(len(command)):
+        ctl.step(feedback[k], command[k])
+        step = ctl.batch.last_step
+        assert step is not None
+        if "stall_restarts" in step.diagnostics:
+            last_restart, restarts = k, restarts + 1
+        gated = ctl.summary()["joints_gated"]
+        if gated > seen:  # the gate left a joint out (the screen's rejections are counted apart)
+            if k - last_restart < grace:
+                within += 1
+            else:
+                later += 1
+        seen = gated
+    return within, later, restarts
+
+
+def test_the_gate_is_open_while_a_restart_is_taken_in() -> None:
+    # At a reversal in continuous free motion the stall restart may overshoot; the readings that
+    # then disagree with the estimate correct the restart, and the gate must not reject them.
+    feedback, command = _reversing_motion(3000, 3, 0.0004)
+    within, later, restarts = _gates_after_restarts(Gating(), feedback, command)
+    closed_within, closed_later, closed_restarts = _gates_after_restarts(
+        Gating(after_restart_s=0.0), feedback, command
+    )
+    assert restarts > 20 and closed_restarts > 20  # the scenario reverses often
+    assert closed_within >= 2  # without the grace the gate fires on the restarts' own error
+    assert within == 0
+    assert later <= closed_later + 1  # and the gate still acts elsewhere as before
+
+
+def test_one_members_grace_leaves_the_others_gate_as_it_was() -> None:
+    # Batched members are independent: member 0 reverses (restarts), member 1 rests with a spike
+    # on one joint; stepped together they equal each stepped alone, counts included.
+    params = default_params(G, feedback_variance=0.0004)
+    moving_fb, moving_cmd = _reversing_motion(600, 5, 0.0004)
+    rng = np.random.default_rng(6)
+    resting_fb = G.evaluate_batch(np.full((600, 2), [0.3, -0.3])) + rng.normal(0.0, 0.02, (600, 3))
+    resting_fb[400, 1] += 0.3  # 15 sd on one joint
+    resting_cmd = np.zeros((600, 2))
+    batch = BatchedSSHC(params, 2)
+    alone = [SSHController(params), SSHController(params)]
+    for k in range(600):
+        out = batch.step(np.stack([moving_fb[k], resting_fb[k]]), np.stack([moving_cmd[k], resting_cmd[k]]))
+        one = alone[0].step(moving_fb[k], moving_cmd[k])
+        two = alone[1].step(resting_fb[k], resting_cmd[k])
+        np.testing.assert_allclose(out, np.stack([one, two]), rtol=0, atol=1e-12)
+    summary = batch.summary()
+    assert summary["stall_restarts"] == alone[0].summary()["stall_restarts"] > 0
+    assert summary["joints_gated"] == alone[0].summary()["joints_gated"] + alone[1].summary()["joints_gated"]
+    assert alone[1].summary()["joints_gated"] >= 1

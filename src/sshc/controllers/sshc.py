@@ -214,6 +214,9 @@ class BatchedSSHC:
         for i, hook in hooks["restart"]:
             states[i] = hook(states[i], step)
         step.start_positions = step.state.x[:, : plan.n_controls]
+        if step.state.x is not step.initial_state.x:  # a restart hook moved some estimate
+            moved = np.any(step.start_positions != step.initial_state.x[:, : plan.n_controls], axis=1)
+            step.restarted = moved if moved.any() else None
         for i, hook in hooks["noise"]:
             factor = hook(states[i], step)
             if factor is not None:

@@ -77,6 +77,9 @@ class Step:
         The prediction and the (tentative) update, once they exist.
     feedback_finite, command_finite : bool
         True once every feedback (command) entry is known to be finite (saves checking again).
+    restarted : ndarray of bool, shape (B,), or None
+        Members whose estimate the ``restart`` hooks moved this step (None: none moved), set by
+        the controller once they have run.
     feedback_used : ndarray of bool, shape (B, N), or None
         The rows the update finally used (after gating), once it is done.
     nis_computed : bool
@@ -108,6 +111,7 @@ class Step:
         "predicted",
         "q_scale",
         "r_scale",
+        "restarted",
         "start_positions",
         "state",
     )
@@ -128,6 +132,7 @@ class Step:
         self.q_scale: FloatArray | None = None
         self.r_scale: FloatArray | None = None
         self.feedback_used: BoolArray | None = None
+        self.restarted: BoolArray | None = None
         self.nis_computed = False
         self.predicted: Predicted | None = None
         self.posterior: Posterior | None = None

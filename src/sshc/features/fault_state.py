@@ -73,6 +73,12 @@ class FaultState(NamedTuple):
     steps: int = 0
     #: ``lower``, ``upper`` and the rows of ``jump_limit`` as Python floats (one member's screen).
     bounds: tuple[list[float], list[float], tuple[list[float], ...]] = ([], [], ())
+    #: The gate's grace after a restart, in steps (``Gating.after_restart_s``; 0: none).
+    grace_steps: int = 0
+    #: The ``steps`` count at each member's last restart, (B,).
+    last_restart: IntArray | None = None
+    #: No member's gate is open from this ``steps`` count on.
+    grace_until: int = 0
 
 
 _S_F: dict[int, tuple[FloatArray, tuple[int, int], FloatArray]] = {}

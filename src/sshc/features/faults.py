@@ -121,6 +121,8 @@ class FaultHandling:
             upper=upper,
             bounds=(lower.tolist(), upper.tolist(), tuple(row.tolist() for row in jump_limit)),
             watchdog_steps=max(1, math.ceil(self.watchdog_s / plan.dt - 1e-9)),
+            grace_steps=0 if self.gating is None else math.ceil(self.gating.after_restart_s / plan.dt - 1e-9),
+            last_restart=np.full(size, -(2**62), dtype=np.int64),  # none yet
             quiet=True,
             all_alive=True,
             runs_clear=True,
@@ -249,9 +251,19 @@ class FaultHandling:
         if gating is None:
             return state, None
         assert step.posterior is not None and step.predicted is not None
+        open_gate: BoolArray | None = None
+        if step.restarted is not None and state.grace_steps:
+            assert state.last_restart is not None
+            restarted_at = np.where(step.restarted, state.steps, state.last_restart)
+            state = replaced(state, last_restart=restarted_at, grace_until=state.steps + state.grace_steps)
+        if state.steps < state.grace_until:  # some member's estimate was moved a moment ago
+            assert state.last_restart is not None
+            open_gate = state.steps - state.last_restart < state.grace_steps
+            if open_gate.all():
+                return state, None
         nis = step.posterior.feedback_nis
         largest = float(nis[0]) if nis.shape[0] == 1 else float(nis.max())
-        if state.runs_clear and not gating.block:
+        if state.runs_clear and not gating.block and open_gate is None:
             if largest <= gating.joint_threshold**2:
                 return state, None  # no joint can fail the test (the module docstring of gating)
             if (
@@ -277,6 +289,8 @@ class FaultHandling:
         if gating.block:
             suspect |= nis > np.array([gating.nis_threshold(int(d)) if d else np.inf for d in dof])
         suspect |= np.any(state.joint_run > 0, axis=1)
+        if open_gate is not None:
+            suspect &= ~open_gate  # a member whose estimate a restart moved is not tested
         run, block_run = state.joint_run, state.block_run
         if not suspect.any():
             return state, None

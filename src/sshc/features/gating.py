@@ -17,6 +17,13 @@ joint (or the block) rejected ``readmit_after`` samples in a row is read again, 
 while it settles (its count drops by one per passed sample), so a real change (a push, a contact)
 is never locked out.
 
+For ``after_restart_s`` after a restart has moved a member's estimate (the stall or push restart,
+or any feature that moves it before the prediction), that member's gate is open: its innovations
+then measure the restart's own error, which the filter is still taking in, not a sensor's. Without
+this, a restart that overshoots (a reversal in continuous free motion, where the stall posterior
+is broad) has the gate reject the very readings that correct it, and each such rejection leaves
+the covariance off its fixed point for several hundred steps.
+
 The defaults gate what a gate is for, single-sample outliers: ``readmit_after = 1`` reads a
 deviation again from its second sample on, and the block gate is off. A longer lock-out, or
 dropping the whole block, also drops the evidence of a real contact: on the 20-joint MPL hand a
@@ -66,6 +73,8 @@ class Gating:
         Consecutive rejections after which a joint or the block is read again (>= 1).
     block : bool
         Also gate the whole feedback block on its NIS.
+    after_restart_s : float
+        Seconds after a restart moved a member's estimate during which its gate is open (>= 0).
     """
 
     joint_threshold: float = 4.0
@@ -73,6 +82,7 @@ class Gating:
     huber: bool = False
     readmit_after: int = 1
     block: bool = False
+    after_restart_s: float = 1.2
 
     def __post_init__(self) -> None:
         as_positive("joint_threshold", self.joint_threshold)
@@ -84,6 +94,11 @@ class Gating:
             raise ValueError("readmit_after: must be >= 1")
         if not isinstance(self.block, bool):
             raise ValueError(f"block: must be True or False, got {self.block!r}")
+        grace = self.after_restart_s
+        if isinstance(grace, bool) or not isinstance(grace, (int, float, np.integer, np.floating)):
+            raise ValueError(f"after_restart_s: expected a real number, got {grace!r}")
+        if not (math.isfinite(grace) and grace >= 0.0):
+            raise ValueError(f"after_restart_s: must be a finite number >= 0, got {grace!r}")
 
     def nis_threshold(self, dof: int) -> float:
         """The chi-square quantile with ``dof`` degrees of freedom for :attr:`nis_false_alarm`."""
