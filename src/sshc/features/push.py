@@ -34,25 +34,29 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
-from sshc.features.base import Step, clip, replaced
+from sshc.features.base import Step, clip
 from sshc.features.evidence import FeedbackPositions
 from sshc.features.push_noise import (
     kept_differences,
     measured_noise_scale,
     pushed_in,
-    second_differences_of,
-    sorted_noise_scale,
-    sorted_window,
     taken_in,
 )
-from sshc.features.push_scan import SkipBound, lengths, scan, skip_bound, skipped
+from sshc.features.push_scan import lengths, scan, skip_bound, skipped
+from sshc.features.push_state import (
+    OneTracks,
+    PushTracks,
+    as_tracks,
+    noise_taken_in,
+    one_member,
+    one_noise_scale,
+)
 from sshc.synergy.base import Box
 
 __all__ = ["PushRestart", "PushTracks", "initial_push_tracks", "measured_noise_scale", "push_restart"]
@@ -97,11 +101,12 @@ class PushRestart:
         if self.min_samples > self.window:
             raise ValueError(f"min_samples: must not exceed window ({self.window}), got {self.min_samples}")
 
-    def start(self, plan: FilterPlan, positions: FloatArray) -> PushTracks:
-        """Nothing measured, no rest yet."""
-        return initial_push_tracks(self, positions.shape[0], plan.n_controls, plan.n_joints)
+    def start(self, plan: FilterPlan, positions: FloatArray) -> PushTracks | OneTracks:
+        """Nothing measured, no rest yet (one member: its :class:`OneTracks`)."""
+        tracks = initial_push_tracks(self, positions.shape[0], plan.n_controls, plan.n_joints)
+        return one_member(tracks) if positions.shape[0] == 1 else tracks
 
-    def restart(self, tracks: PushTracks, step: Step) -> PushTracks:
+    def restart(self, tracks: PushTracks | OneTracks, step: Step) -> PushTracks | OneTracks:
         """Test whether the resting hand was moved; restart the estimate where it went."""
         plan, m = step.plan, step.plan.n_controls
         if step.feedback_finite and step.feedback_valid is None:
@@ -115,10 +120,28 @@ class PushRestart:
         # One parameter set: every member's R_f is the plan's (broadcast over members).
         r_f = plan.r_f if plan.size == 1 else plan.r_f[state.group_param[state.group]]
         x = state.x
+        if isinstance(tracks, OneTracks):  # one member (start's form for B = 1)
+            one, moved = _tested_one(
+                self,
+                tracks,
+                x[:, :m],
+                step.evidence,
+                tuple(feedback[0].tolist()),
+                command[0].tolist(),
+                r_f,
+                plan.control_box,
+            )
+            if moved is not None:
+                x = x.copy()
+                x[:, :m] = moved
+                step.state = step.state._replace(x=x)
+                step.diagnostics["push_restarts"] = np.ones(1, dtype=bool)
+                one = one._replace(restarts=one.restarts + 1)
+            return one
         tracks, moved_to, restarted = push_restart(
             self, tracks, x[:, :m], step.evidence, feedback, command, r_f, plan.control_box
         )
-        if restarted is not _NOT_RESTARTED and restarted.any():
+        if restarted.any():
             x = x.copy()
             x[:, :m] = moved_to
             step.state = step.state._replace(x=x)
@@ -127,64 +150,14 @@ class PushRestart:
         return tracks
 
     @staticmethod
-    def summary(tracks: PushTracks) -> dict[str, float]:
+    def settled(tracks: PushTracks | OneTracks) -> PushTracks:
+        """The tracks as :class:`PushTracks` (one member's, converted: the same values)."""
+        return as_tracks(tracks) if isinstance(tracks, OneTracks) else tracks
+
+    @staticmethod
+    def summary(tracks: PushTracks | OneTracks) -> dict[str, float]:
         """``push_restarts``: how many times the test restarted an estimate, summed over members."""
-        return {"push_restarts": float(tracks.restarts.sum())}
-
-
-class PushTracks(NamedTuple):
-    """The displacement tests of B members.
-
-    Attributes
-    ----------
-    rest : ndarray of int, shape (B,)
-        Samples since the command was last nonzero.
-    reference : ndarray, shape (B, M)
-        ``p_ref``; meaningful where ``n_positions`` > 0 or the rest has settled.
-    positions : ndarray, shape (B, W, M)
-        The last ``W`` positions ``z``, oldest first; the newest ``n_positions`` rows are valid.
-    n_positions : ndarray of int, shape (B,)
-    feedback : ndarray, shape (B, K + 2, N)
-        The last ``K + 2`` feedback vectors, oldest first (the newest ``seen`` valid): the
-        readings of the ``K`` second differences the noise is measured over.
-    seen : ndarray of int, shape (B,)
-    restarts : ndarray of int, shape (B,)
-        How many times each member's estimate was restarted.
-    second_differences : ndarray, shape (B, K, N)
-        (Read-only property.) Squared second differences of the feedback, oldest first
-        (``filled`` rows valid).
-    filled : ndarray of int, shape (B,)
-        (Read-only property.)
-    """
-
-    rest: IntArray
-    reference: FloatArray
-    positions: FloatArray
-    n_positions: IntArray
-    feedback: FloatArray
-    seen: IntArray
-    restarts: IntArray
-    #: Every member has seen three readings and filled its window of second differences.
-    full: bool = False
-    #: With one member and a full window: its usable second differences (positive, not NaN),
-    #: sorted, so that the median is read off (never modified once in a state; None otherwise).
-    ordered: list[float] | None = None
-    #: With one member testing: what its last scan lets the next samples skip (None: scan).
-    bound: SkipBound | None = None
-
-    #: While members of a batch test: their second differences, kept step by step (None: formed
-    #: from ``feedback`` when read).
-    differences: FloatArray | None = None
-
-    @property
-    def second_differences(self) -> FloatArray:
-        """The squared second differences of the feedback ``(B, K, N)``, oldest first."""
-        return second_differences_of(self.feedback) if self.differences is None else self.differences
-
-    @property
-    def filled(self) -> IntArray:
-        """How many of the second differences are valid ``(B,)``."""
-        return np.clip(self.seen - 2, 0, self.feedback.shape[1] - 2)
+        return {"push_restarts": float(np.sum(tracks.restarts))}
 
 
 def initial_push_tracks(settings: PushRestart, size: int, n_controls: int, n_joints: int) -> PushTracks:
@@ -230,6 +203,18 @@ def push_restart(
     (PushTracks, ndarray of shape (B, M), ndarray of bool of shape (B,))
         The new tracks, the positions and which members restarted.
     """
+    if p.shape[0] == 1:  # one member: the one-member form's step, converted back
+        one, moved = _tested_one(
+            settings,
+            one_member(tracks),
+            p,
+            located,
+            tuple(feedback[0].tolist()),
+            command[0].tolist(),
+            r_f,
+            box,
+        )
+        return as_tracks(one), p if moved is None else moved, np.array([moved is not None])
     tracks = taken_in(tracks, feedback)  # the feedback noise, measured all the time
     return _tested(settings, tracks, p, located, command, r_f, box)
 
@@ -244,8 +229,6 @@ def _tested(
     box: Box,
 ) -> tuple[PushTracks, FloatArray, BoolArray]:
     """The displacement test of :func:`push_restart`, once the noise has taken this sample in."""
-    if p.shape[0] == 1:
-        return _tested_one(settings, tracks, p, located, command, r_f, box)
     size = p.shape[0]
     at_rest = ~np.any(command != 0.0, axis=1)
     rest = np.where(at_rest, tracks.rest + 1, 0)
@@ -282,83 +265,48 @@ def _tested(
     )
 
 
-_NOT_RESTARTED = np.zeros(1, dtype=bool)
-_NOT_RESTARTED.flags.writeable = False
-#: One member's zero count (of ``rest`` and ``n_positions``), shared: the counts are never written.
-_NO_COUNT = np.zeros(1, dtype=np.int64)
-_NO_COUNT.flags.writeable = False
-
-
 def _tested_one(
     settings: PushRestart,
-    tracks: PushTracks,
+    one: OneTracks,
     p: FloatArray,
     located: FeedbackPositions | Callable[[], FeedbackPositions],
-    command: FloatArray,
+    reading: tuple[float, ...],
+    command: list[float],
     r_f: FloatArray,
     box: Box,
-) -> tuple[PushTracks, FloatArray, BoolArray]:
-    """:func:`_tested` for one member: the same decisions on Python numbers, and the scan skipped
-    where :mod:`sshc.features.push_scan`'s bound shows that it cannot pass the threshold."""
-    rest_now = int(tracks.rest[0]) + 1
-    for v in command[0].tolist():
+) -> tuple[OneTracks, FloatArray | None]:
+    """:func:`push_restart` for one member (``reading`` its feedback, NaN where not usable, and
+    ``command`` its command, as Python floats): the same decisions on Python numbers, and the scan
+    skipped where :mod:`sshc.features.push_scan`'s bound shows that it cannot pass the threshold.
+    Returns the new tracks and the position the estimate restarts at (None: no restart)."""
+    rest = one.rest + 1
+    for v in command:
         if v != 0.0:
-            rest_now = 0
+            rest = 0
             break
-    if (
-        rest_now == 0
-        and tracks.rest is tracks.n_positions is _NO_COUNT
-        and tracks.bound is tracks.ordered is None
-    ):
-        return tracks, p, _NOT_RESTARTED  # moving on: nothing to reset
-    rest = _NO_COUNT if rest_now == 0 else np.array([rest_now])
-    if rest_now <= settings.settle:  # not testing: the noise window need not be kept sorted
-        return (
-            tracks._replace(rest=rest, n_positions=_NO_COUNT, bound=None, ordered=None),
-            p,
-            _NOT_RESTARTED,
-        )
-    reference = p.copy() if rest_now == settings.settle + 1 else tracks.reference
+    testing = rest > settings.settle  # else the noise window need not be kept sorted
+    readings, seen, ordered = noise_taken_in(one, reading, testing)
+    if not testing:
+        return OneTracks(rest, one.reference, one.positions, 0, readings, seen, one.restarts), None
+    reference = p.copy() if rest == settings.settle + 1 else one.reference
     if callable(located):
         located = located()
-    window = tracks.positions.shape[1]
-    positions = np.concatenate([tracks.positions[:, 1:], located.positions[:, None]], axis=1)
-    filled = min(int(tracks.n_positions[0]) + 1, window)
-    count = np.array([filled])
+    z = located.positions[0].tolist()
+    positions = (*one.positions[1:], tuple(z))
+    filled = min(one.n_positions + 1, len(positions))
     if filled < settings.min_samples:  # too few samples to test yet
-        out = tracks._replace(
-            rest=rest, reference=reference, positions=positions, n_positions=count, bound=None
-        )
-        return out, p, _NOT_RESTARTED
-    tracks = sorted_window(tracks)
-    one = sorted_noise_scale(tracks, r_f)  # a Python float where the window is kept sorted
-    scale = None
-    if one is None:
-        scale = measured_noise_scale(tracks, r_f)
-        one = float(scale[0])
+        out = OneTracks(rest, reference, positions, filled, readings, seen, one.restarts, ordered)
+        return out, None
+    out = OneTracks(rest, reference, positions, filled, readings, seen, one.restarts, ordered)
+    out, scale = one_noise_scale(out, r_f)
     info = located.information
-    bound = skipped(
-        tracks.bound,
-        located.positions[0].tolist(),
-        info,
-        one,
-        settings.threshold,
-        settings.min_samples,
-    )
+    bound = skipped(one.bound, z, info, scale, settings.threshold, settings.min_samples)
     if bound is None:
-        means, quadratic, llr = scan(positions, reference, info, np.array([one]) if scale is None else scale)
+        means, quadratic, llr = scan(np.array(positions)[None], reference, info, np.array([scale]))
         lo = settings.min_samples - 1  # the usable lengths are min_samples..count: the first largest
         best = lo + int(np.argmax(llr[0, lo:filled]))
         if llr[0, best] > settings.threshold:
-            p = clip(box, means[:, best])
-            out = tracks._replace(
-                rest=rest,
-                reference=p,
-                positions=positions,
-                n_positions=np.zeros(1, dtype=np.int64),
-                bound=None,
-            )
-            return out, p, np.ones(1, dtype=bool)
+            moved = clip(box, means[:, best])
+            return out._replace(reference=moved, n_positions=0), moved
         bound = skip_bound(quadratic[0], filled, settings.min_samples, reference[0], info)
-    kept = {"rest": rest, "reference": reference, "positions": positions, "n_positions": count}
-    return replaced(tracks, bound=bound, **kept), p, _NOT_RESTARTED
+    return out._replace(bound=bound), None

@@ -5,12 +5,11 @@ The noise variance is the median of the squared second differences of the joint 
 variance ``6 sigma^2``; 0.4549 is the median of chi-square with one degree of freedom). NaN
 (missing) differences and those across a reading equal bit for bit to the one before (a held or
 stuck value) are left out. One member keeps its usable values sorted while its test runs, so that
-the median is read off. Used by :mod:`sshc.features.push` on the fields of its ``PushTracks``.
+the median is read off (:mod:`sshc.features.push_state`). Used by :mod:`sshc.features.push` on the fields of its ``PushTracks``.
 """
 
 from __future__ import annotations
 
-import bisect
 import math
 from typing import Any, TypeVar
 
@@ -22,10 +21,12 @@ from sshc.features.base import replaced
 __all__ = [
     "CHI2_1_MEDIAN",
     "measured_noise_scale",
+    "median_noise_scale",
     "pushed_in",
     "second_differences_of",
     "sorted_noise_scale",
     "sorted_window",
+    "squared",
     "taken_in",
 ]
 
@@ -52,7 +53,7 @@ def second_differences_of(readings: FloatArray) -> FloatArray:
     return np.where(fresh, d2, np.nan)
 
 
-def _squared(a: float, b: float, c: float) -> float:
+def squared(a: float, b: float, c: float) -> float:
     """:func:`second_differences_of` of one joint's readings ``a, b, c`` on Python floats (the square
     as a product: the same rounding)."""
     return (c - 2.0 * b + a) * (c - 2.0 * b + a) if c != b and b != a else math.nan
@@ -60,21 +61,9 @@ def _squared(a: float, b: float, c: float) -> float:
 
 def taken_in(tracks: Tracks, feedback: FloatArray) -> Tracks:
     """``tracks`` (a ``PushTracks``) with the feedback ``(B, N)`` taken into the readings the noise
-    is measured from (and into the sorted values, where :func:`sorted_window` keeps them). The
-    second differences are formed only when they are read."""
+    is measured from. The second differences are formed only when they are read (one member's
+    sorted values are kept by :func:`sshc.features.push_state.noise_taken_in`)."""
     readings = np.concatenate([tracks.feedback[:, 1:], feedback[:, None]], axis=1)
-    if tracks.ordered is not None:  # one member, window full: keep its usable values sorted
-        old = tracks.feedback[0]
-        leaving = map(_squared, *old[:3].tolist())
-        entering = map(_squared, *old[-2:].tolist(), feedback[0].tolist())
-        ordered = tracks.ordered.copy()
-        for value in leaving:
-            if value > 0.0:
-                del ordered[bisect.bisect_left(ordered, value)]
-        for value in entering:
-            if value > 0.0:
-                bisect.insort(ordered, value)
-        return replaced(tracks, feedback=readings, ordered=ordered)
     kept = tracks.differences
     if kept is not None:  # kept while members test: the newest difference appended
         kept = np.concatenate([kept[:, 1:], second_differences_of(readings[:, -3:])], axis=1)
@@ -134,9 +123,17 @@ def _assumed_variance(r_f: FloatArray) -> tuple[FloatArray, float]:
 def sorted_noise_scale(tracks: Any, r_f: FloatArray, minimum_samples: int = 20) -> float | None:
     """:func:`measured_noise_scale` of one member whose window is kept sorted
     (:func:`sorted_window`), as a Python float; None for any other tracks."""
-    if tracks.ordered is None or tracks.feedback.shape[1] - 2 < minimum_samples:
+    return median_noise_scale(tracks.ordered, tracks.feedback.shape[1] - 2, r_f, minimum_samples)
+
+
+def median_noise_scale(
+    ordered: list[float] | None, k: int, r_f: FloatArray, minimum_samples: int = 20
+) -> float | None:
+    """:func:`sorted_noise_scale` from the sorted values ``ordered`` of a window of ``k`` second
+    differences (None where they are not kept or ``k`` < ``minimum_samples``)."""
+    if ordered is None or k < minimum_samples:
         return None
-    ordered, n = tracks.ordered, len(tracks.ordered)
+    n = len(ordered)
     h = n // 2
     middle = 0.0 if n == 0 else ordered[h] if n % 2 else (ordered[h - 1] + ordered[h]) / 2.0
     return max(middle / (6.0 * CHI2_1_MEDIAN) / _assumed_variance(r_f)[1], 1e-6)
