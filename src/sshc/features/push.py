@@ -287,18 +287,19 @@ def _tested_one(
     testing = rest > settings.settle  # else the noise window need not be kept sorted
     readings, seen, ordered = noise_taken_in(one, reading, testing)
     if not testing:
-        return OneTracks(rest, one.reference, one.positions, 0, readings, seen, one.restarts), None
+        return _NEW(
+            OneTracks, (rest, one.reference, one.positions, 0, readings, seen, one.restarts, None, None)
+        ), None
     reference = p.copy() if rest == settings.settle + 1 else one.reference
     if callable(located):
         located = located()
     z = located.positions[0].tolist()
     positions = (*one.positions[1:], tuple(z))
-    filled = min(one.n_positions + 1, len(positions))
+    filled = one.n_positions + 1 if one.n_positions < len(positions) else one.n_positions
+    out = _NEW(OneTracks, (rest, reference, positions, filled, readings, seen, one.restarts, ordered, None))
     if filled < settings.min_samples:  # too few samples to test yet
-        out = OneTracks(rest, reference, positions, filled, readings, seen, one.restarts, ordered)
         return out, None
-    out = OneTracks(rest, reference, positions, filled, readings, seen, one.restarts, ordered)
-    out, scale = one_noise_scale(out, r_f)
+    ordered, scale = one_noise_scale(out, r_f)
     info = located.information
     bound = skipped(one.bound, z, info, scale, settings.threshold, settings.min_samples)
     if bound is None:
@@ -307,6 +308,11 @@ def _tested_one(
         best = lo + int(np.argmax(llr[0, lo:filled]))
         if llr[0, best] > settings.threshold:
             moved = clip(box, means[:, best])
-            return out._replace(reference=moved, n_positions=0), moved
+            return OneTracks(rest, moved, positions, 0, readings, seen, one.restarts, ordered), moved
         bound = skip_bound(quadratic[0], filled, settings.min_samples, reference[0], info)
-    return out._replace(bound=bound), None
+    return _NEW(
+        OneTracks, (rest, reference, positions, filled, readings, seen, one.restarts, ordered, bound)
+    ), None
+
+
+_NEW = tuple.__new__

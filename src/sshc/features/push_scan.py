@@ -19,14 +19,13 @@ the decisions, and so every output, are the scan's (tested). The bound holds onl
 from __future__ import annotations
 
 import math
-import operator
+from operator import add, mul, sub
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sshc._validate import FloatArray
-from sshc.features.base import replaced
 
 __all__ = ["SCAN_SLACK", "SkipBound", "lengths", "scan", "skip_bound", "skipped"]
 
@@ -59,6 +58,9 @@ def scan(
     offset = means - reference[:, None, :]
     quadratic = np.einsum("bjm,bmk,bjk->bj", offset, information, offset)
     return means, quadratic, half_j * quadratic / scale[:, None]
+
+
+_NEW = tuple.__new__
 
 
 class SkipBound(NamedTuple):
@@ -122,10 +124,6 @@ def skip_bound(
     )
 
 
-def _add_offset(total: float, position: float, reference: float) -> float:
-    return total + position - reference
-
-
 def skipped(
     bound: SkipBound | None,
     position: list[float],
@@ -136,14 +134,19 @@ def skipped(
 ) -> SkipBound | None:
     """The bound one sample on, if it shows that no length can pass ``threshold`` at this sample
     (the scan may be skipped), else None (scan). ``position`` is the newest ``z`` (M,)."""
-    if bound is None or bound.since + 1 > len(bound.peaks):
+    if bound is None:
+        return None
+    k = bound.since + 1
+    peaks = bound.peaks
+    if k > len(peaks):
         return None
     if information is not bound.source and information.tobytes() != bound.information:
         return None
-    total = tuple(map(_add_offset, bound.total, position, bound.reference))
-    norm2 = sum(t * sum(map(operator.mul, row, total)) for t, row in zip(total, bound.rows, strict=True))
-    k = bound.since + 1
-    reach = bound.peaks[k - 1] + math.sqrt(max(norm2, 0.0) / min_samples)
+    total = tuple(map(sub, map(add, bound.total, position), bound.reference))
+    norm2 = 0.0
+    for t, row in zip(total, bound.rows, strict=False):
+        norm2 += t * sum(map(mul, row, total))
+    reach = peaks[k - 1] + math.sqrt(max(norm2, 0.0) / min_samples)
     if reach * reach >= 2.0 * scale * threshold * (1.0 - SCAN_SLACK):
         return None
-    return replaced(bound, since=k, total=total)
+    return _NEW(SkipBound, (peaks, k, total, bound.reference, bound.information, bound.rows, bound.source))

@@ -10,7 +10,7 @@ readings with :func:`~sshc.features.push_noise.taken_in`'s numbers. No test is d
 
 from __future__ import annotations
 
-import bisect
+from bisect import bisect_left, insort
 from typing import NamedTuple
 
 import numpy as np
@@ -22,7 +22,6 @@ from sshc.features.push_noise import (
     median_noise_scale,
     second_differences_of,
     sorted_window,
-    squared,
 )
 from sshc.features.push_scan import SkipBound
 
@@ -158,29 +157,34 @@ def noise_taken_in(
 ) -> tuple[Rows, int, list[float] | None]:
     """The readings, count and sorted values after ``reading`` (N,) is taken in, as
     :func:`~sshc.features.push_noise.taken_in` forms them; ``keep_sorted`` False drops the sorted
-    values instead of updating them."""
+    values instead of updating them. The squared second differences are
+    :func:`~sshc.features.push_noise.squared`'s, written out."""
     old = one.feedback
     readings = (*old[1:], reading)
     ordered = one.ordered
     if ordered is None or not keep_sorted:
-        seen = one.seen + 1 if one.seen < len(old) else one.seen
-        return readings, seen, None
+        return readings, one.seen + 1 if one.seen < len(old) else one.seen, None
     ordered = ordered.copy()
-    for value in map(squared, old[0], old[1], old[2]):
-        if value > 0.0:
-            del ordered[bisect.bisect_left(ordered, value)]
-    for value in map(squared, old[-2], old[-1], reading):
-        if value > 0.0:
-            bisect.insort(ordered, value)
+    for a, b, c in zip(old[0], old[1], old[2]):  # the difference leaving the window
+        if c != b and b != a:
+            d = c - 2.0 * b + a
+            if d * d > 0.0:  # neither NaN nor held
+                del ordered[bisect_left(ordered, d * d)]
+    for a, b, c in zip(old[-2], old[-1], reading):  # the one entering it
+        if c != b and b != a:
+            d = c - 2.0 * b + a
+            if d * d > 0.0:
+                insort(ordered, d * d)
     return readings, one.seen, ordered
 
 
-def one_noise_scale(one: OneTracks, r_f: FloatArray) -> tuple[OneTracks, float]:
-    """``one`` with its full window kept sorted from now on, and its measured noise scale
-    (:func:`~sshc.features.push_noise.measured_noise_scale`'s number, as a Python float)."""
-    if one.ordered is None and one.seen == len(one.feedback):
-        one = one._replace(ordered=sorted_window(as_tracks(one)).ordered)
-    scale = median_noise_scale(one.ordered, len(one.feedback) - 2, r_f)
+def one_noise_scale(one: OneTracks, r_f: FloatArray) -> tuple[list[float] | None, float]:
+    """The sorted values of ``one`` (its full window kept sorted from now on) and its measured
+    noise scale (:func:`~sshc.features.push_noise.measured_noise_scale`'s number, a Python float)."""
+    ordered = one.ordered
+    if ordered is None and one.seen == len(one.feedback):
+        ordered = sorted_window(as_tracks(one)).ordered
+    scale = median_noise_scale(ordered, len(one.feedback) - 2, r_f)
     if scale is None:
         scale = float(measured_noise_scale(as_tracks(one), r_f)[0])
-    return one, scale
+    return ordered, scale
