@@ -45,13 +45,16 @@ from sshc.features.evidence import FeedbackPositions
 from sshc.features.push_noise import (
     kept_differences,
     measured_noise_scale,
+    median_noise_scale,
     pushed_in,
     taken_in,
 )
 from sshc.features.push_scan import lengths, scan, skip_bound, skipped
 from sshc.features.push_state import (
+    LOG_LIMIT,
     OneTracks,
     PushTracks,
+    appended,
     as_tracks,
     noise_taken_in,
     one_member,
@@ -124,7 +127,7 @@ class PushRestart:
             one, moved = _tested_one(
                 self,
                 tracks,
-                x[:, :m],
+                x,
                 step.evidence,
                 tuple(feedback[0].tolist()),
                 command[0].tolist(),
@@ -149,10 +152,11 @@ class PushRestart:
             tracks = tracks._replace(restarts=tracks.restarts + restarted)
         return tracks
 
-    @staticmethod
-    def settled(tracks: PushTracks | OneTracks) -> PushTracks:
+    def settled(self, tracks: PushTracks | OneTracks) -> PushTracks:
         """The tracks as :class:`PushTracks` (one member's, converted: the same values)."""
-        return as_tracks(tracks) if isinstance(tracks, OneTracks) else tracks
+        if isinstance(tracks, OneTracks):
+            return as_tracks(tracks, self.window, self.noise_window + 2)
+        return tracks
 
     @staticmethod
     def summary(tracks: PushTracks | OneTracks) -> dict[str, float]:
@@ -207,14 +211,15 @@ def push_restart(
         one, moved = _tested_one(
             settings,
             one_member(tracks),
-            p,
+            p,  # the estimate is the whole of p
             located,
             tuple(feedback[0].tolist()),
             command[0].tolist(),
             r_f,
             box,
         )
-        return as_tracks(one), p if moved is None else moved, np.array([moved is not None])
+        out = as_tracks(one, settings.window, settings.noise_window + 2)
+        return out, p if moved is None else moved, np.array([moved is not None])
     tracks = taken_in(tracks, feedback)  # the feedback noise, measured all the time
     return _tested(settings, tracks, p, located, command, r_f, box)
 
@@ -268,51 +273,62 @@ def _tested(
 def _tested_one(
     settings: PushRestart,
     one: OneTracks,
-    p: FloatArray,
+    x: FloatArray,
     located: FeedbackPositions | Callable[[], FeedbackPositions],
     reading: tuple[float, ...],
     command: list[float],
     r_f: FloatArray,
     box: Box,
 ) -> tuple[OneTracks, FloatArray | None]:
-    """:func:`push_restart` for one member (``reading`` its feedback, NaN where not usable, and
-    ``command`` its command, as Python floats): the same decisions on Python numbers, and the scan
-    skipped where :mod:`sshc.features.push_scan`'s bound shows that it cannot pass the threshold.
-    Returns the new tracks and the position the estimate restarts at (None: no restart)."""
-    rest = one.rest + 1
+    """:func:`push_restart` for one member (``x`` its state ``(1, n)``, the estimate its first M
+    entries; ``reading`` its feedback, NaN where not usable, and ``command`` its command, as Python
+    floats): the same decisions on Python numbers, and the scan skipped where
+    :mod:`sshc.features.push_scan`'s bound shows that it cannot pass the threshold. Returns the new
+    tracks and the position the estimate restarts at (None: no restart)."""
+    rest, reference, positions, end, filled, _, _, _, restarts, _, bound = one
+    rest += 1
     for v in command:
         if v != 0.0:
             rest = 0
             break
     testing = rest > settings.settle  # else the noise window need not be kept sorted
-    readings, seen, ordered = noise_taken_in(one, reading, testing)
+    span, window = settings.noise_window + 2, settings.window
+    readings, read_end, seen, ordered = noise_taken_in(one, reading, span, testing)
     if not testing:
-        return _NEW(
-            OneTracks, (rest, one.reference, one.positions, 0, readings, seen, one.restarts, None, None)
-        ), None
-    reference = p.copy() if rest == settings.settle + 1 else one.reference
+        kept = (rest, reference, positions, end, 0, readings, read_end, seen, restarts, None, None)
+        return _NEW(OneTracks, kept), None
+    if rest == settings.settle + 1:
+        reference = x[:, : reference.shape[1]].copy()
     if callable(located):
         located = located()
     z = located.positions[0].tolist()
-    positions = (*one.positions[1:], tuple(z))
-    filled = one.n_positions + 1 if one.n_positions < len(positions) else one.n_positions
-    out = _NEW(OneTracks, (rest, reference, positions, filled, readings, seen, one.restarts, ordered, None))
+    if end == len(positions) and end < LOG_LIMIT:  # appended() in place, written out
+        positions.append(tuple(z))
+        end += 1
+    else:
+        positions, end = appended(positions, end, window, tuple(z))
+    if filled < window:
+        filled += 1
+    kept = (rest, reference, positions, end, filled, readings, read_end, seen, restarts, ordered, None)
     if filled < settings.min_samples:  # too few samples to test yet
-        return out, None
-    ordered, scale = one_noise_scale(out, r_f)
+        return _NEW(OneTracks, kept), None
+    scale = median_noise_scale(ordered, span - 2, r_f)
+    if scale is None:
+        ordered, scale = one_noise_scale(_NEW(OneTracks, kept), r_f, window, span)
     info = located.information
-    bound = skipped(one.bound, z, info, scale, settings.threshold, settings.min_samples)
+    bound = skipped(bound, z, info, scale, settings.threshold, settings.min_samples)
     if bound is None:
-        means, quadratic, llr = scan(np.array(positions)[None], reference, info, np.array([scale]))
+        zs = np.array(positions[end - window : end])[None]
+        means, quadratic, llr = scan(zs, reference, info, np.array([scale]))
         lo = settings.min_samples - 1  # the usable lengths are min_samples..count: the first largest
         best = lo + int(np.argmax(llr[0, lo:filled]))
         if llr[0, best] > settings.threshold:
             moved = clip(box, means[:, best])
-            return OneTracks(rest, moved, positions, 0, readings, seen, one.restarts, ordered), moved
+            kept = (rest, moved, positions, end, 0, readings, read_end, seen, restarts, ordered, None)
+            return _NEW(OneTracks, kept), moved
         bound = skip_bound(quadratic[0], filled, settings.min_samples, reference[0], info)
-    return _NEW(
-        OneTracks, (rest, reference, positions, filled, readings, seen, one.restarts, ordered, bound)
-    ), None
+    kept = (rest, reference, positions, end, filled, readings, read_end, seen, restarts, ordered, bound)
+    return _NEW(OneTracks, kept), None
 
 
 _NEW = tuple.__new__

@@ -5,7 +5,8 @@ The noise variance is the median of the squared second differences of the joint 
 variance ``6 sigma^2``; 0.4549 is the median of chi-square with one degree of freedom). NaN
 (missing) differences and those across a reading equal bit for bit to the one before (a held or
 stuck value) are left out. One member keeps its usable values sorted while its test runs, so that
-the median is read off (:mod:`sshc.features.push_state`). Used by :mod:`sshc.features.push` on the fields of its ``PushTracks``.
+the median is read off (:mod:`sshc.features.push_state`). Used by :mod:`sshc.features.push` on the
+fields of its ``PushTracks``.
 """
 
 from __future__ import annotations

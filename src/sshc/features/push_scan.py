@@ -136,17 +136,16 @@ def skipped(
     (the scan may be skipped), else None (scan). ``position`` is the newest ``z`` (M,)."""
     if bound is None:
         return None
-    k = bound.since + 1
-    peaks = bound.peaks
-    if k > len(peaks):
+    peaks, since, total, reference, data, rows, source = bound
+    if since >= len(peaks):
         return None
-    if information is not bound.source and information.tobytes() != bound.information:
+    if information is not source and information.tobytes() != data:
         return None
-    total = tuple(map(sub, map(add, bound.total, position), bound.reference))
+    total = tuple(map(sub, map(add, total, position), reference))
     norm2 = 0.0
-    for t, row in zip(total, bound.rows, strict=False):
+    for t, row in zip(total, rows, strict=False):
         norm2 += t * sum(map(mul, row, total))
-    reach = peaks[k - 1] + math.sqrt(max(norm2, 0.0) / min_samples)
+    reach = peaks[since] + math.sqrt(max(norm2, 0.0) / min_samples)
     if reach * reach >= 2.0 * scale * threshold * (1.0 - SCAN_SLACK):
         return None
-    return _NEW(SkipBound, (peaks, k, total, bound.reference, bound.information, bound.rows, bound.source))
+    return _NEW(SkipBound, (peaks, since + 1, total, reference, data, rows, source))

@@ -2,7 +2,7 @@
 
 :class:`PushTracks` holds B members' windows as arrays. For a controller of one member,
 :class:`OneTracks` holds the same values as tuples of Python floats and its counts as ints, so that
-a step shifts a tuple instead of copying arrays. :func:`one_member` and :func:`as_tracks` convert
+a step appends to a log instead of copying a window. :func:`one_member` and :func:`as_tracks` convert
 exactly between the two forms, and :func:`noise_taken_in` takes a feedback reading into the noise
 readings with :func:`~sshc.features.push_noise.taken_in`'s numbers. No test is decided here:
 :mod:`sshc.features.push` decides on either form.
@@ -25,10 +25,18 @@ from sshc.features.push_noise import (
 )
 from sshc.features.push_scan import SkipBound
 
-__all__ = ["OneTracks", "PushTracks", "as_tracks", "noise_taken_in", "one_member", "one_noise_scale"]
+__all__ = [
+    "LOG_LIMIT",
+    "OneTracks",
+    "PushTracks",
+    "appended",
+    "as_tracks",
+    "noise_taken_in",
+    "one_member",
+    "one_noise_scale",
+]
 
 IntArray = NDArray[np.int64]
-Rows = tuple[tuple[float, ...], ...]
 
 
 class PushTracks(NamedTuple):
@@ -88,7 +96,7 @@ class PushTracks(NamedTuple):
 
 class OneTracks(NamedTuple):
     """The displacement test of one member: the fields of ``PushTracks`` for ``B = 1``, on Python
-    numbers.
+    numbers, its two windows kept as logs (see :func:`appended`).
 
     Attributes
     ----------
@@ -96,11 +104,15 @@ class OneTracks(NamedTuple):
         Samples since the command was last nonzero.
     reference : ndarray, shape (1, M)
         ``p_ref``.
-    positions : tuple of W tuples of M floats
-        The last ``W`` positions ``z``, oldest first (the newest ``n_positions`` valid).
+    positions : list of tuples of M floats
+        A log whose ``W`` entries before ``positions_end`` are the last positions ``z``, oldest
+        first (the newest ``n_positions`` valid).
+    positions_end : int
     n_positions : int
-    feedback : tuple of K + 2 tuples of N floats
-        The last ``K + 2`` feedback readings, oldest first (the newest ``seen`` valid; NaN: not used).
+    feedback : list of tuples of N floats
+        A log whose ``K + 2`` entries before ``feedback_end`` are the last feedback readings,
+        oldest first (the newest ``seen`` valid; NaN: not used).
+    feedback_end : int
     seen : int
     restarts : int
     ordered : list of float, or None
@@ -112,23 +124,52 @@ class OneTracks(NamedTuple):
 
     rest: int
     reference: FloatArray
-    positions: Rows
+    positions: list[tuple[float, ...]]
+    positions_end: int
     n_positions: int
-    feedback: Rows
+    feedback: list[tuple[float, ...]]
+    feedback_end: int
     seen: int
     restarts: int
     ordered: list[float] | None = None
     bound: SkipBound | None = None
 
 
+#: Entries a log holds before it starts again from its window (a copy of the window once per so
+#: many samples).
+LOG_LIMIT = 4096
+
+
+def appended(
+    log: list[tuple[float, ...]], end: int, length: int, entry: tuple[float, ...]
+) -> tuple[list[tuple[float, ...]], int]:
+    """The log and end of a window of ``length`` entries before ``end`` with ``entry`` appended.
+
+    A state's window is the ``length`` entries of its log before its ``end``, and no entry before
+    an end is ever changed: a log is appended to in place only by the state at its end (the newest),
+    so that every older state sharing it keeps its window. Any other state, and a log of
+    :data:`LOG_LIMIT` entries, starts a new log from its window.
+    """
+    if end == len(log) and end < LOG_LIMIT:
+        log.append(entry)
+        return log, end + 1
+    log = log[end - length : end]
+    log.append(entry)
+    return log, length + 1
+
+
 def one_member(tracks: PushTracks) -> OneTracks:
     """The :class:`OneTracks` of ``tracks`` of one member (the same values)."""
+    positions = list(map(tuple, tracks.positions[0].tolist()))
+    feedback = list(map(tuple, tracks.feedback[0].tolist()))
     return OneTracks(
         int(tracks.rest[0]),
         tracks.reference,
-        tuple(map(tuple, tracks.positions[0].tolist())),
+        positions,
+        len(positions),
         int(tracks.n_positions[0]),
-        tuple(map(tuple, tracks.feedback[0].tolist())),
+        feedback,
+        len(feedback),
         int(tracks.seen[0]),
         int(tracks.restarts[0]),
         tracks.ordered,
@@ -136,55 +177,62 @@ def one_member(tracks: PushTracks) -> OneTracks:
     )
 
 
-def as_tracks(one: OneTracks) -> PushTracks:
-    """The :class:`PushTracks` of the one member that ``one`` holds (the same values)."""
+def as_tracks(one: OneTracks, window: int, span: int) -> PushTracks:
+    """The :class:`PushTracks` of the one member that ``one`` holds (the same values), of a test
+    over ``window`` positions and ``span`` (``K + 2``) readings."""
+    positions = one.positions[one.positions_end - window : one.positions_end]
+    feedback = one.feedback[one.feedback_end - span : one.feedback_end]
     return PushTracks(
         rest=np.array([one.rest], dtype=np.int64),
         reference=one.reference,
-        positions=np.array(one.positions, dtype=np.float64)[None],
+        positions=np.array(positions, dtype=np.float64)[None],
         n_positions=np.array([one.n_positions], dtype=np.int64),
-        feedback=np.array(one.feedback, dtype=np.float64)[None],
+        feedback=np.array(feedback, dtype=np.float64)[None],
         seen=np.array([one.seen], dtype=np.int64),
         restarts=np.array([one.restarts], dtype=np.int64),
-        full=one.seen == len(one.feedback),
+        full=one.seen == span,
         ordered=one.ordered,
         bound=one.bound,
     )
 
 
 def noise_taken_in(
-    one: OneTracks, reading: tuple[float, ...], keep_sorted: bool
-) -> tuple[Rows, int, list[float] | None]:
-    """The readings, count and sorted values after ``reading`` (N,) is taken in, as
-    :func:`~sshc.features.push_noise.taken_in` forms them; ``keep_sorted`` False drops the sorted
-    values instead of updating them. The squared second differences are
-    :func:`~sshc.features.push_noise.squared`'s, written out."""
-    old = one.feedback
-    readings = (*old[1:], reading)
+    one: OneTracks, reading: tuple[float, ...], span: int, keep_sorted: bool
+) -> tuple[list[tuple[float, ...]], int, int, list[float] | None]:
+    """The readings' log, its end, the count and the sorted values after ``reading`` (N,) is taken
+    into the ``span`` (``K + 2``) readings, as :func:`~sshc.features.push_noise.taken_in` forms
+    them; ``keep_sorted`` False drops the sorted values instead of updating them. The squared
+    second differences are :func:`~sshc.features.push_noise.squared`'s, written out."""
+    log, end = one.feedback, one.feedback_end
     ordered = one.ordered
     if ordered is None or not keep_sorted:
-        return readings, one.seen + 1 if one.seen < len(old) else one.seen, None
+        log, end = appended(log, end, span, reading)
+        return log, end, one.seen + 1 if one.seen < span else one.seen, None
     ordered = ordered.copy()
-    for a, b, c in zip(old[0], old[1], old[2]):  # the difference leaving the window
+    first = end - span
+    for a, b, c in zip(log[first], log[first + 1], log[first + 2], strict=False):  # leaving
         if c != b and b != a:
             d = c - 2.0 * b + a
             if d * d > 0.0:  # neither NaN nor held
                 del ordered[bisect_left(ordered, d * d)]
-    for a, b, c in zip(old[-2], old[-1], reading):  # the one entering it
+    for a, b, c in zip(log[end - 2], log[end - 1], reading, strict=False):  # entering
         if c != b and b != a:
             d = c - 2.0 * b + a
             if d * d > 0.0:
                 insort(ordered, d * d)
-    return readings, one.seen, ordered
+    log, end = appended(log, end, span, reading)
+    return log, end, one.seen, ordered
 
 
-def one_noise_scale(one: OneTracks, r_f: FloatArray) -> tuple[list[float] | None, float]:
+def one_noise_scale(
+    one: OneTracks, r_f: FloatArray, window: int, span: int
+) -> tuple[list[float] | None, float]:
     """The sorted values of ``one`` (its full window kept sorted from now on) and its measured
     noise scale (:func:`~sshc.features.push_noise.measured_noise_scale`'s number, a Python float)."""
     ordered = one.ordered
-    if ordered is None and one.seen == len(one.feedback):
-        ordered = sorted_window(as_tracks(one)).ordered
-    scale = median_noise_scale(ordered, len(one.feedback) - 2, r_f)
+    if ordered is None and one.seen == span:
+        ordered = sorted_window(as_tracks(one, window, span)).ordered
+    scale = median_noise_scale(ordered, span - 2, r_f)
     if scale is None:
-        scale = float(measured_noise_scale(as_tracks(one), r_f)[0])
+        scale = float(measured_noise_scale(as_tracks(one, window, span), r_f)[0])
     return ordered, scale
