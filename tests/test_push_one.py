@@ -79,8 +79,9 @@ _FIELDS = ("rest", "reference", "positions", "n_positions", "feedback", "seen", 
 def _same(a: PushTracks, b: PushTracks) -> bool:
     """Every field of two tracks the same bits."""
     arrays = all(np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True) for f in _FIELDS)
-    bounds = (a.bound is None) == (b.bound is None) and (a.bound is None or a.bound[:-1] == b.bound[:-1])
-    return arrays and a.ordered == b.ordered and bounds
+    if a.bound is None or b.bound is None:
+        return arrays and a.ordered == b.ordered and a.bound is b.bound
+    return arrays and a.ordered == b.ordered and a.bound[:-1] == b.bound[:-1]  # [-1]: the matrix
 
 
 def _run(steps: int) -> tuple[np.ndarray, list[PushTracks]]:

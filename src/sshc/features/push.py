@@ -294,6 +294,7 @@ def _tested_one(
     testing = rest > settings.settle  # else the noise window need not be kept sorted
     span, window = settings.noise_window + 2, settings.window
     readings, read_end, seen, ordered = noise_taken_in(one, reading, span, testing)
+    kept: tuple[object, ...]
     if not testing:
         kept = (rest, reference, positions, end, 0, readings, read_end, seen, restarts, None, None)
         return _NEW(OneTracks, kept), None
