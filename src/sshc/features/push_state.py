@@ -1,10 +1,11 @@
 """The push test's state, in two forms: ``PushTracks`` for B members, ``OneTracks`` for one.
 
 :class:`PushTracks` holds B members' windows as arrays. For a controller of one member,
-:class:`OneTracks` holds the same values as tuples of Python floats and its counts as ints, so that
-a step appends to a log instead of copying a window. :func:`one_member` and :func:`as_tracks` convert
-exactly between the two forms, and :func:`noise_taken_in` takes a feedback reading into the noise
-readings with :func:`~sshc.features.push_noise.taken_in`'s numbers. No test is decided here:
+:class:`OneTracks` holds the same values as Python floats, its windows as append-only logs of
+tuples and its counts as ints, so that a step appends to a log instead of copying a window.
+:func:`one_member` and :func:`as_tracks` convert exactly between the two forms, and
+:func:`noise_taken_in` takes a feedback reading into the noise readings with
+:func:`~sshc.features.push_noise.taken_in`'s numbers. No test is decided here:
 :mod:`sshc.features.push` decides on either form.
 """
 
