@@ -20,9 +20,16 @@ from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.layout import FilterState
-from sshc.estimation.plan import FilterPlan
+from sshc.estimation.plan import FeedbackReduction, FilterPlan
 
-__all__ = ["FeedbackPositions", "evidence_from", "feedback_evidence", "feedback_positions"]
+__all__ = [
+    "FeedbackPositions",
+    "evidence_from",
+    "feedback_evidence",
+    "feedback_positions",
+    "reduced_evidence",
+    "reduced_positions",
+]
 
 
 class FeedbackPositions(NamedTuple):
@@ -104,22 +111,36 @@ def _broadcast(red: object, r_y: FloatArray, size: int) -> tuple[FloatArray, Flo
     return pair
 
 
+def reduced_positions(red: FeedbackReduction, feedback: FloatArray) -> FloatArray:
+    """``T p'_f - offset`` of an affine map's reduction ``red`` for ``feedback`` ``(..., B, N)``,
+    ``(..., B, M)``: the positions of :func:`feedback_evidence` with every row used. Each
+    ``(B, N)`` block gives the numbers it gives alone, so samples of several steps may be stacked
+    on a leading axis and reduced in one call."""
+    return feedback @ red.t_map.T - red.offset
+
+
+def reduced_evidence(red: FeedbackReduction, feedback: FloatArray) -> FeedbackPositions:
+    """:class:`FeedbackPositions` of ``feedback`` ``(B, N)``, every row used, from the reduction
+    ``red``; the information and covariance are the same read-only arrays at every call."""
+    info, cov = _broadcast(red, red.r_y, feedback.shape[0])
+    return FeedbackPositions(reduced_positions(red, feedback), info, cov)
+
+
 def feedback_evidence(
     plan: FilterPlan, state: FilterState, feedback: FloatArray, valid: BoolArray | None
 ) -> FeedbackPositions:
     """:class:`FeedbackPositions` of ``feedback`` ``(B, N)`` on the rows of ``valid`` ``(B, N)``
     (None: all), seen from the state's current estimates."""
+    if valid is None and plan.affine is not None and plan.size == 1:
+        red = plan.reduction(0)
+        if red is not None:
+            return reduced_evidence(red, feedback)
     b, m = state.size, plan.n_controls
     if valid is not None and not valid.any():
         # No row in use (a held step, a blackout): the general form's numbers, without its
         # calls; its zeroed Jacobian gives zero information, covariance and step.
         none = np.zeros((b, m, m))
         return FeedbackPositions(state.x[:, :m] + 0.0, none, none.copy())
-    if plan.affine is not None and valid is None and plan.size == 1:
-        red = plan.reduction(0)
-        if red is not None:
-            info, cov = _broadcast(red, red.r_y, b)
-            return FeedbackPositions(feedback @ red.t_map.T - red.offset, info, cov)
     params = state.group_param[state.group]
     if plan.affine is not None:
         out_pos = np.empty((b, m))

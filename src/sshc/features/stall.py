@@ -47,17 +47,23 @@ from numpy.typing import NDArray
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step, replaced
+from sshc.features.evidence import FeedbackPositions
 from sshc.features.stall_tracks import (
     PENDING,
     StallTracks,
     Unlocated,
+    Unreduced,
     advance_tracks,
     condition_tracks,
     gathered,
     initial_tracks,
+    moved_on_lanes,
     settled_tracks,
     stall_grids,
     stall_quantile,
+    stall_quantiles,
+    with_arrays,
+    with_lanes,
 )
 
 __all__ = [
@@ -108,48 +114,50 @@ class StallRestart:
         grids = stall_grids(plan.synergy.control_box, self.grid_step)
         # The stall's free course runs d_c samples late: the servo's delay.
         size = positions.shape[0]
-        return StallState(
-            grids, initial_tracks(grids, size, plan.params[0].d_c), np.zeros(size, dtype=np.int64)
-        )
+        tracks = initial_tracks(grids, size, plan.params[0].d_c)
+        restarts = np.zeros(size, dtype=np.int64)
+        if size != 1:
+            return StallState(grids, tracks, restarts)
+        box = plan.control_box
+        lanes = _Lanes((0.0,) * plan.n_controls, tuple(box.lower.tolist()), tuple(box.upper.tolist()))
+        return StallState(grids, with_lanes(tracks), restarts, False, lanes)
 
     def restart(self, state: StallState, step: Step) -> StallState:
         """Condition the tracks on this step's evidence; restart where a command reverses."""
         if not state.active:  # no track: no evidence to gather, nothing can reverse
             return state
-        m = step.plan.n_controls
-        if step.plan.affine is None and not step.has_evidence:
-            # Linearising a map that is not affine costs more than the evidence's other numbers:
-            # the samples are located together when the posteriors are formed.
-            x = step.state.x
-            later = Unlocated(
-                step.plan,
-                np.ascontiguousarray(x[:, :m]),
-                step.state.group_param[step.state.group],
-                step.feedback.copy(),
-                step.evidence_rows(),
-            )
-            tracks = gathered(state.grids, state.tracks, later)
-        else:
-            tracks = gathered(state.grids, state.tracks, step.evidence())
-        x = step.state.x
+        tracks = gathered(state.grids, state.tracks, _evidence(step))
         command = (
             step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
         )
-        if not _reverses(tracks.direction, command):
-            return replaced(state, tracks=tracks)
+        lanes = state.lanes
+        if lanes is not None:  # one member: the test on Python floats
+            reverses = False
+            for d, c in zip(lanes.direction, command[0].tolist(), strict=True):
+                if d * c < 0.0:
+                    reverses = True
+                    break
+        else:
+            reverses = bool(np.any(tracks.direction * command < 0.0))
+        if not reverses:
+            grids, _, restarts, active, lanes = state
+            return tuple.__new__(StallState, (grids, tracks, restarts, active, lanes))
+        m = step.plan.n_controls
+        x = step.state.x
         tracks, moved, which = restart_on_reversal(self, state.grids, tracks, x[:, :m], command)
-        active = bool(tracks.direction.any())
+        state = _with_direction(state, tracks)
         if which.any():
             x, commands = restarted_state(step.plan, x, step.state.commands, moved, which)
             step.state = step.state._replace(x=x, commands=commands)
             step.diagnostics["stall_restarts"] = which.any(axis=1)
-            return state._replace(tracks=tracks, restarts=state.restarts + which.any(axis=1), active=active)
-        return state._replace(tracks=tracks, active=active)
+            return state._replace(restarts=state.restarts + which.any(axis=1))
+        return state
 
     @staticmethod
     def settled(state: StallState) -> StallState:
-        """The state with every gathered evidence sample added to the posteriors."""
-        return state._replace(tracks=settled_tracks(state.grids, state.tracks))
+        """The state with every gathered evidence sample added to the posteriors (and the free
+        course as an array)."""
+        return state._replace(tracks=with_arrays(settled_tracks(state.grids, state.tracks)))
 
     @staticmethod
     def deferred(state: StallState) -> int:
@@ -168,7 +176,23 @@ class StallRestart:
         command = (
             step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
         )
-        if not state.active and _at_rest(command):
+        lanes = state.lanes
+        if lanes is not None:  # one member: the tests and the free course on Python floats
+            c = command[0].tolist()
+            starting = False
+            for di, ci in zip(lanes.direction, c, strict=True):
+                if di == 0.0 and ci != 0.0:
+                    starting = True
+                    break
+            if not starting:
+                if not state.active:
+                    return state  # no track and none beginning (as below)
+                grids, tracks, restarts, active, _ = state
+                direction, start, free, log_likelihood, pending = with_lanes(tracks)
+                free = moved_on_lanes(free, lanes.direction, c, lanes.lower, lanes.upper, step.plan.dt)
+                tracks = tuple.__new__(StallTracks, (direction, start, free, log_likelihood, pending))
+                return tuple.__new__(StallState, (grids, tracks, restarts, active, lanes))
+        elif not state.active and not bool(np.any(command != 0.0)):
             # No track and none beginning: the free courses matter only to tracks, and a track
             # that begins sets its own, so advancing them would change nothing that is read.
             return state
@@ -176,21 +200,43 @@ class StallRestart:
         tracks = advance_tracks(state.grids, state.tracks, step.start_positions, command, box, step.plan.dt)
         if tracks.direction is state.tracks.direction:  # no track began
             return replaced(state, tracks=tracks)
-        return state._replace(tracks=tracks, active=bool(tracks.direction.any()))
+        return _with_direction(state, tracks)
 
 
-def _at_rest(command: FloatArray) -> bool:
-    """Whether every command component is zero."""
-    if command.shape[0] == 1:
-        return not any(c != 0.0 for c in command[0].tolist())
-    return not bool(np.any(command != 0.0))
+class _Lanes(NamedTuple):
+    """One member's directions (``tracks.direction[0]``) and the control box's bounds as floats."""
+
+    direction: tuple[float, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
 
 
-def _reverses(direction: FloatArray, command: FloatArray) -> bool:
-    """Whether the command turns some tracked coordinate the other way (``direction * command < 0``)."""
-    if direction.shape[0] == 1:  # one member: the same products on Python floats
-        return any(d * c < 0.0 for d, c in zip(direction[0].tolist(), command[0].tolist(), strict=True))
-    return bool(np.any(direction * command < 0.0))
+def _with_direction(state: StallState, tracks: StallTracks) -> StallState:
+    """The state with ``tracks`` whose directions may have changed."""
+    lanes = state.lanes
+    if lanes is not None:
+        lanes = lanes._replace(direction=tuple(tracks.direction[0].tolist()))
+    return state._replace(tracks=tracks, active=bool(tracks.direction.any()), lanes=lanes)
+
+
+def _evidence(step: Step) -> FeedbackPositions | Unlocated | Unreduced:
+    """This step's evidence sample, to be located when the posteriors are formed where that
+    costs less than now: for a map that is not affine (linearising is what costs), and with every
+    row of one affine reduction in use (located in one call for the run)."""
+    if step.has_evidence:
+        return step.evidence()
+    plan, feedback = step.plan, step.feedback
+    rows = step.evidence_rows()
+    if plan.affine is None:
+        x = step.state.x
+        p = np.ascontiguousarray(x[:, : plan.n_controls])
+        return Unlocated(plan, p, step.state.group_param[step.state.group], feedback.copy(), rows)
+    if rows is None and plan.size == 1 and feedback.flags.c_contiguous:
+        # A contiguous row is reduced by the same product alone or stacked with others.
+        red = plan.reduction(0)
+        if red is not None:
+            return Unreduced(red, feedback.copy())
+    return step.evidence()
 
 
 def restart_on_reversal(
@@ -209,18 +255,14 @@ def restart_on_reversal(
         return tracks, p, moved
     tracks = settled_tracks(grids, tracks)
     p = p.copy()
+    q = settings.restart_quantile
     for i, grid in enumerate(grids):
         rows = reversing[:, i]
         if not rows.any():
             continue
         direction = tracks.direction[:, i]
-        s = stall_quantile(grid, tracks.log_likelihood[i], direction, settings.restart_quantile)
         # The estimate has run past the stall if it is past the median (and past the restart point).
-        median = (
-            s
-            if settings.restart_quantile == 0.5
-            else stall_quantile(grid, tracks.log_likelihood[i], direction, 0.5)
-        )
+        s, median = stall_quantiles(grid, tracks.log_likelihood[i], direction, (q, 0.5))
         past = rows & (direction * (p[:, i] - s) > 0.0) & (direction * (p[:, i] - median) > 0.0)
         p[:, i] = np.where(past, s, p[:, i])
         moved[:, i] = past
@@ -252,3 +294,5 @@ class StallState(NamedTuple):
     restarts: NDArray[np.int64]
     #: Some member has a track.
     active: bool = False
+    #: One member's directions and box as Python floats (None for a batch).
+    lanes: _Lanes | None = None

@@ -14,22 +14,29 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
-from sshc.estimation.plan import FilterPlan
+from sshc.estimation.plan import FeedbackReduction, FilterPlan
 from sshc.features.base import clip, replaced
-from sshc.features.evidence import FeedbackPositions, evidence_from
+from sshc.features.evidence import FeedbackPositions, evidence_from, reduced_evidence, reduced_positions
 from sshc.synergy.base import Box
 
 __all__ = [
     "PENDING",
+    "Lanes",
     "StallTracks",
     "Unlocated",
+    "Unreduced",
     "advance_tracks",
     "condition_tracks",
+    "free_course",
     "gathered",
     "initial_tracks",
+    "moved_on_lanes",
     "settled_tracks",
     "stall_grids",
     "stall_quantile",
+    "stall_quantiles",
+    "with_arrays",
+    "with_lanes",
 ]
 
 #: Evidence samples gathered before they are added to the posteriors in one pass (the sum is
@@ -48,30 +55,73 @@ class Unlocated(NamedTuple):
     valid: BoolArray | None
 
 
-def _located(pending: tuple[tuple[Any, ...], ...]) -> tuple[tuple[FloatArray, FloatArray, FloatArray], ...]:
-    """The pending samples with every :class:`Unlocated` one located, all of them in one call."""
-    later = [k for k, sample in enumerate(pending) if isinstance(sample[1], Unlocated)]
-    if not later:
-        return pending
-    samples = [pending[k][1] for k in later]
-    b = samples[0].p.shape[0]
+class Unreduced(NamedTuple):
+    """A feedback sample ``(B, N)`` of an affine map, every row used, whose positions are still to
+    be found (:func:`~sshc.features.evidence.reduced_positions` with ``reduction``)."""
+
+    reduction: FeedbackReduction
+    feedback: FloatArray
+
+
+#: A pending sample: its free course ``f_k`` ((B, M), or one member's M floats) and its evidence.
+Sample = tuple[Any, FeedbackPositions | Unlocated | Unreduced]
+#: One member's free course on Python floats: D + 1 samples of M coordinates, oldest first.
+Lanes = tuple[tuple[float, ...], ...]
+
+
+def _located_run(pending: tuple[Sample, ...], b: int) -> tuple[FloatArray, FloatArray]:
+    """The positions (K, B, M) and the diagonal of their covariances (K or 1, B, M) of the
+    pending samples, the :class:`Unlocated` ones located together in one call."""
+    evidence = [sample[1] for sample in pending]
+    first = evidence[0]
+    if isinstance(first, Unreduced):
+        red, feedback = first.reduction, []
+        for e in evidence:
+            if not (isinstance(e, Unreduced) and e.reduction is red):
+                break
+            feedback.append(e.feedback)
+        else:  # every row of one reduction at every step: one covariance for the whole run
+            return reduced_positions(red, np.stack(feedback)), np.diagonal(red.r_y)[None, None, :]
+    located: list[FeedbackPositions | None] = []
+    later: list[Unlocated] = []
+    for e in evidence:
+        if isinstance(e, Unlocated):
+            later.append(e)
+            located.append(None)
+        else:
+            located.append(reduced_evidence(e.reduction, e.feedback) if isinstance(e, Unreduced) else e)
+    if later:
+        together = _locate_together(later)
+        rows = iter(range(0, len(later) * b, b))
+        for k, sample in enumerate(located):
+            if sample is None:
+                i = next(rows)
+                part = slice(i, i + b)
+                located[k] = FeedbackPositions(
+                    together.positions[part], together.information[part], together.covariance[part]
+                )
+    done = [sample for sample in located if sample is not None]
+    positions = np.stack([sample.positions for sample in done])
+    covariance = done[0].covariance
+    if all(sample.covariance is covariance for sample in done):
+        return positions, np.einsum("bmm->bm", covariance)[None]
+    return positions, np.einsum("kbmm->kbm", np.stack([sample.covariance for sample in done]))
+
+
+def _locate_together(samples: list[Unlocated]) -> FeedbackPositions:
+    """:class:`Unlocated` samples of B members each, located in one call (stacked in order)."""
     plan = samples[0].plan
     valid = None
     if any(s.valid is not None for s in samples):
         every = np.ones(samples[0].feedback.shape, dtype=bool)
         valid = np.concatenate([every if s.valid is None else s.valid for s in samples])
-    located = evidence_from(
+    return evidence_from(
         plan,
         np.concatenate([s.p for s in samples]),
         np.concatenate([s.params for s in samples]),
         np.concatenate([s.feedback for s in samples]),
         valid,
     )
-    out = list(pending)
-    for i, k in enumerate(later):
-        rows = slice(i * b, (i + 1) * b)
-        out[k] = (pending[k][0], located.positions[rows], located.covariance[rows])
-    return tuple(out)
 
 
 class StallTracks(NamedTuple):
@@ -83,22 +133,43 @@ class StallTracks(NamedTuple):
         +1 or -1 while the command moves a coordinate up or down, 0 when it has no track.
     start : ndarray, shape (B, M)
         The coordinate where its track began.
-    free : ndarray, shape (B, D + 1, M)
+    free : ndarray, shape (B, D + 1, M), or Lanes
         The free course of the last ``D + 1`` samples, oldest first: ``free[:, 0]`` is ``f_k``.
+        One member's may be kept as :data:`Lanes` instead (the same numbers as Python floats,
+        ``free[0]`` is ``f_k``; :func:`free_course` gives the array).
     log_likelihood : tuple of M ndarrays, shape (B, S_i)
         Unnormalised log-posterior of the contact on coordinate i's grid (``-inf`` behind the start),
         without the evidence still ``pending`` (:func:`settled_tracks` adds it).
-    pending : tuple of (free (B, M), positions (B, M), covariance (B, M, M))
+    pending : tuple of (f_k, evidence)
         Evidence samples gathered since the posteriors were last formed, oldest first: each its
-        free course ``f_k`` and the feedback's positions and covariance, or ``(f_k, Unlocated)``
-        for a sample to be located when the posteriors are formed.
+        free course ``f_k`` and the feedback's :class:`FeedbackPositions`, or an
+        :class:`Unlocated` or :class:`Unreduced` sample to be located when the posteriors are formed.
     """
 
     direction: FloatArray
     start: FloatArray
-    free: FloatArray
+    free: Any
     log_likelihood: tuple[FloatArray, ...]
-    pending: tuple[tuple[Any, ...], ...] = ()
+    pending: tuple[Sample, ...] = ()
+
+
+def free_course(tracks: StallTracks) -> FloatArray:
+    """The free courses as an array (B, D + 1, M), whichever way they are kept."""
+    free = tracks.free
+    return np.array(free)[None] if type(free) is tuple else free
+
+
+def with_lanes(tracks: StallTracks) -> StallTracks:
+    """One member's tracks with the free course kept as :data:`Lanes`."""
+    free = tracks.free
+    if type(free) is tuple:
+        return tracks
+    return tracks._replace(free=tuple(tuple(row) for row in free[0].tolist()))
+
+
+def with_arrays(tracks: StallTracks) -> StallTracks:
+    """The tracks with the free course kept as an array (B, D + 1, M)."""
+    return tracks if type(tracks.free) is not tuple else tracks._replace(free=free_course(tracks))
 
 
 def stall_grids(box: Box, step: float) -> tuple[FloatArray, ...]:
@@ -135,15 +206,25 @@ def condition_tracks(
 
 
 def gathered(
-    grids: tuple[FloatArray, ...], tracks: StallTracks, located: FeedbackPositions | Unlocated
+    grids: tuple[FloatArray, ...],
+    tracks: StallTracks,
+    located: FeedbackPositions | Unlocated | Unreduced,
 ) -> StallTracks:
-    sample: tuple[Any, ...]
-    if isinstance(located, Unlocated):
-        sample = (tracks.free[:, 0], located)
-    else:
-        sample = (tracks.free[:, 0], located.positions, located.covariance)
-    tracks = replaced(tracks, pending=(*tracks.pending, sample))
-    return settled_tracks(grids, tracks) if len(tracks.pending) >= PENDING else tracks
+    """The tracks with one more evidence sample pending (its free course ``f_k`` with it), the
+    run added to the posteriors once it holds :data:`PENDING` samples."""
+    direction, start, free, log_likelihood, pending = tracks
+    sample = (free[0] if type(free) is tuple else free[:, 0], located)
+    pending = (*pending, sample)
+    tracks = tuple.__new__(StallTracks, (direction, start, free, log_likelihood, pending))
+    return settled_tracks(grids, tracks) if len(pending) >= PENDING else tracks
+
+
+def _free_run(pending: tuple[Sample, ...], b: int, m: int) -> FloatArray:
+    """The pending samples' free courses ``f_k``, (K, B, M)."""
+    frees = [sample[0] for sample in pending]
+    if all(type(f) is tuple for f in frees):
+        return np.array(frees, dtype=np.float64).reshape(len(frees), 1, m)
+    return np.stack([np.reshape(np.asarray(f, dtype=np.float64), (b, m)) for f in frees])
 
 
 def settled_tracks(grids: tuple[FloatArray, ...], tracks: StallTracks) -> StallTracks:
@@ -155,43 +236,51 @@ def settled_tracks(grids: tuple[FloatArray, ...], tracks: StallTracks) -> StallT
     the tracks have been settled)."""
     if not tracks.pending:
         return tracks
-    pending = _located(tracks.pending)
-    free = np.stack([sample[0] for sample in pending])  # (K, B, M)
-    positions = np.stack([sample[1] for sample in pending])
-    variance = np.einsum("kbmm->kbm", np.stack([sample[2] for sample in pending]))
+    b, m = tracks.direction.shape
+    pending = tracks.pending
+    k = len(pending)
+    free = _free_run(pending, b, m)  # (K, B, M)
+    positions, variance = _located_run(pending, b)  # (K, B, M), (K or 1, B, M)
     felt = variance > 0.0  # a coordinate no joint feels gathers nothing
     precision = np.where(felt, 1.0 / np.where(felt, variance, 1.0), 0.0)
     out = list(tracks.log_likelihood)
     for i, grid in enumerate(grids):
         direction = tracks.direction[:, i]
-        active = (direction != 0.0)[None, :] & felt[:, :, i]  # (K, B)
+        moving = direction != 0.0  # the rows whose values count (the others add 0)
+        active = moving[None, :] & felt[:, :, i]  # (K or 1, B)
         if not active.any():
             continue
         # Contacts behind a track's start have log-likelihood -inf, and stay so: only the grid
         # points some member still holds possible are added to.
-        alive = np.flatnonzero((out[i] > -np.inf).any(axis=0))
+        ll = out[i]
+        alive = np.flatnonzero(ll[0] > -np.inf if b == 1 else (ll > -np.inf).any(axis=0))
         if alive.size == 0:
             continue
         lo, hi = int(alive[0]), int(alive[-1]) + 1
         points = grid[lo:hi]
-        up = direction > 0.0
+        # The run's rows one after another below the posterior: a sum over the leading axis adds
+        # them in order. The terms are formed in place: -0.5 / var_k * (m_k - min(f_k, c))^2.
+        rows = np.empty((k + 1, b, hi - lo))
+        rows[0] = ll[:, lo:hi]
+        term = rows[1:]
         f = free[:, :, i, None]
-        moving = direction != 0.0  # the rows whose values count (the others add 0)
+        up = direction > 0.0
         if up[moving].all():
-            predicted = np.minimum(f, points)  # (K, B, S)
+            np.minimum(f, points, out=term)  # (K, B, S)
         elif not up[moving].any():
-            predicted = np.maximum(f, points)
+            np.maximum(f, points, out=term)
         else:
-            predicted = np.where(up[None, :, None], np.minimum(f, points), np.maximum(f, points))
-        term = -0.5 * precision[:, :, i, None] * (positions[:, :, i, None] - predicted) ** 2
+            term[...] = np.where(up[None, :, None], np.minimum(f, points), np.maximum(f, points))
+        np.subtract(positions[:, :, i, None], term, out=term)
+        np.square(term, out=term)
+        np.multiply(-0.5 * precision[:, :, i, None], term, out=term)
         if not active.all():
-            term = np.where(active[:, :, None], term, 0.0)
-        # One sample after another: a sum over the leading axis adds its rows in order.
-        summed = np.add.reduce(np.concatenate([out[i][None, :, lo:hi], term]), axis=0)
+            np.copyto(term, 0.0, where=~active[:, :, None])
+        summed = np.add.reduce(rows, axis=0)
         if lo == 0 and hi == grid.size:
             out[i] = summed
         else:
-            out[i] = out[i].copy()
+            out[i] = ll.copy()
             out[i][:, lo:hi] = summed
     return tracks._replace(log_likelihood=tuple(out), pending=())
 
@@ -201,31 +290,60 @@ def stall_quantile(
 ) -> FloatArray:
     """The posterior's ``q`` quantile on ``grid`` for each member, (B,), counted from the start of
     the motion (from below when moving up, from above when moving down)."""
+    return stall_quantiles(grid, log_likelihood, direction, (q,))[0]
+
+
+def stall_quantiles(
+    grid: FloatArray, log_likelihood: FloatArray, direction: FloatArray, qs: tuple[float, ...]
+) -> list[FloatArray]:
+    """:func:`stall_quantile` of each of ``qs`` from one posterior's distribution function."""
     w = np.exp(log_likelihood - log_likelihood.max(axis=1, keepdims=True))
     up = direction > 0.0
-    ordered = np.where(up[:, None], w, w[:, ::-1])
+    if up.shape[0] == 1:  # one member: the same numbers without selecting between both orders
+        ordered = w if up[0] else np.ascontiguousarray(w[:, ::-1])
+    else:
+        ordered = np.where(up[:, None], w, w[:, ::-1])
     cdf = np.cumsum(ordered, axis=1) / ordered.sum(axis=1, keepdims=True)
-    index = np.minimum((cdf < q).sum(axis=1), grid.size - 1)
-    return np.where(up, grid[index], grid[::-1][index])
+    out = []
+    for q in qs:
+        index = np.minimum((cdf < q).sum(axis=1), grid.size - 1)
+        out.append(np.where(up, grid[index], grid[::-1][index]))
+    return out
 
 
 def _moved_on(
     free: FloatArray, direction: list[float], command: list[float], box: Box, dt: float
 ) -> FloatArray:
-    """One member's free courses (1, D + 1, M) one step on: :func:`advance_tracks`'s
-    ``clip(box, f + v dt)`` where a track runs (``f`` elsewhere) on Python floats, ``min`` and
-    ``max`` taking the bound where the value equals it as :func:`~sshc.features.base.clip` does
-    (the command and the courses are finite)."""
-    newest = [
-        f if di == 0.0 else min(hi, max(lo, f + ci * dt))
-        for f, di, ci, lo, hi in zip(
-            free[0, -1].tolist(), direction, command, box.lower.tolist(), box.upper.tolist(), strict=True
-        )
-    ]
+    """One member's free courses (1, D + 1, M) one step on, as :func:`moved_on_lanes` moves them."""
+    newest = moved_on_lanes(
+        (tuple(free[0, -1].tolist()),), direction, command, box.lower.tolist(), box.upper.tolist(), dt
+    )[-1]
     out = np.empty_like(free)
     out[:, :-1] = free[:, 1:]
     out[0, -1] = newest
     return out
+
+
+def moved_on_lanes(
+    free: Lanes,
+    direction: list[float] | tuple[float, ...],
+    command: list[float],
+    lower: list[float] | tuple[float, ...],
+    upper: list[float] | tuple[float, ...],
+    dt: float,
+) -> Lanes:
+    """One member's free course one step on, on Python floats: :func:`advance_tracks`'s
+    ``clip(box, f + v dt)`` where a track runs (``f`` elsewhere), taking the bound where the
+    value equals it as :func:`~sshc.features.base.clip` does (the command and the courses are
+    finite)."""
+    newest = []
+    for f, di, ci, lo, hi in zip(free[-1], direction, command, lower, upper, strict=True):
+        if di != 0.0:
+            f = f + ci * dt
+            f = f if f > lo else lo  # max(lo, f)
+            f = f if f < hi else hi  # min(hi, f)
+        newest.append(f)
+    return (*free[1:], tuple(newest))
 
 
 def advance_tracks(
@@ -237,18 +355,25 @@ def advance_tracks(
     dt: float,
 ) -> StallTracks:
     """Begin a track for every coordinate the command starts to move (at ``p`` (B, M)), and move
-    every free course on by this step's command (clipped to the box)."""
+    every free course on by this step's command (clipped to the box). The free course is
+    returned kept as it was given (an array, or one member's :data:`Lanes`)."""
+    lanes = type(tracks.free) is tuple
     if tracks.direction.shape[0] == 1:  # one member: the same tests on Python floats
         d, c = tracks.direction[0].tolist(), command[0].tolist()
         for di, ci in zip(d, c, strict=True):
             if di == 0.0 and ci != 0.0:
                 break
         else:  # nothing starts: the free course moved on as below, on Python floats
+            if lanes:
+                moved = moved_on_lanes(tracks.free, d, c, box.lower.tolist(), box.upper.tolist(), dt)
+                return replaced(tracks, free=moved)
             return replaced(tracks, free=_moved_on(tracks.free, d, c, box, dt))
         any_starting, all_moving = True, False
     else:
         any_starting = bool(np.any((tracks.direction == 0.0) & (command != 0.0)))
         all_moving = bool(np.all(tracks.direction != 0.0))
+    if lanes:
+        return with_lanes(advance_tracks(grids, with_arrays(tracks), p, command, box, dt))
     if not any_starting:  # the same as below with nothing starting
         newest = clip(box, tracks.free[:, -1] + command * dt)
         if not all_moving:
