@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
-from sshc.estimation.plan import FilterPlan
+from sshc.estimation.plan import FeedbackReduction, FilterPlan
 from sshc.features.base import Step, replaced
 from sshc.features.evidence import FeedbackPositions
 from sshc.features.stall_tracks import (
@@ -116,35 +116,51 @@ class StallRestart:
         size = positions.shape[0]
         tracks = initial_tracks(grids, size, plan.params[0].d_c)
         restarts = np.zeros(size, dtype=np.int64)
+        # Every row of one parameter set's feedback on an affine map: reduced when the run is formed.
+        reduction = plan.reduction(0) if plan.affine is not None and plan.size == 1 else None
         if size != 1:
-            return StallState(grids, tracks, restarts)
+            return StallState(grids, tracks, restarts, False, None, reduction)
         box = plan.control_box
         lanes = _Lanes((0.0,) * plan.n_controls, tuple(box.lower.tolist()), tuple(box.upper.tolist()))
-        return StallState(grids, with_lanes(tracks), restarts, False, lanes)
+        return StallState(grids, with_lanes(tracks), restarts, False, lanes, reduction)
 
     def restart(self, state: StallState, step: Step) -> StallState:
         """Condition the tracks on this step's evidence; restart where a command reverses."""
         if not state.active:  # no track: no evidence to gather, nothing can reverse
             return state
-        tracks = gathered(state.grids, state.tracks, _evidence(step))
+        grids, tracks, restarts, active, lanes, reduction, _ = state
+        tracks = gathered(grids, tracks, _evidence(step, reduction))
         command = (
             step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
         )
-        lanes = state.lanes
-        if lanes is not None:  # one member: the test on Python floats
-            reverses = False
-            for d, c in zip(lanes.direction, command[0].tolist(), strict=True):
-                if d * c < 0.0:
-                    reverses = True
-                    break
-        else:
-            reverses = bool(np.any(tracks.direction * command < 0.0))
-        if not reverses:
-            grids, _, restarts, active, lanes = state
-            return tuple.__new__(StallState, (grids, tracks, restarts, active, lanes))
+        if lanes is None:
+            if not bool(np.any(tracks.direction * command < 0.0)):
+                return tuple.__new__(StallState, (grids, tracks, restarts, active, lanes, reduction, None))
+            return self._reversed(state._replace(tracks=tracks), step, command)
+        # One member: the tests on Python floats.
+        c = command.tolist()[0]
+        starting = False
+        for d, ci in zip(lanes.direction, c, strict=True):
+            if d * ci < 0.0:
+                return self._reversed(state._replace(tracks=tracks), step, command)
+            if d == 0.0 and ci != 0.0:
+                starting = True
+        if starting:  # the after hook begins the track where the restarts leave the estimate
+            return tuple.__new__(StallState, (grids, tracks, restarts, active, lanes, reduction, None))
+        # Nothing ends or begins: the free course moves on by this command now, as the after
+        # hook would move it (only the screen changes the command), and the after hook knows.
+        direction, start, free, log_likelihood, pending = tracks
+        if type(free) is not tuple:
+            free = with_lanes(tracks).free
+        free = moved_on_lanes(free, lanes.direction, c, lanes.lower, lanes.upper, step.plan.dt)
+        tracks = tuple.__new__(StallTracks, (direction, start, free, log_likelihood, pending))
+        return tuple.__new__(StallState, (grids, tracks, restarts, active, lanes, reduction, step))
+
+    def _reversed(self, state: StallState, step: Step, command: FloatArray) -> StallState:
+        """The restart where the command turned some tracked coordinate the other way."""
         m = step.plan.n_controls
         x = step.state.x
-        tracks, moved, which = restart_on_reversal(self, state.grids, tracks, x[:, :m], command)
+        tracks, moved, which = restart_on_reversal(self, state.grids, state.tracks, x[:, :m], command)
         state = _with_direction(state, tracks)
         if which.any():
             x, commands = restarted_state(step.plan, x, step.state.commands, moved, which)
@@ -172,30 +188,31 @@ class StallRestart:
 
     def after(self, state: StallState, step: Step) -> StallState:
         """Begin tracks where the command starts a coordinate moving; move the free courses on."""
-        assert step.start_positions is not None
+        if state.moved_for is step:  # the restart hook moved the free course on: nothing begins
+            return state
         command = (
             step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
         )
         lanes = state.lanes
         if lanes is not None:  # one member: the tests and the free course on Python floats
-            c = command[0].tolist()
-            starting = False
-            for di, ci in zip(lanes.direction, c, strict=True):
-                if di == 0.0 and ci != 0.0:
-                    starting = True
-                    break
-            if not starting:
-                if not state.active:
+            c = command.tolist()[0]
+            if not state.active:  # every direction is 0: a track begins where a command is not
+                for ci in c:
+                    if ci != 0.0:
+                        break
+                else:
                     return state  # no track and none beginning (as below)
-                grids, tracks, restarts, active, _ = state
+            elif not any(di == 0.0 and ci != 0.0 for di, ci in zip(lanes.direction, c, strict=True)):
+                grids, tracks, restarts, active, _, reduction, _ = state
                 direction, start, free, log_likelihood, pending = with_lanes(tracks)
                 free = moved_on_lanes(free, lanes.direction, c, lanes.lower, lanes.upper, step.plan.dt)
                 tracks = tuple.__new__(StallTracks, (direction, start, free, log_likelihood, pending))
-                return tuple.__new__(StallState, (grids, tracks, restarts, active, lanes))
+                return tuple.__new__(StallState, (grids, tracks, restarts, active, lanes, reduction, None))
         elif not state.active and not bool(np.any(command != 0.0)):
             # No track and none beginning: the free courses matter only to tracks, and a track
             # that begins sets its own, so advancing them would change nothing that is read.
             return state
+        assert step.start_positions is not None
         box = step.plan.control_box
         tracks = advance_tracks(state.grids, state.tracks, step.start_positions, command, box, step.plan.dt)
         if tracks.direction is state.tracks.direction:  # no track began
@@ -219,23 +236,23 @@ def _with_direction(state: StallState, tracks: StallTracks) -> StallState:
     return state._replace(tracks=tracks, active=bool(tracks.direction.any()), lanes=lanes)
 
 
-def _evidence(step: Step) -> FeedbackPositions | Unlocated | Unreduced:
+def _evidence(step: Step, reduction: FeedbackReduction | None) -> FeedbackPositions | Unlocated | Unreduced:
     """This step's evidence sample, to be located when the posteriors are formed where that
     costs less than now: for a map that is not affine (linearising is what costs), and with every
-    row of one affine reduction in use (located in one call for the run)."""
+    row of the plan's one affine ``reduction`` in use (located in one call for the run)."""
     if step.has_evidence:
         return step.evidence()
-    plan, feedback = step.plan, step.feedback
-    rows = step.evidence_rows()
+    feedback = step.feedback
+    # None (every row) is what evidence_rows finds when the screen passed every row.
+    rows = None if step.feedback_valid is None and step.feedback_finite else step.evidence_rows()
+    if rows is None and reduction is not None and feedback.flags.c_contiguous:
+        # A contiguous row is reduced by the same product alone or stacked with others.
+        return tuple.__new__(Unreduced, (reduction, feedback.copy()))
+    plan = step.plan
     if plan.affine is None:
         x = step.state.x
         p = np.ascontiguousarray(x[:, : plan.n_controls])
         return Unlocated(plan, p, step.state.group_param[step.state.group], feedback.copy(), rows)
-    if rows is None and plan.size == 1 and feedback.flags.c_contiguous:
-        # A contiguous row is reduced by the same product alone or stacked with others.
-        red = plan.reduction(0)
-        if red is not None:
-            return Unreduced(red, feedback.copy())
     return step.evidence()
 
 
@@ -296,3 +313,7 @@ class StallState(NamedTuple):
     active: bool = False
     #: One member's directions and box as Python floats (None for a batch).
     lanes: _Lanes | None = None
+    #: The plan's reduction of every feedback row, if it has one parameter set and an affine map.
+    reduction: FeedbackReduction | None = None
+    #: The step whose command the restart hook has already moved the free course on by.
+    moved_for: object = None

@@ -336,12 +336,18 @@ def moved_on_lanes(
     ``clip(box, f + v dt)`` where a track runs (``f`` elsewhere), taking the bound where the
     value equals it as :func:`~sshc.features.base.clip` does (the command and the courses are
     finite)."""
+    last = free[-1]
     newest = []
-    for f, di, ci, lo, hi in zip(free[-1], direction, command, lower, upper, strict=True):
-        if di != 0.0:
-            f = f + ci * dt
-            f = f if f > lo else lo  # max(lo, f)
-            f = f if f < hi else hi  # min(hi, f)
+    for i in range(len(last)):
+        f = last[i]
+        if direction[i] != 0.0:
+            f = f + command[i] * dt
+            bound = lower[i]
+            if not f > bound:  # max(lower, f)
+                f = bound
+            bound = upper[i]
+            if not f < bound:  # min(upper, f)
+                f = bound
         newest.append(f)
     return (*free[1:], tuple(newest))
 
