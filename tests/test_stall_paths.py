@@ -157,7 +157,7 @@ def test_a_run_reduced_together_is_the_samples_located_one_by_one() -> None:
             sample = FeedbackPositions(rng.normal(0.0, 0.5, (1, 2)), np.linalg.inv(cov), cov)
             deferred, located = gathered(grids, deferred, sample), gathered(grids, located, sample)
         else:
-            deferred = gathered(grids, deferred, Unreduced(red, feedback.copy()))
+            deferred = gathered(grids, deferred, Unreduced(red, feedback.tolist()))
             alone = reduced_evidence(red, feedback)
             # the covariance copied: each sample formed on its own, as the batch form stacks them
             located = gathered(grids, located, alone._replace(covariance=alone.covariance.copy()))

@@ -247,7 +247,7 @@ def _evidence(step: Step, reduction: FeedbackReduction | None) -> FeedbackPositi
     rows = None if step.feedback_valid is None and step.feedback_finite else step.evidence_rows()
     if rows is None and reduction is not None and feedback.flags.c_contiguous:
         # A contiguous row is reduced by the same product alone or stacked with others.
-        return tuple.__new__(Unreduced, (reduction, feedback.copy()))
+        return tuple.__new__(Unreduced, (reduction, feedback.tolist()))
     plan = step.plan
     if plan.affine is None:
         x = step.state.x

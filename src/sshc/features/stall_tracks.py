@@ -11,12 +11,11 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
 
-from sshc._validate import BoolArray, FloatArray
-from sshc.estimation.plan import FeedbackReduction, FilterPlan
+from sshc._validate import FloatArray
 from sshc.features.base import clip, replaced
-from sshc.features.evidence import FeedbackPositions, evidence_from, reduced_evidence, reduced_positions
+from sshc.features.evidence import FeedbackPositions
+from sshc.features.stall_runs import Sample, Unlocated, Unreduced, free_run, located_run, run_added
 from sshc.synergy.base import Box
 
 __all__ = [
@@ -42,86 +41,8 @@ __all__ = [
 #: Evidence samples gathered before they are added to the posteriors in one pass (the sum is
 #: formed in the same order, so the posteriors are the same bits as adding them one by one).
 PENDING = 32
-
-
-class Unlocated(NamedTuple):
-    """A feedback sample whose positions are still to be found
-    (:func:`~sshc.features.evidence.evidence_from`'s arguments for its B members)."""
-
-    plan: FilterPlan
-    p: FloatArray
-    params: NDArray[np.intp]
-    feedback: FloatArray
-    valid: BoolArray | None
-
-
-class Unreduced(NamedTuple):
-    """A feedback sample ``(B, N)`` of an affine map, every row used, whose positions are still to
-    be found (:func:`~sshc.features.evidence.reduced_positions` with ``reduction``)."""
-
-    reduction: FeedbackReduction
-    feedback: FloatArray
-
-
-#: A pending sample: its free course ``f_k`` ((B, M), or one member's M floats) and its evidence.
-Sample = tuple[Any, FeedbackPositions | Unlocated | Unreduced]
 #: One member's free course on Python floats: D + 1 samples of M coordinates, oldest first.
 Lanes = tuple[tuple[float, ...], ...]
-
-
-def _located_run(pending: tuple[Sample, ...], b: int) -> tuple[FloatArray, FloatArray]:
-    """The positions (K, B, M) and the diagonal of their covariances (K or 1, B, M) of the
-    pending samples, the :class:`Unlocated` ones located together in one call."""
-    evidence = [sample[1] for sample in pending]
-    first = evidence[0]
-    if isinstance(first, Unreduced):
-        red, feedback = first.reduction, []
-        for e in evidence:
-            if not (isinstance(e, Unreduced) and e.reduction is red):
-                break
-            feedback.append(e.feedback)
-        else:  # every row of one reduction at every step: one covariance for the whole run
-            return reduced_positions(red, np.stack(feedback)), np.diagonal(red.r_y)[None, None, :]
-    located: list[FeedbackPositions | None] = []
-    later: list[Unlocated] = []
-    for e in evidence:
-        if isinstance(e, Unlocated):
-            later.append(e)
-            located.append(None)
-        else:
-            located.append(reduced_evidence(e.reduction, e.feedback) if isinstance(e, Unreduced) else e)
-    if later:
-        together = _locate_together(later)
-        rows = iter(range(0, len(later) * b, b))
-        for k, sample in enumerate(located):
-            if sample is None:
-                i = next(rows)
-                part = slice(i, i + b)
-                located[k] = FeedbackPositions(
-                    together.positions[part], together.information[part], together.covariance[part]
-                )
-    done = [sample for sample in located if sample is not None]
-    positions = np.stack([sample.positions for sample in done])
-    covariance = done[0].covariance
-    if all(sample.covariance is covariance for sample in done):
-        return positions, np.einsum("bmm->bm", covariance)[None]
-    return positions, np.einsum("kbmm->kbm", np.stack([sample.covariance for sample in done]))
-
-
-def _locate_together(samples: list[Unlocated]) -> FeedbackPositions:
-    """:class:`Unlocated` samples of B members each, located in one call (stacked in order)."""
-    plan = samples[0].plan
-    valid = None
-    if any(s.valid is not None for s in samples):
-        every = np.ones(samples[0].feedback.shape, dtype=bool)
-        valid = np.concatenate([every if s.valid is None else s.valid for s in samples])
-    return evidence_from(
-        plan,
-        np.concatenate([s.p for s in samples]),
-        np.concatenate([s.params for s in samples]),
-        np.concatenate([s.feedback for s in samples]),
-        valid,
-    )
 
 
 class StallTracks(NamedTuple):
@@ -219,14 +140,6 @@ def gathered(
     return settled_tracks(grids, tracks) if len(pending) >= PENDING else tracks
 
 
-def _free_run(pending: tuple[Sample, ...], b: int, m: int) -> FloatArray:
-    """The pending samples' free courses ``f_k``, (K, B, M)."""
-    frees = [sample[0] for sample in pending]
-    if all(type(f) is tuple for f in frees):
-        return np.array(frees, dtype=np.float64).reshape(len(frees), 1, m)
-    return np.stack([np.reshape(np.asarray(f, dtype=np.float64), (b, m)) for f in frees])
-
-
 def settled_tracks(grids: tuple[FloatArray, ...], tracks: StallTracks) -> StallTracks:
     """The tracks with their pending evidence added to the posteriors, one sample after another.
 
@@ -238,50 +151,18 @@ def settled_tracks(grids: tuple[FloatArray, ...], tracks: StallTracks) -> StallT
         return tracks
     b, m = tracks.direction.shape
     pending = tracks.pending
-    k = len(pending)
-    free = _free_run(pending, b, m)  # (K, B, M)
-    positions, variance = _located_run(pending, b)  # (K, B, M), (K or 1, B, M)
+    free = free_run(pending, b, m)  # (K, B, M)
+    positions, variance = located_run(pending, b)  # (K, B, M), (K or 1, B, M)
     felt = variance > 0.0  # a coordinate no joint feels gathers nothing
     precision = np.where(felt, 1.0 / np.where(felt, variance, 1.0), 0.0)
     out = list(tracks.log_likelihood)
     for i, grid in enumerate(grids):
         direction = tracks.direction[:, i]
-        moving = direction != 0.0  # the rows whose values count (the others add 0)
-        active = moving[None, :] & felt[:, :, i]  # (K or 1, B)
-        if not active.any():
-            continue
-        # Contacts behind a track's start have log-likelihood -inf, and stay so: only the grid
-        # points some member still holds possible are added to.
-        ll = out[i]
-        alive = np.flatnonzero(ll[0] > -np.inf if b == 1 else (ll > -np.inf).any(axis=0))
-        if alive.size == 0:
-            continue
-        lo, hi = int(alive[0]), int(alive[-1]) + 1
-        points = grid[lo:hi]
-        # The run's rows one after another below the posterior: a sum over the leading axis adds
-        # them in order. The terms are formed in place: -0.5 / var_k * (m_k - min(f_k, c))^2.
-        rows = np.empty((k + 1, b, hi - lo))
-        rows[0] = ll[:, lo:hi]
-        term = rows[1:]
-        f = free[:, :, i, None]
-        up = direction > 0.0
-        if up[moving].all():
-            np.minimum(f, points, out=term)  # (K, B, S)
-        elif not up[moving].any():
-            np.maximum(f, points, out=term)
-        else:
-            term[...] = np.where(up[None, :, None], np.minimum(f, points), np.maximum(f, points))
-        np.subtract(positions[:, :, i, None], term, out=term)
-        np.square(term, out=term)
-        np.multiply(-0.5 * precision[:, :, i, None], term, out=term)
-        if not active.all():
-            np.copyto(term, 0.0, where=~active[:, :, None])
-        summed = np.add.reduce(rows, axis=0)
-        if lo == 0 and hi == grid.size:
-            out[i] = summed
-        else:
-            out[i] = ll.copy()
-            out[i][:, lo:hi] = summed
+        active = (direction != 0.0)[None, :] & felt[:, :, i]  # (K or 1, B)
+        if active.any():
+            out[i] = run_added(
+                grid, out[i], direction, free[:, :, i], positions[:, :, i], -0.5 * precision[:, :, i], active
+            )
     return tracks._replace(log_likelihood=tuple(out), pending=())
 
 
