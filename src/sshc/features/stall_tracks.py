@@ -186,8 +186,13 @@ def stall_quantiles(
         ordered = np.where(up[:, None], w, w[:, ::-1])
     cdf = np.cumsum(ordered, axis=1) / ordered.sum(axis=1, keepdims=True)
     out = []
+    last = grid.size - 1
     for q in qs:
-        index = np.minimum((cdf < q).sum(axis=1), grid.size - 1)
+        if up.shape[0] == 1:  # the same index and grid point without the arrays of one entry
+            i = min(int(np.count_nonzero(cdf < q)), last)
+            out.append(np.array([grid[i] if up[0] else grid[last - i]]))
+            continue
+        index = np.minimum((cdf < q).sum(axis=1), last)
         out.append(np.where(up, grid[index], grid[::-1][index]))
     return out
 
@@ -260,7 +265,7 @@ def advance_tracks(
         any_starting = bool(np.any((tracks.direction == 0.0) & (command != 0.0)))
         all_moving = bool(np.all(tracks.direction != 0.0))
     if lanes:
-        return with_lanes(advance_tracks(grids, with_arrays(tracks), p, command, box, dt))
+        return _begun_lanes(grids, tracks, p, command, box, dt)
     if not any_starting:  # the same as below with nothing starting
         newest = clip(box, tracks.free[:, -1] + command * dt)
         if not all_moving:
@@ -285,3 +290,36 @@ def advance_tracks(
     newest = np.where(moving, newest, free[:, -1])
     free = np.concatenate([free[:, 1:], newest[:, None, :]], axis=1)
     return StallTracks(direction, start, free, tuple(out), ())
+
+
+def _begun_lanes(
+    grids: tuple[FloatArray, ...],
+    tracks: StallTracks,
+    p: FloatArray,
+    command: FloatArray,
+    box: Box,
+    dt: float,
+) -> StallTracks:
+    """:func:`advance_tracks` of one member whose command starts a track, its free course kept as
+    :data:`Lanes`: the batch form's numbers, the copies made on Python floats."""
+    tracks = settled_tracks(grids, tracks)
+    c, at = command[0].tolist(), p[0].tolist()
+    starting = [di == 0.0 and ci != 0.0 for di, ci in zip(tracks.direction[0].tolist(), c, strict=True)]
+    signs = [
+        (1.0 if ci > 0.0 else -1.0) if s else di  # sign(command) where a track starts
+        for s, ci, di in zip(starting, c, tracks.direction[0].tolist(), strict=True)
+    ]
+    start = [pi if s else si for s, pi, si in zip(starting, at, tracks.start[0].tolist(), strict=True)]
+    free = tuple(
+        tuple(pi if s else fi for s, pi, fi in zip(starting, at, row, strict=True)) for row in tracks.free
+    )
+    out = list(tracks.log_likelihood)
+    for i, grid in enumerate(grids):
+        if starting[i]:
+            # Uniform prior over the grid ahead of the start (half a step of slack behind it).
+            ahead = signs[i] * (grid - at[i]) >= -0.5 * (grid[1] - grid[0])
+            out[i] = np.where(ahead, 0.0, -np.inf)[None]
+    direction = np.array([signs])
+    last = np.array([free[-1]])
+    newest = np.where(direction != 0.0, box.clip(last + command * dt), last)
+    return StallTracks(direction, np.array([start]), (*free[1:], tuple(newest[0].tolist())), tuple(out), ())
