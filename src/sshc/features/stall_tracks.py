@@ -2,8 +2,9 @@
 
 The state and pure functions behind :mod:`sshc.features.stall` (its docstring gives the model):
 the contact grids, the tracks a command begins and moves on, the evidence gathered from the
-feedback and added to the posteriors in runs, and the posterior's quantiles. Batch-first: ``B``
-members, ``M`` control coordinates, ``S_i`` grid points of coordinate ``i``.
+feedback and added to the posteriors in runs (:mod:`sshc.features.stall_runs`), and the
+posterior's quantiles. Batch-first: ``B`` members, ``M`` control coordinates, ``S_i`` grid points
+of coordinate ``i``; one member's free course may be kept on Python floats.
 """
 
 from __future__ import annotations
