@@ -188,7 +188,7 @@ class StallRestart:
 
     def after(self, state: StallState, step: Step) -> StallState:
         """Begin tracks where the command starts a coordinate moving; move the free courses on."""
-        if state.moved_for is step:  # the restart hook moved the free course on: nothing begins
+        if state.active and state.moved_for is step:  # moved on by the restart hook: nothing begins
             return state
         command = (
             step.command if step.command_finite else np.where(np.isfinite(step.command), step.command, 0.0)
