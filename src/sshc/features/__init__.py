@@ -2,7 +2,8 @@
 
 Fault handling (:mod:`~sshc.features.faults`, with gating in :mod:`~sshc.features.gating`), the
 stall and push restarts (:mod:`~sshc.features.stall` with its posteriors in
-:mod:`~sshc.features.stall_tracks`; :mod:`~sshc.features.push` with its noise estimate in
+:mod:`~sshc.features.stall_tracks` and their runs of evidence in :mod:`~sshc.features.stall_runs`;
+:mod:`~sshc.features.push` with its state in :mod:`~sshc.features.push_state`, its noise estimate in
 :mod:`~sshc.features.push_noise` and its scan in :mod:`~sshc.features.push_scan`; both weighing the
 evidence of :mod:`~sshc.features.evidence`), the rest model (:mod:`~sshc.features.rest`) and
 adaptive process noise (:mod:`~sshc.features.adaptive`). :mod:`~sshc.features.base` says what a feature is.
