@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step, clip
-from sshc.features.rest_cusum import CusumTracks, cusum_start, cusum_step, push_directions
+from sshc.features.rest_cusum import CusumTracks, cusum_start, cusum_step, push_geometry
 
 __all__ = ["RestHold", "RestState", "held_state", "resting"]
 
@@ -56,14 +56,23 @@ class RestHold:
     threshold : float
         CUSUM log-likelihood ratio above which the hand counts as moved, nats.
     size : float
-        The push the CUSUMs are tuned to, as its per-sample signal-to-noise ratio along its
-        direction (0.55: the paper's 0.3 push of one finger at its noise sd 0.548).
+        With ``push_size`` None: the push every CUSUM is tuned to, as its per-sample
+        signal-to-noise ratio along its direction (0.55: the paper's 0.3 push of the middle finger
+        at its noise sd 0.548).
+    push_size : float or None
+        The push the CUSUMs are tuned to in joint units: each direction's CUSUM takes the
+        signal-to-noise ratio a push of this size of its joint shows on the manifold
+        (``push_size`` times the direction's Mahalanobis length per joint unit,
+        :func:`~sshc.features.rest_cusum.push_geometry`; on the paper's hand at its noise, 0.3
+        gives 0.55 for the middle finger and 0.39 for the index and the thumb). None: every
+        CUSUM takes ``size``.
     """
 
     settle: int = 10
     push_test: bool = True
     threshold: float = 12.0
     size: float = 0.55
+    push_size: float | None = None
     name = "rest_hold"
 
     def __post_init__(self) -> None:
@@ -78,6 +87,13 @@ class RestHold:
                 raise ValueError(f"{name}: expected a real number, got {number!r}")
             if not (np.isfinite(number) and number > 0.0):
                 raise ValueError(f"{name}: must be a finite number > 0, got {number!r}")
+        push = self.push_size
+        if push is not None and (
+            isinstance(push, bool)
+            or not isinstance(push, (int, float, np.floating))
+            or not (np.isfinite(push) and push > 0.0)
+        ):
+            raise ValueError(f"push_size: must be None or a finite number > 0 (joint units), got {push!r}")
 
     def start(self, plan: FilterPlan, positions: FloatArray) -> RestState:
         """No rest yet (a controller starts as if the user had just stopped commanding)."""
@@ -95,6 +111,7 @@ class RestHold:
             reference=np.zeros((size, plan.n_controls)),
             directions=np.zeros((size, k, plan.n_controls)),
             gain=np.zeros((size, plan.n_controls, plan.n_joints)),
+            sizes=np.zeros((size, k)),
             tracks=cusum_start(size, k, plan.n_controls),
             restarts=zeros.copy(),
         )
@@ -109,6 +126,7 @@ class RestHold:
         x = step.state.x
         starting = holding & (rest == self.settle + 1)
         reference, directions, gain, tracks = state.reference, state.directions, state.gain, state.tracks
+        sizes = state.sizes
         if starting.any():
             # The rest begins: the reference is the estimate the hold keeps, the CUSUMs start at 0.
             reference = np.where(starting[:, None], x[:, :m], reference)
@@ -116,8 +134,10 @@ class RestHold:
             jac = np.asarray(plan.synergy.jacobian_batch(x[rows, :m]), dtype=np.float64)
             params = step.state.group_param[step.state.group]
             r_f = plan.r_f[np.zeros(rows.size, dtype=np.int64) if plan.size == 1 else params[rows]]
-            directions, gain = directions.copy(), gain.copy()
-            directions[rows], gain[rows] = push_directions(jac, r_f)
+            directions, gain, sizes = directions.copy(), gain.copy(), sizes.copy()
+            directions[rows], gain[rows], length = push_geometry(jac, r_f)
+            if self.push_size is not None:
+                sizes[rows] = float(self.push_size) * length
             fresh = cusum_start(rows.size, directions.shape[1], m)
             tracks = CusumTracks(*(_put(old, new, rows) for old, new in zip(tracks, fresh, strict=True)))
         testing = holding
@@ -130,8 +150,9 @@ class RestHold:
             posture = clip(limits, np.asarray(plan.synergy.evaluate_batch(reference), dtype=np.float64))
             residual = np.where(testing[:, None], step.feedback - posture, 0.0)
             innovation = np.einsum("bmn,bn->bm", gain, residual)
+            size = float(self.size) if self.push_size is None else sizes
             tracks, reference, fired, moved = cusum_step(
-                tracks, directions, innovation, z, reference, self.size, self.threshold, testing
+                tracks, directions, innovation, z, reference, size, self.threshold, testing
             )
             if moved.any():
                 reference = np.where(moved[:, None], clip(plan.control_box, reference), reference)
@@ -141,7 +162,9 @@ class RestHold:
             if fired.any():
                 step.diagnostics["push_restarts"] = fired
                 state = state._replace(restarts=state.restarts + fired)
-        return state._replace(reference=reference, directions=directions, gain=gain, tracks=tracks)
+        return state._replace(
+            reference=reference, directions=directions, gain=gain, sizes=sizes, tracks=tracks
+        )
 
     def after(self, state: RestState, step: Step) -> RestState:
         """Set the estimate of each resting member back to where it was when the step began."""
@@ -179,6 +202,8 @@ class RestState(NamedTuple):
         rest begins.
     gain : ndarray, shape (B, M, N)
         ``C J^T R_f^-1``: a joint-space residual's least-squares position change, set with them.
+    sizes : ndarray, shape (B, N)
+        With ``push_size``: each direction's per-sample signal-to-noise ratio, set with them.
     tracks : CusumTracks
     restarts : ndarray of int, shape (B,)
         How many times the push test restarted each member's estimate.
@@ -189,6 +214,7 @@ class RestState(NamedTuple):
     reference: FloatArray
     directions: FloatArray
     gain: FloatArray
+    sizes: FloatArray
     tracks: CusumTracks
     restarts: IntArray
 

@@ -15,9 +15,12 @@ not move). A push along another direction is seen by its projections on these.
 Each direction is scaled to unit Mahalanobis length (``d^T C^-1 d = 1``), so that its statistic
 ``t_k = d^T C^-1 e_k`` has unit variance at rest, and for a push of per-sample signal-to-noise
 ratio ``size`` along ``d`` the log-likelihood ratio of a sample is ``size t_k - size^2 / 2``
-(sign either way). Page's CUSUM of it (:func:`cusum_step`) is the optimal sequential test for a
-change of that size along that direction, the statistic of the Bayes detector of
-:mod:`sshc.scenarios.push_bound`; the test fires when any of the ``2 K`` CUSUMs passes the
+(sign either way). A unit push of joint ``n`` has Mahalanobis length ``l_n = sqrt(a_n^T C a_n)``
+on the manifold (:func:`push_geometry`), so a push of ``s`` joint units has ``size = s l_n``,
+each direction its own (``size`` may be one number or one per direction). Page's CUSUM of it
+(:func:`cusum_step`) is the optimal sequential test for a change of that size along that
+direction, the statistic of the Bayes detectors of :mod:`sshc.scenarios.push_bound` and, one size
+per joint, :mod:`sshc.scenarios.push_bank`; the test fires when any of the ``2 K`` CUSUMs passes the
 threshold. Where it fires, the hand has been displaced since the CUSUM's last zero (its onset):
 the estimate restarts at the mean of ``z`` since then, and from there keeps absorbing the samples
 that follow (a position held with no process noise: the running mean of the feedback since the
@@ -34,7 +37,26 @@ import numpy as np
 
 from sshc._validate import BoolArray, FloatArray
 
-__all__ = ["CusumTracks", "cusum_start", "cusum_step", "push_directions"]
+__all__ = ["CusumTracks", "cusum_start", "cusum_step", "push_directions", "push_geometry"]
+
+
+def push_geometry(jacobian: FloatArray, r_f: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`push_directions` and each direction's Mahalanobis length per unit joint push.
+
+    Returns the rows (B, N, M) and the gain (B, M, N) of :func:`push_directions`, and ``l_n``,
+    shape (B, N): the per-sample signal-to-noise ratio on the manifold of a push of one joint unit
+    of joint ``n`` alone (``sqrt(a_n^T C a_n)``, ``a_n = J^T R_f^-1 u_n``; 0 where the row is zero).
+    """
+    r_inv_j = np.linalg.solve(r_f, jacobian)  # R^-1 J, (B, N, M): row n is (J^T R^-1 u_n)^T
+    information = np.einsum("bnm,bnk->bmk", jacobian, r_inv_j)  # C^-1 = J^T R^-1 J
+    covariance = np.linalg.pinv(information)
+    # Joint n: d = C a_n, so d^T C^-1 = a_n^T and d^T C^-1 d = a_n^T C a_n.
+    norm = np.einsum("bnm,bmk,bnk->bn", r_inv_j, covariance, r_inv_j)
+    felt = norm > 1e-12 * norm.max(axis=1, keepdims=True)
+    scale = np.where(felt, norm, np.inf) ** -0.5
+    gain = np.einsum("bmk,bnk->bmn", covariance, r_inv_j)
+    length = np.where(felt, np.sqrt(np.where(felt, norm, 0.0)), 0.0)
+    return np.asarray(r_inv_j * scale[:, :, None]), np.asarray(gain), np.asarray(length)
 
 
 def push_directions(jacobian: FloatArray, r_f: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -42,14 +64,8 @@ def push_directions(jacobian: FloatArray, r_f: FloatArray) -> tuple[FloatArray, 
     (B, N, N): rows ``d^T C^-1`` of unit Mahalanobis length, one per joint, shape (B, N, M) (a row
     whose direction no joint feels is zero: its CUSUM never rises), and ``K = C J^T R_f^-1``,
     shape (B, M, N), which takes a joint-space residual to its least-squares position change."""
-    r_inv_j = np.linalg.solve(r_f, jacobian)  # R^-1 J, (B, N, M): row n is (J^T R^-1 u_n)^T
-    information = np.einsum("bnm,bnk->bmk", jacobian, r_inv_j)  # C^-1 = J^T R^-1 J
-    covariance = np.linalg.pinv(information)
-    # Joint n: d = C a_n, so d^T C^-1 = a_n^T and d^T C^-1 d = a_n^T C a_n.
-    norm = np.einsum("bnm,bmk,bnk->bn", r_inv_j, covariance, r_inv_j)
-    scale = np.where(norm > 1e-12 * norm.max(axis=1, keepdims=True), norm, np.inf) ** -0.5
-    gain = np.einsum("bmk,bnk->bmn", covariance, r_inv_j)
-    return np.asarray(r_inv_j * scale[:, :, None]), np.asarray(gain)
+    rows, gain, _ = push_geometry(jacobian, r_f)
+    return rows, gain
 
 
 class CusumTracks(NamedTuple):
@@ -93,18 +109,21 @@ def cusum_step(
     innovation: FloatArray,
     z: FloatArray,
     reference: FloatArray,
-    size: float,
+    size: float | FloatArray,
     threshold: float,
     testing: BoolArray,
 ) -> tuple[CusumTracks, FloatArray, BoolArray, BoolArray]:
     """One sample of the members ``testing`` (B,): its ``innovation`` (B, M) against ``reference``
-    (B, M) and its position ``z`` (B, M).
+    (B, M) and its position ``z`` (B, M); ``size``: the per-sample signal-to-noise ratio of the
+    push each CUSUM is tuned to, one number or one per direction (B, K), both signs alike.
 
     Returns the new tracks, the new reference (B, M), which members fired (B,) and which moved
     their reference (B,: fired, or absorbing samples after an earlier restart). Members not
     testing keep their tracks and reference.
     """
     t = np.einsum("bkm,bm->bk", directions, innovation)
+    if np.ndim(size) > 0:
+        size = np.concatenate([np.asarray(size), np.asarray(size)], axis=1)
     llr = np.concatenate([t, -t], axis=1) * size - 0.5 * size * size
     value = tracks.value + llr
     quiet = value <= 0.0
