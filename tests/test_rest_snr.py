@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from sshc._validate import FloatArray
+from sshc.config import ControllerConfig, read_controller_config, write_controller_config
 from sshc.controllers.sshc import SSHController
 from sshc.estimation.defaults import default_params
 from sshc.features.rest import RestHold
@@ -112,3 +115,14 @@ def test_per_direction_sizes_equal_the_single_size_on_a_symmetric_map() -> None:
     assert a_summary["push_restarts"] > 0  # the low threshold makes the test fire on the noise
     assert a_summary == b_summary
     assert np.array_equal(a.joint_command, b.joint_command)
+
+
+def test_the_configuration_file_round_trips_push_size(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    for rest in (RestHold(push_size=0.3), RestHold(push_size=None, size=0.5)):
+        config = ControllerConfig(rest_hold=rest)
+        write_controller_config(config, path)
+        assert read_controller_config(path) == config
+    path.write_text("[rest_hold]\npush_size = -1.0\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="rest_hold: push_size"):
+        read_controller_config(path)

@@ -13,10 +13,12 @@ the controller does not already know. This feature says so:
   zero);
 - the only thing that moves a resting estimate is the model's own push test
   (:mod:`sshc.features.rest_cusum`, ``push_test``): CUSUMs of the feedback projected onto the
-  manifold, along the directions a push of one joint moves it, with the noise
-  ``R_f`` the filter assumes; where one fires, the estimate restarts at the mean of the feedback
-  since the push began and keeps absorbing the samples that follow. Compliance comes from the
-  evidence of a persistent displacement, not from a gain that also follows noise.
+  manifold, along the directions a push of one joint moves it, with the noise ``R_f`` the filter
+  assumes, each tuned to one signal-to-noise ratio ``size`` or, with ``push_size``, to the one a
+  push of that many joint units of its joint shows; where one fires, the estimate restarts at the
+  mean of the feedback since the push began and keeps absorbing the samples that follow.
+  Compliance comes from the evidence of a persistent displacement, not from a gain that also
+  follows noise.
 
 The covariance is left as the filter makes it, so when the user commands again the filter is in
 its usual steady state. With a command, or during the first ``settle`` samples of zero command,
