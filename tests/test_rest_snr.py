@@ -24,16 +24,18 @@ from sshc.synergy.linear import LinearSynergy, paper_synergy
 NOISE_SD = float(np.sqrt(0.3))
 
 
-@pytest.mark.parametrize("bad", [0.0, -0.3, float("nan"), float("inf"), True, "0.3"])
+@pytest.mark.parametrize("bad", [0.0, -0.3, float("nan"), float("inf"), True, "0.3", None])
 def test_push_size_is_checked_by_name(bad: object) -> None:
     with pytest.raises(ValueError, match=r"^push_size: ") as info:
         RestHold(push_size=bad)  # type: ignore[arg-type]
     assert "\n" not in str(info.value)
 
 
-def test_push_size_none_is_the_single_size_mode() -> None:
-    assert RestHold(push_size=None).push_size is None
-    assert RestHold(push_size=1).push_size == 1
+def test_the_default_tunes_each_direction_and_a_size_tunes_them_all() -> None:
+    assert RestHold().size is None and RestHold().push_size == 0.3
+    assert RestHold(size=0.55).size == 0.55 and RestHold(push_size=1).push_size == 1
+    with pytest.raises(ValueError, match=r"^size: "):
+        RestHold(size=0.0)
 
 
 def test_each_directions_size_is_the_snr_of_its_joints_push_on_the_manifold() -> None:
@@ -119,7 +121,7 @@ def test_per_direction_sizes_equal_the_single_size_on_a_symmetric_map() -> None:
 
 def test_the_configuration_file_round_trips_push_size(tmp_path: Path) -> None:
     path = tmp_path / "c.toml"
-    for rest in (RestHold(push_size=0.3), RestHold(push_size=None, size=0.5)):
+    for rest in (RestHold(), RestHold(push_size=0.2), RestHold(size=0.55, threshold=12.0)):
         config = ControllerConfig(rest_hold=rest)
         write_controller_config(config, path)
         assert read_controller_config(path) == config
