@@ -13,7 +13,7 @@ from sshc.controllers.sshc import SSHController
 from sshc.estimation.defaults import default_params
 from sshc.features.rest import RestHold
 from sshc.features.rest_cusum import cusum_start, cusum_step, push_directions, push_geometry
-from sshc.plants.kinematic import KinematicHand
+from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.scenarios import paper
 from sshc.scenarios.push_bank import bank_templates
 from sshc.scenarios.push_bound import push_snr
@@ -27,13 +27,15 @@ NOISE_SD = float(np.sqrt(0.3))
 @pytest.mark.parametrize("bad", [0.0, -0.3, float("nan"), float("inf"), True, "0.3", None])
 def test_push_size_is_checked_by_name(bad: object) -> None:
     with pytest.raises(ValueError, match=r"^push_size: ") as info:
-        RestHold(push_size=bad)  # type: ignore[arg-type]
+        RestHold(push_size=bad)
     assert "\n" not in str(info.value)
 
 
-def test_the_default_tunes_each_direction_and_a_size_tunes_them_all() -> None:
-    assert RestHold().size is None and RestHold().push_size == 0.3
-    assert RestHold(size=0.55).size == 0.55 and RestHold(push_size=1).push_size == 1
+def test_the_default_tunes_each_direction_and_per_direction_false_tunes_them_all() -> None:
+    assert RestHold().per_direction and RestHold().push_size == 0.3 and RestHold().size == 0.55
+    assert not RestHold(per_direction=False).per_direction
+    with pytest.raises(ValueError, match=r"^per_direction: "):
+        RestHold(per_direction=1)
     with pytest.raises(ValueError, match=r"^size: "):
         RestHold(size=0.0)
 
@@ -109,7 +111,8 @@ def test_per_direction_sizes_equal_the_single_size_on_a_symmetric_map() -> None:
     push_size = 0.3
     scenario = Scenario("rest", np.zeros((1500, 2)), np.zeros(2), dt=paper.DT)
     runs = []
-    single = RestHold(threshold=4.0, size=float(push_size * length[0]))
+    assert push_size * length[0] < RestHold().size  # the cap does not bind
+    single = RestHold(threshold=4.0, size=float(push_size * length[0]), per_direction=False)
     for rest in (RestHold(threshold=4.0, push_size=push_size), single):
         ctl = SSHController(default_params(g, feedback_variance=NOISE_SD**2), features=(rest,))
         runs.append((simulate(ctl, hand, scenario, np.random.default_rng(8)), ctl.summary()))
@@ -121,10 +124,26 @@ def test_per_direction_sizes_equal_the_single_size_on_a_symmetric_map() -> None:
 
 def test_the_configuration_file_round_trips_push_size(tmp_path: Path) -> None:
     path = tmp_path / "c.toml"
-    for rest in (RestHold(), RestHold(push_size=0.2), RestHold(size=0.55, threshold=12.0)):
+    for rest in (RestHold(), RestHold(push_size=0.2), RestHold(per_direction=False, threshold=12.0)):
         config = ControllerConfig(rest_hold=rest)
         write_controller_config(config, path)
         assert read_controller_config(path) == config
     path.write_text("[rest_hold]\npush_size = -1.0\n", encoding="utf-8")
     with pytest.raises(ValueError, match="rest_hold: push_size"):
         read_controller_config(path)
+
+
+def test_at_low_noise_every_direction_takes_the_largest_size() -> None:
+    # Paper's hand at sd 0.02: a 0.3 push of any finger shows 10-15 per sample, above the cap
+    # ``size``, so every CUSUM takes 0.55: the single-size model bit for bit.
+    sd = 0.02
+    runs = []
+    for per_direction in (True, False):
+        rest = RestHold(threshold=3.0, per_direction=per_direction)
+        ctl = SSHController(default_params(paper_synergy(), feedback_variance=sd**2), features=(rest,))
+        traj = simulate(ctl, paper_hand(noise_sd=sd), paper.hold_noise(), np.random.default_rng(2))
+        runs.append((traj, ctl.summary()))
+    (a, a_summary), (b, b_summary) = runs
+    assert a_summary["push_restarts"] > 0
+    assert a_summary == b_summary
+    assert np.array_equal(a.joint_command, b.joint_command)

@@ -15,7 +15,7 @@ the controller does not already know. This feature says so:
   (:mod:`sshc.features.rest_cusum`, ``push_test``): CUSUMs of the feedback projected onto the
   manifold, along the directions a push of one joint moves it, with the noise ``R_f`` the filter
   assumes, each tuned to the signal-to-noise ratio a push of ``push_size`` joint units of its
-  joint shows (or all to one ``size``); where one fires, the estimate restarts at the
+  joint shows, at most ``size`` (or all to ``size``); where one fires, the estimate restarts at the
   mean of the feedback since the push began and keeps absorbing the samples that follow.
   Compliance comes from the evidence of a persistent displacement, not from a gain that also
   follows noise.
@@ -58,24 +58,29 @@ class RestHold:
     threshold : float
         CUSUM log-likelihood ratio above which the hand counts as moved, nats (11.75: on the
         paper's hand at its noise, about as many false restarts as the single size at 12).
-    size : float or None
-        None: each direction's CUSUM is tuned to ``push_size`` (below). A number: every CUSUM is
-        tuned to the push of this per-sample signal-to-noise ratio along its direction, whatever
-        the joint (0.55, with ``threshold`` 12, is the former rest model: the paper's 0.3 push of
-        the middle finger at its noise sd 0.548); ``push_size`` is then not used.
+    size : float
+        With ``per_direction``: the largest per-sample signal-to-noise ratio a CUSUM is tuned to
+        (a CUSUM tuned to more is a test of a few samples, whose false alarms follow the noise's
+        tails rather than the threshold; at low noise every direction takes it). Without: the
+        push every CUSUM is tuned to, as its per-sample signal-to-noise ratio along its direction,
+        whatever the joint (0.55 with ``threshold`` 12 is the former rest model: the paper's 0.3
+        push of the middle finger at its noise sd 0.548).
+    per_direction : bool
+        Whether each direction's CUSUM is tuned to its own joint's push of ``push_size``.
     push_size : float
-        The push the CUSUMs are tuned to, in joint units: each direction's CUSUM takes the
-        per-sample signal-to-noise ratio a push of this size of its joint shows on the manifold
-        (``push_size`` times the direction's Mahalanobis length per joint unit,
-        :func:`~sshc.features.rest_cusum.push_geometry`, with the ``R_f`` the filter assumes; on
-        the paper's hand at its noise 0.3 gives 0.55 for the middle finger, 0.39 for the index
-        and the thumb).
+        With ``per_direction``, the push the CUSUMs are tuned to, in joint units: each direction's
+        CUSUM takes the per-sample signal-to-noise ratio a push of this size of its joint shows on
+        the manifold (``push_size`` times the direction's Mahalanobis length per joint unit,
+        :func:`~sshc.features.rest_cusum.push_geometry`, with the ``R_f`` the filter assumes),
+        at most ``size``; on the paper's hand at its noise 0.3 gives 0.548 for the middle finger,
+        0.387 for the index and the thumb.
     """
 
     settle: int = 10
     push_test: bool = True
     threshold: float = 11.75
-    size: float | None = None
+    size: float = 0.55
+    per_direction: bool = True
     push_size: float = 0.3
     name = "rest_hold"
 
@@ -85,10 +90,10 @@ class RestHold:
             raise ValueError(f"settle: must be an integer >= 1, got {value!r}")
         if not isinstance(self.push_test, bool):
             raise ValueError(f"push_test: must be True or False, got {self.push_test!r}")
+        if not isinstance(self.per_direction, bool):
+            raise ValueError(f"per_direction: must be True or False, got {self.per_direction!r}")
         for name in ("threshold", "size", "push_size"):
             number = getattr(self, name)
-            if name == "size" and number is None:
-                continue
             if isinstance(number, bool) or not isinstance(number, (int, float, np.floating)):
                 raise ValueError(f"{name}: expected a real number, got {number!r}")
             if not (np.isfinite(number) and number > 0.0):
@@ -135,8 +140,8 @@ class RestHold:
             r_f = plan.r_f[np.zeros(rows.size, dtype=np.int64) if plan.size == 1 else params[rows]]
             directions, gain, sizes = directions.copy(), gain.copy(), sizes.copy()
             directions[rows], gain[rows], length = push_geometry(jac, r_f)
-            if self.size is None:
-                sizes[rows] = float(self.push_size) * length
+            if self.per_direction:
+                sizes[rows] = np.minimum(float(self.push_size) * length, float(self.size))
             fresh = cusum_start(rows.size, directions.shape[1], m)
             tracks = CusumTracks(*(_put(old, new, rows) for old, new in zip(tracks, fresh, strict=True)))
         testing = holding
@@ -149,7 +154,7 @@ class RestHold:
             posture = clip(limits, np.asarray(plan.synergy.evaluate_batch(reference), dtype=np.float64))
             residual = np.where(testing[:, None], step.feedback - posture, 0.0)
             innovation = np.einsum("bmn,bn->bm", gain, residual)
-            size = sizes if self.size is None else float(self.size)
+            size = sizes if self.per_direction else float(self.size)
             tracks, reference, fired, moved = cusum_step(
                 tracks, directions, innovation, z, reference, size, self.threshold, testing
             )
@@ -202,7 +207,7 @@ class RestState(NamedTuple):
     gain : ndarray, shape (B, M, N)
         ``C J^T R_f^-1``: a joint-space residual's least-squares position change, set with them.
     sizes : ndarray, shape (B, N)
-        With ``size`` None: each direction's per-sample signal-to-noise ratio, set with them.
+        With ``per_direction``: each direction's per-sample signal-to-noise ratio, set with them.
     tracks : CusumTracks
     restarts : ndarray of int, shape (B,)
         How many times the push test restarted each member's estimate.
