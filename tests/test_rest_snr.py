@@ -27,7 +27,7 @@ NOISE_SD = float(np.sqrt(0.3))
 @pytest.mark.parametrize("bad", [0.0, -0.3, float("nan"), float("inf"), True, "0.3", None])
 def test_push_size_is_checked_by_name(bad: object) -> None:
     with pytest.raises(ValueError, match=r"^push_size: ") as info:
-        RestHold(push_size=bad)
+        RestHold(push_size=bad)  # type: ignore[arg-type]
     assert "\n" not in str(info.value)
 
 
@@ -35,7 +35,7 @@ def test_the_default_tunes_each_direction_and_per_direction_false_tunes_them_all
     assert RestHold().per_direction and RestHold().push_size == 0.3 and RestHold().size == 0.55
     assert not RestHold(per_direction=False).per_direction
     with pytest.raises(ValueError, match=r"^per_direction: "):
-        RestHold(per_direction=1)
+        RestHold(per_direction=1)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"^size: "):
         RestHold(size=0.0)
 
