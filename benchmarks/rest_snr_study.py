@@ -1,8 +1,9 @@
 """The rest model's push test with one snr for every direction against each direction's own.
 
 Runs the reproduction's SSHC with the rest model (``sshc_rest`` of ``sshc bound roc``) on the
-paper's hand at its noise, with ``RestHold(size=0.55)`` (one snr, ``push_size`` None) and with
-``RestHold(push_size=0.3)`` (each direction the snr of a 0.3 push of its joint), at each threshold:
+paper's hand at its noise, with ``RestHold(per_direction=False)`` (one snr, 0.55, for every
+direction) and with ``RestHold()`` (each direction the snr of a 0.3 push of its joint), at each
+threshold:
 false alarms over N rests of 5 minutes (in runs of 100, the k-th on seed ``S + 1000 k``, as
 ``benchmarks/bank_bound_study.py --controller-rests N``) and the claims' along push over T trials
 (detected fraction and retained mean, as ``benchmarks/push_detection_study.py``).
@@ -25,7 +26,7 @@ from sshc.scenarios.push_roc import along_detections, rest_false_alarms, with_re
 from sshc.scenarios.reproduce import ReproduceConfig
 
 NOISE_SD = float(np.sqrt(0.3))
-MODES = {"one size": None, "per direction": 0.3}
+MODES = {"one size": False, "per direction": True}
 
 
 def main() -> None:
@@ -43,7 +44,7 @@ def main() -> None:
     print(f"  {'mode':14s}{'threshold':>10s}{'alarms':>8s}{'rests':>7s}{'FA/min':>9s}{'P_D':>7s}{'ret':>7s}")
     for mode in args.modes:
         for threshold in args.thresholds:
-            rest = RestHold(threshold=threshold, push_size=MODES[mode])
+            rest = RestHold(threshold=threshold, per_direction=MODES[mode])
             controller = with_rest_model(base, rest)
             alarms = 0
             for run in range(math.ceil(args.rests / 100)):
