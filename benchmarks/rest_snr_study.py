@@ -3,13 +3,12 @@
 Runs the reproduction's SSHC with the rest model (``sshc_rest`` of ``sshc bound roc``) on the
 paper's hand at its noise, with ``RestHold(per_direction=False)`` (one snr, 0.55, for every
 direction) and with ``RestHold()`` (each direction the snr of a 0.3 push of its joint), at each
-threshold:
-false alarms over N rests of 5 minutes (in runs of 100, the k-th on seed ``S + 1000 k``, as
-``benchmarks/bank_bound_study.py --controller-rests N``) and the claims' along push over T trials
-(detected fraction and retained mean, as ``benchmarks/push_detection_study.py``).
+threshold: false alarms over N rests of 5 minutes (in runs of 100, the k-th on seed
+``S + 1000 k``, as ``benchmarks/bank_bound_study.py --controller-rests N``) and the claims' along
+push over T trials (detected fraction and retained mean, as ``benchmarks/push_detection_study.py``).
 
     PYTHONPATH=src:benchmarks python benchmarks/rest_snr_study.py --seed 0 --rests 400 --trials 300 \\
-        --thresholds 11.5 12
+        --thresholds 11.5 11.75 12 --modes "per direction"
 """
 
 from __future__ import annotations
