@@ -13,10 +13,12 @@ the controller does not already know. This feature says so:
   zero);
 - the only thing that moves a resting estimate is the model's own push test
   (:mod:`sshc.features.rest_cusum`, ``push_test``): CUSUMs of the feedback projected onto the
-  manifold, along the directions a push of one joint moves it, with the noise
-  ``R_f`` the filter assumes; where one fires, the estimate restarts at the mean of the feedback
-  since the push began and keeps absorbing the samples that follow. Compliance comes from the
-  evidence of a persistent displacement, not from a gain that also follows noise.
+  manifold, along the directions a push of one joint moves it, with the noise ``R_f`` the filter
+  assumes, each tuned to the signal-to-noise ratio a push of ``push_size`` joint units of its
+  joint shows, at most ``size`` (or all to ``size``); where one fires, the estimate restarts at the
+  mean of the feedback since the push began and keeps absorbing the samples that follow.
+  Compliance comes from the evidence of a persistent displacement, not from a gain that also
+  follows noise.
 
 The covariance is left as the filter makes it, so when the user commands again the filter is in
 its usual steady state. With a command, or during the first ``settle`` samples of zero command,
@@ -35,7 +37,7 @@ from numpy.typing import NDArray
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step, clip
-from sshc.features.rest_cusum import CusumTracks, cusum_start, cusum_step, push_directions
+from sshc.features.rest_cusum import CusumTracks, cusum_start, cusum_step, push_geometry
 
 __all__ = ["RestHold", "RestState", "held_state", "resting"]
 
@@ -54,16 +56,32 @@ class RestHold:
     push_test : bool
         Whether the push test runs (False: the resting estimate never moves).
     threshold : float
-        CUSUM log-likelihood ratio above which the hand counts as moved, nats.
+        CUSUM log-likelihood ratio above which the hand counts as moved, nats (11.75: on the
+        paper's hand at its noise, about as many false restarts as the single size at 12).
     size : float
-        The push the CUSUMs are tuned to, as its per-sample signal-to-noise ratio along its
-        direction (0.55: the paper's 0.3 push of one finger at its noise sd 0.548).
+        With ``per_direction``: the largest per-sample signal-to-noise ratio a CUSUM is tuned to
+        (a CUSUM tuned to more is a test of a few samples, whose false alarms follow the noise's
+        tails rather than the threshold; at low noise every direction takes it). Without: the
+        push every CUSUM is tuned to, as its per-sample signal-to-noise ratio along its direction,
+        whatever the joint (0.55 with ``threshold`` 12 is the former rest model: the paper's 0.3
+        push of the middle finger at its noise sd 0.548).
+    per_direction : bool
+        Whether each direction's CUSUM is tuned to its own joint's push of ``push_size``.
+    push_size : float
+        With ``per_direction``, the push the CUSUMs are tuned to, in joint units: each direction's
+        CUSUM takes the per-sample signal-to-noise ratio a push of this size of its joint shows on
+        the manifold (``push_size`` times the direction's Mahalanobis length per joint unit,
+        :func:`~sshc.features.rest_cusum.push_geometry`, with the ``R_f`` the filter assumes),
+        at most ``size``; on the paper's hand at its noise 0.3 gives 0.548 for the middle finger,
+        0.387 for the index and the thumb.
     """
 
     settle: int = 10
     push_test: bool = True
-    threshold: float = 12.0
+    threshold: float = 11.75
     size: float = 0.55
+    per_direction: bool = True
+    push_size: float = 0.3
     name = "rest_hold"
 
     def __post_init__(self) -> None:
@@ -72,7 +90,9 @@ class RestHold:
             raise ValueError(f"settle: must be an integer >= 1, got {value!r}")
         if not isinstance(self.push_test, bool):
             raise ValueError(f"push_test: must be True or False, got {self.push_test!r}")
-        for name in ("threshold", "size"):
+        if not isinstance(self.per_direction, bool):
+            raise ValueError(f"per_direction: must be True or False, got {self.per_direction!r}")
+        for name in ("threshold", "size", "push_size"):
             number = getattr(self, name)
             if isinstance(number, bool) or not isinstance(number, (int, float, np.floating)):
                 raise ValueError(f"{name}: expected a real number, got {number!r}")
@@ -95,6 +115,7 @@ class RestHold:
             reference=np.zeros((size, plan.n_controls)),
             directions=np.zeros((size, k, plan.n_controls)),
             gain=np.zeros((size, plan.n_controls, plan.n_joints)),
+            sizes=np.zeros((size, k)),
             tracks=cusum_start(size, k, plan.n_controls),
             restarts=zeros.copy(),
         )
@@ -109,6 +130,7 @@ class RestHold:
         x = step.state.x
         starting = holding & (rest == self.settle + 1)
         reference, directions, gain, tracks = state.reference, state.directions, state.gain, state.tracks
+        sizes = state.sizes
         if starting.any():
             # The rest begins: the reference is the estimate the hold keeps, the CUSUMs start at 0.
             reference = np.where(starting[:, None], x[:, :m], reference)
@@ -116,8 +138,10 @@ class RestHold:
             jac = np.asarray(plan.synergy.jacobian_batch(x[rows, :m]), dtype=np.float64)
             params = step.state.group_param[step.state.group]
             r_f = plan.r_f[np.zeros(rows.size, dtype=np.int64) if plan.size == 1 else params[rows]]
-            directions, gain = directions.copy(), gain.copy()
-            directions[rows], gain[rows] = push_directions(jac, r_f)
+            directions, gain, sizes = directions.copy(), gain.copy(), sizes.copy()
+            directions[rows], gain[rows], length = push_geometry(jac, r_f)
+            if self.per_direction:
+                sizes[rows] = np.minimum(float(self.push_size) * length, float(self.size))
             fresh = cusum_start(rows.size, directions.shape[1], m)
             tracks = CusumTracks(*(_put(old, new, rows) for old, new in zip(tracks, fresh, strict=True)))
         testing = holding
@@ -130,8 +154,9 @@ class RestHold:
             posture = clip(limits, np.asarray(plan.synergy.evaluate_batch(reference), dtype=np.float64))
             residual = np.where(testing[:, None], step.feedback - posture, 0.0)
             innovation = np.einsum("bmn,bn->bm", gain, residual)
+            size = sizes if self.per_direction else float(self.size)
             tracks, reference, fired, moved = cusum_step(
-                tracks, directions, innovation, z, reference, self.size, self.threshold, testing
+                tracks, directions, innovation, z, reference, size, self.threshold, testing
             )
             if moved.any():
                 reference = np.where(moved[:, None], clip(plan.control_box, reference), reference)
@@ -141,7 +166,9 @@ class RestHold:
             if fired.any():
                 step.diagnostics["push_restarts"] = fired
                 state = state._replace(restarts=state.restarts + fired)
-        return state._replace(reference=reference, directions=directions, gain=gain, tracks=tracks)
+        return state._replace(
+            reference=reference, directions=directions, gain=gain, sizes=sizes, tracks=tracks
+        )
 
     def after(self, state: RestState, step: Step) -> RestState:
         """Set the estimate of each resting member back to where it was when the step began."""
@@ -179,6 +206,8 @@ class RestState(NamedTuple):
         rest begins.
     gain : ndarray, shape (B, M, N)
         ``C J^T R_f^-1``: a joint-space residual's least-squares position change, set with them.
+    sizes : ndarray, shape (B, N)
+        With ``per_direction``: each direction's per-sample signal-to-noise ratio, set with them.
     tracks : CusumTracks
     restarts : ndarray of int, shape (B,)
         How many times the push test restarted each member's estimate.
@@ -189,6 +218,7 @@ class RestState(NamedTuple):
     reference: FloatArray
     directions: FloatArray
     gain: FloatArray
+    sizes: FloatArray
     tracks: CusumTracks
     restarts: IntArray
 
