@@ -92,6 +92,8 @@ class FeedbackReduction(NamedTuple):
     r_state: FloatArray
     screen: FloatArray
     residual_offset: FloatArray
+    #: ``offset`` above ``residual_offset``, ``(M + N,)``: what ``screen @ p'_f`` is reduced by.
+    screen_offset: FloatArray
 
 
 @dataclass(frozen=True, eq=False)
@@ -231,7 +233,9 @@ class FilterPlan:
             lo = m * (1 + j)
             r_state[lo : lo + m, lo : lo + m] = r_c
         screen = np.concatenate([t_map, c_map])
-        out = FeedbackReduction(t_map, t_map @ origin, r_y, r_state, screen, screen[m:] @ origin)
+        offset, residual_offset = t_map @ origin, screen[m:] @ origin
+        screen_offset = np.concatenate([offset, residual_offset])
+        out = FeedbackReduction(t_map, offset, r_y, r_state, screen, residual_offset, screen_offset)
         for value in out:
             value.flags.writeable = False
         return out

@@ -76,12 +76,8 @@ def reduced_z(
     fb = measurement.feedback if members is None else measurement.feedback[members]
     window = measurement.window if members is None else measurement.window[members]
     screened = fb @ red.screen.T
-    z = np.empty((fb.shape[0], plan.n_state))
-    np.subtract(screened[:, :m], red.offset, out=z[:, :m])
-    z[:, m:] = window
-    residual = screened[:, m:]
-    residual -= red.residual_offset
-    return z, residual
+    screened -= red.screen_offset  # the offset and the residual's offset, entry by entry
+    return np.concatenate((screened[:, :m], window), axis=1), screened[:, m:]
 
 
 def reduced_factors(prior_p: FloatArray, red: FeedbackReduction, entry: Any) -> Any:
