@@ -25,6 +25,7 @@ Hooks are optional: the controller asks a feature which it has. Features talk th
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Protocol, TypeVar
 
 import numpy as np
@@ -37,7 +38,7 @@ from sshc.estimation.plan import FilterPlan
 from sshc.features.evidence import FeedbackPositions, feedback_evidence
 from sshc.synergy.base import Box
 
-__all__ = ["HOOKS", "Feature", "Step", "clip", "constant_mask", "replaced"]
+__all__ = ["HOOKS", "Feature", "Step", "clip", "constant_mask", "replaced", "replacer"]
 
 #: The hooks, in the order the controller calls them within a step.
 HOOKS = ("screen", "restart", "noise", "gate", "after", "guard")
@@ -92,7 +93,9 @@ class Step:
     """
 
     __slots__ = (
+        "_command_row",
         "_evidence",
+        "_feedback_row",
         "command",
         "command_finite",
         "diagnostics",
@@ -141,6 +144,8 @@ class Step:
         self.start_positions: FloatArray | None = None
         self.diagnostics: dict[str, Any] = {}
         self._evidence: FeedbackPositions | None = None
+        self._feedback_row: list[float] | None = None
+        self._command_row: tuple[FloatArray, list[float]] | None = None
 
     @property
     def size(self) -> int:
@@ -154,6 +159,21 @@ class Step:
             return constant_mask(self.feedback.shape, True)
         finite = np.isfinite(self.feedback)
         return finite if self.feedback_valid is None else finite & self.feedback_valid
+
+    def feedback_row(self) -> list[float]:
+        """The first member's feedback as read, as Python floats (made once; not to be changed)."""
+        row = self._feedback_row
+        if row is None:
+            row = self._feedback_row = self.feedback.tolist()[0]
+        return row
+
+    def command_row(self) -> list[float]:
+        """The first member's :attr:`command` as Python floats, made once for each array a hook
+        puts there (not to be changed)."""
+        cached = self._command_row
+        if cached is None or cached[0] is not self.command:
+            cached = self._command_row = (self.command, self.command.tolist()[0])
+        return cached[1]
 
     def evidence(self) -> FeedbackPositions:
         """Where the usable feedback puts each member's hand on the manifold (computed once)."""
@@ -210,3 +230,42 @@ def replaced(record: Record, **changes: Any) -> Record:
     for name, value in changes.items():
         values[index[name]] = value
     return tuple.__new__(cls, values)
+
+
+def replacer(cls: type[Record], *names: str) -> Callable[..., Record]:
+    """A function ``(record, *values) -> record``: :func:`replaced` of the fields ``names`` of the
+    NamedTuple class ``cls`` by ``values``, in that order, with the fields' places found once (a
+    hook that copies its state at every step makes one)."""
+    fields: tuple[str, ...] = cls._fields  # type: ignore[attr-defined]
+    unknown = [name for name in names if name not in fields]
+    if unknown or not names or len(set(names)) != len(names):
+        raise ValueError(f"names: expected distinct fields of {cls.__name__}, got {list(names)}")
+    index = [fields.index(name) for name in names]
+    new = tuple.__new__
+    if len(index) == 1:
+        (i,) = index
+
+        def replace_one(record: Record, value: Any) -> Record:
+            out = list(record)
+            out[i] = value
+            return new(cls, out)
+
+        return replace_one
+    if len(index) == 2:
+        i, j = index
+
+        def replace_two(record: Record, first: Any, second: Any) -> Record:
+            out = list(record)
+            out[i] = first
+            out[j] = second
+            return new(cls, out)
+
+        return replace_two
+
+    def replace_many(record: Record, *values: Any) -> Record:
+        out = list(record)
+        for i, value in zip(index, values, strict=True):
+            out[i] = value
+        return new(cls, out)
+
+    return replace_many

@@ -11,9 +11,19 @@ from numpy.typing import NDArray
 
 from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.layout import FilterState, expand
-from sshc.features.base import Step, replaced
+from sshc.features.base import Step, replaced, replacer
 
-__all__ = ["COUNTERS", "FaultState", "count", "frozen_covariance", "gate_inputs", "held_on"]
+__all__ = [
+    "COUNTERS",
+    "FaultState",
+    "count",
+    "frozen_covariance",
+    "gate_inputs",
+    "held_on",
+    "plain_batch",
+    "plain_row",
+    "plain_screen",
+]
 
 IntArray = NDArray[np.int64]
 
@@ -58,7 +68,9 @@ class FaultState(NamedTuple):
     lower: FloatArray
     upper: FloatArray
     watchdog_steps: int
-    last_accepted: FloatArray
+    #: The feedback accepted at the last step (NaN where none was), (B, N); None: one member's
+    #: is ``last_row``.
+    last_accepted: FloatArray | None
     jump_limit: FloatArray
     #: No command component counting towards or past the watchdog (``since_valid`` and
     #: ``timed_out`` all zero).
@@ -79,6 +91,8 @@ class FaultState(NamedTuple):
     last_restart: IntArray | None = None
     #: No member's gate is open from this ``steps`` count on.
     grace_until: int = 0
+    #: One member's last accepted feedback as Python floats, where ``last_accepted`` is None.
+    last_row: list[float] | None = None
 
 
 _S_F: dict[int, tuple[FloatArray, tuple[int, int], FloatArray]] = {}
@@ -164,3 +178,65 @@ def held_on(max_command: float, state: FaultState, step: Step, valid: BoolArray)
     step.feedback_valid = valid
     step.hold = np.ones(1, dtype=bool)
     return replaced(state, since_valid=state.since_valid + 1, quiet=False)
+
+
+def plain_row(state: FaultState, step: Step, max_command: float) -> list[float] | None:
+    """One member's feedback as Python floats when every reading lies within the plausible range
+    and no further from the last accepted one than its jump limit (infinite without gating), and
+    every command component is finite and at most ``max_command``: the screen then leaves
+    everything in. Otherwise None."""
+    lower, upper, limits = state.bounds
+    s = step.state
+    limit = limits[0] if len(limits) == 1 else limits[int(s.group_param[s.group[0]])]
+    accepted = state.last_accepted
+    last = state.last_row if accepted is None else accepted.tolist()[0]
+    row = step.feedback_row()
+    for x, lo, hi, y, d in zip(row, lower, upper, last, limit, strict=True):
+        if not lo <= x <= hi or abs(x - y) > d:
+            return None
+    for v in step.command_row():
+        if not abs(v) <= max_command:  # NaN fails this
+            return None
+    return row
+
+
+def plain_batch(state: FaultState, step: Step, max_command: float, gating: bool) -> bool:
+    """:func:`plain_row`'s test for a batch: True when the screen leaves everything in."""
+    q_f, v_c = step.feedback, step.command
+    if not (bool(np.all(q_f >= state.lower)) and bool(np.all(q_f <= state.upper))):
+        return False
+    if gating:
+        assert state.last_accepted is not None  # a batch keeps its arrays
+        jump_limit = state.jump_limit[step.state.group_param[step.state.group]]
+        if bool(np.any(np.abs(q_f - state.last_accepted) > jump_limit)):
+            return False
+    return bool(np.all(np.abs(v_c) <= max_command))
+
+
+# The screen's copies of the state at a plain step.
+_STEPPED = replacer(FaultState, "steps")
+_ACCEPTED = replacer(FaultState, "last_accepted", "steps")
+_ACCEPTED_ROW = replacer(FaultState, "last_accepted", "last_row", "steps")
+_ROW = replacer(FaultState, "last_row", "steps")
+
+
+def plain_screen(state: FaultState, step: Step, max_command: float, gating: bool) -> FaultState | None:
+    """The screen's new state when every reading is plausible, no reading jumps, every command
+    is valid and no component has timed out (what its general path finds in this case, in one
+    pass; the step's inputs are then marked finite), or None when the step is not plain."""
+    if step.feedback.shape[0] == 1:
+        row = plain_row(state, step, max_command)
+        if row is None:
+            return None
+        step.feedback_finite = step.command_finite = True
+        if not gating:
+            return _STEPPED(state, state.steps + 1)
+        if state.last_accepted is None:
+            return _ROW(state, row, state.steps + 1)
+        return _ACCEPTED_ROW(state, None, row, state.steps + 1)
+    if not plain_batch(state, step, max_command, gating):
+        return None
+    step.feedback_finite = step.command_finite = True
+    if gating:
+        return _ACCEPTED(state, step.feedback.copy(), state.steps + 1)
+    return _STEPPED(state, state.steps + 1)

@@ -36,8 +36,16 @@ import numpy as np
 
 from sshc._validate import BoolArray, FloatArray, as_positive
 from sshc.estimation.plan import FilterPlan
-from sshc.features.base import Step, replaced
-from sshc.features.fault_state import COUNTERS, FaultState, count, frozen_covariance, gate_inputs, held_on
+from sshc.features.base import Step, replaced, replacer
+from sshc.features.fault_state import (
+    COUNTERS,
+    FaultState,
+    count,
+    frozen_covariance,
+    gate_inputs,
+    held_on,
+    plain_screen,
+)
 from sshc.features.gating import (
     Gating,
     gate_feedback,
@@ -48,6 +56,9 @@ from sshc.features.gating import (
 
 #: Each counter but ``steps`` and the key of its rate in :meth:`FaultHandling.summary`.
 _RATE_KEYS = tuple((k, f"{k}_rate") for k in COUNTERS if k != "steps")
+
+# The guard's copy of the state at every step.
+_OUTPUT = replacer(FaultState, "recent", "last_output")
 
 
 # FaultState and COUNTERS live in fault_state and are re-exported: they are what this feature keeps.
@@ -134,14 +145,13 @@ class FaultHandling:
         """Decide which feedback rows and command components the filter may use."""
         counts = state.counts
         q_f, v_c = step.feedback, step.command
-        if state.quiet and state.all_alive and self.stuck_samples is None and self._plain(state, step):
+        if state.quiet and state.all_alive and self.stuck_samples is None:
             # Every reading plausible, no jump, every command valid, no component timed out: what
             # the general path below finds in this case, in one pass.
-            step.feedback_finite = step.command_finite = True
-            if self.gating is not None:
-                return replaced(state, last_accepted=q_f.copy(), steps=state.steps + 1)
-            return state._replace(steps=state.steps + 1)
-        state = state._replace(steps=state.steps + 1)
+            plain = plain_screen(state, step, self.max_command, self.gating is not None)
+            if plain is not None:
+                return plain
+        state = replaced(state, steps=state.steps + 1)
         finite_f = np.isfinite(q_f)
         valid = finite_f & (q_f >= state.lower) & (q_f <= state.upper)
         if not valid.all():
@@ -152,7 +162,8 @@ class FaultHandling:
             limit = state.jump_limit[group]
             # Compared only with a reading accepted the step before (NaN otherwise), so the sample
             # after a rejected jump, a gap or a dead spell is always taken.
-            jump = valid & (np.abs(q_f - state.last_accepted) > limit)
+            last = state.last_accepted if state.last_accepted is not None else np.array([state.last_row])
+            jump = valid & (np.abs(q_f - last) > limit)
             if jump.any():
                 count(counts, "jumps_rejected", jump)
                 valid = valid & ~jump
@@ -207,30 +218,6 @@ class FaultHandling:
         quiet = not (since.any() or timed_out.any())
         return state._replace(since_valid=since, timed_out=timed_out, quiet=quiet)
 
-    def _plain(self, state: FaultState, step: Step) -> bool:
-        """True when every reading lies within the plausible range and (with gating) no closer to
-        the last accepted one than its jump limit allows, and every command component is finite
-        and at most ``max_command``: the screen then leaves everything in."""
-        q_f, v_c = step.feedback, step.command
-        if q_f.shape[0] == 1:  # one member: the same comparisons on Python floats, fewer calls
-            # Without gating the jump limits are infinite: no difference exceeds them.
-            lower, upper, limits = state.bounds
-            s = step.state
-            limit = limits[0] if len(limits) == 1 else limits[int(s.group_param[s.group[0]])]
-            last = state.last_accepted[0].tolist()
-            for x, lo, hi, y, d in zip(q_f[0].tolist(), lower, upper, last, limit, strict=True):
-                if not lo <= x <= hi or abs(x - y) > d:
-                    return False
-            top = self.max_command
-            return all(abs(v) <= top for v in v_c[0].tolist())
-        if not (bool(np.all(q_f >= state.lower)) and bool(np.all(q_f <= state.upper))):
-            return False
-        if self.gating is not None:
-            jump_limit = state.jump_limit[step.state.group_param[step.state.group]]
-            if bool(np.any(np.abs(q_f - state.last_accepted) > jump_limit)):
-                return False
-        return bool(np.all(np.abs(v_c) <= self.max_command))
-
     def noise(self, state: FaultState, step: Step) -> FloatArray | None:
         """No position process noise for members that use no feedback this step."""
         if step.feedback_valid is None and (step.hold is step.no_hold or not step.hold.any()):
@@ -258,6 +245,8 @@ class FaultHandling:
             state = replaced(state, last_restart=restarted_at, grace_until=state.steps + state.grace_steps)
         if state.steps < state.grace_until:  # some member's estimate was moved a moment ago
             assert state.last_restart is not None
+            if state.last_restart.shape[0] == 1:
+                return state, None  # one member: the one moved (grace_until counts from its restart)
             open_gate = state.steps - state.last_restart < state.grace_steps
             if open_gate.all():
                 return state, None
@@ -362,7 +351,7 @@ class FaultHandling:
         q, position = step.joint_command, step.position
         assert q is not None and position is not None
         if q.shape[0] == 1:  # one member: its entries on Python floats
-            finite = all(map(math.isfinite, q[0].tolist())) and all(map(math.isfinite, position[0].tolist()))
+            finite = all(map(math.isfinite, q.tolist()[0])) and all(map(math.isfinite, position.tolist()[0]))
         else:  # a finite sum means every entry is finite (huge entries may overflow it: checked in full)
             finite = math.isfinite(q.sum()) and math.isfinite(position.sum())
         ok = None if finite else np.asarray(np.isfinite(q).all(axis=1) & np.isfinite(position).all(axis=1))
@@ -372,7 +361,7 @@ class FaultHandling:
             position = np.where(ok[:, None], position, state.recent[-1])
             step.joint_command, step.position = q, position
         # The positions are the step's own arrays, never written after the step: kept, not copied.
-        return replaced(state, recent=(*state.recent[1:], position), last_output=q.copy())
+        return _OUTPUT(state, (*state.recent[1:], position), q.copy())
 
     @staticmethod
     def with_alive(state: FaultState, joints: object, members: object, alive: bool) -> FaultState:

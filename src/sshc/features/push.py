@@ -129,8 +129,8 @@ class PushRestart:
                 tracks,
                 x,
                 step.evidence,
-                tuple(feedback[0].tolist()),
-                command[0].tolist(),
+                tuple(step.feedback_row() if feedback is step.feedback else feedback.tolist()[0]),
+                step.command_row() if command is step.command else command.tolist()[0],
                 r_f,
                 plan.control_box,
             )
@@ -213,8 +213,8 @@ def push_restart(
             one_member(tracks),
             p,  # the estimate is the whole of p
             located,
-            tuple(feedback[0].tolist()),
-            command[0].tolist(),
+            tuple(feedback.tolist()[0]),
+            command.tolist()[0],
             r_f,
             box,
         )
@@ -302,7 +302,7 @@ def _tested_one(
         reference = x[:, : reference.shape[1]].copy()
     if callable(located):
         located = located()
-    z = located.positions[0].tolist()
+    z = located.positions.tolist()[0]
     if end == len(positions) and end < LOG_LIMIT:  # appended() in place, written out
         positions.append(tuple(z))
         end += 1

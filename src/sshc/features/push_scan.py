@@ -19,7 +19,6 @@ the decisions, and so every output, are the scan's (tested). The bound holds onl
 from __future__ import annotations
 
 import math
-from operator import add, mul, sub
 from typing import NamedTuple
 
 import numpy as np
@@ -141,10 +140,13 @@ def skipped(
         return None
     if information is not source and information.tobytes() != data:
         return None
-    total = tuple(map(sub, map(add, total, position), reference))
+    total = tuple([(t + z) - r for t, z, r in zip(total, position, reference, strict=True)])
     norm2 = 0.0
     for t, row in zip(total, rows, strict=False):
-        norm2 += t * sum(map(mul, row, total))
+        s = 0.0  # sum()'s own order: from 0, entry by entry
+        for a, b in zip(row, total, strict=False):
+            s += a * b
+        norm2 += t * s
     reach = peaks[since] + math.sqrt(max(norm2, 0.0) / min_samples)
     if reach * reach >= 2.0 * scale * threshold * (1.0 - SCAN_SLACK):
         return None

@@ -138,7 +138,7 @@ class StallRestart:
                 return tuple.__new__(StallState, (grids, tracks, restarts, active, lanes, reduction, None))
             return self._reversed(state._replace(tracks=tracks), step, command)
         # One member: the tests on Python floats.
-        c = command.tolist()[0]
+        c = step.command_row() if command is step.command else command.tolist()[0]
         starting = False
         for d, ci in zip(lanes.direction, c, strict=True):
             if d * ci < 0.0:
@@ -195,7 +195,7 @@ class StallRestart:
         )
         lanes = state.lanes
         if lanes is not None:  # one member: the tests and the free course on Python floats
-            c = command.tolist()[0]
+            c = step.command_row() if command is step.command else command.tolist()[0]
             if not state.active:  # every direction is 0: a track begins where a command is not
                 for ci in c:
                     if ci != 0.0:
