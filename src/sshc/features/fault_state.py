@@ -189,7 +189,7 @@ def plain_row(state: FaultState, step: Step, max_command: float) -> list[float] 
     s = step.state
     limit = limits[0] if len(limits) == 1 else limits[int(s.group_param[s.group[0]])]
     accepted = state.last_accepted
-    last = state.last_row if accepted is None else accepted.tolist()[0]
+    last: list[float] = accepted.tolist()[0] if accepted is not None else state.last_row or []
     row = step.feedback_row()
     for x, lo, hi, y, d in zip(row, lower, upper, last, limit, strict=True):
         if not lo <= x <= hi or abs(x - y) > d:
