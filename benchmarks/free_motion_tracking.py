@@ -18,6 +18,7 @@ the gated joints.
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import numpy as np
 
@@ -29,8 +30,9 @@ from sshc_bench.models import make_controller, make_params, motion_stream
 WARM_UP = 1000
 
 
-def measure(variance: float, steps: int) -> dict[str, dict[str, float]]:
-    """Each controller's error figures and counts at feedback noise ``variance``."""
+def free_motion(variance: float, steps: int) -> tuple[Any, Any, np.ndarray]:
+    """The paper's parameters, the motion stream at feedback noise ``variance`` and where the
+    command puts the hand at each step ``(steps, M)``."""
     saved = bench_models.FEEDBACK_VARIANCE
     bench_models.FEEDBACK_VARIANCE = variance
     try:
@@ -44,28 +46,36 @@ def measure(variance: float, steps: int) -> dict[str, dict[str, float]]:
     for k in range(steps):
         p = box.clip(p + params.dt * stream.command[k])
         where[k] = p
+    return params, stream, where
+
+
+def tracking(ctl: SSHController, stream: Any, where: np.ndarray) -> dict[str, float]:
+    """``ctl``'s per-step error figures on ``stream`` after the warm-up, and its counts."""
+    position = np.empty_like(where)
+    for k in range(where.shape[0]):
+        ctl.step(stream.feedback[k], stream.command[k])
+        position[k] = ctl.position
+    error = np.abs(position[WARM_UP:] - where[WARM_UP:])
+    summary = ctl.summary()
+    return {
+        "p50": float(np.median(error)),
+        "p95": float(np.percentile(error, 95)),
+        "worst": float(error.max()),
+        "rms": float(np.sqrt(np.mean(error**2))),
+        "stall_restarts": summary.get("stall_restarts", 0.0),
+        "joints_gated": summary.get("joints_gated", 0.0),
+    }
+
+
+def measure(variance: float, steps: int) -> dict[str, dict[str, float]]:
+    """Each controller's error figures and counts at feedback noise ``variance``."""
+    params, stream, where = free_motion(variance, steps)
     controllers = {
         "default": make_controller(params, default=True),
         "default, no stall restart": SSHController(params, features=feature_set(stall=False)),
         "filter alone": make_controller(params, default=False),
     }
-    out = {}
-    for name, ctl in controllers.items():
-        position = np.empty_like(where)
-        for k in range(steps):
-            ctl.step(stream.feedback[k], stream.command[k])
-            position[k] = ctl.position
-        error = np.abs(position[WARM_UP:] - where[WARM_UP:])
-        summary = ctl.summary()
-        out[name] = {
-            "p50": float(np.median(error)),
-            "p95": float(np.percentile(error, 95)),
-            "worst": float(error.max()),
-            "rms": float(np.sqrt(np.mean(error**2))),
-            "stall_restarts": summary.get("stall_restarts", 0.0),
-            "joints_gated": summary.get("joints_gated", 0.0),
-        }
-    return out
+    return {name: tracking(ctl, stream, where) for name, ctl in controllers.items()}
 
 
 def main() -> None:

@@ -20,6 +20,7 @@ from sshc.features.stall import (
     stall_grids,
     stall_quantile,
 )
+from sshc.features.stall_tracks import stall_quantiles
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
 from sshc.scenarios.simulate import Scenario, simulate
@@ -199,3 +200,56 @@ def test_the_default_controller_restarts_at_the_contact_with_readings_missing() 
     assert ctl.batch.last_step is not None
     assert ctl.batch.last_step.diagnostics["stall_restarts"].tolist() == [True]
     assert ctl.state.x[0, 0] < CONTACT_P1 + 0.01
+
+
+@pytest.mark.parametrize("value", [-0.1, 1.0, float("nan"), "0.5", True])
+def test_no_stall_prior_is_checked(value: object) -> None:
+    with pytest.raises(ValueError, match="no_stall_prior"):
+        StallRestart(no_stall_prior=value)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("up", [True, False])
+def test_no_stall_prior_puts_its_mass_on_the_edge_ahead(up: bool) -> None:
+    """A flat posterior over the A points ahead with prior mass pi on "no stop before the edge":
+    the edge's posterior mass is pi + (1 - pi) / A, the rest (1 - pi) / A each, so a quantile q
+    below 1 - pi is the point ceil(q A / (1 - pi)) - 1 points in from the start, and the median is
+    the edge once pi >= 1/2."""
+    grid = np.linspace(-1.0, 1.0, 201)
+    start = 81  # the motion starts at grid[start]
+    ahead = np.arange(grid.size) >= start if up else np.arange(grid.size) <= start
+    ll = np.where(ahead, 0.0, -np.inf)[None]
+    direction = np.array([1.0 if up else -1.0])
+    a = int(ahead.sum())
+    for prior in (0.2, 0.5, 0.7):
+        q20, median = stall_quantiles(grid, ll, direction, (0.2, 0.5), prior)
+        k = int(np.ceil(0.2 * a / (1.0 - prior) - 1e-12)) - 1
+        ordered = grid[ahead] if up else grid[ahead][::-1]
+        assert q20[0] == ordered[k]
+        edge = grid[-1] if up else grid[0]
+        if prior >= 0.5:
+            assert median[0] == edge
+        else:
+            assert median[0] == ordered[int(np.ceil(0.5 * a / (1.0 - prior) - 1e-12)) - 1]
+    # Without the prior: the uniform posterior's own quantiles, the same numbers as before.
+    for q in (0.2, 0.5):
+        assert (
+            stall_quantiles(grid, ll, direction, (q,), 0.0)[0][0] == stall_quantile(grid, ll, direction, q)[0]
+        )
+
+
+def test_no_stall_prior_restarts_less_in_free_motion_at_encoder_noise() -> None:
+    """Back and forth in free motion on the paper's hand at encoder noise (sd 0.02), legs of
+    2.4 s that never reach the box: a prior of 1/2 on "no stop" restarts at about half as many
+    reversals as the uniform prior (24 and 12 of 24 on this build)."""
+    params = default_params(paper_synergy(), feedback_variance=0.02**2)
+    counts = []
+    for prior in (0.0, 0.5):
+        ctl = SSHController(params, features=(StallRestart(no_stall_prior=prior),))
+        plant = paper_hand(noise_sd=0.02)
+        feedback = plant.reset(seed=3)
+        for k in range(2880):
+            v = np.array([0.4, -0.32]) * (1.0 if (k // 120) % 2 == 0 else -1.0)
+            feedback = plant.step(ctl.step(feedback, v))
+        counts.append(ctl.summary()["stall_restarts"])
+    assert counts[0] >= 15
+    assert counts[1] <= 0.7 * counts[0]

@@ -93,17 +93,24 @@ class StallRestart:
         when the command reverses (if it had run past it and past the median); in (0, 1).
     grid_step : float
         Spacing of the contact grid, control-space units.
+    no_stall_prior : float
+        Prior probability that nothing stopped the hand before the box's edge, in [0, 1) (0: the
+        uniform prior over the grid ahead). Above 0 a reversal in free motion restarts less
+        often; at the paper's noise a release is then later (docs/results.md).
     """
 
     restart_quantile: float = 0.2
     grid_step: float = 0.002
+    no_stall_prior: float = 0.0
     name = "stall_restart"
 
     def __post_init__(self) -> None:
-        for name in ("restart_quantile", "grid_step"):
+        for name in ("restart_quantile", "grid_step", "no_stall_prior"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise ValueError(f"{name}: expected a real number, got {value!r}")
+        if not 0.0 <= self.no_stall_prior < 1.0:
+            raise ValueError(f"no_stall_prior: must lie in [0, 1), got {self.no_stall_prior!r}")
         if not 0.0 < self.restart_quantile < 1.0:
             raise ValueError(f"restart_quantile: must lie in (0, 1), got {self.restart_quantile!r}")
         if not (np.isfinite(self.grid_step) and self.grid_step > 0.0):
@@ -279,7 +286,9 @@ def restart_on_reversal(
             continue
         direction = tracks.direction[:, i]
         # The estimate has run past the stall if it is past the median (and past the restart point).
-        s, median = stall_quantiles(grid, tracks.log_likelihood[i], direction, (q, 0.5))
+        s, median = stall_quantiles(
+            grid, tracks.log_likelihood[i], direction, (q, 0.5), settings.no_stall_prior
+        )
         past = rows & (direction * (p[:, i] - s) > 0.0) & (direction * (p[:, i] - median) > 0.0)
         p[:, i] = np.where(past, s, p[:, i])
         moved[:, i] = past

@@ -176,15 +176,27 @@ def stall_quantile(
 
 
 def stall_quantiles(
-    grid: FloatArray, log_likelihood: FloatArray, direction: FloatArray, qs: tuple[float, ...]
+    grid: FloatArray,
+    log_likelihood: FloatArray,
+    direction: FloatArray,
+    qs: tuple[float, ...],
+    no_stall: float = 0.0,
 ) -> list[FloatArray]:
-    """:func:`stall_quantile` of each of ``qs`` from one posterior's distribution function."""
+    """:func:`stall_quantile` of each of ``qs`` from one posterior's distribution function.
+
+    With ``no_stall`` > 0 the prior puts that mass on "nothing stopped the hand before the box's
+    edge" and spreads the rest uniformly over the grid ahead of the start. A stop at the edge is
+    no stop (the free course is clipped there), so that mass goes to the edge's grid point: its
+    weight is multiplied by ``1 + no_stall * A / (1 - no_stall)``, ``A`` the points ahead."""
     w = np.exp(log_likelihood - log_likelihood.max(axis=1, keepdims=True))
     up = direction > 0.0
     if up.shape[0] == 1:  # one member: the same numbers without selecting between both orders
         ordered = w if up[0] else np.ascontiguousarray(w[:, ::-1])
     else:
         ordered = np.where(up[:, None], w, w[:, ::-1])
+    if no_stall > 0.0:  # the edge ahead is the last point in this order; w is this call's own
+        ahead = np.count_nonzero(np.isfinite(log_likelihood), axis=1)
+        ordered[:, -1] *= 1.0 + no_stall * ahead / (1.0 - no_stall)
     cdf = np.cumsum(ordered, axis=1) / ordered.sum(axis=1, keepdims=True)
     out = []
     last = grid.size - 1
