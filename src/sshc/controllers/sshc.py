@@ -213,9 +213,10 @@ class BatchedSSHC:
             states[i] = hook(states[i], step)
         for i, hook in hooks["restart"]:
             states[i] = hook(states[i], step)
-        step.start_positions = step.state.x[:, : plan.n_controls]
+        step.started()
         if step.state.x is not step.initial_state.x:  # a restart hook moved some estimate
-            moved = np.any(step.start_positions != step.initial_state.x[:, : plan.n_controls], axis=1)
+            m = plan.n_controls
+            moved = np.any(step.state.x[:, :m] != step.initial_state.x[:, :m], axis=1)
             step.restarted = moved if moved.any() else None
         for i, hook in hooks["noise"]:
             factor = hook(states[i], step)

@@ -96,6 +96,7 @@ class Step:
         "_command_row",
         "_evidence",
         "_feedback_row",
+        "_start_state",
         "command",
         "command_finite",
         "diagnostics",
@@ -115,7 +116,6 @@ class Step:
         "q_scale",
         "r_scale",
         "restarted",
-        "start_positions",
         "state",
     )
 
@@ -141,7 +141,7 @@ class Step:
         self.posterior: Posterior | None = None
         self.joint_command: FloatArray | None = None
         self.position: FloatArray | None = None
-        self.start_positions: FloatArray | None = None
+        self._start_state: FilterState | None = None
         self.diagnostics: dict[str, Any] = {}
         self._evidence: FeedbackPositions | None = None
         self._feedback_row: list[float] | None = None
@@ -150,6 +150,18 @@ class Step:
     @property
     def size(self) -> int:
         return self.state.size
+
+    def started(self) -> None:
+        """Record :attr:`state` as the one the prediction starts from (the controller calls this
+        once the ``restart`` hooks have run)."""
+        self._start_state = self.state
+
+    @property
+    def start_positions(self) -> FloatArray | None:
+        """``(B, M)``: the estimates the prediction started from (after the ``restart`` hooks), or
+        None before it."""
+        start = self._start_state
+        return None if start is None else start.x[:, : self.plan.n_controls]
 
     def usable_feedback(self) -> BoolArray:
         """``(B, N)``: the rows the filter may use (finite, and valid by ``screen``)."""

@@ -136,7 +136,7 @@ def feedback_nis(w: FloatArray, residual: FloatArray) -> FloatArray:
         if _PYTHON_WIDTHS is None:
             _PYTHON_WIDTHS = _einsum_widths()
         if w.shape[1] in _PYTHON_WIDTHS and residual.shape[1] in _PYTHON_WIDTHS:
-            return np.array([_squares(w[0].tolist()) + _squares(residual[0].tolist())])
+            return np.array([_squares(w.tolist()[0]) + _squares(residual.tolist()[0])])
     return np.einsum("bi,bi->b", w, w) + np.einsum("bi,bi->b", residual, residual)
 
 

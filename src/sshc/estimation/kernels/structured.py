@@ -54,7 +54,6 @@ from sshc.estimation.kernels.reduced import (
     reduced_factors,
     reduced_single,
     reduced_stack,
-    reduced_z,
 )
 from sshc.estimation.kernels.reduced import feedback_nis as reduced_feedback_nis
 from sshc.estimation.layout import FilterState
@@ -199,8 +198,10 @@ class StructuredKernel:
                 return None
         x_prior = state.x @ plan.transition_t
         _, gain_t, whiten_t, p_post = factors
-        if nis:
-            z, residual = reduced_z(plan, Measurement(feedback, window), red, None)
+        if nis:  # reduced_z's numbers, written out
+            screened = feedback @ red.screen.T
+            screened -= red.screen_offset
+            z, residual = np.concatenate((screened[:, :m], window), axis=1), screened[:, m:]
             nu = z - x_prior
             x = z - nu @ gain_t
             feedback_nis = reduced_feedback_nis(nu @ whiten_t, residual)
