@@ -5,6 +5,7 @@ Run from the repository root (needs ``valgrind`` with its headers and a C compil
     PYTHONPATH=src:benchmarks python benchmarks/instruction_counts.py held --size paper --steps 100
     PYTHONPATH=src:benchmarks python benchmarks/instruction_counts.py plain --size paper --steps 1000
     PYTHONPATH=src:benchmarks python benchmarks/instruction_counts.py features --size paper --steps 1000
+    PYTHONPATH=src:benchmarks python benchmarks/instruction_counts.py hooks --size paper --steps 200
 
 It runs itself under ``valgrind --tool=callgrind`` with collection off, and switches it on (client
 requests, through a small helper compiled on the fly) around the counted steps of each phase,
@@ -12,8 +13,12 @@ then prints thousands of instructions per step. ``held``: the phases of
 :mod:`held_step_cost` (motion, rest, the holds, no feedback), 50 untimed steps of each before its
 counted ones, after a cycle of warm-up. ``plain``: the default controller and the filter alone in
 the benchmark's motion and rest streams (seed 1) after 1000 steps of warm-up; ``features``: each
-default feature alone on the filter, likewise. Counts are deterministic (string hashing fixed):
-the same code and streams give the same figures on a busy machine.
+default feature alone on the filter, likewise; ``hooks``: the default controller in both streams,
+each of its feature hooks and the kernel's fused step counted on its own, one after the other over
+blocks of ``--steps`` steps (so each on other steps of the same stream), beside the whole step
+(which then includes the wrappers that switch the counting, about 1.5 thousand per part; ``plain``
+counts the step without them). Counts are deterministic (string hashing fixed): the same code and
+streams give the same figures on a busy machine.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import os
 import subprocess
 import sys
 import tempfile
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +38,10 @@ HELPER = r"""
 #include <valgrind/callgrind.h>
 void counted_start(void) { CALLGRIND_ZERO_STATS; CALLGRIND_TOGGLE_COLLECT; }
 void counted_stop(const char *name) { CALLGRIND_TOGGLE_COLLECT; CALLGRIND_DUMP_STATS_AT(name); }
+void counted_zero(void) { CALLGRIND_ZERO_STATS; }
+void counted_dump(const char *name) { CALLGRIND_DUMP_STATS_AT(name); }
+void counted_pause(void) { CALLGRIND_TOGGLE_COLLECT; }
+void counted_resume(void) { CALLGRIND_TOGGLE_COLLECT; }
 """
 
 
@@ -56,6 +66,10 @@ def _phases(kind: str, size: str, steps: int, lib: ctypes.CDLL) -> None:
                 ctl.step(feedback[k], command[k])
             lib.counted_stop(name.encode())
         return
+    if kind == "hooks":
+        for stream in ("motion", "rest"):
+            _hook_phases(params, stream, steps, lib)
+        return
     runs: list[tuple[str, dict[str, object]]]
     if kind == "plain":
         runs = [("default", {"default": True}), ("filter alone", {"default": False})]
@@ -77,9 +91,60 @@ def _phases(kind: str, size: str, steps: int, lib: ctypes.CDLL) -> None:
             lib.counted_stop(f"{label}, {stream}".encode())
 
 
+def _hook_phases(params: object, stream: str, steps: int, lib: ctypes.CDLL) -> None:
+    """The default controller in ``stream``: the whole step, then each hook and the fused step
+    alone, each over its own block of ``steps`` steps (collection on only inside it)."""
+    from sshc_bench.models import make_controller, motion_stream, rest_lead, rest_stream
+
+    ctl = make_controller(params, default=True)  # type: ignore[arg-type]
+    batch = ctl.batch
+    counted: list[str | None] = [None]
+
+    def counted_part(part: Any, name: str) -> Any:
+        def run(*args: Any, **kwargs: Any) -> Any:
+            if counted[0] != name:
+                return part(*args, **kwargs)
+            lib.counted_resume()
+            try:
+                return part(*args, **kwargs)
+            finally:
+                lib.counted_pause()
+
+        return run
+
+    names = ["step"]
+    for stage, hooks in batch._hooks.items():
+        wrapped = []
+        for i, hook in hooks:
+            name = f"{stage}:{batch.features[i].name}"
+            names.append(name)
+            wrapped.append((i, counted_part(hook, name)))
+        batch._hooks[stage] = tuple(wrapped)
+    if batch._fused is not None:
+        names.append("fused step")
+        batch._fused = counted_part(batch._fused, "fused step")
+    lead = 1000 if stream == "motion" else max(rest_lead(params), 1000)  # type: ignore[arg-type]
+    make = motion_stream if stream == "motion" else rest_stream
+    inputs = make(params, lead + steps * len(names), np.random.default_rng(1))  # type: ignore[arg-type]
+    for k in range(lead):
+        ctl.step(inputs.feedback[k], inputs.command[k])
+    k = lead
+    for name in names:
+        counted[0] = name
+        lib.counted_zero()
+        for _ in range(steps):
+            if name == "step":
+                lib.counted_resume()
+            ctl.step(inputs.feedback[k], inputs.command[k])
+            if name == "step":
+                lib.counted_pause()
+            k += 1
+        lib.counted_dump(f"{stream} {name}".encode())  # collection is off between the parts
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("kind", choices=("held", "plain", "features"))
+    parser.add_argument("kind", choices=("held", "plain", "features", "hooks"))
     parser.add_argument("--size", default="paper")
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--inner", help=argparse.SUPPRESS)  # the helper's path, under valgrind
@@ -108,7 +173,7 @@ def main() -> None:
                 text = f.read().splitlines()
             name = next(line for line in text if line.startswith("desc: Trigger")).split(": ")[-1]
             total = next(line for line in text if line.startswith(("summary:", "totals:"))).split()[1]
-            print(f"{name:>24}: {int(total) / args.steps / 1000:8.1f}")
+            print(f"{name:>32}: {int(total) / args.steps / 1000:8.1f}")
 
 
 if __name__ == "__main__":
