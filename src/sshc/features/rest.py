@@ -29,7 +29,6 @@ batch-first (``B`` members).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,6 +37,8 @@ from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step, clip
 from sshc.features.rest_cusum import CusumTracks, cusum_start, cusum_step, push_geometry
+from sshc.features.rest_one import one_after, one_restart
+from sshc.features.rest_state import OneRest, RestState, as_rest_state, one_rest
 
 __all__ = ["RestHold", "RestState", "held_state", "resting"]
 
@@ -99,8 +100,9 @@ class RestHold:
             if not (np.isfinite(number) and number > 0.0):
                 raise ValueError(f"{name}: must be a finite number > 0, got {number!r}")
 
-    def start(self, plan: FilterPlan, positions: FloatArray) -> RestState:
-        """No rest yet (a controller starts as if the user had just stopped commanding)."""
+    def start(self, plan: FilterPlan, positions: FloatArray) -> RestState | OneRest:
+        """No rest yet (a controller starts as if the user had just stopped commanding); one
+        member: its :class:`~sshc.features.rest_state.OneRest`."""
         if self.settle < plan.n_slots:
             raise ValueError(
                 f"rest_hold.settle: must be at least the command window's {plan.n_slots} samples, "
@@ -109,7 +111,7 @@ class RestHold:
         size = positions.shape[0]
         zeros = np.zeros(size, dtype=np.int64)
         k = plan.n_joints
-        return RestState(
+        state = RestState(
             rest=zeros,
             held=zeros.copy(),
             reference=np.zeros((size, plan.n_controls)),
@@ -119,9 +121,16 @@ class RestHold:
             tracks=cusum_start(size, k, plan.n_controls),
             restarts=zeros.copy(),
         )
+        if size > 1:
+            return state
+        box, limits = plan.control_box, plan.synergy.joint_limits
+        bounds = (box.lower.tolist(), box.upper.tolist(), limits.lower.tolist(), limits.upper.tolist())
+        return one_rest(state, self.per_direction, bounds)
 
-    def restart(self, state: RestState, step: Step) -> RestState:
+    def restart(self, state: RestState | OneRest, step: Step) -> RestState | OneRest:
         """Count the rest; test the held members' feedback and restart where the hand was moved."""
+        if isinstance(state, OneRest):  # one member (start's form for B = 1)
+            return one_restart(self, state, step)
         rest, holding = resting(state.rest, step.command, self.settle)
         state = state._replace(rest=rest)
         if not self.push_test or not holding.any():
@@ -170,8 +179,10 @@ class RestHold:
             reference=reference, directions=directions, gain=gain, sizes=sizes, tracks=tracks
         )
 
-    def after(self, state: RestState, step: Step) -> RestState:
+    def after(self, state: RestState | OneRest, step: Step) -> RestState | OneRest:
         """Set the estimate of each resting member back to where it was when the step began."""
+        if isinstance(state, OneRest):
+            return one_after(self, state, step)
         holding = state.rest > self.settle
         if not holding.any():
             return state
@@ -181,46 +192,17 @@ class RestHold:
         step.diagnostics["rest_hold"] = holding
         return state._replace(held=state.held + holding)
 
-    def summary(self, state: RestState) -> dict[str, float]:
+    def settled(self, state: RestState | OneRest) -> RestState:
+        """The state as :class:`RestState` (one member's, converted: the same values)."""
+        return as_rest_state(state) if isinstance(state, OneRest) else state
+
+    def summary(self, state: RestState | OneRest) -> dict[str, float]:
         """``rest_held_steps``: member-steps whose estimate the rest model held, summed; with the
         push test, ``push_restarts``: how many times it restarted an estimate."""
-        out = {"rest_held_steps": float(state.held.sum())}
+        out = {"rest_held_steps": float(np.sum(state.held))}
         if self.push_test:
-            out["push_restarts"] = float(state.restarts.sum())
+            out["push_restarts"] = float(np.sum(state.restarts))
         return out
-
-
-class RestState(NamedTuple):
-    """The rest model's state of B members.
-
-    Attributes
-    ----------
-    rest : ndarray of int, shape (B,)
-        Samples since the command was last nonzero.
-    held : ndarray of int, shape (B,)
-        Steps whose estimate was held.
-    reference : ndarray, shape (B, M)
-        The held position the push test measures displacements from.
-    directions : ndarray, shape (B, N, M)
-        The push test's directions (:func:`~sshc.features.rest_cusum.push_directions`), set when a
-        rest begins.
-    gain : ndarray, shape (B, M, N)
-        ``C J^T R_f^-1``: a joint-space residual's least-squares position change, set with them.
-    sizes : ndarray, shape (B, N)
-        With ``per_direction``: each direction's per-sample signal-to-noise ratio, set with them.
-    tracks : CusumTracks
-    restarts : ndarray of int, shape (B,)
-        How many times the push test restarted each member's estimate.
-    """
-
-    rest: IntArray
-    held: IntArray
-    reference: FloatArray
-    directions: FloatArray
-    gain: FloatArray
-    sizes: FloatArray
-    tracks: CusumTracks
-    restarts: IntArray
 
 
 def _put(old: FloatArray, new: FloatArray, rows: IntArray) -> FloatArray:
