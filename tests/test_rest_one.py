@@ -144,7 +144,7 @@ def test_the_two_forms_convert_exactly() -> None:
     for k in range(600):
         ctl.step(feedback[k, 0], command[k, 0])
     batch = ctl.feature_state("rest_hold")
-    again = one_rest(batch, bounds=ctl.batch._feature_states[-1].bounds)
+    again = one_rest(batch, ctl.batch._feature_states[-1].bounds)
     _same_state(as_rest_state(again), batch)
     twin = copy.deepcopy(ctl)
     twin.batch._feature_states[-1] = again

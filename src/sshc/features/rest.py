@@ -125,7 +125,7 @@ class RestHold:
             return state
         box, limits = plan.control_box, plan.synergy.joint_limits
         bounds = (box.lower.tolist(), box.upper.tolist(), limits.lower.tolist(), limits.upper.tolist())
-        return one_rest(state, self.per_direction, bounds)
+        return one_rest(state, bounds)
 
     def restart(self, state: RestState | OneRest, step: Step) -> RestState | OneRest:
         """Count the rest; test the held members' feedback and restart where the hand was moved."""

@@ -12,6 +12,8 @@ array it was given instead of writing a copy.
 from __future__ import annotations
 
 import math
+from itertools import repeat
+from operator import add, neg, truediv
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -29,13 +31,16 @@ if TYPE_CHECKING:
 __all__ = ["one_after", "one_restart"]
 
 _NEW = tuple.__new__
+#: The diagnostics' flag of one member (read-only).
+_ONE = constant_mask((1,), True)
 
 
 def _moving(command: list[float], finite: bool) -> bool:
     """Whether a command row is nonzero (a non-finite entry counts as zero, as the batch form)."""
-    if finite:
-        return any(v != 0.0 for v in command)
-    return any(v != 0.0 and math.isfinite(v) for v in command)
+    for v in command:  # noqa: SIM110 (a loop costs less than a generator here)
+        if v != 0.0 and (finite or math.isfinite(v)):
+            return True
+    return False
 
 
 def _started(settings: RestHold, one: OneRest, step: Step) -> OneRest:
@@ -47,10 +52,9 @@ def _started(settings: RestHold, one: OneRest, step: Step) -> OneRest:
     params = step.state.group_param[step.state.group]
     r_f = plan.r_f[np.zeros(1, dtype=np.int64) if plan.size == 1 else params[[0]]]
     rows, gain, length = push_geometry(jac, r_f)
-    sizes, tuned = one.sizes, None
+    sizes = one.sizes
     if settings.per_direction:
         sizes = np.minimum(float(settings.push_size) * length, float(settings.size))
-        tuned = sizes[0].tolist()
     count, zeros = 2 * rows.shape[1], [0.0] * m
     return one._replace(
         reference=p.copy(),
@@ -65,7 +69,7 @@ def _started(settings: RestHold, one: OneRest, step: Step) -> OneRest:
         log_end=0,
         mean_sum=zeros,
         mean_count=0.0,
-        tuned=tuned,
+        tuned=None,
         posture=None,
     )
 
@@ -105,12 +109,13 @@ def one_restart(settings: RestHold, one: OneRest, step: Step) -> OneRest:
         posture = _posture(plan, one.reference, bounds)
     innovation = np.einsum("bmn,bn->bm", one.gain, step.feedback - posture)
     t = np.einsum("bkm,bm->bk", one.directions, innovation)[0].tolist()
-    log, end, onset = logged(one, tuple(z))
-    values, onset, base, base_count = _advanced(settings, one, t, onset, end)
+    tuned = one.tuned or _tuned(settings, one)
+    log, end, onset = logged(one, z)
+    values, onset, base, base_count = _advanced(one, t, tuned, onset, end)
     mean_sum, mean_count = one.mean_sum, one.mean_count
     absorbing = mean_count > 0.0
     if absorbing:
-        mean_sum = [a + b for a, b in zip(mean_sum, z, strict=True)]
+        mean_sum = list(map(add, mean_sum, z))
         mean_count = mean_count + 1.0
     top = max(values)
     fired = top > settings.threshold and all(v == v for v in values)  # numpy's max: NaN wins
@@ -123,15 +128,16 @@ def one_restart(settings: RestHold, one: OneRest, step: Step) -> OneRest:
     reference, restarts = one.reference, one.restarts
     if absorbing or fired:
         divisor = mean_count if mean_count > 1.0 else 1.0
-        reference, x = _moved(plan, bounds, x, clean is not None, [s / divisor for s in mean_sum])
+        moved = list(map(truediv, mean_sum, repeat(divisor, len(mean_sum))))
+        reference, x = _moved(plan, bounds, x, clean is not None, moved)
         step.state = replaced(step.state, x=x)
         posture = None
         clean = x if clean is not None else None
     if fired:
-        step.diagnostics["push_restarts"] = constant_mask((1,), True)
+        step.diagnostics["push_restarts"] = _ONE
         restarts += 1
     fields = (rest, one.held, restarts, reference, one.directions, one.gain, one.sizes, values, onset)
-    rest_of = (base, base_count, log, end, mean_sum, mean_count, one.tuned, bounds, posture, clean)
+    rest_of = (base, base_count, log, end, mean_sum, mean_count, tuned, bounds, posture, clean)
     return _NEW(OneRest, fields + rest_of)
 
 
@@ -143,7 +149,10 @@ def _bounds(plan: FilterPlan) -> Bounds:
 
 def _within(lower: list[float], values: list[float], upper: list[float]) -> bool:
     """Whether every value is strictly inside its bounds (where a clip keeps it as it is)."""
-    return all(lo < v < hi for lo, v, hi in zip(lower, values, upper, strict=True))
+    for lo, v, hi in zip(lower, values, upper, strict=True):  # noqa: SIM110 (likewise)
+        if not lo < v < hi:
+            return False
+    return True
 
 
 def _posture(plan: FilterPlan, reference: FloatArray, bounds: Bounds) -> FloatArray:
@@ -156,34 +165,46 @@ def _posture(plan: FilterPlan, reference: FloatArray, bounds: Bounds) -> FloatAr
 
 
 def _advanced(
-    settings: RestHold, one: OneRest, t: list[float], onset: list[int], end: int
+    one: OneRest, t: list[float], tuned: tuple[list[float], list[float]], onset: list[int], end: int
 ) -> tuple[list[float], list[int], list[list[float]], list[float]]:
     """Page's recursion of every CUSUM on one sample (``t`` its statistics, already in the log
-    that ends at ``end``; ``onset`` the CUSUMs' onsets in that log): the values, onsets, bases and
-    base counts of :func:`~sshc.features.rest_cusum.cusum_step` before the threshold (a CUSUM at
-    zero starts again after this sample)."""
-    tuned, k = one.tuned, len(t)
-    single = float(settings.size)
+    that ends at ``end``; ``tuned`` each CUSUM's size and half its square; ``onset`` the CUSUMs'
+    onsets in that log): the values, onsets, bases and base counts of
+    :func:`~sshc.features.rest_cusum.cusum_step` before the threshold (a CUSUM at zero starts
+    again after this sample)."""
+    stats = t + list(map(neg, t))
+    sizes, halves = tuned
     values: list[float] = []
     onsets: list[int] = []
     base: list[list[float]] = []
-    base_count: list[float] = []
-    zeros = [0.0] * one.reference.shape[1]
-    for j, old in enumerate(one.value):
-        size = single if tuned is None else tuned[j % k]
-        stat = t[j] if j < k else -t[j - k]
-        v = old + (stat * size - 0.5 * size * size)
+    counts: list[float] = []
+    zeros = [0.0] * len(one.mean_sum)
+    quiet = False
+    items = zip(one.value, stats, sizes, halves, onset, one.base, one.base_count, strict=True)
+    for old, stat, size, half, j, sums, count in items:  # loops: cheaper than comprehensions
+        v = old + (stat * size - half)
         if v <= 0.0:
+            quiet = True
             values.append(0.0)
             onsets.append(end)
             base.append(zeros)
-            base_count.append(0.0)
+            counts.append(0.0)
         else:
             values.append(v)
-            onsets.append(onset[j])
-            base.append(one.base[j])
-            base_count.append(one.base_count[j])
-    return values, onsets, base, base_count
+            onsets.append(j)
+            base.append(sums)
+            counts.append(count)
+    if not quiet:  # every CUSUM goes on: the lists are as they were
+        return values, onset, one.base, one.base_count
+    return values, onsets, base, counts
+
+
+def _tuned(settings: RestHold, one: OneRest) -> tuple[list[float], list[float]]:
+    """Each CUSUM's size (its direction's, or the settings' single size) and half its square, in
+    the order of the batch form's ``0.5 * size * size``."""
+    k = one.directions.shape[1]
+    sizes = 2 * one.sizes[0].tolist() if settings.per_direction else [float(settings.size)] * (2 * k)
+    return sizes, [0.5 * s * s for s in sizes]
 
 
 def _moved(
@@ -221,5 +242,5 @@ def one_after(settings: RestHold, one: OneRest, step: Step) -> OneRest:
         x[:, : start.shape[1]] = start
         x[:, start.shape[1] :] = 0.0
     step.state = replaced(step.state, x=x)
-    step.diagnostics["rest_hold"] = constant_mask((1,), True)
-    return replaced(one, held=one.held + 1, held_x=x)
+    step.diagnostics["rest_hold"] = _ONE
+    return _NEW(OneRest, (one.rest, one.held + 1, *one[2:-1], x))  # held and held_x replaced

@@ -14,6 +14,7 @@ form.
 
 from __future__ import annotations
 
+from operator import add
 from typing import NamedTuple
 
 import numpy as np
@@ -87,15 +88,16 @@ class OneRest(NamedTuple):
         Where in ``log`` each CUSUM's sum goes on from ``base``.
     base : list of 2N lists of M floats
     base_count : list of 2N floats
-    log : list of tuples of M floats
+    log : list of lists of M floats
         The positions ``z`` tested; the entries before ``log_end`` are this state's (a log is
         appended to in place only by the state at its end, so older states keep theirs).
     log_end : int
     mean_sum : list of M floats
         After a restart, the sum of ``z`` since the onset it restarted from.
     mean_count : float
-    tuned : list of N floats, or None
-        ``sizes`` as Python floats (None: the settings' single size).
+    tuned : tuple of two lists of 2N floats, or None
+        Each CUSUM's size (``sizes`` twice, or the settings' single size) and half its square, as
+        Python floats (None: not formed yet).
     bounds : tuple of four lists of floats, or None
         The control box's lower and upper bounds (M each) and the joint limits' (N each), as
         Python floats (None: read from the plan).
@@ -119,26 +121,26 @@ class OneRest(NamedTuple):
     onset: list[int]
     base: list[list[float]]
     base_count: list[float]
-    log: list[tuple[float, ...]]
+    log: list[list[float]]
     log_end: int
     mean_sum: list[float]
     mean_count: float
-    tuned: list[float] | None = None
+    tuned: tuple[list[float], list[float]] | None = None
     bounds: Bounds | None = None
     posture: FloatArray | None = None
     held_x: FloatArray | None = None
 
 
-def onset_sum(base: list[float], log: list[tuple[float, ...]], start: int, end: int) -> list[float]:
+def onset_sum(base: list[float], log: list[list[float]], start: int, end: int) -> list[float]:
     """A CUSUM's sum of ``z`` since its onset: ``base`` with the entries ``start`` to ``end`` of
     ``log`` added in turn, as the batch form adds them step by step."""
     total = base
     for z in log[start:end]:
-        total = [a + b for a, b in zip(total, z, strict=True)]
+        total = list(map(add, total, z))
     return total
 
 
-def logged(one: OneRest, z: tuple[float, ...]) -> tuple[list[tuple[float, ...]], int, list[int]]:
+def logged(one: OneRest, z: list[float]) -> tuple[list[list[float]], int, list[int]]:
     """The log, its end and the onsets after ``z`` is appended: in place at the log's end while
     fewer than :data:`LOG_KEEP` entries precede the oldest onset, else in a new log that starts at
     the oldest onset (the onsets moved with it)."""
@@ -155,9 +157,9 @@ def logged(one: OneRest, z: tuple[float, ...]) -> tuple[list[tuple[float, ...]],
     return log, end - first + 1, [j - first for j in onset]
 
 
-def one_rest(state: RestState, per_direction: bool = True, bounds: Bounds | None = None) -> OneRest:
-    """The :class:`OneRest` of ``state`` of one member (the same values); ``per_direction``: the
-    settings' (whether ``sizes`` tune the CUSUMs); ``bounds``: the control box, if known."""
+def one_rest(state: RestState, bounds: Bounds | None = None) -> OneRest:
+    """The :class:`OneRest` of ``state`` of one member (the same values); ``bounds``: the control
+    box and the joint limits, if known."""
     tracks = state.tracks
     sizes = np.array(state.sizes, dtype=np.float64)
     count = tracks.value.shape[1]
@@ -177,7 +179,6 @@ def one_rest(state: RestState, per_direction: bool = True, bounds: Bounds | None
         log_end=0,
         mean_sum=tracks.mean_sum[0].tolist(),
         mean_count=float(tracks.mean_count[0]),
-        tuned=sizes[0].tolist() if per_direction else None,
         bounds=bounds,
     )
 
