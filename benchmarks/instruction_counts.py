@@ -5,6 +5,7 @@ Run from the repository root (needs ``valgrind`` with its headers and a C compil
     PYTHONPATH=src:benchmarks python benchmarks/instruction_counts.py held --size paper --steps 100
     PYTHONPATH=src:benchmarks python benchmarks/instruction_counts.py plain --size paper --steps 1000
     PYTHONPATH=src:benchmarks python benchmarks/instruction_counts.py features --size paper --steps 1000
+    PYTHONPATH=src:benchmarks python benchmarks/instruction_counts.py rest --size paper --steps 1000
 
 It runs itself under ``valgrind --tool=callgrind`` with collection off, and switches it on (client
 requests, through a small helper compiled on the fly) around the counted steps of each phase,
@@ -12,8 +13,10 @@ then prints thousands of instructions per step. ``held``: the phases of
 :mod:`held_step_cost` (motion, rest, the holds, no feedback), 50 untimed steps of each before its
 counted ones, after a cycle of warm-up. ``plain``: the default controller and the filter alone in
 the benchmark's motion and rest streams (seed 1) after 1000 steps of warm-up; ``features``: each
-default feature alone on the filter, likewise. Counts are deterministic (string hashing fixed):
-the same code and streams give the same figures on a busy machine.
+default feature alone on the filter, likewise; ``rest``: the rest model (``rest_features()``), the
+default and the filter alone in those streams and a quiet rest (zero command, the hand at rest
+where the controllers start: nothing for a push test to find). Counts are deterministic (string
+hashing fixed): the same code and streams give the same figures on a busy machine.
 """
 
 from __future__ import annotations
@@ -38,7 +41,11 @@ void counted_stop(const char *name) { CALLGRIND_TOGGLE_COLLECT; CALLGRIND_DUMP_S
 def _phases(kind: str, size: str, steps: int, lib: ctypes.CDLL) -> None:
     """Step the controllers, collection on around each phase's ``steps`` counted steps."""
     from held_step_cost import PHASE_STEPS, PHASES, phase_inputs
-    from sshc_bench.models import make_controller, make_params, motion_stream, rest_lead, rest_stream
+    from sshc.controllers.base import start_position
+    from sshc.controllers.sshc import SSHController
+    from sshc.features.sets import rest_features
+    from sshc_bench.models import Streams, make_controller, make_params, motion_stream, rest_lead, rest_stream
+    from sshc_bench.models import _feedback as feedback_of
 
     params = make_params(size, 0)
     if kind == "held":
@@ -57,18 +64,30 @@ def _phases(kind: str, size: str, steps: int, lib: ctypes.CDLL) -> None:
             lib.counted_stop(name.encode())
         return
     runs: list[tuple[str, dict[str, object]]]
+    streams: tuple[str, ...] = ("motion", "rest")
     if kind == "plain":
         runs = [("default", {"default": True}), ("filter alone", {"default": False})]
+    elif kind == "rest":
+        runs = [("rest model", {"rest": True}), ("default", {"default": True})]
+        runs.append(("filter alone", {"default": False}))
+        streams = ("motion", "rest", "quiet rest")
     else:
         names = ("fault_handling", "stall_restart", "push_restart")
         runs = [(name, {"default": True, "only": name}) for name in names]
     for label, kwargs in runs:
-        for stream in ("motion", "rest"):
-            ctl = make_controller(params, **kwargs)  # type: ignore[arg-type]
+        for stream in streams:
+            if kwargs.get("rest"):
+                ctl = SSHController(params, features=rest_features())
+            else:
+                ctl = make_controller(params, **kwargs)  # type: ignore[arg-type]
             rng = np.random.default_rng(1)
             lead = 1000 if stream == "motion" else max(rest_lead(params), 1000)
-            make = motion_stream if stream == "motion" else rest_stream
-            inputs = make(params, lead + steps, rng)
+            if stream == "quiet rest":
+                held = np.tile(start_position(params.synergy, None), (lead + steps, 1))
+                inputs = Streams(feedback_of(params, held, rng), np.zeros(held.shape))
+            else:
+                make = motion_stream if stream == "motion" else rest_stream
+                inputs = make(params, lead + steps, rng)
             for k in range(lead):
                 ctl.step(inputs.feedback[k], inputs.command[k])
             lib.counted_start()
@@ -79,7 +98,7 @@ def _phases(kind: str, size: str, steps: int, lib: ctypes.CDLL) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("kind", choices=("held", "plain", "features"))
+    parser.add_argument("kind", choices=("held", "plain", "features", "rest"))
     parser.add_argument("--size", default="paper")
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--inner", help=argparse.SUPPRESS)  # the helper's path, under valgrind

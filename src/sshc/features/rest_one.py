@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sshc._validate import FloatArray
+from sshc.estimation.layout import FilterState
 from sshc.features.base import Step, clip, constant_mask, replaced
 from sshc.features.evidence import reduced_positions
 from sshc.features.rest_cusum import push_geometry
@@ -31,8 +32,14 @@ if TYPE_CHECKING:
 __all__ = ["one_after", "one_restart"]
 
 _NEW = tuple.__new__
+assert FilterState._fields[0] == "x"  # what _with_means replaces
 #: The diagnostics' flag of one member (read-only).
 _ONE = constant_mask((1,), True)
+
+
+def _with_means(state: FilterState, x: FloatArray) -> FilterState:
+    """``state`` with the means ``x`` (``replaced(state, x=x)``'s state, in fewer calls)."""
+    return _NEW(FilterState, (x, *state[1:]))
 
 
 def _moving(command: list[float], finite: bool) -> bool:
@@ -130,7 +137,7 @@ def one_restart(settings: RestHold, one: OneRest, step: Step) -> OneRest:
         divisor = mean_count if mean_count > 1.0 else 1.0
         moved = list(map(truediv, mean_sum, repeat(divisor, len(mean_sum))))
         reference, x = _moved(plan, bounds, x, clean is not None, moved)
-        step.state = replaced(step.state, x=x)
+        step.state = _with_means(step.state, x)
         posture = None
         clean = x if clean is not None else None
     if fired:
@@ -235,12 +242,12 @@ def one_after(settings: RestHold, one: OneRest, step: Step) -> OneRest:
     start = step.start_positions
     assert start is not None
     clean = one.held_x
-    if clean is not None and start.base is clean:  # already the held means: keep the array
+    if start.base is clean and clean is not None:  # already the held means: keep the array
         x = clean
     else:
         x = step.state.x.copy()
         x[:, : start.shape[1]] = start
         x[:, start.shape[1] :] = 0.0
-    step.state = replaced(step.state, x=x)
+    step.state = _with_means(step.state, x)
     step.diagnostics["rest_hold"] = _ONE
     return _NEW(OneRest, (one.rest, one.held + 1, *one[2:-1], x))  # held and held_x replaced
