@@ -11,7 +11,7 @@ import sshc.features.rest_state as rest_state
 from sshc.controllers.sshc import SSHController
 from sshc.estimation.defaults import default_params
 from sshc.estimation.layout import FilterState, initial_filter_state
-from sshc.estimation.plan import filter_plan
+from sshc.estimation.plan import FilterPlan, filter_plan
 from sshc.features.base import Step
 from sshc.features.rest import RestHold
 from sshc.features.rest_state import OneRest, RestState, as_rest_state, one_rest
@@ -88,8 +88,8 @@ def test_one_member_steps_as_the_batch_form_of_one_bit_for_bit(
     assert one.summary()["rest_held_steps"] > 1500
 
 
-def _filter_state(plan: object, x: np.ndarray) -> FilterState:
-    state = initial_filter_state(plan, x[:, :2], share=False)  # type: ignore[arg-type]
+def _filter_state(plan: FilterPlan, x: np.ndarray) -> FilterState:
+    state = initial_filter_state(plan, x[:, :2], share=False)
     return state._replace(x=x)
 
 
@@ -104,8 +104,8 @@ def test_one_member_decides_as_a_member_of_a_batch_bit_for_bit() -> None:
     one = rest.start(plan, np.zeros((1, 2)))
     both = rest.start(plan, np.zeros((2, 2)))
     assert isinstance(one, OneRest) and isinstance(both, RestState)
-    x_one = np.zeros((1, plan.n_state))
-    x_both = np.zeros((2, plan.n_state))
+    x_one: np.ndarray = np.zeros((1, plan.n_state))
+    x_both: np.ndarray = np.zeros((2, plan.n_state))
     moves = np.random.default_rng(3).normal(0.0, 0.01, (1500, 2, plan.n_state))
     restarts = 0
     for k in range(1500):
@@ -130,8 +130,8 @@ def test_one_member_decides_as_a_member_of_a_batch_bit_for_bit() -> None:
         x_one, x_both = steps[0].state.x, steps[1].state.x
         assert np.array_equal(x_one[0], x_both[0]), k
         if k % 50 == 0:
-            _same_state(rest.settled(one), both)
-    _same_state(rest.settled(one), both)
+            _same_state(rest.settled(one), rest.settled(both))
+    _same_state(rest.settled(one), rest.settled(both))
     assert restarts >= 3
 
 
