@@ -123,7 +123,7 @@ def test_one_member_decides_as_a_member_of_a_batch_bit_for_bit() -> None:
         assert fired[0] == fired[1], k
         restarts += fired[0]
         for step in steps:
-            step.start_positions = step.state.x[:, :2]
+            step.started()  # the prediction starts from the restarted state
             step.state = step.state._replace(x=step.state.x + moves[k, : step.size])
         one = rest.after(one, steps[0])
         both = rest.after(both, steps[1])
