@@ -239,8 +239,8 @@ def test_no_stall_prior_puts_its_mass_on_the_edge_ahead(up: bool) -> None:
 
 def test_no_stall_prior_restarts_less_in_free_motion_at_encoder_noise() -> None:
     """Back and forth in free motion on the paper's hand at encoder noise (sd 0.02), legs of
-    2.4 s that never reach the box: a prior of 1/2 on "no stop" restarts at about half as many
-    reversals as the uniform prior (24 and 12 of 24 on this build)."""
+    2.4 s that never reach the box: a prior of 1/2 on "no stop" restarts about half as often as
+    the uniform prior (24 and 12 times on this build)."""
     params = default_params(paper_synergy(), feedback_variance=0.02**2)
     counts = []
     for prior in (0.0, 0.5):
