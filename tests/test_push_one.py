@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
 import sshc.features.push as push
 import sshc.features.push_state as push_state
 from sshc.features.evidence import FeedbackPositions, feedback_positions
-from sshc.features.push import PushRestart, PushTracks, initial_push_tracks, push_restart
+from sshc.features.push import (
+    PushRestart,
+    PushTracks,
+    initial_push_tracks,
+    measured_noise_scale,
+    push_restart,
+)
 from sshc.features.push_state import as_tracks, one_member
 from sshc.synergy.linear import paper_synergy
 
@@ -35,6 +44,12 @@ def _located(p: np.ndarray, y: np.ndarray) -> FeedbackPositions:
     residual = np.where(valid, y - np.array([g(row) for row in p]), 0.0)
     jac = np.where(valid[:, :, None], g.weights[None], 0.0)
     return feedback_positions(p, jac, residual, np.eye(3)[None].repeat(p.shape[0], axis=0) * 0.25)
+
+
+def _locate(p: np.ndarray, y: np.ndarray) -> Callable[[], tuple[list[float], np.ndarray]]:
+    """What ``_tested_one`` asks for: one member's :func:`_located` as Python floats."""
+    found = _located(p, y)
+    return lambda: (found.positions.tolist()[0], found.information)
 
 
 @pytest.mark.parametrize(
@@ -115,20 +130,29 @@ def test_an_older_state_stepped_again_is_unchanged_by_its_successors() -> None:
     p = np.array([[0.5, 0.0]])
     one = one_member(initial_push_tracks(settings, 1, 2, 3))
     saved = one
+    pristine = saved
     for k in range(299):
         if k == 200:
-            saved = one  # at rest, testing, its window sorted
+            saved = one  # at rest, testing, its window sorted (its successors update it in place)
+            pristine = copy.deepcopy(one)  # the same values in logs of its own
         y = feedback[k][None]
         one, _ = push._tested_one(
-            settings, one, p, _located(p, y), tuple(y[0].tolist()), [0.0, 0.0], r_f, g.control_box
+            settings, one, p, _locate(p, y), tuple(y[0].tolist()), [0.0, 0.0], r_f, g.control_box
         )
     y = feedback[299][None]
-    args = (p, _located(p, y), tuple(y[0].tolist()), [0.0, 0.0], r_f, g.control_box)
+    args = (p, _locate(p, y), tuple(y[0].tolist()), [0.0, 0.0], r_f, g.control_box)
     first, _ = push._tested_one(settings, saved, *args)
     moved = y + 1.0
-    other = (p, _located(p, moved), tuple(moved[0].tolist()), [0.0, 0.0], r_f, g.control_box)
+    other = (p, _locate(p, moved), tuple(moved[0].tolist()), [0.0, 0.0], r_f, g.control_box)
     push._tested_one(settings, saved, *other)
     second, _ = push._tested_one(settings, saved, *args)
     a, b = as_tracks(first, 60, 32), as_tracks(second, 60, 32)
     assert _same(a, b)
     assert _same(as_tracks(one_member(a), 60, 32), a)  # the two forms convert exactly
+    # ... and what it gives is what it gave before any successor touched its sorted values.
+    assert saved.ordered != pristine.ordered  # updated in place by its successor
+    expected, _ = push._tested_one(settings, copy.deepcopy(pristine), *args)
+    assert _same(a, as_tracks(expected, 60, 32))
+    stale, kept = as_tracks(saved, 60, 32), as_tracks(pristine, 60, 32)
+    assert stale.ordered is None and kept.ordered is not None  # converted: the median from arrays
+    assert measured_noise_scale(stale, r_f)[0] == measured_noise_scale(kept, r_f)[0]

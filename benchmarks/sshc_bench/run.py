@@ -21,6 +21,7 @@ from sshc_bench.timing import machine_info
 
 __all__ = [
     "BATCH_SIZES",
+    "DEFAULT_SEED",
     "GROWTH_SIZES",
     "QUICK_BATCH_SIZES",
     "growth_exponents",
@@ -72,12 +73,16 @@ def growth_exponents(
     }
 
 
+#: The seed of the random maps and the inputs (size ``k`` of a run draws from ``seed + k``).
+DEFAULT_SEED = 20240521
+
+
 def run_benchmark(
     *,
     quick: bool = False,
     sizes: Sequence[str] | None = None,
     batch_sizes: Sequence[int] | None = None,
-    seed: int = 20240521,
+    seed: int = DEFAULT_SEED,
     breakdown: bool = False,
 ) -> dict[str, Any]:
     """Time one step of every implementation at every size, and the batches, with BLAS on one thread.

@@ -35,7 +35,12 @@ from sshc.estimation.filter import Predicted
 from sshc.estimation.kernels.base import Posterior
 from sshc.estimation.layout import FilterState
 from sshc.estimation.plan import FilterPlan
-from sshc.features.evidence import FeedbackPositions, feedback_evidence
+from sshc.features.evidence import (
+    FeedbackPositions,
+    feedback_evidence,
+    reduced_information,
+    reduced_position_row,
+)
 from sshc.synergy.base import Box
 
 __all__ = ["HOOKS", "Feature", "Step", "clip", "constant_mask", "replaced", "replacer"]
@@ -192,6 +197,25 @@ class Step:
         if self._evidence is None:
             self._evidence = feedback_evidence(self.plan, self.state, self.feedback, self.evidence_rows())
         return self._evidence
+
+    def evidence_row(self) -> tuple[list[float], FloatArray]:
+        """One member's :meth:`evidence`: its position as M Python floats and its information
+        ``(1, M, M)``, the same numbers (an affine map's reduction of a plain reading is formed on
+        Python floats, without the arrays; otherwise :meth:`evidence`'s)."""
+        plan = self.plan
+        if (
+            self._evidence is None
+            and self.feedback_finite
+            and self.feedback_valid is None
+            and plan.affine is not None
+            and plan.size == 1
+            and self.state.size == 1
+        ):
+            red = plan.reduction(0)
+            if red is not None:
+                return reduced_position_row(red, self.feedback_row()), reduced_information(red)
+        located = self.evidence()
+        return located.positions.tolist()[0], located.information
 
     def evidence_rows(self) -> BoolArray | None:
         """The feedback rows :meth:`evidence` locates the hand from (None: all)."""

@@ -13,6 +13,7 @@ weigh their evidence with it, on exactly the rows the filter uses.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -28,6 +29,8 @@ __all__ = [
     "feedback_evidence",
     "feedback_positions",
     "reduced_evidence",
+    "reduced_information",
+    "reduced_position_row",
     "reduced_positions",
 ]
 
@@ -117,6 +120,66 @@ def reduced_positions(red: FeedbackReduction, feedback: FloatArray) -> FloatArra
     ``(B, N)`` block gives the numbers it gives alone, so samples of several steps may be stacked
     on a leading axis and reduced in one call."""
     return feedback @ red.t_map.T - red.offset
+
+
+#: Most joints whose product :func:`reduced_position_row` forms on Python floats (beyond them
+#: numpy's one call costs less).
+PYTHON_ROW_JOINTS = 4
+
+RowFunction = Callable[[Sequence[float]], list[float]]
+_ROWS: dict[int, tuple[object, RowFunction | None]] = {}
+
+
+def _row_function(red: FeedbackReduction) -> RowFunction | None:
+    """:func:`reduced_position_row`'s product for ``red`` on Python floats, or None where numpy's
+    call is used: beyond :data:`PYTHON_ROW_JOINTS`, or where the Python sum does not give
+    :func:`reduced_positions`' bits for ``red`` on this build (checked once, on fixed readings)."""
+    entry = _ROWS.get(id(red))
+    if entry is not None and entry[0] is red:
+        return entry[1]
+    t_map, offset = red.t_map, red.offset
+    function: RowFunction | None = None
+    if t_map.ndim == 2 and offset.shape == t_map.shape[:1] and t_map.shape[1] <= PYTHON_ROW_JOINTS:
+        function = _python_rows(tuple(map(tuple, t_map.tolist())), tuple(offset.tolist()))
+        trial = np.random.default_rng(0).normal(size=(64, t_map.shape[1])) * np.logspace(-4, 4, 64)[:, None]
+        for row in trial:
+            if function(row.tolist()) != reduced_positions(red, row[None])[0].tolist():
+                function = None  # this build's product adds in another order: numpy's numbers
+                break
+    if len(_ROWS) > 256:
+        _ROWS.clear()
+    _ROWS[id(red)] = (red, function)
+    return function
+
+
+def _python_rows(rows: tuple[tuple[float, ...], ...], offset: tuple[float, ...]) -> RowFunction:
+    """``reading -> T reading - offset`` on Python floats for up to four joints, each row's
+    products added left to right (written out: a loop would cost more than numpy's call)."""
+    pairs = tuple(zip(rows, offset, strict=True))
+    n = len(rows[0])
+    if n == 1:
+        return lambda r: [t0 * r[0] - o for (t0,), o in pairs]
+    if n == 2:
+        return lambda r: [t0 * r[0] + t1 * r[1] - o for (t0, t1), o in pairs]
+    if n == 3:
+        return lambda r: [t0 * r[0] + t1 * r[1] + t2 * r[2] - o for (t0, t1, t2), o in pairs]
+    return lambda r: [t0 * r[0] + t1 * r[1] + t2 * r[2] + t3 * r[3] - o for (t0, t1, t2, t3), o in pairs]
+
+
+def reduced_position_row(red: FeedbackReduction, reading: Sequence[float]) -> list[float]:
+    """:func:`reduced_positions` of one member's ``reading`` (N Python floats), as M Python floats:
+    the same numbers, on Python floats where this build's product is found to add in their order
+    (one member of a small map; numpy's call otherwise)."""
+    function = _row_function(red)
+    if function is None:
+        return list(reduced_positions(red, np.array([reading], dtype=np.float64))[0].tolist())
+    return function(reading)
+
+
+def reduced_information(red: FeedbackReduction) -> FloatArray:
+    """The information ``(1, M, M)`` of :func:`reduced_evidence` for one member (the same
+    read-only array at every call)."""
+    return _broadcast(red, red.r_y, 1)[0]
 
 
 def reduced_evidence(red: FeedbackReduction, feedback: FloatArray) -> FeedbackPositions:

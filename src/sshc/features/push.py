@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 from numpy.typing import NDArray
@@ -128,7 +129,7 @@ class PushRestart:
                 self,
                 tracks,
                 x,
-                step.evidence,
+                step.evidence_row,
                 tuple(step.feedback_row() if feedback is step.feedback else feedback.tolist()[0]),
                 step.command_row() if command is step.command else command.tolist()[0],
                 r_f,
@@ -208,11 +209,16 @@ def push_restart(
         The new tracks, the positions and which members restarted.
     """
     if p.shape[0] == 1:  # one member: the one-member form's step, converted back
+
+        def locate() -> tuple[list[float], FloatArray]:
+            found = located() if callable(located) else located
+            return found.positions.tolist()[0], found.information
+
         one, moved = _tested_one(
             settings,
             one_member(tracks),
             p,  # the estimate is the whole of p
-            located,
+            locate,
             tuple(feedback.tolist()[0]),
             command.tolist()[0],
             r_f,
@@ -274,18 +280,19 @@ def _tested_one(
     settings: PushRestart,
     one: OneTracks,
     x: FloatArray,
-    located: FeedbackPositions | Callable[[], FeedbackPositions],
+    locate: Callable[[], tuple[list[float], FloatArray]],
     reading: tuple[float, ...],
     command: list[float],
     r_f: FloatArray,
     box: Box,
 ) -> tuple[OneTracks, FloatArray | None]:
     """:func:`push_restart` for one member (``x`` its state ``(1, n)``, the estimate its first M
-    entries; ``reading`` its feedback, NaN where not usable, and ``command`` its command, as Python
-    floats): the same decisions on Python numbers, and the scan skipped where
+    entries; ``locate`` gives where its feedback puts the hand, M Python floats, and the
+    information ``(1, M, M)``; ``reading`` its feedback, NaN where not usable, and ``command`` its
+    command, as Python floats): the same decisions on Python numbers, and the scan skipped where
     :mod:`sshc.features.push_scan`'s bound shows that it cannot pass the threshold. Returns the new
     tracks and the position the estimate restarts at (None: no restart)."""
-    rest, reference, positions, end, filled, _, _, _, restarts, _, bound = one
+    rest, reference, positions, end, filled, _, _, _, restarts, _, bound, _ = one
     rest += 1
     for v in command:
         if v != 0.0:
@@ -293,16 +300,14 @@ def _tested_one(
             break
     testing = rest > settings.settle  # else the noise window need not be kept sorted
     span, window = settings.noise_window + 2, settings.window
-    readings, read_end, seen, ordered = noise_taken_in(one, reading, span, testing)
+    readings, read_end, seen, ordered, squares = noise_taken_in(one, reading, span, testing)
     kept: tuple[object, ...]
     if not testing:
-        kept = (rest, reference, positions, end, 0, readings, read_end, seen, restarts, None, None)
+        kept = (rest, reference, positions, end, 0, readings, read_end, seen, restarts, None, None, None)
         return _NEW(OneTracks, kept), None
     if rest == settings.settle + 1:
         reference = x[:, : reference.shape[1]].copy()
-    if callable(located):
-        located = located()
-    z = located.positions.tolist()[0]
+    z, info = locate()
     if end == len(positions) and end < LOG_LIMIT:  # appended() in place, written out
         positions.append(tuple(z))
         end += 1
@@ -310,25 +315,27 @@ def _tested_one(
         positions, end = appended(positions, end, window, tuple(z))
     if filled < window:
         filled += 1
-    kept = (rest, reference, positions, end, filled, readings, read_end, seen, restarts, ordered, None)
+    noise = (readings, read_end, seen, restarts)  # the noise's readings and the restarts, as taken in
+    kept = (rest, reference, positions, end, filled, *noise, ordered, None, squares)
     if filled < settings.min_samples:  # too few samples to test yet
         return _NEW(OneTracks, kept), None
     scale = median_noise_scale(ordered, span - 2, r_f)
     if scale is None:
-        ordered, scale = one_noise_scale(_NEW(OneTracks, kept), r_f, window, span)
-    info = located.information
+        ordered, squares, scale = one_noise_scale(_NEW(OneTracks, kept), r_f, window, span)
     bound = skipped(bound, z, info, scale, settings.threshold, settings.min_samples)
     if bound is None:
-        zs = np.array(positions[end - window : end])[None]
+        # The window as one (1, W, M) array, its floats read in one pass.
+        zs = np.fromiter(chain.from_iterable(positions[end - window : end]), np.float64, len(z) * window)
+        zs = zs.reshape(1, window, len(z))
         means, quadratic, llr = scan(zs, reference, info, np.array([scale]))
         lo = settings.min_samples - 1  # the usable lengths are min_samples..count: the first largest
         best = lo + int(np.argmax(llr[0, lo:filled]))
         if llr[0, best] > settings.threshold:
             moved = clip(box, means[:, best])
-            kept = (rest, moved, positions, end, 0, readings, read_end, seen, restarts, ordered, None)
+            kept = (rest, moved, positions, end, 0, *noise, ordered, None, squares)
             return _NEW(OneTracks, kept), moved
         bound = skip_bound(quadratic[0], filled, settings.min_samples, reference[0], info)
-    kept = (rest, reference, positions, end, filled, readings, read_end, seen, restarts, ordered, bound)
+    kept = (rest, reference, positions, end, filled, *noise, ordered, bound, squares)
     return _NEW(OneTracks, kept), None
 
 

@@ -94,6 +94,26 @@ class SkipBound(NamedTuple):
     source: FloatArray | None = None
 
 
+_GRIDS: dict[tuple[int, int], tuple[FloatArray, FloatArray, NDArray[np.bool_]]] = {}
+
+
+def _grid(filled: int, min_samples: int) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """For lengths ``i = 1..filled`` and ``k = 1..min_samples - 1``: ``i`` (filled,),
+    ``sqrt(i + k)`` and whether ``i + k >= min_samples`` (both (k, i)), made once per pair."""
+    key = (filled, min_samples)
+    out = _GRIDS.get(key)
+    if out is None:
+        i = np.arange(1, filled + 1, dtype=np.float64)
+        total = i[None, :] + np.arange(1, min_samples, dtype=np.float64)[:, None]
+        out = (i, np.sqrt(total), total >= min_samples)
+        for a in out:
+            a.flags.writeable = False
+        if len(_GRIDS) > 1024:
+            _GRIDS.clear()
+        _GRIDS[key] = out
+    return out
+
+
 def skip_bound(
     quadratic: FloatArray,
     filled: int,
@@ -103,14 +123,11 @@ def skip_bound(
 ) -> SkipBound | None:
     """The bound after a scan of one member whose ``quadratic`` forms (W,) hold ``filled`` lengths,
     or None when no later sample could be decided from it (``min_samples`` of 1)."""
-    horizon = min_samples - 1
-    if horizon < 1:
+    if min_samples < 2:
         return None
-    i = np.arange(1, filled + 1)
+    i, roots, counted = _grid(filled, min_samples)
     norms = i * np.sqrt(quadratic[:filled])  # |D_i|_I: the mean's offset times the length
-    k = np.arange(1, horizon + 1)[:, None]
-    ratio = np.where(i[None, :] + k >= min_samples, norms[None, :] / np.sqrt(i[None, :] + k), 0.0)
-    peaks = ratio.max(axis=1)
+    peaks = np.where(counted, norms / roots, 0.0).max(axis=1)
     m = reference.shape[0]
     return SkipBound(
         tuple(peaks.tolist()),
@@ -140,13 +157,20 @@ def skipped(
         return None
     if information is not source and information.tobytes() != data:
         return None
-    total = tuple([(t + z) - r for t, z, r in zip(total, position, reference, strict=True)])
-    norm2 = 0.0
-    for t, row in zip(total, rows, strict=False):
-        s = 0.0  # sum()'s own order: from 0, entry by entry
-        for a, b in zip(row, total, strict=False):
-            s += a * b
-        norm2 += t * s
+    if len(total) == 2:  # the loop below written out for two controls (the same sums)
+        t0 = (total[0] + position[0]) - reference[0]
+        t1 = (total[1] + position[1]) - reference[1]
+        (a00, a01), (a10, a11) = rows
+        norm2 = t0 * (a00 * t0 + a01 * t1) + t1 * (a10 * t0 + a11 * t1)
+        total = (t0, t1)
+    else:
+        total = tuple([(t + z) - r for t, z, r in zip(total, position, reference, strict=True)])
+        norm2 = 0.0
+        for t, row in zip(total, rows, strict=False):
+            s = 0.0  # sum()'s own order: from 0, entry by entry
+            for a, b in zip(row, total, strict=False):
+                s += a * b
+            norm2 += t * s
     reach = peaks[since] + math.sqrt(max(norm2, 0.0) / min_samples)
     if reach * reach >= 2.0 * scale * threshold * (1.0 - SCAN_SLACK):
         return None

@@ -121,6 +121,10 @@ class OneTracks(NamedTuple):
         never modified once in a state).
     bound : SkipBound or None
         What the last scan lets the next samples skip.
+    squares : list of tuples of float, or None
+        While ``ordered`` is kept: a log beside ``feedback`` (the same length and end), entry ``i``
+        the usable squared second differences of the readings ending at ``feedback[i]`` (what
+        leaves ``ordered`` when that difference leaves the window; None: formed again).
     """
 
     rest: int
@@ -134,6 +138,7 @@ class OneTracks(NamedTuple):
     restarts: int
     ordered: list[float] | None = None
     bound: SkipBound | None = None
+    squares: list[tuple[float, ...]] | None = None
 
 
 #: Entries a log holds before it starts again from its window (a copy of the window once per so
@@ -175,6 +180,7 @@ def one_member(tracks: PushTracks) -> OneTracks:
         int(tracks.restarts[0]),
         tracks.ordered,
         tracks.bound,
+        None,
     )
 
 
@@ -192,48 +198,97 @@ def as_tracks(one: OneTracks, window: int, span: int) -> PushTracks:
         seen=np.array([one.seen], dtype=np.int64),
         restarts=np.array([one.restarts], dtype=np.int64),
         full=one.seen == span,
-        ordered=one.ordered,
+        ordered=one.ordered if _kept_current(one) else None,  # None: the median from the arrays
         bound=one.bound,
     )
 
 
 def noise_taken_in(
     one: OneTracks, reading: tuple[float, ...], span: int, keep_sorted: bool
-) -> tuple[list[tuple[float, ...]], int, int, list[float] | None]:
-    """The readings' log, its end, the count and the sorted values after ``reading`` (N,) is taken
-    into the ``span`` (``K + 2``) readings, as :func:`~sshc.features.push_noise.taken_in` forms
-    them; ``keep_sorted`` False drops the sorted values instead of updating them. The squared
-    second differences are :func:`~sshc.features.push_noise.squared`'s, written out."""
+) -> tuple[list[tuple[float, ...]], int, int, list[float] | None, list[tuple[float, ...]] | None]:
+    """The readings' log, its end, the count, the sorted values and their squares' log (see
+    :class:`OneTracks`) after ``reading`` (N,) is taken into the ``span`` (``K + 2``) readings, as
+    :func:`~sshc.features.push_noise.taken_in` forms them; ``keep_sorted`` False drops the sorted
+    values instead of updating them. The squared second differences are
+    :func:`~sshc.features.push_noise.squared`'s, written out.
+
+    The state at the end of both logs (the newest, see :func:`appended`) updates its sorted values
+    in place: every later state appends to the logs, so no other state holds them as its own."""
     log, end = one.feedback, one.feedback_end
     ordered = one.ordered
     if ordered is None or not keep_sorted:
         log, end = appended(log, end, span, reading)
-        return log, end, one.seen + 1 if one.seen < span else one.seen, None
-    ordered = ordered.copy()
+        return log, end, one.seen + 1 if one.seen < span else one.seen, None, None
     first = end - span
-    for a, b, c in zip(log[first], log[first + 1], log[first + 2], strict=False):  # leaving
-        if c != b and b != a:
-            d = c - 2.0 * b + a
-            if d * d > 0.0:  # neither NaN nor held
-                del ordered[bisect_left(ordered, d * d)]
-    for a, b, c in zip(log[end - 2], log[end - 1], reading, strict=False):  # entering
+    squares = one.squares
+    newest = False
+    if squares is not None:
+        if _kept_current(one):
+            newest = end < LOG_LIMIT
+        else:  # a later state updated the values in place: formed again from the window
+            squares = _squares_log(log, end, span)
+            ordered = sorted(v for entry in squares[first + 2 :] for v in entry)
+    if not newest:
+        ordered = ordered.copy()
+    if squares is None:
+        for a, b, c in zip(log[first], log[first + 1], log[first + 2], strict=False):  # leaving
+            if c != b and b != a:
+                d = c - 2.0 * b + a
+                if d * d > 0.0:  # neither NaN nor held
+                    del ordered[bisect_left(ordered, d * d)]
+    else:
+        for v in squares[first + 2]:  # leaving: the squares formed when they came in
+            del ordered[bisect_left(ordered, v)]
+    entering = []
+    for a, b, c in zip(log[end - 2], log[end - 1], reading, strict=False):
         if c != b and b != a:
             d = c - 2.0 * b + a
             if d * d > 0.0:
                 insort(ordered, d * d)
+                entering.append(d * d)
+    if squares is not None:
+        if newest:
+            squares.append(tuple(entering))
+        else:
+            squares = squares[end - span : end]
+            squares.append(tuple(entering))
     log, end = appended(log, end, span, reading)
-    return log, end, one.seen, ordered
+    return log, end, one.seen, ordered, squares
+
+
+def _kept_current(one: OneTracks) -> bool:
+    """Whether ``one``'s sorted values are its own: no squares' log (never updated in place), or
+    the state is at the end of both logs (no later state has updated them)."""
+    squares = one.squares
+    return squares is None or one.feedback_end == len(one.feedback) == len(squares)
+
+
+def _squares_log(log: list[tuple[float, ...]], end: int, span: int) -> list[tuple[float, ...]]:
+    """The squares' log (see :class:`OneTracks`) of the ``span`` readings before ``end`` of ``log``:
+    an entry for every reading of the log up to ``end``, empty before the window's differences."""
+    out: list[tuple[float, ...]] = [()] * (end - span + 2)
+    for i in range(end - span + 2, end):
+        usable = []
+        for a, b, c in zip(log[i - 2], log[i - 1], log[i], strict=False):
+            if c != b and b != a:
+                d = c - 2.0 * b + a
+                if d * d > 0.0:
+                    usable.append(d * d)
+        out.append(tuple(usable))
+    return out
 
 
 def one_noise_scale(
     one: OneTracks, r_f: FloatArray, window: int, span: int
-) -> tuple[list[float] | None, float]:
-    """The sorted values of ``one`` (its full window kept sorted from now on) and its measured
-    noise scale (:func:`~sshc.features.push_noise.measured_noise_scale`'s number, a Python float)."""
-    ordered = one.ordered
+) -> tuple[list[float] | None, list[tuple[float, ...]] | None, float]:
+    """The sorted values of ``one`` and their squares' log (its full window kept sorted from now
+    on) and its measured noise scale (:func:`~sshc.features.push_noise.measured_noise_scale`'s
+    number, a Python float)."""
+    ordered, squares = one.ordered, one.squares
     if ordered is None and one.seen == span:
         ordered = sorted_window(as_tracks(one, window, span)).ordered
+        squares = _squares_log(one.feedback, one.feedback_end, span)
     scale = median_noise_scale(ordered, span - 2, r_f)
     if scale is None:
         scale = float(measured_noise_scale(as_tracks(one, window, span), r_f)[0])
-    return ordered, scale
+    return ordered, squares, scale

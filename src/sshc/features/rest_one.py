@@ -21,7 +21,6 @@ import numpy as np
 from sshc._validate import FloatArray
 from sshc.estimation.layout import FilterState
 from sshc.features.base import Step, clip, constant_mask, replaced
-from sshc.features.evidence import reduced_positions
 from sshc.features.rest_cusum import push_geometry
 from sshc.features.rest_state import Bounds, OneRest, logged, onset_sum
 
@@ -81,22 +80,6 @@ def _started(settings: RestHold, one: OneRest, step: Step) -> OneRest:
     )
 
 
-def _positions(step: Step) -> list[float]:
-    """Where the feedback puts the hand (:meth:`Step.evidence`'s positions), as Python floats."""
-    plan = step.plan
-    if (
-        not step.has_evidence
-        and step.feedback_finite
-        and step.feedback_valid is None
-        and plan.affine is not None
-        and plan.size == 1
-    ):
-        red = plan.reduction(0)
-        if red is not None:  # feedback_evidence's own numbers, without its bookkeeping
-            return reduced_positions(red, step.feedback)[0].tolist()
-    return step.evidence().positions[0].tolist()
-
-
 def one_restart(settings: RestHold, one: OneRest, step: Step) -> OneRest:
     """:meth:`RestHold.restart` for one member: count the rest; test a held member's feedback and
     restart its estimate where the hand was moved."""
@@ -110,7 +93,7 @@ def one_restart(settings: RestHold, one: OneRest, step: Step) -> OneRest:
     if not (step.feedback_finite and step.feedback_valid is None) and not step.usable_feedback().all():
         return replaced(one, rest=rest, held_x=clean)  # a reading missing or rejected: it waits
     plan, bounds = step.plan, one.bounds or _bounds(step.plan)
-    z = _positions(step)
+    z = step.evidence_row()[0]  # where the feedback puts the hand, as Python floats
     posture = one.posture
     if posture is None:
         posture = _posture(plan, one.reference, bounds)
