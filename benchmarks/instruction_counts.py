@@ -139,9 +139,10 @@ def _hook_phases(params: object, stream: str, steps: int, lib: ctypes.CDLL) -> N
             names.append(name)
             wrapped.append((i, counted_part(hook, name)))
         batch._hooks[stage] = tuple(wrapped)
-    if batch._fused is not None:
+    fused = batch._stages.fused
+    if fused is not None:
         names.append("fused step")
-        batch._fused = counted_part(batch._fused, "fused step")
+        batch._stages = batch._stages._replace(fused=counted_part(fused, "fused step"))
     lead = 1000 if stream == "motion" else max(rest_lead(params), 1000)  # type: ignore[arg-type]
     make = motion_stream if stream == "motion" else rest_stream
     inputs = make(params, lead + steps * len(names), np.random.default_rng(1))  # type: ignore[arg-type]

@@ -20,17 +20,12 @@ from numpy.typing import ArrayLike
 from sshc._validate import FloatArray, as_positive
 from sshc.controllers.base import start_position
 from sshc.controllers.inputs import checked_features, checked_inputs, checked_row
-from sshc.controllers.recovery import finite_or_kept, skipped_update
+from sshc.controllers.recovery import finite_or_kept
+from sshc.controllers.stepping import Formed, Stages, feature_step
 from sshc.estimation.filter import (
-    Predicted,
-    condition_step,
-    finish_step,
-    joint_commands,
     output_positions,
-    predict_step,
 )
 from sshc.estimation.kernels import Kernel, get_kernel
-from sshc.estimation.kernels.base import Posterior
 from sshc.estimation.layout import FilterState, initial_filter_state
 from sshc.estimation.model import SSHCParams
 from sshc.estimation.plan import FilterPlan, filter_plan
@@ -103,6 +98,16 @@ class BatchedSSHC:
         fused, held = getattr(self.kernel, "fused_step", None), getattr(self.kernel, "fused_held_step", None)
         self._fused = fused if callable(fused) else None
         self._fused_held = held if callable(held) else None
+        self._stages = Stages(
+            self.plan,
+            self.kernel,
+            self._hooks,
+            self._fused,
+            self._fused_held,
+            self._unmasked,
+            self._screens,
+            self._gates,
+        )
         self.reset()
 
     @property
@@ -135,6 +140,7 @@ class BatchedSSHC:
         )
         self._feature_states = [f.start(self.plan, p0) for f in self.features]
         self._position = output_positions(self.plan, self._state.x)
+        self._formed: Formed | None = None
         self.last_step: Step | None = None
 
     @property
@@ -194,7 +200,7 @@ class BatchedSSHC:
 
     def _stepped(self, fb: FloatArray, cmd: FloatArray) -> FloatArray:
         """:meth:`step` on inputs :func:`~sshc.controllers.inputs.checked_inputs` has passed."""
-        plan, kernel, hooks = self.plan, self.kernel, self._hooks
+        plan = self.plan
         if self._fused is not None and not self.features:  # the filter alone: the kernel's whole step
             done = self._fused(plan, self._state, fb, cmd)
             if done is not None:
@@ -205,89 +211,11 @@ class BatchedSSHC:
                 self._state = new
                 self._position = done.position
                 return done.joint_command
-        states = list(self._feature_states)
-        step = Step(plan, self._state, fb, cmd)
-        if not self._screens:  # checked finite by checked_inputs
-            step.feedback_finite = step.command_finite = True
-        for i, hook in hooks["screen"]:
-            states[i] = hook(states[i], step)
-        for i, hook in hooks["restart"]:
-            states[i] = hook(states[i], step)
-        step.started()
-        if step.state.x is not step.initial_state.x:  # a restart hook moved some estimate
-            m = plan.n_controls
-            moved = np.any(step.state.x[:, :m] != step.initial_state.x[:, :m], axis=1)
-            step.restarted = moved if moved.any() else None
-        for i, hook in hooks["noise"]:
-            factor = hook(states[i], step)
-            if factor is not None:
-                step.q_scale = factor if step.q_scale is None else step.q_scale * factor
-        usable = step.usable_feedback()
-        rows = None if step.feedback_finite and step.feedback_valid is None else usable
-        if rows is not None and usable.all():
-            rows = None
-        wants_nis = self._gates
-        done = None
-        if self._fused is not None and step.r_scale is None:
-            # The kernel's whole step where it applies: the same numbers as the stages below.
-            if rows is None and step.q_scale is None:
-                done = self._fused(plan, step.state, fb, step.command, nis=wants_nis)
-            elif self._fused_held is not None:  # rows left out, Q_p scaled: a held step
-                done = self._fused_held(plan, step.state, fb, step.command, rows, step.q_scale)
-        try:
-            if done is not None:
-                s = step.state
-                windows = FilterState(s.x, s.P, done.state.commands, s.group, s.group_param)
-                predicted = Predicted(windows, done.prior, done.window, None, None, self._unmasked, None)
-                posterior = Posterior(done.state.x, done.state.P, done.feedback_nis)
-            else:
-                predicted = predict_step(kernel, plan, step.state, step.command, step.q_scale)
-                step.predicted = predicted
-                predicted, posterior = condition_step(
-                    kernel, plan, predicted, fb, rows, step.r_scale, nis=wants_nis
-                )
-            step.predicted, step.posterior = predicted, posterior
-            step.nis_computed = wants_nis
-            step.feedback_used = usable
-            for i, hook in hooks["gate"]:
-                states[i], gated = hook(states[i], step)
-                if gated is not None:
-                    done = None
-                    predicted, posterior = condition_step(kernel, plan, predicted, fb, gated, step.r_scale)
-                    step.predicted, step.posterior, step.feedback_used = predicted, posterior, gated
-            if done is not None:
-                # Its covariance is the memo's, from a step that passed the check in full.
-                new_state = done.state
-                if not math.isfinite(new_state.x.sum()):
-                    new_state = finite_or_kept(new_state, self._state, step, screened=self._screens)
-            else:
-                new_state = finite_or_kept(
-                    finish_step(plan, predicted, posterior), self._state, step, screened=self._screens
-                )
-        except np.linalg.LinAlgError:
-            if not self._screens:
-                raise
-            step.nis_computed = False  # no update was made
-            new_state = finite_or_kept(
-                skipped_update(plan, step, self._state), self._state, step, screened=self._screens
-            )
-        step.state = new_state
-        for i, hook in hooks["after"]:
-            states[i] = hook(states[i], step)
-        if done is not None and step.state.x is done.state.x:  # Eq. 18-19 as the fused step formed them
-            step.position, step.joint_command = done.position, done.joint_command
-        else:
-            step.position = output_positions(plan, step.state.x)
-            try:
-                step.joint_command = joint_commands(plan, step.position)
-            except Exception:  # G is user code; the guard holds the last safe output
-                if not hooks["guard"]:
-                    raise
-                step.joint_command = np.full((self.size, plan.n_joints), np.nan)
-        for i, hook in hooks["guard"]:
-            states[i] = hook(states[i], step)
-        self._state, self._feature_states = step.state, states
-        self._position = step.position
+        step, self._feature_states, self._formed = feature_step(
+            self._stages, self._state, self._feature_states, fb, cmd, self._formed
+        )
+        assert step.position is not None and step.joint_command is not None  # formed by every step
+        self._state, self._position = step.state, step.position
         self.last_step = step
         return step.joint_command
 
