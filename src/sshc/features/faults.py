@@ -268,9 +268,8 @@ class FaultHandling:
                     if passes_precision_test(gating, innovation, precision):
                         return state, None
                 else:
-                    used = np.ones(nis.shape[0:1] + step.feedback.shape[1:], dtype=bool)
                     innovation, s_f = gate_inputs(step, 0)
-                    if passes_first_test(gating, innovation, s_f, used[0]):
+                    if passes_first_test(gating, innovation, s_f):  # every row used
                         return state, None
         used = step.usable_feedback()
         dof = used.sum(axis=1)

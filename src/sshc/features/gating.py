@@ -268,15 +268,20 @@ def passes_precision_test(gating: Gating, innovation: FloatArray, precision: Fee
 PRECISION_SLACK = 1e-9
 
 
-def passes_first_test(gating: Gating, innovation: FloatArray, s_f: FloatArray, used: BoolArray) -> bool:
+def passes_first_test(
+    gating: Gating, innovation: FloatArray, s_f: FloatArray, used: BoolArray | None = None
+) -> bool:
     """True when every used joint's leave-one-out residual is within the gate: the first test of
-    :func:`gate_feedback`, on the same numbers, so that the gate would leave everything in."""
-    idx = np.flatnonzero(used)
-    if idx.size == 0:
-        return False
-    if idx.size < used.size:
-        stats = leave_one_out(s_f[np.ix_(idx, idx)], innovation[idx])
-        return stats is not None and not bool(np.any(np.abs(stats[0]) > gating.joint_threshold))
+    :func:`gate_feedback`, on the same numbers, so that the gate would leave everything in
+    (``used`` None: every joint). A False may also mean that it could not tell cheaply; the gate
+    then decides on its own test."""
+    if used is not None:
+        idx = np.flatnonzero(used)
+        if idx.size == 0:
+            return False
+        if idx.size < used.size:
+            stats = leave_one_out(s_f[np.ix_(idx, idx)], innovation[idx])
+            return stats is not None and not bool(np.any(np.abs(stats[0]) > gating.joint_threshold))
     # Every row: the same inverse, diagonal and test as leave_one_out, the inverse remembered.
     key = s_f.tobytes()
     if key not in _INFO:
@@ -294,6 +299,7 @@ def passes_first_test(gating: Gating, innovation: FloatArray, s_f: FloatArray, u
     if entry is None or not entry[2]:
         return False
     a = entry[0] @ innovation
-    if not np.all(np.isfinite(a)):
+    if not math.isfinite(float(a.sum())):  # a finite sum: every entry finite (an overflow: False)
         return False
-    return not bool(np.any(np.abs(a / entry[1]) > gating.joint_threshold))
+    # No entry above the threshold: its largest is not (finite entries; one call fewer than any()).
+    return float(np.abs(a / entry[1]).max()) <= gating.joint_threshold
