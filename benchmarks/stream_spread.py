@@ -20,16 +20,9 @@ import argparse
 
 import numpy as np
 
-from sshc_bench.models import (
-    make_controller,
-    make_params,
-    motion_stream,
-    rest_lead,
-    rest_position,
-    rest_stream,
-)
+from sshc_bench.models import make_controller, make_params, rest_position
 from sshc_bench.run import DEFAULT_SEED
-from sshc_bench.single import bench_size
+from sshc_bench.single import bench_size, bench_streams
 
 #: Steps ``sshc bench`` times after its warm-up, and the warm-up.
 STEPS, WARMUP = 3000, 1000
@@ -39,11 +32,8 @@ def _events(size: str, seed: int) -> dict[str, float]:
     """What the default meets on the streams :func:`bench_size` draws from ``seed``: joints its
     gate rejected at rest and in motion, and its restarts."""
     params = make_params(size, seed)
-    rng = np.random.default_rng(seed + 1)  # as sshc_bench.single draws the two streams
     total = STEPS + WARMUP
-    motion = motion_stream(params, total, rng)
-    lead = rest_lead(params)
-    rest = rest_stream(params, lead + total, rng)
+    motion, rest, lead = bench_streams(params, total, seed + 1)  # bench_size's streams
     moving = make_controller(params, default=True)
     for k in range(total):
         moving.step(motion.feedback[k], motion.command[k])

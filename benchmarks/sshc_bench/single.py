@@ -35,6 +35,7 @@ from sshc.estimation.ekf import initial_state, sshc_step
 from sshc.estimation.model import SSHCParams
 from sshc_bench.models import (
     SIZES,
+    Streams,
     make_controller,
     make_params,
     motion_stream,
@@ -45,7 +46,7 @@ from sshc_bench.models import (
 from sshc_bench.reference import FilterpyRunner, check_agreement
 from sshc_bench.timing import interleaved, percentiles
 
-__all__ = ["AGREEMENT_STEPS", "BREAKDOWN", "IMPLEMENTATIONS", "bench_size"]
+__all__ = ["AGREEMENT_STEPS", "BREAKDOWN", "IMPLEMENTATIONS", "bench_size", "bench_streams"]
 
 #: The timed implementations, in the order of the table.
 IMPLEMENTATIONS: tuple[str, ...] = (
@@ -67,14 +68,20 @@ def _own(params: SSHCParams) -> SSHCParams:
     return copy.copy(params)
 
 
+def bench_streams(params: SSHCParams, total: int, seed: int) -> tuple[Streams, Streams, int]:
+    """The motion stream of ``total`` steps, the rest stream (``lead`` untimed steps, then
+    ``total``) and ``lead``, drawn from ``seed`` as the timing draws them."""
+    rng = np.random.default_rng(seed)
+    motion = motion_stream(params, total, rng)
+    lead = rest_lead(params)
+    return motion, rest_stream(params, lead + total, rng), lead
+
+
 def _steppers(
     params: SSHCParams, total: int, seed: int, breakdown: bool = False
 ) -> tuple[dict[str, Callable[[int], object]], dict[str, Any]]:
     """The steppers of every implementation, and the agreement check on the same motion inputs."""
-    rng = np.random.default_rng(seed)
-    motion = motion_stream(params, total, rng)
-    lead = rest_lead(params)
-    rest = rest_stream(params, lead + total, rng)
+    motion, rest, lead = bench_streams(params, total, seed)
     agreement = check_agreement(params, motion.feedback, motion.command, min(AGREEMENT_STEPS, total))
 
     # Rows made once, so that no stepper pays for indexing the input arrays in its timing.
