@@ -2,7 +2,9 @@
 
 :class:`PushTracks` holds B members' windows as arrays. For a controller of one member,
 :class:`OneTracks` holds the same values as Python floats, its windows as append-only logs of
-tuples and its counts as ints, so that a step appends to a log instead of copying a window.
+tuples and its counts as ints, so that a step appends to a log instead of copying a window; the
+newest state updates its sorted noise values in place, and an older one stepped again forms its
+own from its window.
 :func:`one_member` and :func:`as_tracks` convert exactly between the two forms, and
 :func:`noise_taken_in` takes a feedback reading into the noise readings with
 :func:`~sshc.features.push_noise.taken_in`'s numbers. No test is decided here:
