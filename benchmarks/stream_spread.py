@@ -5,13 +5,14 @@ Run from the repository root::
     PYTHONPATH=src:benchmarks python benchmarks/stream_spread.py [--size paper] [--streams 10]
 
 ``sshc bench`` times each size on one pair of input streams (motion and rest, drawn from its
-seed). The default controller's cost depends on what its features meet in them: a reading its gate
-rejects sends the covariance off the factor memo's fixed point for several hundred steps, and a
-stall restart likewise. This script runs ``sshc bench``'s timing of one size (the same steppers,
-interleaved in one process, 3000 timed steps after 1000 of warm-up) on ``--streams`` seeds in turn,
-and prints, per seed, the p50 ratios of the default in motion and at rest over the filter alone,
-with the joints the default's gate rejected and the push and stall restarts it made on the same
-streams; then the median and the worst ratio over the seeds.
+seed). The default controller's cost depends on what its features meet in them: readings left
+out in a cluster send the covariance off the factor memo's fixed point for several hundred steps
+(an outlier, a reading left out alone, does not). This script runs ``sshc bench``'s timing of one
+size (the same steppers, interleaved in one process, 3000 timed steps after 1000 of warm-up) on
+``--streams`` seeds in turn, and prints, per seed, the p50 ratios of the default in motion and at
+rest over the filter alone, with the readings the default's jump test and gate left out and the
+push and stall restarts it made on the same streams; then the median and the worst ratio over the
+seeds.
 """
 
 from __future__ import annotations
@@ -29,8 +30,8 @@ STEPS, WARMUP = 3000, 1000
 
 
 def _events(size: str, seed: int) -> dict[str, float]:
-    """What the default meets on the streams :func:`bench_size` draws from ``seed``: joints its
-    gate rejected at rest and in motion, and its restarts."""
+    """What the default meets on the streams :func:`bench_size` draws from ``seed``: readings its
+    jump test and its gate left out in motion and at rest, and its restarts."""
     params = make_params(size, seed)
     total = STEPS + WARMUP
     motion, rest, lead = bench_streams(params, total, seed + 1)  # bench_size's streams
@@ -43,8 +44,8 @@ def _events(size: str, seed: int) -> dict[str, float]:
         resting.step(rest.feedback[k], rest.command[k])
     a, b = moving.summary(), resting.summary()
     return {
-        "gated_motion": a["joints_gated"],
-        "gated_rest": b["joints_gated"],
+        "left_motion": a["joints_gated"] + a["jumps_rejected"],
+        "left_rest": b["joints_gated"] + b["jumps_rejected"],
         "stall_motion": a["stall_restarts"],
         "push_rest": b["push_restarts"],
     }
@@ -59,7 +60,9 @@ def main() -> None:
     if args.streams < 1:
         parser.error(f"--streams: must be >= 1, got {args.streams}")
     print(f"{args.size}: p50 over the filter alone, {STEPS} timed steps after {WARMUP}, one seed per row")
-    print("seed        motion    rest | gated (motion, rest)  stall restarts  push restarts | alone p50 us")
+    print(
+        "seed        motion    rest | left out (motion, rest)  stall restarts  push restarts | alone p50 us"
+    )
     motion, rest = [], []
     for k in range(args.streams):
         seed = args.seed + k
@@ -69,7 +72,7 @@ def main() -> None:
         rest.append(timed["default_rest_over_filter"])
         print(
             f"{seed:<10d} {motion[-1]:6.2f}x {rest[-1]:6.2f}x | "
-            f"{seen['gated_motion']:6.0f} {seen['gated_rest']:6.0f}         "
+            f"{seen['left_motion']:6.0f} {seen['left_rest']:6.0f}            "
             f"{seen['stall_motion']:9.0f}       {seen['push_rest']:9.0f}     | {timed['filter_us_p50']:8.1f}",
             flush=True,
         )

@@ -98,6 +98,9 @@ def test_settings_are_validated() -> None:
         ({"after_restart_s": float("nan")}, "after_restart_s"),
         ({"after_restart_s": "1"}, "after_restart_s"),
         ({"after_restart_s": True}, "after_restart_s"),
+        ({"outlier_after_s": -1.0}, "outlier_after_s"),
+        ({"outlier_after_s": float("inf")}, "outlier_after_s"),
+        ({"outlier_after_s": "0.5"}, "outlier_after_s"),
     ]:
         with pytest.raises(ValueError, match=message):
             Gating(**kwargs)  # type: ignore[arg-type]

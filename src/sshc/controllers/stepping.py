@@ -72,6 +72,30 @@ class Formed(NamedTuple):
     joint_command: FloatArray
 
 
+def _read_covariance(
+    stages: Stages,
+    step: Step,
+    before: Predicted,
+    read: tuple[Predicted, Posterior],
+    usable: BoolArray,
+    fb: FloatArray,
+) -> tuple[Predicted, Posterior]:
+    """The step's prediction and posterior with the means of its update (rows
+    :attr:`~sshc.features.base.Step.feedback_used`) and the covariance of the update that also
+    reads the outliers (:attr:`~sshc.features.base.Step.outliers`); ``before`` is the prediction
+    and ``read`` the update on ``usable``, the rows before any gate."""
+    assert step.outliers is not None and step.posterior is not None and step.feedback_used is not None
+    rows = step.feedback_used | step.outliers
+    predicted, posterior = read
+    if not np.array_equal(rows, usable):  # a reading the screen left out
+        full = None if rows.all() else rows
+        predicted, posterior = condition_step(
+            stages.kernel, stages.plan, before, fb, full, step.r_scale, nis=False
+        )
+    masked = step.posterior
+    return predicted, Posterior(masked.x, posterior.P, masked.feedback_nis)
+
+
 def feature_step(
     stages: Stages,
     state: FilterState,
@@ -123,21 +147,27 @@ def feature_step(
             windows = FilterState(s.x, s.P, done.state.commands, s.group, s.group_param)
             predicted = Predicted(windows, done.prior, done.window, None, None, stages.unmasked, None)
             posterior = Posterior(done.state.x, done.state.P, done.feedback_nis)
+            before = predicted
         else:
             predicted = predict_step(kernel, plan, step.state, step.command, step.q_scale)
-            step.predicted = predicted
+            step.predicted = before = predicted
             predicted, posterior = condition_step(
                 kernel, plan, predicted, fb, rows, step.r_scale, nis=wants_nis
             )
         step.predicted, step.posterior = predicted, posterior
         step.nis_computed = wants_nis
         step.feedback_used = usable
+        read = (predicted, posterior)  # the update on every usable row
         for i, hook in hooks["gate"]:
             states[i], gated = hook(states[i], step)
             if gated is not None:
                 done = None
                 predicted, posterior = condition_step(kernel, plan, predicted, fb, gated, step.r_scale)
                 step.predicted, step.posterior, step.feedback_used = predicted, posterior, gated
+        if step.outliers is not None and step.outliers.any():
+            done = None
+            predicted, posterior = _read_covariance(stages, step, before, read, usable, fb)
+            step.predicted, step.posterior = predicted, posterior
         if done is not None:
             # Its covariance is the memo's, from a step that passed the check in full.
             new_state = done.state

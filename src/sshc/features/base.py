@@ -83,6 +83,10 @@ class Step:
         The prediction and the (tentative) update, once they exist.
     feedback_finite, command_finite : bool
         True once every feedback (command) entry is known to be finite (saves checking again).
+    outliers : ndarray of bool, shape (B, N), or None
+        Rows left out of this sample only (a jump, a gated reading), a subset of the rows left
+        out: the mean is updated without them, the covariance as if they had been read (None:
+        none).
     restarted : ndarray of bool, shape (B,), or None
         Members whose estimate the ``restart`` hooks moved this step (None: none moved), set by
         the controller once they have run.
@@ -114,6 +118,7 @@ class Step:
         "joint_command",
         "nis_computed",
         "no_hold",
+        "outliers",
         "plan",
         "position",
         "posterior",
@@ -141,6 +146,7 @@ class Step:
         self.r_scale: FloatArray | None = None
         self.feedback_used: BoolArray | None = None
         self.restarted: BoolArray | None = None
+        self.outliers: BoolArray | None = None
         self.nis_computed = False
         self.predicted: Predicted | None = None
         self.posterior: Posterior | None = None

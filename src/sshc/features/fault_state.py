@@ -20,6 +20,7 @@ __all__ = [
     "frozen_covariance",
     "gate_inputs",
     "held_on",
+    "left_out",
     "plain_batch",
     "plain_row",
     "plain_screen",
@@ -93,6 +94,22 @@ class FaultState(NamedTuple):
     grace_until: int = 0
     #: One member's last accepted feedback as Python floats, where ``last_accepted`` is None.
     last_row: list[float] | None = None
+    #: The ``steps`` count at each member's last reading left out by the jump test or the gate, (B,).
+    last_left_out: IntArray | None = None
+    #: Steps without one after which a single reading left out is an outlier (``Gating.outlier_after_s``).
+    outlier_steps: int = 0
+
+
+def left_out(state: FaultState, left: BoolArray) -> tuple[FaultState, BoolArray | None]:
+    """The state with ``left`` (B, N), this step's readings left out, recorded; and those of
+    ``left`` that are outliers (each the only one its member left out, after
+    ``outlier_steps`` steps without any), or None."""
+    assert state.last_left_out is not None
+    members = left.any(axis=1)
+    single = (state.steps - state.last_left_out > state.outlier_steps) & (left.sum(axis=1) == 1)
+    last = np.where(members, state.steps, state.last_left_out)
+    outliers = left & single[:, None]
+    return state._replace(last_left_out=last), outliers if outliers.any() else None
 
 
 _S_F: dict[int, tuple[FloatArray, tuple[int, int], FloatArray]] = {}

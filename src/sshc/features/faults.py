@@ -18,7 +18,8 @@
   ``joint_threshold`` standard deviations of a difference of two noise samples is left out of
   this step (the filter's update and the restarts' evidence alike), and the next reading is taken
   whatever it is: a one-sample spike is dropped before anything weighs it, a real change (a push,
-  a contact) is taken from its second sample on;
+  a contact) is taken from its second sample on. A reading left out alone is an outlier (see
+  :mod:`sshc.features.gating`): the covariance is updated as if it had been read;
 * **gate**: innovation gating of the feedback (:mod:`sshc.features.gating`), run only on members
   whose feedback NIS could exceed a threshold;
 * **guard**: the joint command is always finite and inside the joint limits; if ``G`` raises or
@@ -44,6 +45,7 @@ from sshc.features.fault_state import (
     frozen_covariance,
     gate_inputs,
     held_on,
+    left_out,
     plain_screen,
 )
 from sshc.features.gating import (
@@ -63,6 +65,11 @@ _OUTPUT = replacer(FaultState, "recent", "last_output")
 
 # FaultState and COUNTERS live in fault_state and are re-exported: they are what this feature keeps.
 __all__ = ["COUNTERS", "FaultHandling", "FaultState"]
+
+
+def _steps(seconds: float, dt: float) -> int:
+    """Whole steps of ``dt`` covering ``seconds``."""
+    return math.ceil(seconds / dt - 1e-9)
 
 
 @dataclass(frozen=True)
@@ -132,8 +139,10 @@ class FaultHandling:
             upper=upper,
             bounds=(lower.tolist(), upper.tolist(), tuple(row.tolist() for row in jump_limit)),
             watchdog_steps=max(1, math.ceil(self.watchdog_s / plan.dt - 1e-9)),
-            grace_steps=0 if self.gating is None else math.ceil(self.gating.after_restart_s / plan.dt - 1e-9),
+            grace_steps=0 if self.gating is None else _steps(self.gating.after_restart_s, plan.dt),
             last_restart=np.full(size, -(2**62), dtype=np.int64),  # none yet
+            last_left_out=np.full(size, -(2**62), dtype=np.int64),
+            outlier_steps=0 if self.gating is None else _steps(self.gating.outlier_after_s, plan.dt),
             quiet=True,
             all_alive=True,
             runs_clear=True,
@@ -167,6 +176,7 @@ class FaultHandling:
             if jump.any():
                 count(counts, "jumps_rejected", jump)
                 valid = valid & ~jump
+                state, step.outliers = left_out(state, jump)
             state = state._replace(last_accepted=np.where(valid & state.alive, q_f, np.nan))
         if self.stuck_samples is not None:
             repeats = np.where(finite_f & (q_f == state.last_reading), state.repeats + 1, 0)
@@ -174,7 +184,11 @@ class FaultHandling:
             stuck = repeats >= self.stuck_samples - 1
             count(counts, "stuck_samples", stuck)
             valid &= ~stuck
+            if step.outliers is not None:
+                step.outliers = step.outliers & ~stuck
         valid &= state.alive
+        if step.outliers is not None:
+            step.outliers = step.outliers & state.alive
 
         if v_c.shape[0] == 1 and state.timed_out.all():
             held = held_on(self.max_command, state, step, valid)
@@ -213,6 +227,8 @@ class FaultHandling:
         hold = np.array(timed_out.all(axis=1), dtype=bool)
         count(counts, "hold_steps", hold, once=True)
         valid &= ~hold[:, None]
+        if step.outliers is not None:
+            step.outliers = step.outliers & ~hold[:, None]
         step.feedback_valid = None if valid.all() else valid
         step.hold = hold
         quiet = not (since.any() or timed_out.any())
@@ -307,6 +323,12 @@ class FaultHandling:
         state = state._replace(joint_run=run, block_run=block_run, runs_clear=runs_clear)
         if np.array_equal(accepted, used):
             return state, None
+        left = used & ~accepted
+        jumped = step.outliers
+        state, step.outliers = left_out(state, left)
+        if jumped is not None:  # a jump and a gated reading at one step: neither is an outlier
+            earlier = jumped & ~left.any(axis=1, keepdims=True)
+            step.outliers = earlier if step.outliers is None else step.outliers | earlier
         return state, accepted
 
     def after(self, state: FaultState, step: Step) -> FaultState:

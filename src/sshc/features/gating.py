@@ -21,8 +21,15 @@ For ``after_restart_s`` after a restart has moved a member's estimate (the stall
 or any feature that moves it before the prediction), that member's gate is open: its innovations
 then measure the restart's own error, which the filter is still taking in, not a sensor's. Without
 this, a restart that overshoots (a reversal in continuous free motion, where the stall posterior
-is broad) has the gate reject the very readings that correct it, and each such rejection leaves
-the covariance off its fixed point for several hundred steps.
+is broad) has the gate reject the very readings that correct it.
+
+A reading left out alone (the only one of its member, with none left out in the
+``outlier_after_s`` before) is an outlier: the mean is updated without it and the covariance as
+if it had been read. The mean is exactly that of the update without it; the covariance is
+smaller by one sample of one joint (of the hundreds the steady state weighs), and for an affine
+map it stays on its data-free path, where the factor memo holds it. Readings left out together
+or in a cluster (a contact, a release) are a change, not an outlier: both are conditioned on the
+rows read, and the covariance grows as the readings are lost.
 
 The defaults gate what a gate is for, single-sample outliers: ``readmit_after = 1`` reads a
 deviation again from its second sample on, and the block gate is off. A longer lock-out, or
@@ -75,6 +82,11 @@ class Gating:
         Also gate the whole feedback block on its NIS.
     after_restart_s : float
         Seconds after a restart moved a member's estimate during which its gate is open (>= 0).
+    outlier_after_s : float
+        A single reading left out (by this gate or by the jump test) after this many seconds in
+        which the member left none out is an outlier: the mean is updated without it, the
+        covariance as if it had been read (>= 0). Readings left out together or in a cluster
+        condition both without them.
     """
 
     joint_threshold: float = 4.0
@@ -83,6 +95,7 @@ class Gating:
     readmit_after: int = 1
     block: bool = False
     after_restart_s: float = 1.2
+    outlier_after_s: float = 0.5
 
     def __post_init__(self) -> None:
         as_positive("joint_threshold", self.joint_threshold)
@@ -94,11 +107,12 @@ class Gating:
             raise ValueError("readmit_after: must be >= 1")
         if not isinstance(self.block, bool):
             raise ValueError(f"block: must be True or False, got {self.block!r}")
-        grace = self.after_restart_s
-        if isinstance(grace, bool) or not isinstance(grace, (int, float, np.integer, np.floating)):
-            raise ValueError(f"after_restart_s: expected a real number, got {grace!r}")
-        if not (math.isfinite(grace) and grace >= 0.0):
-            raise ValueError(f"after_restart_s: must be a finite number >= 0, got {grace!r}")
+        for name in ("after_restart_s", "outlier_after_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"{name}: expected a real number, got {value!r}")
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name}: must be a finite number >= 0, got {value!r}")
 
     def nis_threshold(self, dof: int) -> float:
         """The chi-square quantile with ``dof`` degrees of freedom for :attr:`nis_false_alarm`."""
