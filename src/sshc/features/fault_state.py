@@ -4,6 +4,7 @@ covariance kept while a member is blind, the screen of a hold going on), and how
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -17,6 +18,7 @@ __all__ = [
     "COUNTERS",
     "FaultState",
     "count",
+    "counts_summary",
     "frozen_covariance",
     "gate_inputs",
     "held_on",
@@ -24,6 +26,7 @@ __all__ = [
     "plain_batch",
     "plain_row",
     "plain_screen",
+    "steps_covering",
 ]
 
 IntArray = NDArray[np.int64]
@@ -98,6 +101,26 @@ class FaultState(NamedTuple):
     last_left_out: IntArray | None = None
     #: Steps without one after which a single reading left out is an outlier (``Gating.outlier_after_s``).
     outlier_steps: int = 0
+
+
+def steps_covering(seconds: float, dt: float) -> int:
+    """Whole steps of ``dt`` covering ``seconds``."""
+    return math.ceil(seconds / dt - 1e-9)
+
+
+#: Each counter but ``steps`` and the key of its rate in :func:`counts_summary`.
+_RATE_KEYS = tuple((k, f"{k}_rate") for k in COUNTERS if k != "steps")
+
+
+def counts_summary(state: FaultState) -> dict[str, float]:
+    """Counts since the start, summed over members, each also as ``*_rate`` per member-step."""
+    # Integer counts: a Python sum of a few members' counts is exact and cheaper than numpy's.
+    steps = float(state.steps * state.since_valid.shape[0])
+    out = {"steps": steps}
+    out |= {k: float(sum(v.tolist()) if v.shape[0] <= 64 else v.sum()) for k, v in state.counts.items()}
+    for key, rate in _RATE_KEYS:
+        out[rate] = out[key] / steps if steps else 0.0
+    return out
 
 
 def left_out(state: FaultState, left: BoolArray) -> tuple[FaultState, BoolArray | None]:

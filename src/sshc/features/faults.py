@@ -42,11 +42,13 @@ from sshc.features.fault_state import (
     COUNTERS,
     FaultState,
     count,
+    counts_summary,
     frozen_covariance,
     gate_inputs,
     held_on,
     left_out,
     plain_screen,
+    steps_covering,
 )
 from sshc.features.gating import (
     Gating,
@@ -56,20 +58,12 @@ from sshc.features.gating import (
     passes_precision_test,
 )
 
-#: Each counter but ``steps`` and the key of its rate in :meth:`FaultHandling.summary`.
-_RATE_KEYS = tuple((k, f"{k}_rate") for k in COUNTERS if k != "steps")
-
 # The guard's copy of the state at every step.
 _OUTPUT = replacer(FaultState, "recent", "last_output")
 
 
 # FaultState and COUNTERS live in fault_state and are re-exported: they are what this feature keeps.
 __all__ = ["COUNTERS", "FaultHandling", "FaultState"]
-
-
-def _steps(seconds: float, dt: float) -> int:
-    """Whole steps of ``dt`` covering ``seconds``."""
-    return math.ceil(seconds / dt - 1e-9)
 
 
 @dataclass(frozen=True)
@@ -138,11 +132,11 @@ class FaultHandling:
             lower=lower,
             upper=upper,
             bounds=(lower.tolist(), upper.tolist(), tuple(row.tolist() for row in jump_limit)),
-            watchdog_steps=max(1, math.ceil(self.watchdog_s / plan.dt - 1e-9)),
-            grace_steps=0 if self.gating is None else _steps(self.gating.after_restart_s, plan.dt),
+            watchdog_steps=max(1, steps_covering(self.watchdog_s, plan.dt)),
+            grace_steps=0 if self.gating is None else steps_covering(self.gating.after_restart_s, plan.dt),
             last_restart=np.full(size, -(2**62), dtype=np.int64),  # none yet
             last_left_out=np.full(size, -(2**62), dtype=np.int64),
-            outlier_steps=0 if self.gating is None else _steps(self.gating.outlier_after_s, plan.dt),
+            outlier_steps=0 if self.gating is None else steps_covering(self.gating.outlier_after_s, plan.dt),
             quiet=True,
             all_alive=True,
             runs_clear=True,
@@ -400,10 +394,4 @@ class FaultHandling:
     @staticmethod
     def summary(state: FaultState) -> dict[str, float]:
         """Counts since the start, summed over members, each also as ``*_rate`` per member-step."""
-        # Integer counts: a Python sum of a few members' counts is exact and cheaper than numpy's.
-        steps = float(state.steps * state.since_valid.shape[0])
-        out = {"steps": steps}
-        out |= {k: float(sum(v.tolist()) if v.shape[0] <= 64 else v.sum()) for k, v in state.counts.items()}
-        for key, rate in _RATE_KEYS:
-            out[rate] = out[key] / steps if steps else 0.0
-        return out
+        return counts_summary(state)
