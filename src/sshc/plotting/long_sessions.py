@@ -29,7 +29,7 @@ def wander_figure(results: Mapping[str, Any], hand: str) -> Figure:
     """Control-space wander at rest against time: RMS over trials (line) and p95 (band edge), one
     panel per noise sd, one colour per controller (the longest rest session)."""
     levels = list(results)
-    fig = paper_figure(DOUBLE_COLUMN, 2.4)
+    fig = paper_figure(DOUBLE_COLUMN, 2.7)
     axes = fig.subplots(1, len(levels), squeeze=False)[0]
     for ax, sd in zip(axes, levels, strict=True):
         for i, (name, entry) in enumerate(results[sd].items()):
@@ -42,7 +42,9 @@ def wander_figure(results: Mapping[str, Any], hand: str) -> Figure:
         ax.set_xlabel("rest, min")
         ax.set_yscale("symlog", linthresh=1e-3)
     axes[0].set_ylabel("wander (control space)")
-    axes[0].legend(loc="upper left", frameon=False)
+    # Below the panels: inside one, the labels would cover its curves.
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=max(len(labels), 1), frameon=False)
     return fig
 
 
