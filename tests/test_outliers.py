@@ -28,8 +28,9 @@ def _stream(steps: int, seed: int) -> np.ndarray:
     return G(START) + rng.normal(0.0, np.sqrt(0.3), (steps, 3))
 
 
-def _faults_only() -> SSHController:
-    ctl = SSHController(PARAMS, features=feature_set(faults=FaultHandling(), stall=False, push=False))
+def _faults_only(kernel: str = "structured") -> SSHController:
+    features = feature_set(faults=FaultHandling(), stall=False, push=False)
+    ctl = SSHController(PARAMS, features=features, kernel=kernel)
     ctl.reset(START)
     return ctl
 
@@ -37,7 +38,9 @@ def _faults_only() -> SSHController:
 Run = tuple[list, SSHController, SSHController, list[bool]]
 
 
-def _left_out(readings: dict[int, tuple[int, float]], steps: int = 400, seed: int = 3) -> Run:
+def _left_out(
+    readings: dict[int, tuple[int, float]], steps: int = 400, seed: int = 3, kernel: str = "structured"
+) -> Run:
     """Two controllers on one clean stream, the first with ``readings`` ``{step: (joint, value)}``
     in it: the steps the first left a reading out at, both controllers, and at each step whether
     their covariances were the same bits."""
@@ -45,7 +48,7 @@ def _left_out(readings: dict[int, tuple[int, float]], steps: int = 400, seed: in
     off = clean.copy()
     for k, (joint, value) in readings.items():
         off[k, joint] = value
-    a, b = _faults_only(), _faults_only()
+    a, b = _faults_only(kernel), _faults_only(kernel)
     left_out, same = [], []
     for k in range(steps):
         a.step(off[k], np.zeros(2))
@@ -59,9 +62,10 @@ def _left_out(readings: dict[int, tuple[int, float]], steps: int = 400, seed: in
     return left_out, a, b, same
 
 
+@pytest.mark.parametrize("kernel", ["structured", "reference"])
 @pytest.mark.parametrize("readings", [SPIKE, RAMP], ids=["jump", "gate"])
-def test_an_outlier_leaves_the_covariance_on_its_data_free_path(readings: dict) -> None:
-    left_out, a, b, same = _left_out(readings)
+def test_an_outlier_leaves_the_covariance_on_its_data_free_path(readings: dict, kernel: str) -> None:
+    left_out, a, b, same = _left_out(readings, kernel=kernel)
     assert [k for k, _ in left_out] == [300]
     summary = a.summary()
     assert (summary["jumps_rejected"], summary["joints_gated"]) == ((1, 0) if readings is SPIKE else (0, 1))
