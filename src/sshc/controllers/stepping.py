@@ -87,7 +87,7 @@ def _read_covariance(
     assert step.outliers is not None and step.posterior is not None and step.feedback_used is not None
     rows = step.feedback_used | step.outliers
     predicted, posterior = read
-    if not np.array_equal(rows, usable):  # a reading the screen left out
+    if not np.array_equal(rows, usable):  # not the rows of the update before the gate (a jump)
         full = None if rows.all() else rows
         predicted, posterior = condition_step(
             stages.kernel, stages.plan, before, fb, full, step.r_scale, nis=False
