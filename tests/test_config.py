@@ -8,7 +8,8 @@ import pytest
 
 from sshc.cli.main import main
 from sshc.config import ControllerConfig, read_controller_config, write_controller_config
-from sshc.features import FaultHandling, Gating, PushRestart
+from sshc.features import FaultHandling, Gating, PushRestart, RestHold
+from sshc.scenarios.evaluate import EvaluateConfig
 from sshc.scenarios.reproduce import ReproduceConfig, make_controllers
 
 
@@ -57,6 +58,42 @@ def test_the_study_runs_the_configured_controller(tmp_path: Path) -> None:
     sshc = make_controllers(study)["sshc"]
     assert [f.name for f in sshc.features] == ["fault_handling", "push_restart"]  # type: ignore[attr-defined]
     assert study.as_dict()["features"]["sshc"]["push_restart"]["threshold"] == 14.0
+
+
+def test_the_studies_run_the_rest_model_a_file_enables() -> None:
+    config = ControllerConfig(rest_hold=RestHold(threshold=13.0), push_restart=None)
+    assert config.changed() == ("push_restart", "rest_hold")
+    config.check_applies("sshc reproduce", ControllerConfig.STUDY_APPLIES)
+    study = ReproduceConfig(trials=1, **config.study_settings())
+    sshc = make_controllers(study)["sshc"]
+    assert [f.name for f in sshc.features] == ["fault_handling", "stall_restart", "rest_hold"]  # type: ignore[attr-defined]
+    assert study.as_dict()["features"]["sshc"]["rest_hold"]["threshold"] == 13.0
+    hands = EvaluateConfig(trials=1, **config.study_settings())
+    assert hands.as_dict()["features"]["sshc"]["rest_hold"]["threshold"] == 13.0
+    assert list(hands.as_dict()["features"]["sshc"]) == ["fault_handling", "stall_restart", "rest_hold"]
+    with pytest.raises(ValueError, match="rest_hold: must be True, False or RestHold"):
+        ReproduceConfig(rest_hold=1)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("command", "text", "named"),
+    [
+        ("faults", "[push_restart]\nthreshold = 14.0\n", "push_restart"),
+        ("faults", "[filter]\nq_v = 0.5\n", "filter.q_v"),
+        ("evaluate", "[filter]\ntransition = 'paper'\n", "filter.transition"),
+        ("reproduce", "[adaptive_noise]\nenabled = true\n", "adaptive_noise"),
+    ],
+)
+def test_a_study_refuses_a_setting_it_would_not_apply(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str, text: str, named: str
+) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    assert main([command, "--config", str(path), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"does not apply {named}" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
 
 
 def test_commands_take_the_file_and_refuse_a_bad_one_before_any_work(

@@ -129,6 +129,43 @@ class ControllerConfig:
             rest=self.rest_hold or False,
         )
 
+    def changed(self) -> tuple[str, ...]:
+        """The settings this file sets away from the defaults, by name (``filter.q_p_scale``, a
+        feature table such as ``rest_hold``), in the file's order."""
+        default = ControllerConfig()
+        out = [
+            f"filter.{f.name}"
+            for f in dataclasses.fields(FilterSettings)
+            if getattr(self.filter, f.name) != getattr(default.filter, f.name)
+        ]
+        return (*out, *(name for name, _ in _FEATURES if getattr(self, name) != getattr(default, name)))
+
+    def check_applies(self, command: str, applies: tuple[str, ...]) -> None:
+        """A one-line error naming what this file sets that ``command`` does not apply: each of
+        ``applies`` is a setting (``filter.q_v``) or a whole table (``filter``, ``rest_hold``)."""
+        ignored = [
+            name for name in self.changed() if name not in applies and name.split(".")[0] not in applies
+        ]
+        if ignored:
+            raise ValueError(
+                f"--config: {command} does not apply {', '.join(ignored)}: remove from the file what "
+                f"it does not apply (it applies {', '.join(applies)})"
+            )
+
+    #: What ``sshc reproduce`` applies of a file (``sshc evaluate``: all but the transition).
+    STUDY_APPLIES = (
+        "filter.q_p_scale",
+        "filter.q_v",
+        "filter.r_c",
+        "filter.transition",
+        "filter.d_f",
+        "filter.d_c",
+        "fault_handling",
+        "stall_restart",
+        "push_restart",
+        "rest_hold",
+    )
+
     def study_settings(self) -> dict[str, Any]:
         """The fields of a study's config (``ReproduceConfig``, ``EvaluateConfig``) this sets.
 
@@ -150,6 +187,7 @@ class ControllerConfig:
             "fault_handling": self.fault_handling or False,
             "stall_restart": self.stall_restart or False,
             "push_restart": self.push_restart or False,
+            "rest_hold": self.rest_hold or False,
         }
 
     def check_delays(self, d_f: int, d_c: int, hand: str) -> None:

@@ -39,6 +39,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.config is not None:
         args.config.check_delays(1, 3, "the 20-joint hands")
         settings = args.config.study_settings()
+        applies = tuple(name for name in args.config.STUDY_APPLIES if name != "filter.transition")
+        args.config.check_applies("sshc evaluate", applies)
     config = EvaluateConfig(seed=args.seed, trials=args.trials, noise_sd=args.noise_sd, **settings)
     with OutputSet(out, "evaluate") as outputs:
         start = time.perf_counter()
@@ -93,5 +95,9 @@ def add_parser(subparsers: Any) -> None:
         noise_metavar="RAD",
     )
     add_quiet_argument(parser)
-    add_config_argument(parser, "the SSHCs' tuning (q_p_scale, q_v, r_c) and features")
+    add_config_argument(
+        parser,
+        "the SSHCs' tuning (q_p_scale, q_v, r_c) and features (fault_handling, stall_restart, "
+        "push_restart, rest_hold); a file that sets anything else is refused",
+    )
     parser.set_defaults(func=_run)

@@ -108,11 +108,13 @@ def _config_meta(config: Any, noise_sd: float) -> dict[str, Any]:
 
 
 def _fault_settings(args: Any) -> dict[str, Any]:
-    """The study's fault-handling settings from ``--config`` (the rest of the file does not apply)."""
+    """The study's fault-handling settings from ``--config`` (a file that sets anything else is
+    refused: the study would not apply it)."""
     if args.config is None:
         return {}
     if args.config.fault_handling is None:
         raise ValueError("--config: fault_handling.enabled is false, but the fault study needs it")
+    args.config.check_applies("sshc faults", ("fault_handling",))
     return {"safe": args.config.fault_handling}
 
 
@@ -201,5 +203,7 @@ def add_parser(subparsers: Any) -> None:
     )
     add_data_arguments(parser)
     add_quiet_argument(parser)
-    add_config_argument(parser, "the default SSHC's fault handling settings")
+    add_config_argument(
+        parser, "the default SSHC's fault handling settings; a file that sets anything else is refused"
+    )
     parser.set_defaults(func=_run)

@@ -83,7 +83,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="velocity-slot model (shift, or the --config file's)",
     )
-    add_config_argument(rep, "the SSHCs' tuning (q_p_scale, q_v, r_c, transition) and features")
+    add_config_argument(
+        rep,
+        "the SSHCs' tuning (q_p_scale, q_v, r_c, transition) and features (fault_handling, "
+        "stall_restart, push_restart, rest_hold); a file that sets anything else is refused",
+    )
     add_quiet_argument(rep)
     rep.set_defaults(func=_reproduce)
     for module in _SUBCOMMAND_MODULES:
@@ -106,6 +110,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     if args.config is not None:  # checked before anything is written
         args.config.check_delays(1, 3, "the paper's hand")
         settings = args.config.study_settings()
+        args.config.check_applies("sshc reproduce", args.config.STUDY_APPLIES)
         transition = args.config.filter.transition  # checked when the file was read
     with OutputSet(out, "reproduce") as outputs:  # checked before the (slower) imports and the work
         from sshc.plotting.figures import fig5_figure, frontier_figure

@@ -81,6 +81,8 @@ def _run(args: argparse.Namespace) -> int:
         if not shadow_available():
             raise ValueError("the Shadow hand's model files are missing: pip install 'sshc[shadow]'")
         hand = shadow_setup(args.dims)
+    if args.config is not None:
+        args.config.check_applies("sshc sim", ("filter.q_p_scale",))
     tuning = {} if args.config is None else {"q_p_scale": args.config.filter.q_p_scale}
     config = SimConfig(seed=args.seed, noise_sd=args.noise_sd, time_scale=args.time_scale, **tuning)
     with OutputSet(out, "sim") as outputs:
@@ -188,5 +190,5 @@ def add_parser(subparsers: Any) -> None:
         "--time-scale", type=positive_float, default=1.0, metavar="X", help="stretch every phase by X (1)"
     )
     add_quiet_argument(parser)
-    add_config_argument(parser, "the SSHC's q_p_scale")
+    add_config_argument(parser, "the SSHC's q_p_scale; a file that sets anything else is refused")
     parser.set_defaults(func=_run)

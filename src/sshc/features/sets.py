@@ -76,12 +76,14 @@ def rest_features(rest: RestHold | None = None) -> tuple[Feature, ...]:
 
 
 def check_feature_switches(config: object) -> None:
-    """Check a study config's ``fault_handling``, ``stall_restart`` and ``push_restart`` fields:
-    each True, False or that feature's settings (what :func:`feature_set` takes)."""
+    """Check a study config's ``fault_handling``, ``stall_restart``, ``push_restart`` and
+    ``rest_hold`` fields: each True, False or that feature's settings (what :func:`feature_set`
+    takes)."""
     for name, kind in (
         ("fault_handling", FaultHandling),
         ("stall_restart", StallRestart),
         ("push_restart", PushRestart),
+        ("rest_hold", RestHold),
     ):
         value = getattr(config, name)
         if not isinstance(value, (bool, kind)):

@@ -301,7 +301,9 @@ def run_roc(
 
 
 def _paper_filter(config: ReproduceConfig) -> ReproduceConfig:
-    return dataclasses.replace(config, fault_handling=False, stall_restart=False, push_restart=False)
+    return dataclasses.replace(
+        config, fault_handling=False, stall_restart=False, push_restart=False, rest_hold=False
+    )
 
 
 def run_bound_frontier(

@@ -28,7 +28,7 @@ from sshc.controllers.base import Controller
 from sshc.controllers.sshc import SSHController, describe_features, feature_set
 from sshc.estimation.defaults import DEFAULT_Q_V, DEFAULT_R_C, default_params
 from sshc.estimation.model import SSHCParams
-from sshc.features import FaultHandling, PushRestart, StallRestart
+from sshc.features import FaultHandling, PushRestart, RestHold, StallRestart
 from sshc.features.base import Feature
 from sshc.features.sets import check_feature_switches
 from sshc.plants.hands import DEFAULT_NOISE_SD
@@ -75,7 +75,8 @@ class EvaluateConfig:
     :func:`~sshc.scenarios.hands.joint_release_latency`. ``hold_duration`` is the noise-only hold, s.
     ``stall_restart``: both SSHCs restart from their stall posteriors when the command reverses
     (:mod:`sshc.features.stall`); ``push_restart``: where a test at rest finds the hand moved
-    (:mod:`sshc.features.push`).
+    (:mod:`sshc.features.push`); ``rest_hold``: the rest model holds a resting hand
+    (:mod:`sshc.features.rest`; off).
     """
 
     seed: int = 0
@@ -89,6 +90,7 @@ class EvaluateConfig:
     fault_handling: bool | FaultHandling = True
     stall_restart: bool | StallRestart = True
     push_restart: bool | PushRestart = True
+    rest_hold: bool | RestHold = False
     release_hold_times: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
     hold_duration: float = 10.0
 
@@ -136,7 +138,11 @@ def _sshc_params(
 
 def _features(config: EvaluateConfig, adaptive: bool) -> tuple[Feature, ...]:
     return feature_set(
-        faults=config.fault_handling, stall=config.stall_restart, push=config.push_restart, adaptive=adaptive
+        faults=config.fault_handling,
+        stall=config.stall_restart,
+        push=config.push_restart,
+        rest=config.rest_hold,
+        adaptive=adaptive,
     )
 
 

@@ -22,7 +22,7 @@ from sshc.estimation.defaults import (
     default_params,
 )
 from sshc.estimation.model import TRANSITIONS, SSHCParams, Transition
-from sshc.features import FaultHandling, PushRestart, StallRestart
+from sshc.features import FaultHandling, PushRestart, RestHold, StallRestart
 from sshc.features.base import Feature
 from sshc.features.sets import check_feature_switches
 from sshc.plants.kinematic import KinematicHand, paper_hand
@@ -58,7 +58,8 @@ class ReproduceConfig:
     paper's ``N(0, 0.3)`` read as a variance); the SSHC's ``R_f`` is its square.
     ``stall_restart``: both SSHCs keep the stall posteriors of :mod:`sshc.features.stall` and
     restart from them when the command reverses; ``push_restart``: they test at rest whether the
-    hand was moved (:mod:`sshc.features.push`) and restart where it went (False: without).
+    hand was moved (:mod:`sshc.features.push`) and restart where it went (False: without);
+    ``rest_hold``: they hold a resting hand with the rest model (:mod:`sshc.features.rest`; off).
     """
 
     seed: int = 0
@@ -73,6 +74,7 @@ class ReproduceConfig:
     fault_handling: bool | FaultHandling = True
     stall_restart: bool | StallRestart = True
     push_restart: bool | PushRestart = True
+    rest_hold: bool | RestHold = False
 
     def __post_init__(self) -> None:
         as_nonnegative_int("seed", self.seed)
@@ -129,6 +131,7 @@ def make_controllers(
             faults=config.fault_handling,
             stall=config.stall_restart,
             push=config.push_restart,
+            rest=config.rest_hold,
             adaptive=adaptive,
         )
 
