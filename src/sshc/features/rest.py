@@ -37,6 +37,7 @@ from sshc._validate import BoolArray, FloatArray
 from sshc.estimation.plan import FilterPlan
 from sshc.features.base import Step, clip
 from sshc.features.rest_cusum import CusumTracks, cusum_start, cusum_step, push_geometry
+from sshc.features.rest_noise import RestNoise, noise_scale, noise_start, noise_step, rescaled
 from sshc.features.rest_one import one_after, one_restart
 from sshc.features.rest_state import OneRest, RestState, as_rest_state, one_rest
 
@@ -75,6 +76,13 @@ class RestHold:
         :func:`~sshc.features.rest_cusum.push_geometry`, with the ``R_f`` the filter assumes),
         at most ``size``; on the paper's hand at its noise 0.3 gives 0.548 for the middle finger,
         0.387 for the index and the thumb.
+    noise_ratio : float
+        How far, as a ratio of standard deviations, the feedback noise measured over the rest may
+        be from ``R_f`` before the push test weighs the feedback with the measured noise instead
+        (:mod:`sshc.features.rest_noise`; ``inf``: always ``R_f``). Noise-free feedback is then
+        tested as noise-free: a displacement of over half ``push_size`` is found at once.
+    noise_samples : int
+        Second differences of the rest's feedback before the measured noise can be used.
     """
 
     settle: int = 10
@@ -83,12 +91,22 @@ class RestHold:
     size: float = 0.55
     per_direction: bool = True
     push_size: float = 0.3
+    noise_ratio: float = 2.0
+    noise_samples: int = 50
     name = "rest_hold"
 
     def __post_init__(self) -> None:
         value = self.settle
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"settle: must be an integer >= 1, got {value!r}")
+        count = self.noise_samples
+        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+            raise ValueError(f"noise_samples: must be an integer >= 1, got {count!r}")
+        ratio = self.noise_ratio
+        if isinstance(ratio, bool) or not isinstance(ratio, (int, float, np.floating)):
+            raise ValueError(f"noise_ratio: expected a real number, got {ratio!r}")
+        if not ratio > 1.0:  # NaN fails too
+            raise ValueError(f"noise_ratio: must be > 1 (inf: always R_f), got {ratio!r}")
         if not isinstance(self.push_test, bool):
             raise ValueError(f"push_test: must be True or False, got {self.push_test!r}")
         if not isinstance(self.per_direction, bool):
@@ -120,6 +138,7 @@ class RestHold:
             sizes=np.zeros((size, k)),
             tracks=cusum_start(size, k, plan.n_controls),
             restarts=zeros.copy(),
+            noise=noise_start(size, plan.n_joints),
         )
         if size > 1:
             return state
@@ -139,7 +158,7 @@ class RestHold:
         x = step.state.x
         starting = holding & (rest == self.settle + 1)
         reference, directions, gain, tracks = state.reference, state.directions, state.gain, state.tracks
-        sizes = state.sizes
+        sizes, noise = state.sizes, state.noise
         if starting.any():
             # The rest begins: the reference is the estimate the hold keeps, the CUSUMs start at 0.
             reference = np.where(starting[:, None], x[:, :m], reference)
@@ -153,6 +172,8 @@ class RestHold:
                 sizes[rows] = np.minimum(float(self.push_size) * length, float(self.size))
             fresh = cusum_start(rows.size, directions.shape[1], m)
             tracks = CusumTracks(*(_put(old, new, rows) for old, new in zip(tracks, fresh, strict=True)))
+            quiet = noise_start(rows.size, plan.n_joints, r_f)
+            noise = RestNoise(*(_put(old, new, rows) for old, new in zip(noise, quiet, strict=True)))
         testing = holding
         if not (step.feedback_finite and step.feedback_valid is None):
             # A member with a reading missing or rejected waits (its positions would be noisier).
@@ -163,7 +184,13 @@ class RestHold:
             posture = clip(limits, np.asarray(plan.synergy.evaluate_batch(reference), dtype=np.float64))
             residual = np.where(testing[:, None], step.feedback - posture, 0.0)
             innovation = np.einsum("bmn,bn->bm", gain, residual)
-            size = sizes if self.per_direction else float(self.size)
+            size: float | FloatArray = sizes if self.per_direction else float(self.size)
+            if np.isfinite(self.noise_ratio):
+                noise = noise_step(noise, step.feedback, testing)
+                scale, used = noise_scale(noise, self.noise_ratio, self.noise_samples)
+                if used.any():
+                    k = directions.shape[1]
+                    innovation, size = rescaled(innovation, size, scale, used, k, float(self.size))
             tracks, reference, fired, moved = cusum_step(
                 tracks, directions, innovation, z, reference, size, self.threshold, testing
             )
@@ -176,7 +203,7 @@ class RestHold:
                 step.diagnostics["push_restarts"] = fired
                 state = state._replace(restarts=state.restarts + fired)
         return state._replace(
-            reference=reference, directions=directions, gain=gain, sizes=sizes, tracks=tracks
+            reference=reference, directions=directions, gain=gain, sizes=sizes, tracks=tracks, noise=noise
         )
 
     def after(self, state: RestState | OneRest, step: Step) -> RestState | OneRest:

@@ -22,6 +22,7 @@ from sshc._validate import FloatArray
 from sshc.estimation.layout import FilterState
 from sshc.features.base import Step, clip, constant_mask, replaced
 from sshc.features.rest_cusum import push_geometry
+from sshc.features.rest_noise import as_one_noise, noise_start, one_noise_scale, one_noise_step, rescaled
 from sshc.features.rest_state import Bounds, OneRest, logged, onset_sum
 
 if TYPE_CHECKING:
@@ -75,6 +76,7 @@ def _started(settings: RestHold, one: OneRest, step: Step) -> OneRest:
         log_end=0,
         mean_sum=zeros,
         mean_count=0.0,
+        noise=as_one_noise(noise_start(1, plan.n_joints, r_f)),
         tuned=None,
         posture=None,
     )
@@ -98,8 +100,18 @@ def one_restart(settings: RestHold, one: OneRest, step: Step) -> OneRest:
     if posture is None:
         posture = _posture(plan, one.reference, bounds)
     innovation = np.einsum("bmn,bn->bm", one.gain, step.feedback - posture)
+    cached = tuned = one.tuned or _tuned(settings, one)  # the state keeps the sizes R_f gives
+    noise = one.noise
+    if math.isfinite(settings.noise_ratio):
+        noise = one_noise_step(noise, step.feedback[0].tolist())
+        scale, used = one_noise_scale(noise, settings.noise_ratio, settings.noise_samples)
+        if used:  # the batch form's numbers: the same numpy calls on a batch of one
+            size = one.sizes if settings.per_direction else float(settings.size)
+            k, cap = one.directions.shape[1], float(settings.size)
+            innovation, sized = rescaled(innovation, size, np.array([scale]), _ONE, k, cap)
+            scaled = 2 * sized[0].tolist()
+            tuned = (scaled, [0.5 * s * s for s in scaled])
     t = np.einsum("bkm,bm->bk", one.directions, innovation)[0].tolist()
-    tuned = one.tuned or _tuned(settings, one)
     log, end, onset = logged(one, z)
     values, onset, base, base_count = _advanced(one, t, tuned, onset, end)
     mean_sum, mean_count = one.mean_sum, one.mean_count
@@ -127,7 +139,7 @@ def one_restart(settings: RestHold, one: OneRest, step: Step) -> OneRest:
         step.diagnostics["push_restarts"] = _ONE
         restarts += 1
     fields = (rest, one.held, restarts, reference, one.directions, one.gain, one.sizes, values, onset)
-    rest_of = (base, base_count, log, end, mean_sum, mean_count, tuned, bounds, posture, clean)
+    rest_of = (base, base_count, log, end, mean_sum, mean_count, noise, cached, bounds, posture, clean)
     return _NEW(OneRest, fields + rest_of)
 
 

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from sshc._validate import FloatArray
 from sshc.features.rest_cusum import CusumTracks
+from sshc.features.rest_noise import OneNoise, RestNoise, as_one_noise, as_rest_noise
 
 __all__ = ["LOG_KEEP", "Bounds", "OneRest", "RestState", "as_rest_state", "logged", "one_rest", "onset_sum"]
 
@@ -55,6 +56,8 @@ class RestState(NamedTuple):
     tracks : CusumTracks
     restarts : ndarray of int, shape (B,)
         How many times the push test restarted each member's estimate.
+    noise : RestNoise
+        The feedback noise measured over the rest (:mod:`sshc.features.rest_noise`).
     """
 
     rest: IntArray
@@ -65,6 +68,7 @@ class RestState(NamedTuple):
     sizes: FloatArray
     tracks: CusumTracks
     restarts: IntArray
+    noise: RestNoise
 
 
 class OneRest(NamedTuple):
@@ -95,6 +99,8 @@ class OneRest(NamedTuple):
     mean_sum : list of M floats
         After a restart, the sum of ``z`` since the onset it restarted from.
     mean_count : float
+    noise : OneNoise
+        The noise measured over the rest, on Python numbers.
     tuned : tuple of two lists of 2N floats, or None
         Each CUSUM's size (``sizes`` twice, or the settings' single size) and half its square, as
         Python floats (None: not formed yet).
@@ -125,6 +131,7 @@ class OneRest(NamedTuple):
     log_end: int
     mean_sum: list[float]
     mean_count: float
+    noise: OneNoise
     tuned: tuple[list[float], list[float]] | None = None
     bounds: Bounds | None = None
     posture: FloatArray | None = None
@@ -179,6 +186,7 @@ def one_rest(state: RestState, bounds: Bounds | None = None) -> OneRest:
         log_end=0,
         mean_sum=tracks.mean_sum[0].tolist(),
         mean_count=float(tracks.mean_count[0]),
+        noise=as_one_noise(state.noise),
         bounds=bounds,
     )
 
@@ -204,4 +212,5 @@ def as_rest_state(one: OneRest) -> RestState:
         sizes=one.sizes.copy(),
         tracks=tracks,
         restarts=np.array([one.restarts], dtype=np.int64),
+        noise=as_rest_noise(one.noise),
     )
