@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sshc.config import ControllerConfig, read_controller_config, write_controller_config
-from sshc.controllers.sshc import SSHController
+from sshc.controllers.sshc import BatchedSSHC, SSHController
 from sshc.estimation.defaults import default_params
 from sshc.features.rest import RestHold
 from sshc.features.rest_noise import SCALE_FLOOR, noise_scale, noise_start, noise_step, rescaled
@@ -38,6 +38,7 @@ def _controller(rest: RestHold) -> SSHController:
         ({"noise_samples": 0}, "noise_samples: must be an integer >= 1"),
         ({"noise_samples": 2.5}, "noise_samples: must be an integer >= 1"),
         ({"noise_samples": True}, "noise_samples: must be an integer >= 1"),
+        ({"noise_window": 49}, "noise_window: must be an integer >= 50"),
     ],
 )
 def test_the_settings_are_checked_by_name(settings: dict[str, object], match: str) -> None:
@@ -137,6 +138,22 @@ def test_one_member_uses_the_measured_noise_as_the_batch_form_bit_for_bit() -> N
         assert np.array_equal(x, y), name
     assert one.summary() == batch.summary()
     assert one.summary()["push_restarts"] >= 5  # the pushes of 0.4 were found
+
+
+@pytest.mark.parametrize("members", [1, 2])
+def test_the_noise_is_measured_over_the_first_window_of_a_rest(members: int) -> None:
+    # 700 samples of rest after 10 of settling: the first 500 second differences are measured,
+    # then the measurement stops (one member's form and the batch form alike).
+    g = paper_synergy()
+    params = default_params(g, feedback_variance=0.3)
+    ctl = BatchedSSHC(params, members, features=rest_features())
+    rng = np.random.default_rng(3)
+    for _ in range(720):
+        ctl.step(g(np.zeros(2)) + rng.normal(0.0, 0.05, (members, 3)), np.zeros((members, 2)))
+    noise = ctl.feature_state("rest_hold").noise
+    assert noise.differences.tolist() == [500.0] * members
+    # sd 0.05 against R_f sd 0.548: the measured ratio of variances, from 500 differences.
+    assert np.allclose(noise.total / noise.differences, 0.05**2 / 0.3, rtol=0.2)
 
 
 def test_the_configuration_file_round_trips_the_noise_settings(tmp_path: Path) -> None:

@@ -83,6 +83,9 @@ class RestHold:
         tested as noise-free: a displacement of over half ``push_size`` is found at once.
     noise_samples : int
         Second differences of the rest's feedback before the measured noise can be used.
+    noise_window : int
+        Second differences the noise is measured over: the first of the rest (the noise does not
+        change while the hand rests, and a long rest then costs nothing more).
     """
 
     settle: int = 10
@@ -93,15 +96,17 @@ class RestHold:
     push_size: float = 0.3
     noise_ratio: float = 2.0
     noise_samples: int = 50
+    noise_window: int = 500
     name = "rest_hold"
 
     def __post_init__(self) -> None:
         value = self.settle
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"settle: must be an integer >= 1, got {value!r}")
-        count = self.noise_samples
-        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-            raise ValueError(f"noise_samples: must be an integer >= 1, got {count!r}")
+        for name, least in (("noise_samples", 1), ("noise_window", self.noise_samples)):
+            count = getattr(self, name)
+            if isinstance(count, bool) or not isinstance(count, int) or count < least:
+                raise ValueError(f"{name}: must be an integer >= {least}, got {count!r}")
         ratio = self.noise_ratio
         if isinstance(ratio, bool) or not isinstance(ratio, (int, float, np.floating)):
             raise ValueError(f"noise_ratio: expected a real number, got {ratio!r}")
@@ -186,7 +191,7 @@ class RestHold:
             innovation = np.einsum("bmn,bn->bm", gain, residual)
             size: float | FloatArray = sizes if self.per_direction else float(self.size)
             if np.isfinite(self.noise_ratio):
-                noise = noise_step(noise, step.feedback, testing)
+                noise = noise_step(noise, step.feedback, testing & (noise.differences < self.noise_window))
                 scale, used = noise_scale(noise, self.noise_ratio, self.noise_samples)
                 if used.any():
                     k = directions.shape[1]

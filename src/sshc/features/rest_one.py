@@ -103,7 +103,8 @@ def one_restart(settings: RestHold, one: OneRest, step: Step) -> OneRest:
     cached = tuned = one.tuned or _tuned(settings, one)  # the state keeps the sizes R_f gives
     noise = one.noise
     if math.isfinite(settings.noise_ratio):
-        noise = one_noise_step(noise, step.feedback[0].tolist())
+        if noise.differences < settings.noise_window:
+            noise = one_noise_step(noise, step.feedback[0].tolist())
         scale, used = one_noise_scale(noise, settings.noise_ratio, settings.noise_samples)
         if used:  # the batch form's numbers: the same numpy calls on a batch of one
             size = one.sizes if settings.per_direction else float(settings.size)
