@@ -14,8 +14,9 @@ then prints thousands of instructions per step. ``held``: the phases of
 :mod:`held_step_cost` (motion, rest, the holds, no feedback), 50 untimed steps of each before its
 counted ones, after a cycle of warm-up. ``plain``: the default controller and the filter alone in
 the benchmark's motion and rest streams (seed 1) after 1000 steps of warm-up; ``features``: each
-default feature alone on the filter, likewise; ``rest``: the rest model (``rest_features()``), the
-default and the filter alone in those streams and a quiet rest (zero command, the hand at rest
+default feature alone on the filter, likewise; ``rest``: the default (with the rest model), the
+default with the displacement test at rest in its place (``push_features()``) and the filter alone
+in those streams and a quiet rest (zero command, the hand at rest
 where the controllers start: nothing for a push test to find); ``hooks``: the default controller
 in both streams, each of its feature hooks and the kernel's fused step counted on its own, one
 after the other over blocks of ``--steps`` steps (so each on other steps of the same stream),
@@ -53,7 +54,7 @@ def _phases(kind: str, size: str, steps: int, lib: ctypes.CDLL) -> None:
     from held_step_cost import PHASE_STEPS, PHASES, phase_inputs
     from sshc.controllers.base import start_position
     from sshc.controllers.sshc import SSHController
-    from sshc.features.sets import rest_features
+    from sshc.features.sets import push_features
     from sshc_bench.models import Streams, make_controller, make_params, motion_stream, rest_lead, rest_stream
     from sshc_bench.models import _feedback as feedback_of
 
@@ -82,16 +83,16 @@ def _phases(kind: str, size: str, steps: int, lib: ctypes.CDLL) -> None:
     if kind == "plain":
         runs = [("default", {"default": True}), ("filter alone", {"default": False})]
     elif kind == "rest":
-        runs = [("rest model", {"rest": True}), ("default", {"default": True})]
+        runs = [("default", {"default": True}), ("displacement test", {"push": True})]
         runs.append(("filter alone", {"default": False}))
         streams = ("motion", "rest", "quiet rest")
     else:
-        names = ("fault_handling", "stall_restart", "push_restart")
+        names = ("fault_handling", "stall_restart", "rest_hold")
         runs = [(name, {"default": True, "only": name}) for name in names]
     for label, kwargs in runs:
         for stream in streams:
-            if kwargs.get("rest"):
-                ctl = SSHController(params, features=rest_features())
+            if kwargs.get("push"):
+                ctl = SSHController(params, features=push_features())
             else:
                 ctl = make_controller(params, **kwargs)  # type: ignore[arg-type]
             rng = np.random.default_rng(1)

@@ -148,7 +148,7 @@ def test_a_persistent_offset_raises_the_controllers_q_p_and_a_blackout_turns_it_
     # times the adaptive one) and the monitor, which sees no innovation, stays finite.
     g = paper_synergy()
     params = default_params(g, feedback_variance=0.3, q_p_scale=DEFAULT_ADAPTIVE_Q_P_SCALE)
-    ctl = SSHController(params, features=feature_set(stall=False, push=False, adaptive=True))
+    ctl = SSHController(params, features=feature_set(stall=False, rest=False, adaptive=True))
     assert ctl.feature_names == ("fault_handling", "adaptive_noise")
     start = np.array([0.5, -0.3])
     ctl.reset(start)

@@ -18,6 +18,7 @@ def test_a_written_configuration_reads_back_equal(tmp_path: Path) -> None:
     changed = ControllerConfig(
         fault_handling=FaultHandling(gating=Gating(readmit_after=5, block=True), stuck_samples=25),
         push_restart=PushRestart(threshold=14.0),
+        rest_hold=None,
         stall_restart=None,
     )
     for config in (default, changed):
@@ -25,7 +26,7 @@ def test_a_written_configuration_reads_back_equal(tmp_path: Path) -> None:
         write_controller_config(config, path)
         assert read_controller_config(path) == config
     assert [f.name for f in changed.features()] == ["fault_handling", "push_restart"]
-    assert [f.name for f in default.features()] == ["fault_handling", "stall_restart", "push_restart"]
+    assert [f.name for f in default.features()] == ["fault_handling", "stall_restart", "rest_hold"]
 
 
 @pytest.mark.parametrize(
@@ -53,16 +54,16 @@ def test_every_mistake_is_one_line_naming_the_key(tmp_path: Path, text: str, mes
 
 
 def test_the_study_runs_the_configured_controller(tmp_path: Path) -> None:
-    config = ControllerConfig(push_restart=PushRestart(threshold=14.0), stall_restart=None)
+    config = ControllerConfig(push_restart=PushRestart(threshold=14.0), rest_hold=None, stall_restart=None)
     study = ReproduceConfig(trials=1, **config.study_settings())
     sshc = make_controllers(study)["sshc"]
     assert [f.name for f in sshc.features] == ["fault_handling", "push_restart"]  # type: ignore[attr-defined]
     assert study.as_dict()["features"]["sshc"]["push_restart"]["threshold"] == 14.0
 
 
-def test_the_studies_run_the_rest_model_a_file_enables() -> None:
-    config = ControllerConfig(rest_hold=RestHold(threshold=13.0), push_restart=None)
-    assert config.changed() == ("push_restart", "rest_hold")
+def test_the_studies_run_the_rest_model_a_file_sets() -> None:
+    config = ControllerConfig(rest_hold=RestHold(threshold=13.0))
+    assert config.changed() == ("rest_hold",)
     config.check_applies("sshc reproduce", ControllerConfig.STUDY_APPLIES)
     study = ReproduceConfig(trials=1, **config.study_settings())
     sshc = make_controllers(study)["sshc"]
@@ -102,7 +103,7 @@ def test_commands_take_the_file_and_refuse_a_bad_one_before_any_work(
     path = tmp_path / "c.toml"
     assert main(["config", "--write", str(path)]) == 0
     assert main(["config", "--check", str(path)]) == 0
-    assert "fault_handling, stall_restart, push_restart" in capsys.readouterr().out
+    assert "fault_handling, stall_restart, rest_hold" in capsys.readouterr().out
     path.write_text("[filter]\nd_c = 5\n")
     out = tmp_path / "out"
     assert main(["reproduce", "--config", str(path), "--out", str(out), "--trials", "1", "--quiet"]) == 2
@@ -120,7 +121,7 @@ def test_the_runtime_builds_the_configured_controller(tmp_path: Path) -> None:
     from sshc.synergy.linear import paper_synergy
 
     path = tmp_path / "c.toml"
-    write_controller_config(ControllerConfig(push_restart=None), path)
+    write_controller_config(ControllerConfig(rest_hold=None), path)
     runtime = dataclasses.replace(
         RuntimeConfig(), controller=ControllerSection(config=str(path), watchdog_s=0.2)
     )

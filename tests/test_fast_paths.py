@@ -19,6 +19,7 @@ from sshc.features.base import replaced
 from sshc.features.evidence import FeedbackPositions
 from sshc.features.gating import Gating, gate_feedback, passes_first_test
 from sshc.features.push import PushRestart, initial_push_tracks, measured_noise_scale, push_restart
+from sshc.features.sets import push_features
 from sshc.features.stall import (
     PENDING,
     StallRestart,
@@ -219,7 +220,7 @@ def test_skipping_the_push_scan_changes_no_decision(monkeypatch: pytest.MonkeyPa
             monkeypatch.setattr(push, "scan", counted)
             if mode == "scanning":
                 monkeypatch.setattr(push, "skipped", lambda *args: None)
-            ctl = SSHController(params)
+            ctl = SSHController(params, features=push_features())
             outputs[mode] = (
                 np.array([ctl.step(feedback[k], command[k]) for k in range(2400)]),
                 ctl.summary(),

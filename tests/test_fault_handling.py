@@ -52,7 +52,7 @@ def _in_limits(q: np.ndarray) -> bool:
 def _faults_only(params: SSHCParams, faults: FaultHandling | None = None, **kwargs: Any) -> SSHController:
     """The filter with fault handling alone."""
     handling = FaultHandling() if faults is None else faults
-    return SSHController(params, features=feature_set(faults=handling, stall=False, push=False), **kwargs)
+    return SSHController(params, features=feature_set(faults=handling, stall=False, rest=False), **kwargs)
 
 
 def _faults(ctl: SSHController) -> FaultState:
@@ -90,7 +90,7 @@ def test_clean_inputs_reproduce_the_plain_step(adaptive: AdaptiveProcessNoise | 
     params = default_params(paper_synergy(), feedback_variance=0.3, q_p_scale=q_p_scale)
     rest: tuple[Feature, ...] = () if adaptive is None else (adaptive,)
     plain = SSHController(params, features=rest)
-    safe = SSHController(params, features=feature_set(stall=False, push=False, adaptive=adaptive or False))
+    safe = SSHController(params, features=feature_set(stall=False, rest=False, adaptive=adaptive or False))
     rng = np.random.default_rng(7)
     for ctl in (plain, safe):
         ctl.reset(np.array([0.3, -0.2]))
@@ -235,7 +235,7 @@ def test_a_stuck_sensor_is_detected_when_enabled(paper_params: SSHCParams) -> No
 
 def test_the_default_controller_has_fault_handling_first() -> None:
     names = tuple(f.name for f in default_features())
-    assert names == ("fault_handling", "stall_restart", "push_restart")
+    assert names == ("fault_handling", "stall_restart", "rest_hold")
     ctl = SSHController(default_params(G, feedback_variance=0.3))
     assert ctl.feature_names == names
     out = ctl.step([np.nan, 1.0, -1.0], None)
@@ -244,7 +244,7 @@ def test_the_default_controller_has_fault_handling_first() -> None:
 
 def test_batched_members_are_screened_one_by_one(paper_params: SSHCParams) -> None:
     # Member 1's faults do not touch member 0, which runs as it would alone.
-    features = feature_set(stall=False, push=False)
+    features = feature_set(stall=False, rest=False)
     batch = BatchedSSHC(paper_params, 2, features=features)
     alone = _faults_only(paper_params)
     rng = np.random.default_rng(2)
@@ -432,7 +432,7 @@ _CMD = st.one_of(
 @given(steps=st.lists(st.tuples(_INPUT, _CMD), min_size=1, max_size=25))
 def test_property_any_input_gives_a_clear_error_or_a_safe_command(restarts: bool, steps: list) -> None:
     # Fault handling alone, and the default controller (with both restarts).
-    features = default_features() if restarts else feature_set(stall=False, push=False)
+    features = default_features() if restarts else feature_set(stall=False, rest=False)
     ctl = SSHController(default_params(G, feedback_variance=0.3), features=features)
     for feedback, command in steps:
         try:

@@ -18,7 +18,7 @@ G = paper_synergy()
 def _faults_only(params: SSHCParams, gating: Gating | None = None) -> SSHController:
     """The filter with fault handling alone (gating settings ``gating``, default ``Gating()``)."""
     faults = FaultHandling() if gating is None else FaultHandling(gating=gating)
-    return SSHController(params, features=feature_set(faults=faults, stall=False, push=False))
+    return SSHController(params, features=feature_set(faults=faults, stall=False, rest=False))
 
 
 def test_gate_rejects_one_spiking_joint_only() -> None:
@@ -127,7 +127,7 @@ def test_the_controller_gates_a_spike_and_counts_it(paper_params: SSHCParams) ->
     assert np.linalg.norm(ctl.position - before) < 1e-3  # the spike did not move the hand
     # Without gating the same spike moves it.
     ungated = SSHController(
-        paper_params, features=feature_set(faults=FaultHandling(gating=None), stall=False, push=False)
+        paper_params, features=feature_set(faults=FaultHandling(gating=None), stall=False, rest=False)
     )
     ungated.reset(start)
     rng = np.random.default_rng(4)
@@ -163,7 +163,7 @@ def test_a_block_far_from_the_estimate_is_gated_as_a_whole(paper_params: SSHCPar
     # default (it also drops a real contact's evidence); asked for, it acts.
     ctl = SSHController(
         paper_params,
-        features=feature_set(faults=FaultHandling(gating=Gating(block=True)), stall=False, push=False),
+        features=feature_set(faults=FaultHandling(gating=Gating(block=True)), stall=False, rest=False),
     )
     start = np.array([0.5, -0.5])
     ctl.reset(start)

@@ -29,7 +29,7 @@ def _stream(steps: int, seed: int) -> np.ndarray:
 
 
 def _faults_only(kernel: str = "structured") -> SSHController:
-    features = feature_set(faults=FaultHandling(), stall=False, push=False)
+    features = feature_set(faults=FaultHandling(), stall=False, rest=False)
     ctl = SSHController(PARAMS, features=features, kernel=kernel)
     ctl.reset(START)
     return ctl
@@ -95,7 +95,7 @@ def test_readings_left_out_in_a_cluster_condition_the_covariance_without_them() 
 
 
 def test_a_members_left_out_reading_keeps_one_shared_covariance() -> None:
-    ctl = BatchedSSHC(PARAMS, size=3, features=feature_set(faults=FaultHandling(), stall=False, push=False))
+    ctl = BatchedSSHC(PARAMS, size=3, features=feature_set(faults=FaultHandling(), stall=False, rest=False))
     ctl.reset(np.tile(START, (3, 1)))
     clean = _stream(200, 5)
     for k in range(200):

@@ -156,14 +156,14 @@ def test_noise_free_the_measured_noise_is_the_floor_and_too_few_samples_give_one
     assert scales[-1] == 1e-6  # every difference is exactly zero: none is noise
 
 
-def test_in_the_default_controller_a_stuck_sensor_does_not_make_the_noise_look_smaller() -> None:
+def test_with_the_displacement_test_a_stuck_sensor_does_not_make_the_noise_look_smaller() -> None:
     # At rest under the paper's noise with joint 1's reading frozen (the stuck-sensor check is off
     # by default, so the filter still reads it) and 20 % of readings lost: the noise is measured
     # from the other joints' live readings alone (about 410 differences of a 400-sample window).
     # Over 30 seeds the scale measured 0.99 +- 0.10 (0.84-1.21), so 30 % is three sd; counting the
     # frozen joint's zeros would put it near 0.25.
     params = default_params(paper_synergy(), feedback_variance=NOISE_SD**2)
-    ctl = SSHController(params, features=feature_set(push=PushRestart(noise_window=400)))
+    ctl = SSHController(params, features=feature_set(push=PushRestart(noise_window=400), rest=False))
     assert ctl.feature_names == ("fault_handling", "stall_restart", "push_restart")
     start = paper.HALF_CLOSED
     ctl.reset(start)

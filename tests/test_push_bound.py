@@ -20,7 +20,13 @@ from sshc.scenarios.push_bound import (
     known_onset_detection,
     push_snr,
 )
-from sshc.scenarios.push_roc import along_detections, rest_false_alarms, with_rest_model, with_threshold
+from sshc.scenarios.push_roc import (
+    along_detections,
+    rest_false_alarms,
+    with_push_restart,
+    with_rest_model,
+    with_threshold,
+)
 from sshc.scenarios.reproduce import ReproduceConfig, make_controllers
 from sshc.scenarios.tails import empirical_quantile, tail_stats
 from sshc.synergy.linear import paper_synergy
@@ -126,12 +132,15 @@ def test_the_sshcs_push_test_is_dominated_by_the_bound() -> None:
     np.testing.assert_array_equal(along.detected[:4], again.detected)
 
 
-def test_with_threshold_changes_only_the_push_tests_threshold() -> None:
+@pytest.mark.parametrize("test", ["rest_hold", "push_restart"])
+def test_with_threshold_changes_only_the_push_tests_threshold(test: str) -> None:
     controller = make_controllers(ReproduceConfig())["sshc"]
     assert isinstance(controller, SSHController)
+    if test == "push_restart":
+        controller = with_push_restart(controller)
     changed = with_threshold(controller, 20.0)
     assert changed.feature_names == controller.feature_names
-    pushes = [f for f in changed.features if f.name == "push_restart"]
+    pushes = [f for f in changed.features if f.name == test]
     assert pushes and all(f.threshold == 20.0 for f in pushes)  # type: ignore[attr-defined]
     plain = SSHController(default_params(paper_synergy(), feedback_variance=0.3), features=())
     with pytest.raises(ValueError, match="no push test"):

@@ -102,8 +102,9 @@ def _same(a: PushTracks, b: PushTracks) -> bool:
 def _run(steps: int) -> tuple[np.ndarray, list[PushTracks]]:
     from sshc.controllers.sshc import SSHController
     from sshc.estimation.defaults import default_params
+    from sshc.features.sets import push_features
 
-    ctl = SSHController(default_params(paper_synergy(), feedback_variance=0.25))
+    ctl = SSHController(default_params(paper_synergy(), feedback_variance=0.25), features=push_features())
     feedback, command = _inputs(6, steps)
     out = np.array([ctl.step(feedback[k], command[k]) for k in range(steps)])
     return out, [ctl.feature_state("push_restart")]

@@ -49,8 +49,9 @@ def test_settings_are_checked_by_name() -> None:
         RestHold(size=float("nan"))
     with pytest.raises(ValueError, match="push_test"):
         RestHold(push_test=1)
-    assert "rest_hold" in [f.name for f in rest_features()]
-    assert "rest_hold" not in [f.name for f in default_features()]
+    assert rest_features() == default_features()
+    assert "rest_hold" in [f.name for f in default_features()]
+    assert "push_restart" not in [f.name for f in default_features()]
 
 
 @pytest.mark.parametrize("features", [(RestHold(push_test=False),), rest_features()])
@@ -59,7 +60,7 @@ def test_the_resting_estimate_is_held_exactly_without_push_evidence(features: tu
     # the position, and the velocity slots are zero, so the output is the same number every step.
     ctl = _controller(*features)
     traj = simulate(ctl, paper_hand(noise_sd=NOISE_SD), paper.hold_noise(), np.random.default_rng(4))
-    settle = RestHold().settle
+    settle = RestHold().settle_for(ctl.batch.plan)
     held = traj.position[settle:]
     assert np.array_equal(held, np.broadcast_to(held[0], held.shape))
     assert np.array_equal(
@@ -97,7 +98,7 @@ def test_while_commanding_nothing_changes_bit_for_bit() -> None:
     # The release scenario never rests for more than `settle` samples: every output is the default's
     # without the rest model, bit for bit. Fig. 5 rests between its trials: identical up to there.
     plant = paper_hand(noise_sd=NOISE_SD)
-    with_rest, without = _controller(*rest_features()), _controller(*feature_set(push=False))
+    with_rest, without = _controller(*rest_features()), _controller(*feature_set(rest=False))
     scenario = paper.release(1.0)
     a = simulate(with_rest, plant, scenario, np.random.default_rng(5))
     b = simulate(without, plant, scenario, np.random.default_rng(5))
@@ -105,7 +106,9 @@ def test_while_commanding_nothing_changes_bit_for_bit() -> None:
     fig5 = paper.fig5()
     a = simulate(with_rest, plant, fig5, np.random.default_rng(6))
     b = simulate(without, plant, fig5, np.random.default_rng(6))
-    settle = RestHold().settle  # the first command comes at 0.5 s, after 25 still samples
+    settle = RestHold().settle_for(
+        with_rest.batch.plan
+    )  # the first command comes at 0.5 s, after 25 still samples
     assert np.array_equal(a.joint_command[:settle], b.joint_command[:settle])
     assert not np.array_equal(
         a.joint_command[settle : round(0.5 / paper.DT)], b.joint_command[settle : round(0.5 / paper.DT)]
@@ -231,3 +234,17 @@ def test_the_cusum_is_pages_recursion_and_restarts_at_the_mean_since_its_onset()
     )
     assert not fired[0] and not moved[0] and np.array_equal(ref, reference)
     assert all(np.array_equal(a, b) for a, b in zip(again[:3], tracks[:3], strict=True))
+
+
+def test_the_default_settle_is_twice_the_command_window_whatever_the_delays() -> None:
+    # d_c = 10: a command window of 12 samples; the rest model holds from the 25th still sample.
+    params = default_params(paper_synergy(), feedback_variance=0.3, d_c=10)
+    ctl = SSHController(params)
+    assert RestHold().settle_for(ctl.batch.plan) == 24
+    rng = np.random.default_rng(2)
+    g = paper_synergy()
+    out = [ctl.step(g(np.zeros(2)) + rng.normal(0.0, 0.5, 3), np.zeros(2)) for _ in range(60)]
+    assert ctl.summary()["rest_held_steps"] == 60 - 24
+    assert np.array_equal(out[30], out[59])
+    with pytest.raises(ValueError, match=r"rest_hold\.settle: must be at least the command window.s 12"):
+        SSHController(params, features=rest_features(RestHold(settle=10)))

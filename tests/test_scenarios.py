@@ -13,6 +13,7 @@ from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
 from sshc.scenarios.pushes import manifold_normal, retained_metrics
 from sshc.scenarios.reproduce import (
+    FRONTIER_REST_THRESHOLDS,
     ReproduceConfig,
     make_controllers,
     oracle_release,
@@ -125,14 +126,20 @@ def test_same_seed_same_run_bit_for_bit() -> None:
     assert not np.array_equal(a.actual, c.actual)
 
 
-def test_frontier_reports_both_curves() -> None:
-    frontier = run_frontier(ReproduceConfig(trials=1))
-    assert len(frontier["sshc"]["drift_rms"]) == len(frontier["sshc"]["q_p_scale"])
+def test_frontier_sweeps_each_controllers_compliance_knob() -> None:
+    # The default SSHC (the rest model) over its push test's threshold: at rest Q_p moves nothing,
+    # so the hold's drift is the same at every threshold and a lower one keeps more of the push.
+    frontier = run_frontier(ReproduceConfig(trials=2))
+    rest = frontier["sshc"]
+    assert rest["threshold"] == list(FRONTIER_REST_THRESHOLDS)
+    assert len(set(rest["drift_rms"])) == 1
+    assert rest["retained_fraction"][0] > rest["retained_fraction"][-1]
     assert len(frontier["inverse_feedback"]["drift_rms"]) == len(frontier["inverse_feedback"]["cutoff_hz"])
     assert isinstance(frontier["comparison"]["sshc_dominates"], bool)
-    # More position process noise means more compliance and more drift.
-    drift = np.array(frontier["sshc"]["drift_rms"])
-    assert drift[-1] > drift[0]
+    # With the displacement test at rest instead: more position process noise, more drift.
+    pushed = run_frontier(ReproduceConfig(trials=1, push_restart=True, rest_hold=False))["sshc"]
+    assert len(pushed["drift_rms"]) == len(pushed["q_p_scale"])
+    assert pushed["drift_rms"][-1] > pushed["drift_rms"][0]
 
 
 def test_pareto_front_drops_beaten_settings() -> None:

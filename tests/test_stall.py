@@ -188,7 +188,7 @@ def test_the_default_controller_restarts_at_the_contact_with_readings_missing() 
     # taken as a joint at zero, so the posterior still piles up at the contact.
     params = default_params(paper_synergy(), feedback_variance=NOISE_SD**2)
     ctl = SSHController(params)
-    assert ctl.feature_names == ("fault_handling", "stall_restart", "push_restart")
+    assert ctl.feature_names == ("fault_handling", "stall_restart", "rest_hold")
     release = paper.release(2.0)
     reversal = int(np.flatnonzero(release.commands[:, 0] < 0)[0])
     closing = Scenario("closing", release.commands[:reversal], release.start_position, release.contact)

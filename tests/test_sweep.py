@@ -67,15 +67,15 @@ samples = 12
 seed = 4
 [axes]
 "filter.q_v" = {{ low = 1e-3, high = 1.0, log = true }}
-"push_restart.min_samples" = {{ low = 4, high = 20 }}
+"rest_hold.noise_samples" = {{ low = 20, high = 100 }}
 """
     spec = read_sweep_spec(_spec(tmp_path, text))
     points = design_points(spec)
     assert points == design_points(read_sweep_spec(_spec(tmp_path, text)))
-    assert points[0] == (("filter.q_v", 0.01), ("push_restart.min_samples", 10))  # the defaults
+    assert points[0] == (("filter.q_v", 0.01), ("rest_hold.noise_samples", 50))  # the defaults
     assert len(points) == 13
     for (_, q_v), (_, n) in points[1:]:
-        assert 1e-3 <= q_v <= 1.0 and isinstance(n, int) and 4 <= n <= 20
+        assert 1e-3 <= q_v <= 1.0 and isinstance(n, int) and 20 <= n <= 100
     other = read_sweep_spec(_spec(tmp_path, text.replace("seed = 4", "seed = 5")))
     assert design_points(other)[1:] != points[1:]
 
@@ -115,18 +115,20 @@ def test_settings_set_the_configuration_file_keys() -> None:
     config = apply_settings(
         ControllerConfig(),
         [
-            ("push_restart.enabled", False),
-            ("push_restart.threshold", 20),
+            ("rest_hold.enabled", False),
+            ("rest_hold.threshold", 20),
             ("fault_handling.gating.joint_threshold", 3),
         ],
     )
-    assert config.push_restart is None  # switched off last, whatever was set on it
+    assert config.rest_hold is None  # switched off last, whatever was set on it
     assert config.fault_handling is not None and config.fault_handling.gating is not None
     assert config.fault_handling.gating.joint_threshold == 3.0
     with pytest.raises(ValueError, match=r"adaptive_noise.gain: \[adaptive_noise\] is off"):
         apply_settings(ControllerConfig(), [("adaptive_noise.gain", 10.0)])
-    with pytest.raises(ValueError, match=r"push_restart.threshold = -1\.0: threshold"):
-        apply_settings(ControllerConfig(), [("push_restart.threshold", -1)])
+    with pytest.raises(ValueError, match=r"rest_hold.threshold = -1\.0: threshold"):
+        apply_settings(ControllerConfig(), [("rest_hold.threshold", -1)])
+    with pytest.raises(ValueError, match=r"push_restart.threshold: \[push_restart\] is off"):
+        apply_settings(ControllerConfig(), [("push_restart.threshold", 20)])
 
 
 def test_cell_keys_address_the_content() -> None:

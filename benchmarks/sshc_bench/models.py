@@ -136,10 +136,15 @@ def rest_position(params: SSHCParams) -> FloatArray:
     return np.asarray(box.lower + 0.25 * (box.upper - box.lower), dtype=np.float64)
 
 
-def _feedback(params: SSHCParams, positions: FloatArray, rng: np.random.Generator) -> FloatArray:
-    """``G(p)`` of ``positions`` ``(..., M)`` plus the filter's feedback noise, ``(..., N)``."""
+def _feedback(
+    params: SSHCParams, positions: FloatArray, rng: np.random.Generator, *, limited: bool = False
+) -> FloatArray:
+    """``G(p)`` of ``positions`` ``(..., M)`` (``limited``: clipped to the joint limits, where a
+    real hand's joints stop) plus the filter's feedback noise, ``(..., N)``."""
     g = params.synergy
     q = g.evaluate_batch(positions.reshape(-1, params.n_controls)).reshape(*positions.shape[:-1], -1)
+    if limited:
+        q = np.clip(q, g.joint_limits.lower, g.joint_limits.upper)
     sd = np.sqrt(np.diag(params.r_f))
     return np.asarray(q + sd * rng.standard_normal(q.shape), dtype=np.float64)
 
@@ -182,10 +187,13 @@ def motion_stream(
 def rest_stream(
     params: SSHCParams, steps: int, rng: np.random.Generator, batch: int | None = None
 ) -> Streams:
-    """Zero command and noisy feedback around ``G`` of :func:`rest_position` (leading axes as above)."""
+    """Zero command and noisy feedback around ``G`` of :func:`rest_position`, the resting hand's
+    joints within their limits (on the paper's hand one joint of ``G`` lies beyond its limit there;
+    leading axes as above)."""
     shape: Sequence[int] = (steps,) if batch is None else (steps, batch)
     position = np.broadcast_to(rest_position(params), (*shape, params.n_controls))
-    return Streams(_feedback(params, np.array(position), rng), np.zeros((*shape, params.n_controls)))
+    feedback = _feedback(params, np.array(position), rng, limited=True)
+    return Streams(feedback, np.zeros((*shape, params.n_controls)))
 
 
 def describe_inputs() -> dict[str, Any]:

@@ -4,10 +4,10 @@ reference and filterpy, interleaved.
 Timed, each as a user calls it:
 
 * ``default_motion``: the project's default controller (``SSHController(params)``: fault
-  handling, stall and push restarts) while the user commands a motion;
+  handling, the stall restart and the rest model) while the user commands a motion;
 * ``default_rest``: the same controller at rest, zero command for more than a second before and
-  during the timed steps (the push restart's displacement test runs only then, the stall
-  restart's tracks only in motion);
+  during the timed steps (the rest model holds the estimate and runs its push test only then,
+  the stall restart's tracks only in motion);
 * ``filter``: the paper's filter alone (``SSHController(params, features=())``), in motion;
 * ``filter_transient``: the same with the structured kernel's factor memo emptied before each
   call, the cost of a step whose covariance has not yet settled (above, once the covariance has
@@ -15,7 +15,7 @@ Timed, each as a user calls it:
 * ``dense``: the dense single-filter reference :func:`sshc.estimation.ekf.sshc_step`, in motion;
 * ``filterpy``: filterpy's ExtendedKalmanFilter on the identical model (:mod:`sshc_bench.reference`);
 * with ``breakdown``, each default feature alone on the filter, in motion and at rest
-  (``fault_handling_motion``, ..., ``push_restart_rest``): what each adds to the filter alone.
+  (``fault_handling_motion``, ..., ``rest_hold_rest``): what each adds to the filter alone.
 
 Each controller has its own copy of the parameters (so its own plan and memo, as a user's one
 controller would). Before timing, the filter alone, the dense reference and filterpy must agree to
@@ -58,7 +58,7 @@ IMPLEMENTATIONS: tuple[str, ...] = (
     "filterpy",
 )
 #: The default features, each timed alone on the filter with ``breakdown``.
-BREAKDOWN: tuple[str, ...] = ("fault_handling", "stall_restart", "push_restart")
+BREAKDOWN: tuple[str, ...] = ("fault_handling", "stall_restart", "rest_hold")
 #: Steps of the agreement check before timing.
 AGREEMENT_STEPS = 50
 

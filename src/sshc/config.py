@@ -115,8 +115,8 @@ class ControllerConfig:
     filter: FilterSettings = field(default_factory=FilterSettings)
     fault_handling: FaultHandling | None = field(default_factory=FaultHandling)
     stall_restart: StallRestart | None = field(default_factory=StallRestart)
-    push_restart: PushRestart | None = field(default_factory=PushRestart)
-    rest_hold: RestHold | None = None
+    push_restart: PushRestart | None = None
+    rest_hold: RestHold | None = field(default_factory=RestHold)
     adaptive_noise: AdaptiveProcessNoise | None = None
 
     def features(self) -> tuple[Feature, ...]:

@@ -5,8 +5,9 @@
   writes ``roc.json`` and ``roc.png``;
 - ``tails``: per-trial release latencies (every hold time) and along retained fractions with
   their p95 / worst; writes ``tails.json`` and ``tails.png``;
-- ``frontier``: drift against compliance for the default SSHC, the paper's filter, the rest model
-  (over its push test's threshold) and inverse feedback over three seeds, with the Bayes
+- ``frontier``: drift against compliance for the default SSHC (the rest model, over its push
+  test's threshold), the SSHC with the displacement test at rest, the paper's filter and inverse
+  feedback over three seeds, with the Bayes
   detector's curve; writes ``frontier_bound.json`` and ``frontier_bound.png``.
 """
 
@@ -60,10 +61,11 @@ def add_parser(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--controller",
-        choices=("sshc", "sshc_rest"),
+        choices=("sshc", "sshc_push"),
         default="sshc",
-        help="roc: the push test placed on the bound: the default SSHC's (sshc) or the rest "
-        "model's (sshc_rest); tails: sshc_rest adds the rest model's trials beside the default's",
+        help="roc: the push test placed on the bound: the default SSHC's rest model (sshc) or the "
+        "displacement test at rest in its place (sshc_push); tails: sshc_push adds its trials "
+        "beside the default's",
     )
     parser.add_argument(
         "--rest-seconds",
@@ -127,13 +129,22 @@ def format_roc(roc: dict[str, Any]) -> str:
 def format_bound(bound: dict[str, Any]) -> str:
     """One line: the SSHC's push test against the bound and the Bayes detectors (:func:`bound_summary`)."""
     p = bound["sshc"]
+    if p.get("at_upper_rate"):  # no false alarm seen: the detectors read at the rate's upper bound
+        rate = (
+            f"no false alarm in {p['rest_minutes']:.2g} min of rest (under "
+            f"{p['false_alarms_per_min_upper']:.2g}/min at 95 %; the others read there, at most)"
+        )
+        at_least = "at least "
+    else:
+        rate, at_least = f"{p['false_alarms_per_min']:.2f} false alarms/min", ""
     return (
-        f"[bound] along push: SSHC {p['false_alarms_per_min']:.2f} false alarms/min, detects "
+        f"[bound] along push: SSHC {rate}, detects "
         f"{p['detection']:.2f} (bound {_cell(p['bound_detection'])}, Bayes detector "
         f"{_cell(p['bayes_detection'])}, bank {_cell(p.get('bank_detection'))}); retained "
         f"{p['retained_fraction']:.3f} against the Bayes detector's {_cell(p['bayes_retained_fraction'])} "
-        f"(ratio {_cell(p['retained_ratio_to_bayes'], 2)}) and the bank's "
-        f"{_cell(p.get('bank_retained_fraction'))} (ratio {_cell(p.get('retained_ratio_to_bank'), 2)})"
+        f"(ratio {at_least}{_cell(p['retained_ratio_to_bayes'], 2)}) and the bank's "
+        f"{_cell(p.get('bank_retained_fraction'))} "
+        f"(ratio {at_least}{_cell(p.get('retained_ratio_to_bank'), 2)})"
     )
 
 
@@ -157,7 +168,7 @@ def _run(args: argparse.Namespace) -> int:
                 fig = bounds.roc_figure(data)
                 text = format_roc(data)
             elif args.action == "tails":
-                names = ("sshc", "sshc_rest") if args.controller == "sshc_rest" else ("sshc",)
+                names = ("sshc", "sshc_push") if args.controller == "sshc_push" else ("sshc",)
                 data = tails.run_tails(config, names, progress=progress)
                 fig = bounds.tails_figure(data)
                 text = format_tails(data)

@@ -1,8 +1,9 @@
 """``sshc long-sessions``: minutes of rest under noise, pushes at random times, grasp cycles.
 
 For one hand (``--hand paper``, the paper's three-finger hand; ``mpl`` or ``human20``, the 20-joint
-hands, read as ``sshc evaluate`` reads them) and each feedback noise sd, runs the SSHC with the
-rest model (``sshc_rest``), the default SSHC (``sshc``) and the paper's filter alone through the sessions
+hands, read as ``sshc evaluate`` reads them) and each feedback noise sd, runs the default SSHC
+(``sshc``, with the rest model), the SSHC with the displacement test at rest in its place
+(``sshc_push``, the default before the rest model) and the paper's filter alone through the sessions
 of :mod:`sshc.scenarios.long_sessions` (``--trials`` members each), and the along push and the
 release as per-trial distributions. ``--encoder-table`` takes the joint-encoder noise levels
 0.005, 0.02 and 0.05 rad (on the paper's hand, their equivalents in its units beside its own
@@ -128,7 +129,7 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--push-minutes", type=positive_float, default=5.0, metavar="MIN", help="(5)")
     parser.add_argument("--cycles", type=whole_number(1), default=8, metavar="N", help="grasp cycles (8)")
     parser.add_argument(
-        "--controllers", nargs="+", choices=("sshc_rest", "sshc", "filter"), help="(all three)"
+        "--controllers", nargs="+", choices=("sshc", "sshc_push", "filter"), help="(all three)"
     )
     parser.add_argument(
         "--rest-threshold",

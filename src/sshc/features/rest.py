@@ -52,9 +52,10 @@ class RestHold:
 
     Parameters
     ----------
-    settle : int
+    settle : int or None
         Samples of zero command before the estimate is held (at least the command window's
-        ``d_f + d_c + 1`` samples and the servo's settling time).
+        ``d_f + d_c + 1`` samples and the servo's settling time); None: twice the command window
+        (10 on the paper's hand).
     push_test : bool
         Whether the push test runs (False: the resting estimate never moves).
     threshold : float
@@ -88,7 +89,7 @@ class RestHold:
         change while the hand rests, and a long rest then costs nothing more).
     """
 
-    settle: int = 10
+    settle: int | None = None
     push_test: bool = True
     threshold: float = 11.75
     size: float = 0.55
@@ -101,8 +102,8 @@ class RestHold:
 
     def __post_init__(self) -> None:
         value = self.settle
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"settle: must be an integer >= 1, got {value!r}")
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ValueError(f"settle: must be an integer >= 1 or None, got {value!r}")
         for name, least in (("noise_samples", 1), ("noise_window", self.noise_samples)):
             count = getattr(self, name)
             if isinstance(count, bool) or not isinstance(count, int) or count < least:
@@ -123,10 +124,14 @@ class RestHold:
             if not (np.isfinite(number) and number > 0.0):
                 raise ValueError(f"{name}: must be a finite number > 0, got {number!r}")
 
+    def settle_for(self, plan: FilterPlan) -> int:
+        """``settle``, or twice the command window of ``plan`` where it is None."""
+        return 2 * plan.n_slots if self.settle is None else self.settle
+
     def start(self, plan: FilterPlan, positions: FloatArray) -> RestState | OneRest:
         """No rest yet (a controller starts as if the user had just stopped commanding); one
         member: its :class:`~sshc.features.rest_state.OneRest`."""
-        if self.settle < plan.n_slots:
+        if self.settle is not None and self.settle < plan.n_slots:
             raise ValueError(
                 f"rest_hold.settle: must be at least the command window's {plan.n_slots} samples, "
                 f"got {self.settle}"
@@ -155,13 +160,14 @@ class RestHold:
         """Count the rest; test the held members' feedback and restart where the hand was moved."""
         if isinstance(state, OneRest):  # one member (start's form for B = 1)
             return one_restart(self, state, step)
-        rest, holding = resting(state.rest, step.command, self.settle)
+        settle = self.settle_for(step.plan)
+        rest, holding = resting(state.rest, step.command, settle)
         state = state._replace(rest=rest)
         if not self.push_test or not holding.any():
             return state
         plan, m = step.plan, step.plan.n_controls
         x = step.state.x
-        starting = holding & (rest == self.settle + 1)
+        starting = holding & (rest == settle + 1)
         reference, directions, gain, tracks = state.reference, state.directions, state.gain, state.tracks
         sizes, noise = state.sizes, state.noise
         if starting.any():
@@ -215,7 +221,7 @@ class RestHold:
         """Set the estimate of each resting member back to where it was when the step began."""
         if isinstance(state, OneRest):
             return one_after(self, state, step)
-        holding = state.rest > self.settle
+        holding = state.rest > self.settle_for(step.plan)
         if not holding.any():
             return state
         assert step.start_positions is not None

@@ -88,9 +88,10 @@ def one_restart(settings: RestHold, one: OneRest, step: Step) -> OneRest:
     x = step.state.x
     clean = x if x is one.held_x else None
     rest = 0 if _moving(step.command[0].tolist(), step.command_finite) else one.rest + 1
-    if not settings.push_test or rest <= settings.settle:
+    settle = settings.settle_for(step.plan)
+    if not settings.push_test or rest <= settle:
         return replaced(one, rest=rest, held_x=clean)
-    if rest == settings.settle + 1:
+    if rest == settle + 1:
         one = _started(settings, one, step)
     if not (step.feedback_finite and step.feedback_valid is None) and not step.usable_feedback().all():
         return replaced(one, rest=rest, held_x=clean)  # a reading missing or rejected: it waits
@@ -233,7 +234,7 @@ def _moved(
 def one_after(settings: RestHold, one: OneRest, step: Step) -> OneRest:
     """:meth:`RestHold.after` for one member: a held member's estimate back where the step began
     (its position there, its velocity slots zero)."""
-    if one.rest <= settings.settle:
+    if one.rest <= settings.settle_for(step.plan):
         return one
     start = step.start_positions
     assert start is not None

@@ -18,6 +18,7 @@ __all__ = [
     "default_features",
     "describe_features",
     "feature_set",
+    "push_features",
     "rest_features",
 ]
 
@@ -26,12 +27,12 @@ def feature_set(
     *,
     faults: bool | FaultHandling = True,
     stall: bool | StallRestart = True,
-    push: bool | PushRestart = True,
+    push: bool | PushRestart = False,
     adaptive: bool | AdaptiveProcessNoise = False,
-    rest: bool | RestHold = False,
+    rest: bool | RestHold = True,
 ) -> tuple[Feature, ...]:
     """Features in their canonical order: each ``True`` (default settings), a settings object, or
-    ``False`` (left out)."""
+    ``False`` (left out). With no arguments: the project's default (:func:`default_features`)."""
     out: list[Feature] = []
     kinds = ((faults, FaultHandling), (stall, StallRestart), (push, PushRestart), (rest, RestHold))
     for value, kind in kinds:
@@ -61,18 +62,23 @@ def describe_features(features: Sequence[Feature]) -> dict[str, dict[str, Any]]:
 
 
 def default_features() -> tuple[Feature, ...]:
-    """The project's best controller: fault handling, then the stall and push restarts."""
+    """The project's controller: fault handling, the stall restart and the rest model (a resting
+    hand holds where it was left and yields only to the rest model's push test)."""
     return feature_set()
 
 
 def rest_features(rest: RestHold | None = None) -> tuple[Feature, ...]:
-    """The default features with the rest model (:mod:`sshc.features.rest`, ``rest`` or its
-    defaults) in place of the default's push test: a resting hand holds where it was left and
-    yields only to the rest model's own push test (:mod:`sshc.features.rest_cusum`).
-
-    Not the default: at the paper's noise it keeps less of a short push (docs/long-sessions.md).
-    """
+    """The default features with the rest model ``rest`` (:mod:`sshc.features.rest`; its defaults
+    if None: then :func:`default_features`)."""
     return feature_set(push=False, rest=rest or RestHold())
+
+
+def push_features(push: PushRestart | None = None) -> tuple[Feature, ...]:
+    """The default features with the displacement test at rest (:mod:`sshc.features.push`, ``push``
+    or its defaults) in place of the rest model: the estimate keeps the filter's ``Q_p`` at rest
+    and restarts where the test finds the hand moved. It keeps more of a short push at the paper's
+    noise, and wanders (docs/long-sessions.md); the default until the rest model."""
+    return feature_set(push=push or PushRestart(), rest=False)
 
 
 def check_feature_switches(config: object) -> None:

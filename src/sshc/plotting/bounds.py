@@ -103,15 +103,16 @@ def tails_figure(tails: Mapping[str, Any], controller: str = "sshc") -> Figure:
 
 @paper_style
 def bound_frontier_figure(frontier: Mapping[str, Any]) -> Figure:
-    """Drift under noise against the retained fraction: the default SSHC and the paper's filter
-    over their ``Q_p`` sweeps, the rest model over its push test's threshold (each point labelled
-    with it), inverse feedback over its cutoff (mean over seeds, bars: range), and the Bayes
-    detectors' curves over their thresholds (told the push; told only one joint, if present)."""
+    """Drift under noise against the retained fraction: the default SSHC (the rest model) over its
+    push test's threshold (each point labelled with it), the SSHC with the displacement test at rest
+    and the paper's filter over their ``Q_p`` sweeps, inverse feedback over its cutoff (mean over
+    seeds, bars: range), and the Bayes detectors' curves over their thresholds (told the push; told
+    only one joint, if present)."""
     fig = paper_figure(SINGLE_COLUMN, 3.1)
     ax = fig.subplots()
     styles = {
-        "sshc": ("o-", PALETTE[0], "SSHC (default)"),
-        "sshc_rest": ("D-", PALETTE[3], "SSHC, rest model"),
+        "sshc": ("D-", PALETTE[3], "SSHC (default, rest model)"),
+        "sshc_push": ("o-", PALETTE[0], "SSHC, displacement test at rest"),
         "paper_filter": ("^-", PALETTE[4], "paper's filter"),
         "inverse_feedback": ("s--", PALETTE[1], "inverse feedback"),
     }

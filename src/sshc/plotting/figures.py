@@ -139,15 +139,18 @@ def frontier_figure(frontier: Mapping[str, Mapping[str, object]], noise_sd: floa
     fig = paper_figure(SINGLE_COLUMN, 3.3)
     ax = fig.subplots()
     styles = {
-        "sshc": ("o-", PALETTE[0], "q_p_scale", "{:g}"),
-        "sshc_adaptive": ("^-", PALETTE[2], "q_p_scale", "{:g}"),
-        "inverse_feedback": ("s--", PALETTE[1], "cutoff_hz", "{:g} Hz"),
+        "sshc": ("o-", PALETTE[0]),
+        "sshc_adaptive": ("^-", PALETTE[2]),
+        "inverse_feedback": ("s--", PALETTE[1]),
     }
+    formats = {"threshold": "{:g} nats", "q_p_scale": "{:g}", "cutoff_hz": "{:g} Hz"}
     points: list[tuple[float, float, str, str]] = []
-    for name, (marker, colour, knob, fmt) in styles.items():
+    for name, (marker, colour) in styles.items():
         if name not in frontier:
             continue
         data = frontier[name]
+        knob = next(k for k in formats if k in data)  # the curve's own knob
+        fmt = formats[knob]
         x = np.asarray(data["retained_fraction"], dtype=float)
         y = np.asarray(data["drift_rms"], dtype=float)
         ax.plot(x, y, marker, color=colour, ms=3.5, label=TITLES[name])
@@ -157,9 +160,15 @@ def frontier_figure(frontier: Mapping[str, Mapping[str, object]], noise_sd: floa
         ]
     ax.set_xlabel("retained fraction of a push along the manifold")
     ax.set_ylabel("drift RMS under noise (normalised)")
+    ax.set_yscale("symlog", linthresh=1e-3)  # the rest model drifts two decades under inverse feedback
     ax.set_title(f"Compliance against drift (noise sd {noise_sd:.3g})")
     ax.grid(alpha=0.3, lw=0.5)
     ax.margins(0.12)
-    fig.legend(loc="outside lower center", ncols=2, frameon=False, title="labels: $Q_p$ scale or cutoff")
+    fig.legend(
+        loc="outside lower center",
+        ncols=2,
+        frameon=False,
+        title="labels: push-test threshold, $Q_p$ scale or cutoff",
+    )
     _place_labels(fig, ax, points)
     return fig

@@ -16,7 +16,11 @@ from sshc.plotting.style import DOUBLE_COLUMN, PALETTE, paper_figure, paper_styl
 
 __all__ = ["restarts_figure", "wander_figure"]
 
-TITLES = {"sshc_rest": "SSHC with the rest model", "sshc": "SSHC (default)", "filter": "filter alone"}
+TITLES = {
+    "sshc": "SSHC (default, rest model)",
+    "sshc_push": "SSHC, displacement test at rest",
+    "filter": "filter alone",
+}
 
 
 def _longest_rest(entry: Mapping[str, Any]) -> str:

@@ -6,8 +6,9 @@
   test (:mod:`sshc.scenarios.push_roc`) at its own threshold and over a sweep of it;
 - :func:`bound_summary`: the SSHC's operating point alone, with the bound and both Bayes
   detectors' retained fractions at its false-alarm rate (what ``sshc reproduce`` reports);
-- :func:`run_bound_frontier`: the drift-against-compliance frontier for the default SSHC, the
-  paper's filter and inverse feedback over several seeds, and both Bayes detectors' curves.
+- :func:`run_bound_frontier`: the drift-against-compliance frontier for the default SSHC (the rest
+  model), the SSHC with the displacement test at rest, the paper's filter and inverse feedback
+  over several seeds, and both Bayes detectors' curves.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 
 from sshc._progress import ProgressFn, ticker
 from sshc.controllers.sshc import SSHController
+from sshc.controllers.variants import PUSH_TESTS, with_push_restart, with_threshold
 from sshc.scenarios import paper
 from sshc.scenarios.push_bank import bank_templates, bayes_bank_observer, whitened_push
 from sshc.scenarios.push_bound import (
@@ -30,20 +32,13 @@ from sshc.scenarios.push_bound import (
     detection_bound,
     push_snr,
 )
-from sshc.scenarios.push_roc import (
-    PUSH_TESTS,
-    along_detections,
-    rest_false_alarms,
-    with_rest_model,
-    with_threshold,
-)
-from sshc.scenarios.reproduce import ReproduceConfig, _frontier_point, make_controllers, run_frontier
+from sshc.scenarios.push_roc import along_detections, rest_false_alarms
+from sshc.scenarios.reproduce import ReproduceConfig, make_controllers, run_frontier
 from sshc.synergy.linear import paper_synergy
 
 __all__ = [
     "BANK_THRESHOLDS",
     "BAYES_THRESHOLDS",
-    "REST_FRONTIER_THRESHOLDS",
     "REST_THRESHOLDS",
     "ROC_CONTROLLERS",
     "SSHC_THRESHOLDS",
@@ -64,10 +59,9 @@ BANK_THRESHOLDS = tuple(float(x) for x in np.round(np.geomspace(2.5, 19.0, 15), 
 SSHC_THRESHOLDS = (6.0, 9.0, 12.0, 16.0, 20.0, 25.0)
 #: The rest model's CUSUM thresholds (nats) of its curve.
 REST_THRESHOLDS = (8.0, 9.0, 10.0, 11.0, 11.5, 12.0, 13.0)
-#: The rest model's thresholds on the frontier (its compliance knob: at rest ``Q_p`` does nothing).
-REST_FRONTIER_THRESHOLDS = (8.0, 9.0, 10.0, 12.0)
-#: The controllers ``run_roc`` can place: the reproduction's SSHC, and it with the rest model.
-ROC_CONTROLLERS = ("sshc", "sshc_rest")
+#: The controllers ``run_roc`` can place: the reproduction's SSHC (the rest model), and it with the
+#: displacement test at rest in the rest model's place (the default before the rest model).
+ROC_CONTROLLERS = ("sshc", "sshc_push")
 _PUSH_START, _PUSH_STOP, _ALONG_STEPS = 50, 100, 200  # the along push, samples (1-2 s of 4 s)
 _RETAIN = (_PUSH_STOP + 45, _PUSH_STOP + 55)  # 0.9-1.1 s after the release
 
@@ -172,12 +166,16 @@ def sshc_point(
     controller: SSHController, noise_sd: float, *, trials: int, seed: int, rest_s: float = 60.0
 ) -> dict[str, Any]:
     """The controller's push test: false alarms per minute over ``trials`` rests of ``rest_s``, and
-    over ``trials`` along pushes its detection probability and per-trial retained fractions."""
+    over ``trials`` along pushes its detection probability and per-trial retained fractions.
+    ``false_alarms_per_min_upper``: with no false alarm, the rate's one-sided 95 % Poisson upper
+    bound, ``3.0 / minutes`` (else the rate measured)."""
     counts = rest_false_alarms(controller, noise_sd, trials=trials, seed=seed, duration_s=rest_s)
     along = along_detections(controller, noise_sd, trials=trials, seed=seed)
     minutes = trials * rest_s / 60.0
+    rate = float(counts.sum() / minutes)
     return {
-        "false_alarms_per_min": float(counts.sum() / minutes),
+        "false_alarms_per_min": rate,
+        "false_alarms_per_min_upper": rate if counts.sum() > 0 else float(-np.log(0.05) / minutes),
         "false_alarms_per_min_trial_max": float(counts.max() * 60.0 / rest_s),
         "rest_minutes": minutes,
         "detection": float(along.detected.mean()),
@@ -196,9 +194,15 @@ def _against_bound(
 ) -> dict[str, Any]:
     """``point`` with the bound's and each Bayes detector's detection and retained fraction at its
     false-alarm rate, and its retained fraction's ratio to each (``bayes``: told the direction;
-    ``bank``: told only that one joint is pushed)."""
+    ``bank``: told only that one joint is pushed). With no false alarm measured, they are read at
+    the rate's 95 % upper bound (``at_upper_rate``): what the detectors keep there is at least what
+    they keep at the true rate, so the ratios are lower bounds."""
     rate = point["false_alarms_per_min"]
+    upper = rate <= 0.0 and "false_alarms_per_min_upper" in point
+    if upper:
+        rate = point["false_alarms_per_min_upper"]
     out = dict(point)
+    out["at_upper_rate"] = bool(upper)
     out["bound_detection"] = float(detection_bound(snr, n, rate, paper.DT))
     for key, ref in (("bayes", curve), ("bank", bank)):
         if ref is None:
@@ -227,13 +231,19 @@ def bound_summary(
 
 
 def roc_controller(config: ReproduceConfig, name: str = "sshc") -> SSHController:
-    """The reproduction's SSHC (``"sshc"``) or it with the rest model (``"sshc_rest"``)."""
+    """The reproduction's SSHC (``"sshc"``, the rest model) or it with the displacement test at rest
+    in the rest model's place (``"sshc_push"``)."""
+    if name == "sshc_rest":
+        raise ValueError(
+            "controller: 'sshc_rest' is now the default, 'sshc' (the rest model); the displacement "
+            "test at rest, the default before it, is 'sshc_push'"
+        )
     if name not in ROC_CONTROLLERS:
         raise ValueError(f"controller: expected one of {ROC_CONTROLLERS}, got {name!r}")
     controller = make_controllers(config)["sshc"]
     if not isinstance(controller, SSHController):
         raise ValueError("run_roc: the reproduction's 'sshc' is not an SSHController")
-    return with_rest_model(controller) if name == "sshc_rest" else controller
+    return with_push_restart(controller) if name == "sshc_push" else controller
 
 
 def run_roc(
@@ -253,7 +263,7 @@ def run_roc(
     alarms are counted over ``bayes_rest_minutes`` (200, or 1000 for the rest model, whose
     operating points lie at rates of a few alarms per 1000 minutes)."""
     ctl0 = roc_controller(config, controller)
-    rest_model = controller == "sshc_rest"
+    rest_model = "rest_hold" in ctl0.feature_names
     if thresholds is None:
         thresholds = REST_THRESHOLDS if rest_model else SSHC_THRESHOLDS
     if bayes_rest_minutes is None:
@@ -314,16 +324,17 @@ def run_bound_frontier(
     progress: ProgressFn | None = None,
 ) -> dict[str, Any]:
     """The frontier (:func:`~sshc.scenarios.reproduce.run_frontier`, ``config.trials`` trials per
-    point) at each of ``seeds`` for the default SSHC and the paper's filter (``features=()``), with
-    inverse feedback, the rest model (its push test's threshold swept,
-    :data:`REST_FRONTIER_THRESHOLDS`) and the Bayes detector's curve (retained fraction against
-    drift), and the bank detector's (told one joint is pushed, not which)."""
+    point) at each of ``seeds`` for the default SSHC (the rest model, its push test's threshold
+    swept), the SSHC with the displacement test at rest (``sshc_push``, its ``Q_p`` swept) and the
+    paper's filter (``features=()``), with inverse feedback and the Bayes detector's curve
+    (retained fraction against drift), and the bank detector's (told one joint is pushed, not
+    which)."""
     tick = ticker(progress, 3 * len(seeds) + 1)
     runs: dict[str, list[dict[str, Any]]] = {
         "sshc": [],
+        "sshc_push": [],
         "paper_filter": [],
         "inverse_feedback": [],
-        "sshc_rest": [],
     }
     for seed in seeds:
         base = dataclasses.replace(config, seed=seed)
@@ -333,22 +344,14 @@ def run_bound_frontier(
         tick(f"default seed {seed}")
         runs["paper_filter"].append(run_frontier(_paper_filter(base))["sshc"])
         tick(f"paper filter seed {seed}")
-        rest = roc_controller(base, "sshc_rest")
-        points = [_frontier_point(base, with_threshold(rest, h)) for h in REST_FRONTIER_THRESHOLDS]
-        runs["sshc_rest"].append(
-            {
-                "threshold": list(REST_FRONTIER_THRESHOLDS),
-                "retained_fraction": [p[0] for p in points],
-                "drift_rms": [p[1] for p in points],
-            }
-        )
-        tick(f"rest model seed {seed}")
+        pushed = dataclasses.replace(base, push_restart=True, rest_hold=False)
+        runs["sshc_push"].append(run_frontier(pushed)["sshc"])
+        tick(f"displacement test seed {seed}")
     out: dict[str, Any] = {}
-    knobs = {"inverse_feedback": "cutoff_hz", "sshc_rest": "threshold"}
     for name, curves in runs.items():
         ret = np.array([c["retained_fraction"] for c in curves])
         drift = np.array([c["drift_rms"] for c in curves])
-        knob = knobs.get(name, "q_p_scale")
+        knob = next(k for k in curves[0] if k not in ("retained_fraction", "drift_rms"))
         out[name] = {
             knob: curves[0][knob],
             "retained_fraction": ret.mean(axis=0).tolist(),

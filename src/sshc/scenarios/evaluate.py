@@ -74,9 +74,9 @@ class EvaluateConfig:
     NaN if a trial never released, and ``joint_latency_s`` the same for
     :func:`~sshc.scenarios.hands.joint_release_latency`. ``hold_duration`` is the noise-only hold, s.
     ``stall_restart``: both SSHCs restart from their stall posteriors when the command reverses
-    (:mod:`sshc.features.stall`); ``push_restart``: where a test at rest finds the hand moved
-    (:mod:`sshc.features.push`); ``rest_hold``: the rest model holds a resting hand
-    (:mod:`sshc.features.rest`; off).
+    (:mod:`sshc.features.stall`); ``rest_hold``: the rest model holds a resting hand
+    (:mod:`sshc.features.rest`; on); ``push_restart``: a test at rest restarts where it finds the
+    hand moved (:mod:`sshc.features.push`; off, the default before the rest model).
     """
 
     seed: int = 0
@@ -89,8 +89,8 @@ class EvaluateConfig:
     inverse_cutoff_hz: float = 1.0
     fault_handling: bool | FaultHandling = True
     stall_restart: bool | StallRestart = True
-    push_restart: bool | PushRestart = True
-    rest_hold: bool | RestHold = False
+    push_restart: bool | PushRestart = False
+    rest_hold: bool | RestHold = True
     release_hold_times: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
     hold_duration: float = 10.0
 

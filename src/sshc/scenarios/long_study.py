@@ -1,8 +1,10 @@
 """The long-session study: hands, controllers and noise levels for :mod:`sshc.scenarios.long_sessions`.
 
-Controllers compared (:data:`LONG_CONTROLLERS`): ``sshc_rest`` (the default features with the
-rest model of :mod:`sshc.features.rest`, :func:`~sshc.features.sets.rest_features`), ``sshc``
-(the project's default controller), ``filter`` (the paper's filter alone, ``features=()``).
+Controllers compared (:data:`LONG_CONTROLLERS`): ``sshc`` (the project's default controller, with
+the rest model of :mod:`sshc.features.rest` at the study's threshold), ``sshc_push`` (the default
+features with the displacement test at rest in place of the rest model,
+:func:`~sshc.features.sets.push_features`: the default before the rest model), ``filter`` (the
+paper's filter alone, ``features=()``).
 Hands (:class:`StudyHand`): the paper's three-finger hand and the 20-joint hands of
 :mod:`sshc.scenarios.hands`. Computation only: files and figures are the CLI's.
 """
@@ -20,7 +22,7 @@ from sshc._validate import FloatArray, as_nonnegative_int
 from sshc.controllers.sshc import BatchedSSHC, SSHController, describe_features
 from sshc.estimation.defaults import default_params
 from sshc.features.rest import RestHold
-from sshc.features.sets import rest_features
+from sshc.features.sets import push_features, rest_features
 from sshc.plants.batched import BatchedKinematicHand
 from sshc.plants.kinematic import KinematicHand, paper_hand
 from sshc.scenarios import hands, paper
@@ -53,7 +55,7 @@ __all__ = [
     "task_study_hand",
 ]
 
-LONG_CONTROLLERS = ("sshc_rest", "sshc", "filter")
+LONG_CONTROLLERS = ("sshc", "sshc_push", "filter")
 #: The paper's finger range [-1, 1] read as a finger's flexion range of pi/2 rad: encoder noise of
 #: ``sd`` rad is ``sd * PAPER_UNITS_PER_RAD`` in the paper's units.
 PAPER_UNITS_PER_RAD = 2.0 / (np.pi / 2.0)
@@ -133,7 +135,7 @@ class LongSessionConfig:
 
     ``rest_minutes``: the rest sessions' lengths (none: no rest session); ``push_minutes``: the
     pushed session's (one push per 30 s); ``trials``: members per session (and trials per claim
-    scenario); ``rest_threshold``: the rest model's push-test threshold (``sshc_rest``).
+    scenario); ``rest_threshold``: the rest model's push-test threshold (``sshc``).
     """
 
     seed: int = 0
@@ -156,7 +158,7 @@ class LongSessionConfig:
             raise ValueError("cycles: must be >= 1")
 
     def rest_hold(self) -> RestHold:
-        """The rest model of ``sshc_rest``."""
+        """The rest model of ``sshc``."""
         return RestHold(threshold=self.rest_threshold)
 
     def as_dict(self) -> dict[str, object]:
@@ -173,12 +175,17 @@ def long_controller(
     name: str, synergy: Any, variance: float, size: int = 1, *, rest: RestHold | None = None
 ) -> BatchedSSHC:
     """The study's controller ``name`` (:data:`LONG_CONTROLLERS`), ``size`` members; ``rest``: the
-    rest model of ``sshc_rest`` (its defaults if None)."""
+    rest model of ``sshc`` (its defaults if None)."""
     params = default_params(synergy, feedback_variance=variance)
-    if name == "sshc_rest":
-        return BatchedSSHC(params, size, features=rest_features(rest))
     if name == "sshc":
-        return BatchedSSHC(params, size)
+        return BatchedSSHC(params, size, features=rest_features(rest))
+    if name == "sshc_push":
+        return BatchedSSHC(params, size, features=push_features())
+    if name == "sshc_rest":
+        raise ValueError(
+            "controller: 'sshc_rest' is now the default, 'sshc' (the rest model); the displacement "
+            "test at rest, the default before it, is 'sshc_push'"
+        )
     if name == "filter":
         return BatchedSSHC(params, size, features=())
     raise ValueError(f"controller: expected one of {LONG_CONTROLLERS}, got {name!r}")

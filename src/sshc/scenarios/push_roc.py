@@ -12,13 +12,13 @@ An event is the diagnostic a feature records in the controller's step (``push_re
 :class:`~sshc.features.push.PushRestart` and for the rest model's test,
 :class:`~sshc.features.rest.RestHold`); :func:`with_threshold` rebuilds a controller with its
 test's threshold changed, so that the threshold can be swept into the controller's own curve, and
-:func:`with_rest_model` rebuilds it with the rest model in place of the default's push test.
+:func:`with_push_restart` / :func:`with_rest_model` rebuild it with the displacement test at rest
+in place of the rest model or the other way round (:mod:`sshc.controllers.variants`).
 Works with any SSHC whose features report that event; it says so when none does.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -27,9 +27,7 @@ from numpy.typing import ArrayLike
 
 from sshc._validate import FloatArray
 from sshc.controllers.sshc import BatchedSSHC, SSHController
-from sshc.features.base import Feature
-from sshc.features.rest import RestHold
-from sshc.features.sets import rest_features
+from sshc.controllers.variants import with_push_restart, with_rest_model, with_threshold
 from sshc.plants.batched import BatchedKinematicHand
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
@@ -45,12 +43,10 @@ __all__ = [
     "along_detections",
     "rest_false_alarms",
     "rest_scenario",
+    "with_push_restart",
     "with_rest_model",
     "with_threshold",
 ]
-
-#: Features whose push test has a ``threshold`` (the default's test, the rest model's).
-PUSH_TESTS = ("push_restart", "rest_hold")
 
 #: The step diagnostic that marks the push test's restarts.
 EVENT = "push_restarts"
@@ -72,37 +68,6 @@ def rest_scenario(duration_s: float = 60.0) -> Scenario:
     if steps < 1:
         raise ValueError(f"duration_s: must be at least one sample ({paper.DT} s), got {duration_s!r}")
     return Scenario("rest", np.zeros((steps, 2)), paper.HALF_CLOSED.copy(), dt=paper.DT)
-
-
-def _rebuilt(controller: SSHController, features: Sequence[Feature]) -> SSHController:
-    return SSHController(
-        controller.params,
-        features=features,
-        kernel=controller.batch.kernel,
-        initial_variance=controller.initial_variance,
-    )
-
-
-def with_threshold(controller: SSHController, threshold: float) -> SSHController:
-    """``controller`` with every push test (a feature named in :data:`PUSH_TESTS` that has a
-    ``threshold``) set to ``threshold``; ValueError if it has none."""
-    features = list(controller.features)
-    changed = False
-    for i, feature in enumerate(features):
-        if feature.name in PUSH_TESTS and dataclasses.is_dataclass(feature) and hasattr(feature, "threshold"):
-            features[i] = dataclasses.replace(feature, threshold=float(threshold))
-            changed = True
-    if not changed:
-        raise ValueError(
-            f"controller: has no push test with a threshold (features {list(controller.feature_names)})"
-        )
-    return _rebuilt(controller, features)
-
-
-def with_rest_model(controller: SSHController, rest: RestHold | None = None) -> SSHController:
-    """``controller``'s filter (parameters, kernel) with :func:`~sshc.features.sets.rest_features`
-    (the default features, the rest model ``rest`` in place of the default's push test)."""
-    return _rebuilt(controller, rest_features(rest))
 
 
 class _Recorder:

@@ -7,13 +7,15 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from functools import partial
+from typing import cast
 
 import numpy as np
 
 from sshc._progress import ProgressFn, ticker
 from sshc._validate import as_nonnegative_int, as_positive
 from sshc.controllers.base import Controller
-from sshc.controllers.sshc import describe_features, feature_set
+from sshc.controllers.sshc import SSHController, describe_features, feature_set
+from sshc.controllers.variants import with_threshold
 from sshc.estimation.defaults import (
     DEFAULT_ADAPTIVE_Q_P_SCALE,
     DEFAULT_Q_P_SCALE,
@@ -57,9 +59,10 @@ class ReproduceConfig:
     ``noise_sd`` is the plant's feedback noise standard deviation (default ``sqrt(0.3)``: the
     paper's ``N(0, 0.3)`` read as a variance); the SSHC's ``R_f`` is its square.
     ``stall_restart``: both SSHCs keep the stall posteriors of :mod:`sshc.features.stall` and
-    restart from them when the command reverses; ``push_restart``: they test at rest whether the
-    hand was moved (:mod:`sshc.features.push`) and restart where it went (False: without);
-    ``rest_hold``: they hold a resting hand with the rest model (:mod:`sshc.features.rest`; off).
+    restart from them when the command reverses; ``rest_hold``: they hold a resting hand with the
+    rest model (:mod:`sshc.features.rest`; on); ``push_restart``: they test at rest whether the
+    hand was moved (:mod:`sshc.features.push`) and restart where it went (off: the default before
+    the rest model).
     """
 
     seed: int = 0
@@ -73,8 +76,8 @@ class ReproduceConfig:
     inverse_cutoff_hz: float = 1.0
     fault_handling: bool | FaultHandling = True
     stall_restart: bool | StallRestart = True
-    push_restart: bool | PushRestart = True
-    rest_hold: bool | RestHold = False
+    push_restart: bool | PushRestart = False
+    rest_hold: bool | RestHold = True
 
     def __post_init__(self) -> None:
         as_nonnegative_int("seed", self.seed)
@@ -255,6 +258,9 @@ def observer_release(config: ReproduceConfig) -> dict[str, float]:
 FRONTIER_Q_P_SCALES = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)
 FRONTIER_ADAPTIVE_Q_P_SCALES = (3e-6, 1e-5, 3e-5, 1e-4, 3e-4)
 FRONTIER_CUTOFFS_HZ = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
+#: An SSHC with the rest model is swept over its push test's threshold (nats), its compliance knob:
+#: at rest ``Q_p`` moves nothing. The default's 11.75 among them.
+FRONTIER_REST_THRESHOLDS = (6.0, 7.0, 8.0, 9.0, 10.0, 11.75, 13.0)
 
 
 def _frontier_point(config: ReproduceConfig, controller: Controller) -> tuple[float, float]:
@@ -321,8 +327,10 @@ def _curve(knob: str, values: tuple[float, ...], points: list[tuple[float, float
 
 
 def run_frontier(config: ReproduceConfig, progress: ProgressFn | None = None) -> dict[str, dict[str, object]]:
-    """Scenario 7: ``drift_rms`` against ``retained_fraction`` while sweeping the SSHC's position
-    process noise (fixed and adaptive ``Q_p``) and the inverse-feedback cutoff.
+    """Scenario 7: ``drift_rms`` against ``retained_fraction`` while sweeping each SSHC's compliance
+    knob and the inverse-feedback cutoff. An SSHC's knob is its rest model's threshold
+    (:data:`FRONTIER_REST_THRESHOLDS`) when it has one, else its position process noise (fixed and
+    adaptive ``Q_p``, :data:`FRONTIER_Q_P_SCALES`, :data:`FRONTIER_ADAPTIVE_Q_P_SCALES`).
 
     ``comparison`` compares Pareto fronts (:func:`pareto_front`): at every point of inverse
     feedback's front whose retained fraction lies within the SSHC front's range, the SSHC front's
@@ -332,21 +340,21 @@ def run_frontier(config: ReproduceConfig, progress: ProgressFn | None = None) ->
     outside the SSHC front's range, each beaten outright by one of its points
     (:func:`_beats_every_point`). ``progress(done, total, label)`` is called after each point.
     """
-    n_points = len(FRONTIER_Q_P_SCALES) + len(FRONTIER_ADAPTIVE_Q_P_SCALES) + len(FRONTIER_CUTOFFS_HZ)
-    tick = ticker(progress, n_points)
+    sweeps = {
+        "sshc": _compliance_sweep(config, "sshc", FRONTIER_Q_P_SCALES),
+        "sshc_adaptive": _compliance_sweep(config, "sshc_adaptive", FRONTIER_ADAPTIVE_Q_P_SCALES),
+    }
+    tick = ticker(progress, sum(len(s[1]) for s in sweeps.values()) + len(FRONTIER_CUTOFFS_HZ))
 
     def point(controller: Controller, label: str) -> tuple[float, float]:
         value = _frontier_point(config, controller)
         tick(label)
         return value
 
-    sshc_pts = [
-        point(make_controllers(config, q_p_scale=s)["sshc"], f"sshc q_p x{s:g}") for s in FRONTIER_Q_P_SCALES
-    ]
-    adaptive_pts = [
-        point(make_controllers(config, adaptive_q_p_scale=s)["sshc_adaptive"], f"adaptive x{s:g}")
-        for s in FRONTIER_ADAPTIVE_Q_P_SCALES
-    ]
+    sshc_pts, adaptive_pts = (
+        [point(ctl, f"{name} {knob} {v:g}") for v, ctl in zip(values, ctls, strict=True)]
+        for name, (knob, values, ctls) in sweeps.items()
+    )
     if_pts = [
         point(make_controllers(config, cutoff_hz=c)["inverse_feedback"], f"inverse {c:g} Hz")
         for c in FRONTIER_CUTOFFS_HZ
@@ -354,8 +362,8 @@ def run_frontier(config: ReproduceConfig, progress: ProgressFn | None = None) ->
     fixed_ratios = _drift_ratios(sshc_pts, if_pts)
     adaptive_ratios = _drift_ratios(adaptive_pts, if_pts)
     return {
-        "sshc": _curve("q_p_scale", FRONTIER_Q_P_SCALES, sshc_pts),
-        "sshc_adaptive": _curve("q_p_scale", FRONTIER_ADAPTIVE_Q_P_SCALES, adaptive_pts),
+        "sshc": _curve(sweeps["sshc"][0], sweeps["sshc"][1], sshc_pts),
+        "sshc_adaptive": _curve(sweeps["sshc_adaptive"][0], sweeps["sshc_adaptive"][1], adaptive_pts),
         "inverse_feedback": _curve("cutoff_hz", FRONTIER_CUTOFFS_HZ, if_pts),
         "comparison": {
             "drift_ratio_at_equal_retained": fixed_ratios,
@@ -366,6 +374,23 @@ def run_frontier(config: ReproduceConfig, progress: ProgressFn | None = None) ->
             "sshc_adaptive_beats_every_point": _beats_every_point(adaptive_pts, if_pts),
         },
     }
+
+
+def _compliance_sweep(
+    config: ReproduceConfig, name: str, scales: tuple[float, ...]
+) -> tuple[str, tuple[float, ...], list[Controller]]:
+    """The knob, its values and the controllers of SSHC ``name``'s frontier (see :func:`run_frontier`)."""
+    base = make_controllers(config)[name]
+    if "rest_hold" in getattr(base, "feature_names", ()):
+        sshc = cast(SSHController, base)
+        return (
+            "threshold",
+            FRONTIER_REST_THRESHOLDS,
+            [with_threshold(sshc, h) for h in FRONTIER_REST_THRESHOLDS],
+        )
+    if name == "sshc_adaptive":
+        return "q_p_scale", scales, [make_controllers(config, adaptive_q_p_scale=s)[name] for s in scales]
+    return "q_p_scale", scales, [make_controllers(config, q_p_scale=s)[name] for s in scales]
 
 
 def fig5_trajectories(config: ReproduceConfig) -> dict[str, Trajectory]:

@@ -25,9 +25,9 @@ from numpy.typing import ArrayLike
 from sshc._progress import ProgressFn, ticker
 from sshc.controllers.base import Controller
 from sshc.controllers.sshc import SSHController
+from sshc.controllers.variants import with_push_restart
 from sshc.plants.kinematic import paper_hand
 from sshc.scenarios import paper
-from sshc.scenarios.push_roc import with_rest_model
 from sshc.scenarios.reproduce import SCENARIO_IDS, ReproduceConfig, make_controllers
 from sshc.scenarios.trials import run_paired_push_trials, run_trials, trial_seeds
 
@@ -110,12 +110,13 @@ def run_tails(
     config: ReproduceConfig, names: Sequence[str] = ("sshc",), progress: ProgressFn | None = None
 ) -> dict[str, dict[str, Any]]:
     """``{"release": {CONTROLLER: {"T{T}": ...}}, "along": {CONTROLLER: ...}}`` for the
-    reproduction's controllers ``names`` (``config.trials`` trials each); ``"sshc_rest"`` is its
-    SSHC with the rest model (:func:`~sshc.scenarios.push_roc.with_rest_model`)."""
+    reproduction's controllers ``names`` (``config.trials`` trials each); ``"sshc_push"`` is its
+    SSHC with the displacement test at rest in the rest model's place
+    (:func:`~sshc.controllers.variants.with_push_restart`)."""
     controllers = make_controllers(config)
     sshc = controllers.get("sshc")
     if isinstance(sshc, SSHController):
-        controllers["sshc_rest"] = with_rest_model(sshc)
+        controllers["sshc_push"] = with_push_restart(sshc)
     unknown = [n for n in names if n not in controllers]
     if unknown:
         raise ValueError(f"names: unknown controllers {unknown}; expected some of {list(controllers)}")

@@ -41,7 +41,7 @@ DEFAULT_AXES: dict[str, tuple[Axis, ...]] = {
         Axis("filter.q_p_scale", low=lo, high=hi, log=True),
         Axis("filter.q_v", low=1e-3, high=1.0, log=True),
         Axis("filter.r_c", low=1e-3, high=1.0, log=True),
-        Axis("push_restart.threshold", low=6.0, high=30.0),
+        Axis("rest_hold.threshold", low=8.0, high=16.0),
         Axis("stall_restart.restart_quantile", low=0.1, high=0.9),
     )
     for hand, (lo, hi) in {"paper": (1e-5, 1e-2), "mpl": (3e-5, 3e-3)}.items()

@@ -19,6 +19,7 @@ from sshc.features.adaptive import AdaptiveProcessNoise
 from sshc.features.faults import FaultHandling
 from sshc.features.gating import Gating
 from sshc.features.push import PushRestart
+from sshc.features.rest import RestHold
 from sshc.features.stall import StallRestart
 
 __all__ = ["apply_settings", "canonical_settings", "check_axis_name", "setting_default"]
@@ -28,6 +29,7 @@ _FEATURES: dict[str, type] = {
     "fault_handling": FaultHandling,
     "stall_restart": StallRestart,
     "push_restart": PushRestart,
+    "rest_hold": RestHold,
     "adaptive_noise": AdaptiveProcessNoise,
     "gating": Gating,
 }
