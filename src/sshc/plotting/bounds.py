@@ -112,7 +112,7 @@ def bound_frontier_figure(frontier: Mapping[str, Any]) -> Figure:
     ax = fig.subplots()
     styles = {
         "sshc": ("D-", PALETTE[3], "SSHC (default, rest model)"),
-        "sshc_push": ("o-", PALETTE[0], "SSHC, displacement test at rest"),
+        "sshc_push": ("o-", PALETTE[0], "SSHC, displacement test"),
         "paper_filter": ("^-", PALETTE[4], "paper's filter"),
         "inverse_feedback": ("s--", PALETTE[1], "inverse feedback"),
     }
