@@ -383,11 +383,8 @@ def _compliance_sweep(
     base = make_controllers(config)[name]
     if "rest_hold" in getattr(base, "feature_names", ()):
         sshc = cast(SSHController, base)
-        return (
-            "threshold",
-            FRONTIER_REST_THRESHOLDS,
-            [with_threshold(sshc, h) for h in FRONTIER_REST_THRESHOLDS],
-        )
+        rest: list[Controller] = [with_threshold(sshc, h) for h in FRONTIER_REST_THRESHOLDS]
+        return "threshold", FRONTIER_REST_THRESHOLDS, rest
     if name == "sshc_adaptive":
         return "q_p_scale", scales, [make_controllers(config, adaptive_q_p_scale=s)[name] for s in scales]
     return "q_p_scale", scales, [make_controllers(config, q_p_scale=s)[name] for s in scales]
